@@ -1,0 +1,68 @@
+cmake_minimum_required(VERSION 3.25)
+project(scfl VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE Release)
+endif()
+
+# -march=native speeds up the Eigen kernels; switch it off for portable binaries (docker images).
+option(SCFL_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
+add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+if(SCFL_NATIVE)
+  add_compile_options(-march=native)
+endif()
+set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
+
+# Every dependency comes from Debian packages (scripts/install-deps.sh); nothing is fetched.
+find_package(Threads REQUIRED)
+find_package(Protobuf REQUIRED)
+find_package(gRPC CONFIG REQUIRED)
+find_package(absl CONFIG REQUIRED)
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(prometheus-cpp CONFIG REQUIRED)
+find_package(yaml-cpp CONFIG REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(nlohmann_json CONFIG REQUIRED)
+find_package(GTest CONFIG REQUIRED)
+find_package(benchmark CONFIG REQUIRED)
+
+include(CTest)
+include(GoogleTest)
+
+# scfl_module(NAME [DEPS ...]): the library scfl_NAME from core/NAME/*.cc.
+# Sources are globbed, so adding a file to a module needs no CMake edit.
+function(scfl_module name)
+  cmake_parse_arguments(ARG "" "" "DEPS" ${ARGN})
+  file(GLOB srcs CONFIGURE_DEPENDS ${PROJECT_SOURCE_DIR}/core/${name}/*.cc)
+  if(srcs)
+    add_library(scfl_${name} STATIC ${srcs})
+    target_include_directories(scfl_${name} PUBLIC ${PROJECT_SOURCE_DIR})
+    target_link_libraries(scfl_${name} PUBLIC ${ARG_DEPS})
+  else()
+    add_library(scfl_${name} INTERFACE)
+    target_include_directories(scfl_${name} INTERFACE ${PROJECT_SOURCE_DIR})
+    target_link_libraries(scfl_${name} INTERFACE ${ARG_DEPS})
+  endif()
+endfunction()
+
+set(SCFL_ABSL absl::status absl::statusor absl::strings absl::str_format)
+
+scfl_module(common DEPS)
+scfl_module(env DEPS scfl_common Eigen3::Eigen ${SCFL_ABSL})
+scfl_module(nn DEPS scfl_common Eigen3::Eigen ${SCFL_ABSL})
+scfl_module(rl DEPS scfl_nn)
+scfl_module(align DEPS scfl_nn)
+scfl_module(baselines DEPS scfl_rl scfl_align scfl_env)
+scfl_module(experiment DEPS scfl_env scfl_rl scfl_align scfl_baselines yaml-cpp nlohmann_json::nlohmann_json)
+
+add_subdirectory(cli)
+add_subdirectory(bench)
+if(BUILD_TESTING)
+  add_subdirectory(tests)
+endif()

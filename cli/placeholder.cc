@@ -1,0 +1,2 @@
+// Placeholder so scfl_cli has a source until the subcommands land.
+namespace scfl::cli {}
