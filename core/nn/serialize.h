@@ -1,0 +1,40 @@
+// A tagged little-endian binary format for checkpoints (parameters, Adam moments, anchors).
+// Every item is: magic byte 0xA5, a type tag ('d' scalar, 'i' int, 'v' vector, 's' string), then
+//   scalar: 8 bytes, the IEEE-754 bits of the double (so -0.0, denormals, inf and NaN payloads
+//           round-trip bit-exactly);
+//   int:    8 bytes, two's complement;
+//   vector: 8-byte element count n, then n scalars' 8-byte bit patterns;
+//   string: 8-byte length n, then n raw bytes.
+// All multi-byte fields are little-endian regardless of the host.
+//
+// Each Read* consumes one item from the front of *in on success. On failure it returns
+// InvalidArgument naming the item and the cause (truncation, bad magic, tag mismatch) and leaves *in
+// unchanged.
+#ifndef SCFL_CORE_NN_SERIALIZE_H_
+#define SCFL_CORE_NN_SERIALIZE_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "absl/status/statusor.h"
+#include "core/nn/types.h"
+
+namespace scfl::nn {
+
+// Each Append* appends one item to *out. REQUIRES: out != nullptr.
+void AppendScalar(std::string* out, double v);
+void AppendInt(std::string* out, int64_t v);
+void AppendVector(std::string* out, const Vector& v);
+void AppendString(std::string* out, std::string_view s);
+
+// Each Read* returns the item at the front of *in and advances *in past it.
+// REQUIRES: in != nullptr.
+absl::StatusOr<double> ReadScalar(std::string_view* in);
+absl::StatusOr<int64_t> ReadInt(std::string_view* in);
+absl::StatusOr<Vector> ReadVector(std::string_view* in);
+absl::StatusOr<std::string> ReadString(std::string_view* in);
+
+}  // namespace scfl::nn
+
+#endif  // SCFL_CORE_NN_SERIALIZE_H_
