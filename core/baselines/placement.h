@@ -1,0 +1,86 @@
+// Static K-means placement, the non-learning baseline of the paper (Section VI, "SKM"; SPEC 8): at each
+// episode reset the N UAV targets are the k-means++/Lloyd centroids (k = N) of the user positions, at a
+// fixed altitude (100 m), clipped into the service area. Each UAV is matched to a distinct target and
+// then flies there with the environment's discrete actions and hovers.
+//
+// Everything here is a pure function of its arguments (randomness only through the caller's Rng).
+// Typical use at an episode reset:
+//   targets = PlaceUavs(users, N, 100.0, area, rng);
+//   target_of_uav = MatchUavsToTargets(positions, *targets);
+// and at every step: actions = StaticKMeansActions(positions, *targets, *target_of_uav, steps).
+#ifndef SCFL_CORE_BASELINES_PLACEMENT_H_
+#define SCFL_CORE_BASELINES_PLACEMENT_H_
+
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/baselines/kmeans.h"
+#include "core/common/random.h"
+#include "core/env/swarm_env.h"
+#include "core/nn/types.h"
+
+namespace scfl::baselines {
+
+// The discrete UAV actions, in the environment's order (SPEC 5).
+enum UavAction : int {
+  kHover = 0,
+  kPlusX = 1,
+  kMinusX = 2,
+  kPlusY = 3,
+  kMinusY = 4,
+  kPlusH = 5,
+  kMinusH = 6,
+};
+inline constexpr int kNumUavActions = 7;
+static_assert(kNumUavActions == env::kNumActions, "the env's action set changed");
+
+// The box the UAVs may occupy (SPEC 1: area D and the altitude range, constraints C1 and C2).
+struct AreaBounds {
+  nn::Scalar x_min = 0.0, x_max = 2000.0;  // m
+  nn::Scalar y_min = 0.0, y_max = 2000.0;  // m
+  nn::Scalar h_min = 80.0, h_max = 120.0;  // m
+};
+
+// The displacement of one move (SPEC 5).
+struct MoveSteps {
+  nn::Scalar horizontal = 10.0;  // m per +-x / +-y action
+  nn::Scalar vertical = 5.0;     // m per +-h action
+};
+
+// Returns the UAV box of an environment config (area D and [h_min, h_max]).
+AreaBounds BoundsOf(const env::SwarmConfig& config);
+// Returns the move sizes of an environment config.
+MoveSteps StepsOf(const env::SwarmConfig& config);
+
+// Returns the 3 x num_uavs hover targets: column j = (c_j clipped into [x_min, x_max] x [y_min, y_max],
+// altitude clipped into [h_min, h_max]) for the k-means centroids c_j (k = num_uavs) of the users'
+// horizontal positions (2 x M). The column order is the clustering's, not matched to any UAV.
+// InvalidArgument if users is not 2 x M with M >= num_uavs >= 1, the bounds are empty, or KMeans fails.
+absl::StatusOr<nn::Matrix> PlaceUavs(const nn::Matrix& users, int num_uavs, nn::Scalar altitude,
+                                     const AreaBounds& area, Rng& rng,
+                                     const KMeansOptions& options = {});
+
+// Returns target_of_uav (size N): UAV i (column i of positions, 3 x N) flies to column target_of_uav[i]
+// of targets (3 x N), a permutation. For N <= 8 it minimises the total 3-D distance over all N!
+// permutations (ties: the lexicographically first); for larger N it is greedy (repeatedly the closest
+// free UAV-target pair). InvalidArgument unless both are 3 x N with N >= 1 and finite.
+absl::StatusOr<std::vector<int>> MatchUavsToTargets(const nn::Matrix& positions,
+                                                    const nn::Matrix& targets);
+
+// Returns the action that moves a UAV at `position` (x, y, h) toward `target`: along the axis with the
+// largest absolute error in metres among the axes whose error exceeds half a step (ties: x, y, h), or
+// kHover when every axis is within half a step.
+// REQUIRES: position and target have 3 entries; steps are positive.
+int MoveTowardTarget(const Eigen::Ref<const nn::Vector>& position,
+                     const Eigen::Ref<const nn::Vector>& target, const MoveSteps& steps = {});
+
+// Returns one MoveTowardTarget action per UAV: UAV i at positions.col(i) toward
+// targets.col(target_of_uav[i]).
+// REQUIRES: positions and targets are 3 x N, target_of_uav has N entries in [0, N).
+std::vector<int> StaticKMeansActions(const nn::Matrix& positions, const nn::Matrix& targets,
+                                     const std::vector<int>& target_of_uav,
+                                     const MoveSteps& steps = {});
+
+}  // namespace scfl::baselines
+
+#endif  // SCFL_CORE_BASELINES_PLACEMENT_H_
