@@ -18,3 +18,6 @@ scfl_unit_tests(align learning)
 scfl_unit_tests(baselines learning)
 scfl_unit_tests(experiment experiment)
 scfl_unit_tests(cli cli)
+if(TARGET cli_tests)
+  add_dependencies(cli_tests scfl)  # the binary test runs build/bin/scfl
+endif()

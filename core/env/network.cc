@@ -1,5 +1,7 @@
 #include "core/env/network.h"
 
+#include "core/env/vector_math.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -63,40 +65,58 @@ void NetworkModel::Evaluate(const Eigen::Matrix3Xd& uavs, const Eigen::Matrix2Xd
   const int n = static_cast<int>(uavs.cols());
   const int m = static_cast<int>(users.cols());
   const int nodes = n + 1;
-  out->rx_mw.resize(nodes, m);
+  out->rx_mw.resize(m, nodes);
   out->total_mw.resize(m);
   out->serving.resize(m);
   out->sinr.resize(m);
   out->rate_bps.resize(m);
   out->loads.assign(nodes, 0);
   out->noise_mw = noise_mw_;
+  if (m == 0) return;
+  // Node by node over all users, as arrays (vectorised exp/log/atan), then user by user.
+  const Eigen::ArrayXd ux = users.row(0).transpose().array();
+  const Eigen::ArrayXd uy = users.row(1).transpose().array();
+  const auto& c = params_.channel;
   const Eigen::Vector3d& g = params_.gbs_position;
+  {
+    const Eigen::ArrayXd d2 = ((ux - g.x()).square() + (uy - g.y()).square() + g.z() * g.z())
+                                  .max(c.gbs_d_ref_m * c.gbs_d_ref_m) / (c.gbs_d_ref_m * c.gbs_d_ref_m);
+    // (d / d_ref)^(-kappa) = exp(-kappa/2 ln (d/d_ref)^2)  (eq. 1)
+    out->rx_mw.col(0) = gbs_scale_mw_ * (-0.5 * c.gbs_kappa * d2.log()).exp() * shadowing_gain.array();
+  }
+  const auto& e = params_.los;
+  constexpr double kLn10Over10 = 0.23025850929940458;
+  constexpr double kRadToDeg = 180.0 / kPi;
+  for (int i = 0; i < n; ++i) {
+    const double h = uavs(2, i);
+    const Eigen::ArrayXd r2 = (ux - uavs(0, i)).square() + (uy - uavs(1, i)).square();
+    const Eigen::ArrayXd psi = kRadToDeg * AtanNonNegative(h / r2.sqrt());            // atan2(h, r)
+    const Eigen::ArrayXd p_los = 1.0 / (1.0 + e.a * (-e.b * (psi - e.a)).exp());       // eq. 2
+    const Eigen::ArrayXd excess_db = e.eta_nlos_db + p_los * (e.eta_los_db - e.eta_nlos_db);  // eq. 3
+    out->rx_mw.col(i + 1) = uav_scale_mw_ / (r2 + h * h) * (-kLn10Over10 * excess_db).exp();
+  }
   for (int u = 0; u < m; ++u) {
-    const double ux = users(0, u), uy = users(1, u);
-    const double gdx = ux - g.x(), gdy = uy - g.y();
-    double best = GbsRxMw(std::sqrt(gdx * gdx + gdy * gdy + g.z() * g.z()), shadowing_gain[u]);
+    double best = out->rx_mw(u, 0), total = best;
     int best_k = 0;
-    double total = best;
-    out->rx_mw(0, u) = best;
-    for (int i = 0; i < n; ++i) {
-      const double dx = ux - uavs(0, i), dy = uy - uavs(1, i);
-      const double p = UavRxMw(std::sqrt(dx * dx + dy * dy), uavs(2, i));
-      out->rx_mw(i + 1, u) = p;
+    for (int k = 1; k < nodes; ++k) {
+      const double p = out->rx_mw(u, k);
       total += p;
       if (p > best) {  // strict: ties go to the lowest index
         best = p;
-        best_k = i + 1;
+        best_k = k;
       }
     }
+    // Interference summed directly (not total - best, which cancels when it is tiny).
+    double interference = 0.0;
+    for (int k = 0; k < nodes; ++k)
+      if (k != best_k) interference += out->rx_mw(u, k);
     out->total_mw[u] = total;
     out->serving[u] = best_k;
-    out->sinr[u] = best / (noise_mw_ + (total - best));  // eq. 4
+    out->sinr[u] = best / (noise_mw_ + interference);  // eq. 4
     ++out->loads[best_k];
   }
-  const double bw = params_.channel.bandwidth_hz;
-  for (int u = 0; u < m; ++u) {
-    out->rate_bps[u] = bw / out->loads[out->serving[u]] * std::log2(1.0 + out->sinr[u]);
-  }
+  out->rate_bps = out->sinr.array().log1p() * (c.bandwidth_hz / std::log(2.0));
+  for (int u = 0; u < m; ++u) out->rate_bps[u] /= out->loads[out->serving[u]];  // equal share
 }
 
 Kpis NetworkModel::ComputeKpis(const NetworkSnapshot& s) const {

@@ -35,7 +35,7 @@ struct Kpis {
 
 // Everything one evaluation of the network produces. Buffers are reused between calls.
 struct NetworkSnapshot {
-  Eigen::MatrixXd rx_mw;       // (N+1) x M received power P_k G_k 10^(-L/10), mW
+  Eigen::MatrixXd rx_mw;       // M x (N+1): received power P_k G_k 10^(-L/10) at user u from node k, mW
   Eigen::VectorXd total_mw;    // per user: sum over nodes of rx_mw
   std::vector<int> serving;    // per user: serving node k
   Eigen::VectorXd sinr;        // per user, linear

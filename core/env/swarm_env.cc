@@ -275,7 +275,7 @@ void SwarmEnv::Observe() {
       const double cy = (users_.positions()(1, u) - y0) / cell;
       if (cx < 0 || cy < 0 || cx >= g || cy >= g) continue;
       const int c = static_cast<int>(cy) * g + static_cast<int>(cx);
-      const double p = snapshot_.rx_mw(i + 1, u);
+      const double p = snapshot_.rx_mw(u, i + 1);
       const double sinr = p / (snapshot_.noise_mw + snapshot_.total_mw[u] - p);
       cell_share_[c] += 1.0;
       cell_se_[c] += std::log2(1.0 + sinr);
