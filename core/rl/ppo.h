@@ -1,0 +1,84 @@
+// The PPO clipped surrogate of G-MAPPO with OBJECTIVE-WISE gradients (paper Section IV-C, Stage 1;
+// SPEC section 8). For a minibatch of B samples, K objectives with weights w and advantages A (B x K):
+//   ratio_b = exp(log pi_theta(a_b | o_b) - log pi_old(a_b | o_b))
+//   L_k     = -w_k * mean_b min(ratio_b A_bk, clip(ratio_b, 1 - eps, 1 + eps) A_bk)
+// and the entropy bonus L_H = -c_ent * mean_b H(pi_theta(. | o_b)), returned separately because the
+// caller adds it ONCE to the consolidated gradient g_i = sum_k g_{i,k} after the pairwise projection.
+//
+// Cost: one forward pass and one batched backward pass for all K objectives. dL_k/dlogits_b =
+// c_bk * d ratio_b / d logits_b with the per-sample scalar c_bk = -w_k / B * A_bk on samples where the
+// unclipped term is the minimum (0 where the clipped term is, since it is constant in theta), so
+// Mlp::BackwardWeighted propagates d ratio / d logits once and forms each layer's K weight gradients.
+//
+// The scalarised baselines (Fed-MAPPO, Fed-MAPPO w/ EWC) use K = 1, w = (1), A = sum_k w_k A_k.
+#ifndef SCFL_CORE_RL_PPO_H_
+#define SCFL_CORE_RL_PPO_H_
+
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/nn/mlp.h"
+#include "core/nn/types.h"
+
+namespace scfl::rl {
+
+struct PpoOptions {
+  nn::Scalar clip_epsilon = 0.2;   // eps of clip(ratio, 1 - eps, 1 + eps); see ClipEpsilon()
+  nn::Scalar entropy_coef = 0.05;  // c_ent of L_H = -c_ent * mean_b H_b; see EntropyCoefficient()
+  // MAPPO-style per-objective advantage normalisation inside the minibatch:
+  // A(:, k) <- (A(:, k) - mean_b A(:, k)) / (std_b A(:, k) + advantage_eps), std with the B - 1
+  // (unbiased) denominator as torch.std; a minibatch of one sample gets zero advantages.
+  bool normalize_advantages = true;
+  nn::Scalar advantage_eps = 1e-8;
+};
+
+// One minibatch of one agent's transitions.
+struct PpoMinibatch {
+  nn::Matrix obs;               // obs_dim x B, one observation o_b per column
+  std::vector<int> actions;     // B actions a_b
+  nn::Vector old_log_probs;     // B, log pi_old(a_b | o_b) recorded when acting
+  nn::Matrix advantages;        // B x K, A_bk: one GAE advantage per objective
+};
+
+struct PpoDiagnostics {
+  nn::Scalar approx_kl = 0;      // mean_b (ratio_b - 1) - log ratio_b (k3 estimate of KL(old || new))
+  nn::Scalar clip_fraction = 0;  // fraction of samples with |ratio_b - 1| > eps
+  nn::Scalar entropy = 0;        // mean_b H_b
+  nn::Vector surrogate;          // K: mean_b min(ratio_b A_bk, clip(ratio_b) A_bk) (A as used)
+  nn::Vector loss;               // K: L_k = -w_k * surrogate_k
+};
+
+struct PpoGradients {
+  nn::Matrix objective_grads;   // P x K, column k = dL_k / dtheta = g_{i,k}
+  nn::Vector entropy_grad;      // P, dL_H / dtheta with L_H = -c_ent * mean_b H_b
+  PpoDiagnostics diagnostics;
+};
+
+// Scratch reused across calls (activations, logits-space buffers). One per caller thread.
+struct PpoWorkspace {
+  nn::MlpCache cache;
+  nn::Matrix upstream;   // actions x B
+  nn::Matrix coeffs;     // B x K, c_bk
+  nn::Matrix advantages; // B x K, as used (normalised or not)
+};
+
+// Computes the objective-wise gradients of `actor` at its current parameters into *out, reusing the
+// buffers of *out and *workspace (no allocation after the first call with the same shapes).
+// Returns InvalidArgument (and leaves *out unspecified) when: obs.rows() != actor input size, B == 0,
+// actions/old_log_probs/advantages do not have B rows, an action is outside [0, actor outputs),
+// weights.size() != advantages.cols() or K == 0, any input is NaN/Inf, or clip_epsilon is not in
+// [0, 1) or entropy_coef is not finite.
+// REQUIRES: workspace != nullptr, out != nullptr.
+absl::Status ObjectiveWiseGradients(const nn::Mlp& actor, const PpoMinibatch& batch,
+                                    const nn::Vector& weights, const PpoOptions& options,
+                                    PpoWorkspace* workspace, PpoGradients* out);
+
+// Convenience form of the above with fresh buffers. Returns the gradients or InvalidArgument as above.
+absl::StatusOr<PpoGradients> ObjectiveWiseGradients(const nn::Mlp& actor, const PpoMinibatch& batch,
+                                                    const nn::Vector& weights,
+                                                    const PpoOptions& options);
+
+}  // namespace scfl::rl
+
+#endif  // SCFL_CORE_RL_PPO_H_
