@@ -1,0 +1,216 @@
+#include "core/baselines/maddpg_replay.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "absl/strings/str_format.h"
+#include "core/nn/check.h"
+#include "core/nn/serialize.h"
+
+namespace scfl::baselines {
+namespace {
+
+using nn::Matrix;
+using nn::Scalar;
+using nn::Vector;
+
+constexpr std::string_view kReplayTag = "scfl.MaddpgReplay.v1";
+
+// The first `cols` columns of m as one flat vector (column-major).
+Vector Flatten(const Matrix& m, int cols) {
+  return Eigen::Map<const Vector>(m.data(), m.rows() * cols);
+}
+
+// Reads a vector of exactly `n` entries.
+absl::StatusOr<Vector> ReadSized(std::string_view* in, Eigen::Index n, std::string_view what) {
+  absl::StatusOr<Vector> v = nn::ReadVector(in);
+  if (!v.ok()) return v.status();
+  if (v->size() != n) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgReplayBuffer: %s has %d entries, expected %d", what, v->size(), n));
+  }
+  return v;
+}
+
+}  // namespace
+
+MaddpgReplayBuffer::MaddpgReplayBuffer(int capacity, int num_agents, int obs_dim, int state_dim,
+                                       int num_actions)
+    : capacity_(capacity),
+      num_agents_(num_agents),
+      obs_dim_(obs_dim),
+      state_dim_(state_dim),
+      num_actions_(num_actions),
+      states_(Matrix::Zero(state_dim, capacity)),
+      next_states_(Matrix::Zero(state_dim, capacity)),
+      obs_(Matrix::Zero(static_cast<Eigen::Index>(num_agents) * obs_dim, capacity)),
+      next_obs_(Matrix::Zero(static_cast<Eigen::Index>(num_agents) * obs_dim, capacity)),
+      actions_(Eigen::MatrixXi::Zero(num_agents, capacity)),
+      rewards_(Vector::Zero(capacity)),
+      dones_(Vector::Zero(capacity)) {}
+
+absl::StatusOr<MaddpgReplayBuffer> MaddpgReplayBuffer::Create(int capacity, int num_agents,
+                                                              int obs_dim, int state_dim,
+                                                              int num_actions) {
+  if (capacity < 1 || num_agents < 1 || obs_dim < 1 || state_dim < 1 || num_actions < 1) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgReplayBuffer: need capacity, num_agents, obs_dim, state_dim, num_actions >= 1, got "
+        "%d, %d, %d, %d, %d",
+        capacity, num_agents, obs_dim, state_dim, num_actions));
+  }
+  return MaddpgReplayBuffer(capacity, num_agents, obs_dim, state_dim, num_actions);
+}
+
+absl::Status MaddpgReplayBuffer::Add(const MaddpgTransition& t) {
+  if (t.state.size() != state_dim_ || t.next_state.size() != state_dim_) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgTransition: state/next_state have %d/%d entries, expected %d", t.state.size(),
+        t.next_state.size(), state_dim_));
+  }
+  if (t.obs.rows() != obs_dim_ || t.obs.cols() != num_agents_ || t.next_obs.rows() != obs_dim_ ||
+      t.next_obs.cols() != num_agents_) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgTransition: obs/next_obs are %dx%d/%dx%d, expected %dx%d", t.obs.rows(),
+        t.obs.cols(), t.next_obs.rows(), t.next_obs.cols(), obs_dim_, num_agents_));
+  }
+  if (static_cast<int>(t.actions.size()) != num_agents_) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgTransition: %d actions, expected %d", t.actions.size(), num_agents_));
+  }
+  for (int i = 0; i < num_agents_; ++i) {
+    if (t.actions[i] < 0 || t.actions[i] >= num_actions_) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "MaddpgTransition: actions[%d] = %d is not in [0, %d)", i, t.actions[i], num_actions_));
+    }
+  }
+  if (!t.state.allFinite() || !t.next_state.allFinite() || !t.obs.allFinite() ||
+      !t.next_obs.allFinite() || !std::isfinite(t.reward)) {
+    return absl::InvalidArgumentError("MaddpgTransition: NaN or Inf in state, obs or reward");
+  }
+  states_.col(next_) = t.state;
+  next_states_.col(next_) = t.next_state;
+  obs_.col(next_) = Eigen::Map<const Vector>(t.obs.data(), t.obs.size());
+  next_obs_.col(next_) = Eigen::Map<const Vector>(t.next_obs.data(), t.next_obs.size());
+  for (int i = 0; i < num_agents_; ++i) actions_(i, next_) = t.actions[i];
+  rewards_(next_) = t.reward;
+  dones_(next_) = t.done ? 1.0 : 0.0;
+  next_ = (next_ + 1) % capacity_;
+  size_ = std::min(size_ + 1, capacity_);
+  return absl::OkStatus();
+}
+
+MaddpgBatch MaddpgReplayBuffer::Sample(int batch_size, Rng& rng) const {
+  SCFL_NN_CHECK(size_ >= 1 && batch_size >= 1, "Sample: empty buffer or batch");
+  std::vector<int> indices(batch_size);
+  for (int& index : indices) index = static_cast<int>(rng.UniformInt(size_));
+  return Gather(indices);
+}
+
+MaddpgBatch MaddpgReplayBuffer::Gather(const std::vector<int>& indices) const {
+  const int b = static_cast<int>(indices.size());
+  MaddpgBatch batch;
+  batch.state.resize(state_dim_, b);
+  batch.next_state.resize(state_dim_, b);
+  batch.obs.assign(num_agents_, Matrix(obs_dim_, b));
+  batch.next_obs.assign(num_agents_, Matrix(obs_dim_, b));
+  batch.actions.assign(num_agents_, std::vector<int>(b));
+  batch.reward.resize(b);
+  batch.done.resize(b);
+  for (int k = 0; k < b; ++k) {
+    const int t = indices[k];
+    SCFL_NN_CHECK(t >= 0 && t < size_, "Gather: index out of range");
+    batch.state.col(k) = states_.col(t);
+    batch.next_state.col(k) = next_states_.col(t);
+    for (int i = 0; i < num_agents_; ++i) {
+      batch.obs[i].col(k) = obs_.col(t).segment(i * obs_dim_, obs_dim_);
+      batch.next_obs[i].col(k) = next_obs_.col(t).segment(i * obs_dim_, obs_dim_);
+      batch.actions[i][k] = actions_(i, t);
+    }
+    batch.reward(k) = rewards_(t);
+    batch.done(k) = dones_(t);
+  }
+  return batch;
+}
+
+void MaddpgReplayBuffer::AppendTo(std::string* out) const {
+  nn::AppendString(out, kReplayTag);
+  for (int v : {capacity_, num_agents_, obs_dim_, state_dim_, num_actions_, size_, next_}) {
+    nn::AppendInt(out, v);
+  }
+  nn::AppendVector(out, Flatten(states_, size_));
+  nn::AppendVector(out, Flatten(next_states_, size_));
+  nn::AppendVector(out, Flatten(obs_, size_));
+  nn::AppendVector(out, Flatten(next_obs_, size_));
+  const Matrix actions = actions_.leftCols(size_).cast<Scalar>();
+  nn::AppendVector(out, Flatten(actions, size_));
+  nn::AppendVector(out, rewards_.head(size_));
+  nn::AppendVector(out, dones_.head(size_));
+}
+
+absl::Status MaddpgReplayBuffer::ReadFrom(std::string_view* in) {
+  std::string_view rest = *in;
+  absl::StatusOr<std::string> tag = nn::ReadString(&rest);
+  if (!tag.ok()) return tag.status();
+  if (*tag != kReplayTag) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("MaddpgReplayBuffer: tag '%s', expected '%s'", *tag, kReplayTag));
+  }
+  int64_t header[7];
+  for (int64_t& h : header) {
+    absl::StatusOr<int64_t> v = nn::ReadInt(&rest);
+    if (!v.ok()) return v.status();
+    h = *v;
+  }
+  if (header[0] != capacity_ || header[1] != num_agents_ || header[2] != obs_dim_ ||
+      header[3] != state_dim_ || header[4] != num_actions_) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgReplayBuffer: saved (capacity, N, obs_dim, state_dim, actions) = (%d, %d, %d, %d, "
+        "%d), this buffer has (%d, %d, %d, %d, %d)",
+        header[0], header[1], header[2], header[3], header[4], capacity_, num_agents_, obs_dim_,
+        state_dim_, num_actions_));
+  }
+  const int64_t size = header[5], next = header[6];
+  if (size < 0 || size > capacity_ || next < 0 || next >= capacity_ ||
+      (size < capacity_ && next != size)) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgReplayBuffer: inconsistent ring (size %d, next %d, capacity %d)", size, next,
+        capacity_));
+  }
+  const Eigen::Index nobs = static_cast<Eigen::Index>(num_agents_) * obs_dim_;
+  absl::StatusOr<Vector> states = ReadSized(&rest, state_dim_ * size, "states");
+  if (!states.ok()) return states.status();
+  absl::StatusOr<Vector> next_states = ReadSized(&rest, state_dim_ * size, "next_states");
+  if (!next_states.ok()) return next_states.status();
+  absl::StatusOr<Vector> obs = ReadSized(&rest, nobs * size, "obs");
+  if (!obs.ok()) return obs.status();
+  absl::StatusOr<Vector> next_obs = ReadSized(&rest, nobs * size, "next_obs");
+  if (!next_obs.ok()) return next_obs.status();
+  absl::StatusOr<Vector> actions = ReadSized(&rest, num_agents_ * size, "actions");
+  if (!actions.ok()) return actions.status();
+  absl::StatusOr<Vector> rewards = ReadSized(&rest, size, "rewards");
+  if (!rewards.ok()) return rewards.status();
+  absl::StatusOr<Vector> dones = ReadSized(&rest, size, "dones");
+  if (!dones.ok()) return dones.status();
+  for (Eigen::Index k = 0; k < actions->size(); ++k) {
+    const Scalar a = (*actions)(k);
+    if (!(a >= 0 && a < num_actions_ && a == std::floor(a))) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("MaddpgReplayBuffer: stored action %g is not in [0, %d)", a, num_actions_));
+    }
+  }
+
+  const int n = static_cast<int>(size);
+  states_.leftCols(n) = Eigen::Map<const Matrix>(states->data(), state_dim_, n);
+  next_states_.leftCols(n) = Eigen::Map<const Matrix>(next_states->data(), state_dim_, n);
+  obs_.leftCols(n) = Eigen::Map<const Matrix>(obs->data(), nobs, n);
+  next_obs_.leftCols(n) = Eigen::Map<const Matrix>(next_obs->data(), nobs, n);
+  actions_.leftCols(n) = Eigen::Map<const Matrix>(actions->data(), num_agents_, n).cast<int>();
+  rewards_.head(n) = *rewards;
+  dones_.head(n) = *dones;
+  size_ = n;
+  next_ = static_cast<int>(next);
+  *in = rest;
+  return absl::OkStatus();
+}
+
+}  // namespace scfl::baselines

@@ -1,0 +1,138 @@
+#include "core/baselines/maddpg_replay.h"
+
+#include <cmath>
+#include <string>
+#include <vector>
+
+#include "gtest/gtest.h"
+
+namespace scfl::baselines {
+namespace {
+
+using nn::Matrix;
+using nn::Vector;
+
+constexpr int kAgents = 2, kObs = 3, kState = 4, kActions = 5;
+
+// Transition number k: every entry is a distinct function of k, so any mix-up shows.
+MaddpgTransition Numbered(int k) {
+  MaddpgTransition t;
+  t.state = Vector::LinSpaced(kState, k, k + 0.3);
+  t.next_state = Vector::LinSpaced(kState, -k, -k - 0.3);
+  t.obs.resize(kObs, kAgents);
+  t.next_obs.resize(kObs, kAgents);
+  for (int i = 0; i < kAgents; ++i) {
+    for (int f = 0; f < kObs; ++f) {
+      t.obs(f, i) = 100.0 * k + 10.0 * i + f;
+      t.next_obs(f, i) = -(100.0 * k + 10.0 * i + f);
+    }
+  }
+  t.actions = {k % kActions, (k + 2) % kActions};
+  t.reward = 0.5 * k;
+  t.done = k % 2 == 1;
+  return t;
+}
+
+void ExpectColumnIs(const MaddpgBatch& batch, int col, int k) {
+  const MaddpgTransition t = Numbered(k);
+  EXPECT_EQ(batch.state.col(col), t.state);
+  EXPECT_EQ(batch.next_state.col(col), t.next_state);
+  for (int i = 0; i < kAgents; ++i) {
+    EXPECT_EQ(batch.obs[i].col(col), t.obs.col(i));
+    EXPECT_EQ(batch.next_obs[i].col(col), t.next_obs.col(i));
+    EXPECT_EQ(batch.actions[i][col], t.actions[i]);
+  }
+  EXPECT_EQ(batch.reward(col), t.reward);
+  EXPECT_EQ(batch.done(col), t.done ? 1.0 : 0.0);
+}
+
+MaddpgReplayBuffer MakeBuffer(int capacity) {
+  absl::StatusOr<MaddpgReplayBuffer> buffer =
+      MaddpgReplayBuffer::Create(capacity, kAgents, kObs, kState, kActions);
+  EXPECT_TRUE(buffer.ok());
+  return *std::move(buffer);
+}
+
+TEST(MaddpgReplayTest, RingOverwritesTheOldest) {
+  MaddpgReplayBuffer buffer = MakeBuffer(3);
+  for (int k = 0; k < 5; ++k) ASSERT_TRUE(buffer.Add(Numbered(k)).ok());
+  EXPECT_EQ(buffer.size(), 3);
+  // Columns: 0 <- 3, 1 <- 4, 2 <- 2.
+  const MaddpgBatch batch = buffer.Gather({0, 1, 2});
+  ExpectColumnIs(batch, 0, 3);
+  ExpectColumnIs(batch, 1, 4);
+  ExpectColumnIs(batch, 2, 2);
+}
+
+TEST(MaddpgReplayTest, SamplingIsSeededAndUniform) {
+  MaddpgReplayBuffer buffer = MakeBuffer(10);
+  for (int k = 0; k < 10; ++k) ASSERT_TRUE(buffer.Add(Numbered(k)).ok());
+  Rng a(1), b(1);
+  const MaddpgBatch x = buffer.Sample(50, a), y = buffer.Sample(50, b);
+  EXPECT_EQ(x.state, y.state);
+  EXPECT_EQ(x.reward, y.reward);
+  // Each of 10 transitions drawn 20000 times in 200000: counts within 5 sd of 20000.
+  std::vector<int> count(10, 0);
+  Rng rng(2);
+  const MaddpgBatch big = buffer.Sample(200000, rng);
+  for (int c = 0; c < big.size(); ++c) ++count[static_cast<int>(big.reward(c) / 0.5)];
+  const double sd = std::sqrt(200000 * 0.1 * 0.9);
+  for (int k = 0; k < 10; ++k) EXPECT_NEAR(count[k], 20000, 5 * sd) << "transition " << k;
+}
+
+TEST(MaddpgReplayTest, RejectsMalformedTransitions) {
+  MaddpgReplayBuffer buffer = MakeBuffer(4);
+  MaddpgTransition t = Numbered(0);
+  t.state.resize(kState + 1);
+  EXPECT_FALSE(buffer.Add(t).ok());
+  t = Numbered(0);
+  t.next_obs.resize(kObs, kAgents + 1);
+  EXPECT_FALSE(buffer.Add(t).ok());
+  t = Numbered(0);
+  t.actions[1] = kActions;
+  EXPECT_FALSE(buffer.Add(t).ok());
+  t = Numbered(0);
+  t.actions.pop_back();
+  EXPECT_FALSE(buffer.Add(t).ok());
+  t = Numbered(0);
+  t.reward = std::nan("");
+  EXPECT_FALSE(buffer.Add(t).ok());
+  EXPECT_EQ(buffer.size(), 0);
+  EXPECT_FALSE(MaddpgReplayBuffer::Create(0, kAgents, kObs, kState, kActions).ok());
+}
+
+TEST(MaddpgReplayTest, SerialisationRoundTripsAndValidates) {
+  MaddpgReplayBuffer buffer = MakeBuffer(4);
+  for (int k = 0; k < 6; ++k) ASSERT_TRUE(buffer.Add(Numbered(k)).ok());
+  std::string bytes;
+  buffer.AppendTo(&bytes);
+  bytes += "tail";
+
+  MaddpgReplayBuffer copy = MakeBuffer(4);
+  std::string_view in = bytes;
+  ASSERT_TRUE(copy.ReadFrom(&in).ok());
+  EXPECT_EQ(in, "tail");
+  EXPECT_EQ(copy.size(), 4);
+  std::string again;
+  copy.AppendTo(&again);
+  EXPECT_EQ(again + "tail", bytes);
+  // The ring position survives: the next Add overwrites the same column in both.
+  ASSERT_TRUE(buffer.Add(Numbered(7)).ok());
+  ASSERT_TRUE(copy.Add(Numbered(7)).ok());
+  std::string a, b;
+  buffer.AppendTo(&a);
+  copy.AppendTo(&b);
+  EXPECT_EQ(a, b);
+
+  MaddpgReplayBuffer other = MakeBuffer(5);  // another capacity
+  std::string_view in2 = bytes;
+  EXPECT_FALSE(other.ReadFrom(&in2).ok());
+  EXPECT_EQ(in2.size(), bytes.size());
+  std::string_view truncated = std::string_view(bytes).substr(0, bytes.size() / 2);
+  MaddpgReplayBuffer fresh = MakeBuffer(4);
+  EXPECT_FALSE(fresh.ReadFrom(&truncated).ok());
+  EXPECT_EQ(fresh.size(), 0);
+}
+
+}  // namespace
+}  // namespace scfl::baselines
