@@ -10,6 +10,8 @@
 int main(int argc, char** argv) {
   CLI::App app{"scfl: Spatiotemporal Continual Federated Learning for multi-UAV edge networks"};
   app.require_subcommand(1);
+  // One line per usage error, like every other error of the command.
+  app.failure_message([](const CLI::App*, const CLI::Error& e) { return std::string("scfl: ") + e.what() + "\n"; });
 
   std::string scenario;
   auto* evaluate = app.add_subcommand("evaluate", "Evaluate one frozen deployment (JSON, SPEC 7)");
