@@ -1,0 +1,35 @@
+// Seeded random vectors and bit-level comparisons shared by the align tests.
+#ifndef SCFL_TESTS_UNIT_ALIGN_TEST_VECTORS_H_
+#define SCFL_TESTS_UNIT_ALIGN_TEST_VECTORS_H_
+
+#include <cstring>
+
+#include "core/common/random.h"
+#include "core/nn/types.h"
+
+namespace scfl::align::testing {
+
+// Returns a P x K matrix of independent N(0, 1) draws (K = 1: a vector).
+inline nn::Matrix RandomMatrix(Rng& rng, Eigen::Index p, Eigen::Index k) {
+  nn::Matrix m(p, k);
+  for (Eigen::Index c = 0; c < k; ++c) {
+    for (Eigen::Index r = 0; r < p; ++r) m(r, c) = rng.Normal();
+  }
+  return m;
+}
+
+inline nn::Vector RandomVector(Rng& rng, Eigen::Index p) { return RandomMatrix(rng, p, 1); }
+
+inline nn::Vector Vec2(nn::Scalar x, nn::Scalar y) { return (nn::Vector(2) << x, y).finished(); }
+
+// True when both have the same shape and the same bits in every entry.
+template <typename A, typename B>
+bool BitEqual(const A& a, const B& b) {
+  static_assert(sizeof(typename A::Scalar) == sizeof(typename B::Scalar));
+  return a.rows() == b.rows() && a.cols() == b.cols() &&
+         std::memcmp(a.data(), b.data(), sizeof(typename A::Scalar) * a.size()) == 0;
+}
+
+}  // namespace scfl::align::testing
+
+#endif  // SCFL_TESTS_UNIT_ALIGN_TEST_VECTORS_H_
