@@ -1,0 +1,108 @@
+// Stage 1 of SCFL: Group-Decoupled Policy Optimization (paper Section IV-C, eqs. 17-18).
+//  - RewardStats: the per-objective running mean mu_k and standard deviation nu_k of the raw
+//    rewards, merged across clients at the GBS (parallel Welford, Chan et al. 1979) and used for
+//    the dynamic z-score of eq. 17.
+//  - ResolveConflicts: the pairwise projection of conflicting objective gradients of eq. 18, as in
+//    PCGrad (Yu et al., NeurIPS 2020, Algorithm 1), with the random order really applied (the
+//    official PCGrad code shuffles a copy it never uses).
+#ifndef SCFL_CORE_ALIGN_GDPO_H_
+#define SCFL_CORE_ALIGN_GDPO_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/common/random.h"
+#include "core/nn/types.h"
+
+namespace scfl::align {
+
+using nn::Matrix;
+using nn::Scalar;
+using nn::Vector;
+
+inline constexpr Scalar kGdpoEpsilon = 1e-8;  // epsilon of eqs. 17 and 18 (SPEC section 8)
+
+// Running statistics of K reward objectives: count n, mean mu (K), and M2 = sum (r - mu)^2 (K).
+// A value type; not thread-safe for concurrent mutation.
+class RewardStats {
+ public:
+  // Empty statistics over K = `num_objectives` objectives (a negative value is taken as 0).
+  explicit RewardStats(int num_objectives);
+
+  // Returns statistics with the given moments. Errors (InvalidArgument): count < 0, mean and m2 of
+  // different sizes or empty, a non-finite entry, a negative m2 entry, or count == 0 with a
+  // non-zero mean or m2. For restoring statistics received from another process.
+  static absl::StatusOr<RewardStats> FromMoments(int64_t count, const Vector& mean,
+                                                 const Vector& m2);
+
+  int num_objectives() const { return static_cast<int>(mean_.size()); }
+  int64_t count() const { return count_; }
+  // Returns mu (K); zeros when count() == 0.
+  const Vector& Mean() const { return mean_; }
+  // Returns M2 = sum over samples of (r - mu)^2 (K).
+  const Vector& M2() const { return m2_; }
+  // Returns nu, the POPULATION standard deviation sqrt(M2 / n) (K); zeros when count() <= 1.
+  Vector Std() const;
+
+  // Adds a batch of raw rewards, one row per step: `batch` is T x K (T >= 0). The batch's own mean
+  // and M2 are computed in two passes and merged in as by Merge. Errors: InvalidArgument when
+  // batch.cols() != K or an entry is NaN/Inf (nothing is changed then).
+  absl::Status Update(const Matrix& batch);
+
+  // Merges another client's statistics into these (Chan et al.'s parallel update:
+  // delta = mu_b - mu_a, mu = mu_a + delta n_b / n, M2 = M2_a + M2_b + delta^2 n_a n_b / n).
+  // Errors: InvalidArgument when the objective counts differ (nothing is changed then).
+  absl::Status Merge(const RewardStats& other);
+
+  // Returns the z-scored rewards (r - mu_k) / (nu_k + eps) (eq. 17), eps = kGdpoEpsilon, of a T x K
+  // matrix of raw rewards. Errors: InvalidArgument when raw.cols() != K; FailedPrecondition when
+  // count() == 0 (no statistics to normalise with).
+  absl::StatusOr<Matrix> Normalize(const Matrix& raw) const;
+
+  // Appends the statistics to *out in the core/nn/serialize.h format (bit-exact round trip).
+  void AppendTo(std::string* out) const;
+  // Reads statistics written by AppendTo from the front of *in, consuming them. Errors:
+  // InvalidArgument on truncation, a wrong record tag or inconsistent moments.
+  static absl::StatusOr<RewardStats> Parse(std::string_view* in);
+
+ private:
+  int64_t count_ = 0;  // n
+  Vector mean_;        // mu
+  Vector m2_;          // M2
+};
+
+struct ConflictOptions {
+  Scalar epsilon = kGdpoEpsilon;  // stabiliser in the denominator of eq. 18; REQUIRES >= 0
+  // false: the "SCFL without local MOO" ablation; g_i is the plain sum of the objective gradients,
+  // no projection and no random draw (the conflict diagnostics are still filled in).
+  bool resolve_conflicts = true;
+};
+
+struct ConflictSummary {
+  Vector g;                            // g_i = sum_k projected g_{i,k} (P)
+  Matrix projected;                    // P x K; column k = projected g_{i,k}
+  std::vector<int> order;              // the random order of the objectives used at this call (K)
+  std::vector<int> last_projected_on;  // per k: the j it was last projected against, -1 if none
+  int num_conflicting_pairs = 0;       // pairs {k, j}, k < j, with original g_k . g_j < 0
+  int num_projections = 0;             // applications of eq. 18 (ordered pairs (k, j))
+  Matrix cosine_before;                // K x K cosines of the original gradients (0 for a zero one)
+};
+
+// Resolves the conflicts between the K objective gradients of one client, g = P x K (column k =
+// g_{i,k}). One random permutation `order` of the K objectives is drawn from `rng` at every call;
+// for each k, a copy starts at g_k and is projected, against every OTHER objective's ORIGINAL
+// gradient g_j taken in `order`, whenever the current copy conflicts with it:
+//   if g_k . g_j < 0:  g_k <- g_k - (g_k . g_j) / (|g_j|^2 + eps) g_j        (eq. 18)
+// and g_i = sum_k g_k, summed in index order k = 0..K-1. When no pair conflicts, g_i is
+// bit-identical to the plain sum (resolve_conflicts = false). Errors: InvalidArgument when g is
+// empty, has a NaN/Inf entry, or epsilon < 0.
+absl::StatusOr<ConflictSummary> ResolveConflicts(const Matrix& g, Rng& rng,
+                                                 const ConflictOptions& options = {});
+
+}  // namespace scfl::align
+
+#endif  // SCFL_CORE_ALIGN_GDPO_H_
