@@ -1,0 +1,132 @@
+#include "core/align/ewc.h"
+
+#include <cmath>
+#include <string>
+
+#include <gtest/gtest.h>
+
+#include "tests/unit/align/test_vectors.h"
+
+namespace scfl::align {
+namespace {
+
+using testing::BitEqual;
+using testing::RandomVector;
+using testing::Vec2;
+
+TEST(DiagonalFisherTest, MeanOfSquaredKnownGradients) {
+  // Gradients (1, 2) and (3, -4): F = ((1 + 9) / 2, (4 + 16) / 2) = (5, 10).
+  DiagonalFisher one_by_one(2);
+  ASSERT_TRUE(one_by_one.AddSample(Vec2(1, 2)).ok());
+  ASSERT_TRUE(one_by_one.AddSample(Vec2(3, -4)).ok());
+  EXPECT_EQ(one_by_one.count(), 2);
+  absl::StatusOr<Vector> f = one_by_one.Mean();
+  ASSERT_TRUE(f.ok()) << f.status();
+  EXPECT_EQ(*f, Vec2(5, 10));
+
+  Matrix batch(2, 2);
+  // clang-format off
+  batch << 1, 3,
+           2, -4;
+  // clang-format on
+  DiagonalFisher batched(2);
+  ASSERT_TRUE(batched.AddSamples(batch).ok());
+  EXPECT_EQ(*batched.Mean(), Vec2(5, 10));
+
+  DiagonalFisher a(2), b(2);
+  ASSERT_TRUE(a.AddSample(Vec2(1, 2)).ok());
+  ASSERT_TRUE(b.AddSample(Vec2(3, -4)).ok());
+  ASSERT_TRUE(a.Merge(b).ok());
+  EXPECT_EQ(*a.Mean(), Vec2(5, 10));
+}
+
+TEST(DiagonalFisherTest, RejectsBadInput) {
+  DiagonalFisher f(3);
+  EXPECT_EQ(f.Mean().status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(f.AddSample(Vec2(1, 1)).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(f.AddSample(Vector::Constant(3, std::nan(""))).code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(f.AddSamples(Matrix::Ones(2, 4)).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(f.Merge(DiagonalFisher(4)).code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(f.count(), 0);
+}
+
+TEST(EwcTest, PenaltyAndGradientOfAKnownCase) {
+  // F = (1, 2), theta* = (0, 1), theta = (1, 3): sum F (theta - theta*)^2 = 1 + 8 = 9;
+  // penalty = 10 / 2 * 9 = 45; gradient = 10 * (1 * 1, 2 * 2) = (10, 40).
+  Ewc ewc;
+  EXPECT_EQ(ewc.options().lambda, 10.0);
+  ASSERT_TRUE(ewc.Consolidate("urban", Vec2(0, 1), Vec2(1, 2)).ok());
+  EXPECT_DOUBLE_EQ(*ewc.Penalty(Vec2(1, 3)), 45.0);
+  EXPECT_EQ(*ewc.Gradient(Vec2(1, 3)), Vec2(10, 40));
+  EXPECT_DOUBLE_EQ(*ewc.Penalty(Vec2(0, 1)), 0.0);
+}
+
+TEST(EwcTest, GradientMatchesFiniteDifferences) {
+  Rng rng(71);
+  const Eigen::Index p = 60;
+  Ewc ewc({.lambda = 3.5});
+  for (const char* task : {"urban", "suburban"}) {
+    ASSERT_TRUE(ewc.Consolidate(task, RandomVector(rng, p), RandomVector(rng, p).cwiseAbs()).ok());
+  }
+  const Vector theta = RandomVector(rng, p);
+  absl::StatusOr<Vector> grad = ewc.Gradient(theta);
+  ASSERT_TRUE(grad.ok()) << grad.status();
+  const Scalar h = 1e-5;
+  for (Eigen::Index i = 0; i < p; ++i) {
+    Vector plus = theta, minus = theta;
+    plus(i) += h;
+    minus(i) -= h;
+    const Scalar fd = (*ewc.Penalty(plus) - *ewc.Penalty(minus)) / (2.0 * h);
+    EXPECT_NEAR((*grad)(i), fd, 1e-6 * std::max(1.0, std::abs(fd))) << "parameter " << i;
+  }
+}
+
+TEST(EwcTest, NoTasksMeansNoPenalty) {
+  Ewc ewc;
+  EXPECT_EQ(*ewc.Penalty(Vector::Ones(5)), 0.0);
+  EXPECT_EQ(*ewc.Gradient(Vector::Ones(5)), Vector::Zero(5));
+}
+
+TEST(EwcTest, RejectsBadInput) {
+  Ewc ewc;
+  EXPECT_EQ(ewc.Consolidate("t", Vec2(0, 0), Vec2(1, -1)).code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ewc.Consolidate("t", Vec2(0, 0), Vector::Ones(3)).code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ewc.Consolidate("t", Vec2(std::nan(""), 0), Vec2(1, 1)).code(),
+            absl::StatusCode::kInvalidArgument);
+  ASSERT_TRUE(ewc.Consolidate("t", Vec2(0, 0), Vec2(1, 1)).ok());
+  EXPECT_EQ(ewc.Consolidate("u", Vector::Ones(3), Vector::Ones(3)).code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ewc.Penalty(Vector::Ones(3)).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ewc.Gradient(Vector::Ones(3)).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ewc.num_tasks(), 1);
+}
+
+TEST(EwcTest, RoundTripsBitExactly) {
+  Rng rng(72);
+  Ewc ewc({.lambda = 7.25});
+  ASSERT_TRUE(
+      ewc.Consolidate("urban", RandomVector(rng, 33), RandomVector(rng, 33).cwiseAbs2()).ok());
+  ASSERT_TRUE(ewc.Consolidate("suburban", RandomVector(rng, 33), Vector::Zero(33)).ok());
+  std::string bytes;
+  ewc.AppendTo(&bytes);
+  std::string_view in = bytes;
+  absl::StatusOr<Ewc> back = Ewc::Parse(&in);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_TRUE(in.empty());
+  EXPECT_EQ(back->num_tasks(), 2);
+  EXPECT_EQ(back->options().lambda, 7.25);
+  std::string again;
+  back->AppendTo(&again);
+  EXPECT_EQ(again, bytes);
+  const Vector theta = RandomVector(rng, 33);
+  EXPECT_EQ(*back->Penalty(theta), *ewc.Penalty(theta));
+  EXPECT_TRUE(BitEqual(*back->Gradient(theta), *ewc.Gradient(theta)));
+  std::string_view truncated(bytes.data(), bytes.size() - 1);
+  EXPECT_EQ(Ewc::Parse(&truncated).status().code(), absl::StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace scfl::align
