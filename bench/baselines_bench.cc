@@ -1,0 +1,82 @@
+// Baselines: KMeans/M (k-means++ and Lloyd, k = 4, M users in 4 blobs, as at an episode reset of
+// Static K-means); FedMaddpgUpdate (one Fed-MADDPG iteration at the paper's sizes: N = 4, obs 35,
+// state 88, 128-128 networks, B = 64); FedMaddpgActAll (the per-step action of all N UAVs).
+#include <benchmark/benchmark.h>
+
+#include "core/baselines/kmeans.h"
+#include "core/baselines/maddpg.h"
+#include "core/common/random.h"
+
+namespace {
+
+using scfl::Rng;
+using scfl::nn::Matrix;
+
+void KMeans(benchmark::State& state) {
+  const int m = static_cast<int>(state.range(0));
+  Rng data(1);
+  Matrix users(2, m);
+  for (int u = 0; u < m; ++u) {
+    const int c = u % 4;
+    users(0, u) = data.Normal(400.0 + 1200.0 * (c % 2), 100.0);
+    users(1, u) = data.Normal(400.0 + 1200.0 * (c / 2), 100.0);
+  }
+  Rng rng(2);
+  for (auto _ : state) {
+    auto result = scfl::baselines::KMeans(users, 4, rng);
+    benchmark::DoNotOptimize(result);
+  }
+}
+BENCHMARK(KMeans)->Arg(40)->Arg(100)->Arg(140);
+
+scfl::baselines::FedMaddpgOptions PaperSizes() {
+  scfl::baselines::FedMaddpgOptions o;
+  o.num_agents = 4;
+  o.obs_dim = 35;
+  o.state_dim = 88;
+  o.replay_capacity = 2000;
+  o.warmup = 64;
+  return o;
+}
+
+scfl::baselines::MaddpgTransition RandomTransition(const scfl::baselines::FedMaddpgOptions& o,
+                                                   Rng& rng) {
+  scfl::baselines::MaddpgTransition t;
+  t.state = Matrix::NullaryExpr(o.state_dim, 1, [&] { return rng.Uniform(); });
+  t.next_state = Matrix::NullaryExpr(o.state_dim, 1, [&] { return rng.Uniform(); });
+  t.obs = Matrix::NullaryExpr(o.obs_dim, o.num_agents, [&] { return rng.Uniform(-1, 1); });
+  t.next_obs = Matrix::NullaryExpr(o.obs_dim, o.num_agents, [&] { return rng.Uniform(-1, 1); });
+  for (int i = 0; i < o.num_agents; ++i) {
+    t.actions.push_back(static_cast<int>(rng.UniformInt(o.num_actions)));
+  }
+  t.reward = rng.Normal();
+  return t;
+}
+
+void FedMaddpgUpdate(benchmark::State& state) {
+  const auto o = PaperSizes();
+  Rng rng(3);
+  auto learner = scfl::baselines::FedMaddpg::Create(o, rng);
+  if (!learner.ok()) state.SkipWithError("create failed");
+  for (int k = 0; k < 500; ++k) (void)learner->Store(RandomTransition(o, rng));
+  for (auto _ : state) {
+    auto d = learner->Update(rng);
+    benchmark::DoNotOptimize(d);
+  }
+}
+BENCHMARK(FedMaddpgUpdate)->Unit(benchmark::kMillisecond);
+
+void FedMaddpgActAll(benchmark::State& state) {
+  const auto o = PaperSizes();
+  Rng rng(4);
+  auto learner = scfl::baselines::FedMaddpg::Create(o, rng);
+  if (!learner.ok()) state.SkipWithError("create failed");
+  const Matrix obs = Matrix::NullaryExpr(o.obs_dim, o.num_agents, [&] { return rng.Uniform(); });
+  for (auto _ : state) {
+    auto a = learner->ActAll(obs, true, rng);
+    benchmark::DoNotOptimize(a);
+  }
+}
+BENCHMARK(FedMaddpgActAll)->Unit(benchmark::kMicrosecond);
+
+}  // namespace
