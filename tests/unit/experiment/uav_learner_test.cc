@@ -317,7 +317,7 @@ TEST(UavLearnerTest, SaveRestoreRoundTripsBitExactly) {
                   .ok());
   const std::string saved = a->Save();
   ASSERT_TRUE(b->Restore(saved).ok());
-  EXPECT_EQ(b->Save(), saved);
+  EXPECT_TRUE(b->Save() == saved);
   EXPECT_EQ(b->num_steps(), 26);
   EXPECT_TRUE(b->buffer().dones().back());
   // The restored learner computes the identical update.
@@ -336,7 +336,7 @@ TEST(UavLearnerTest, SaveRestoreRoundTripsBitExactly) {
   EXPECT_FALSE(other_id->Restore(saved).ok());
   EXPECT_FALSE(other_id->Restore(saved.substr(0, saved.size() / 2)).ok());
   EXPECT_FALSE(other_id->Restore("garbage").ok());
-  EXPECT_EQ(other_id->Save(), before);
+  EXPECT_TRUE(other_id->Save() == before);
 }
 
 TEST(UavLearnerTest, SetActorAndClearInterval) {

@@ -1,0 +1,505 @@
+#include "core/experiment/gbs_server.h"
+
+#include <algorithm>
+#include <cmath>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/align/cosine_aggregation.h"
+#include "core/align/fedavg.h"
+#include "core/align/temporal_projection.h"
+#include "core/experiment/networks.h"
+#include "core/nn/serialize.h"
+#include "core/nn/value_loss.h"
+#include "core/rl/gae.h"
+#include "core/rl/rollout_buffer.h"
+
+namespace scfl::experiment {
+namespace {
+
+constexpr std::string_view kCheckpointTag = "scfl.experiment.GbsServer.v1";
+
+absl::Status Invalid(const std::string& message) {
+  return absl::InvalidArgumentError(message);
+}
+
+align::ProjectionOptions ProjectionOf(const MethodSpec& method) {
+  align::ProjectionOptions p;
+  switch (method.temporal) {
+    case TemporalMode::kNone:
+    case TemporalMode::kSequential: p.mode = align::ProjectionMode::kSequential; break;
+    case TemporalMode::kExact: p.mode = align::ProjectionMode::kExact; break;
+    case TemporalMode::kSoft:
+      p.mode = align::ProjectionMode::kSoft;
+      p.beta = method.soft_beta;
+      break;
+  }
+  return p;
+}
+
+// The critic's fit: epochs x minibatches of Adam steps on the vector value loss.
+struct CriticFit {
+  nn::Scalar loss_before = 0;
+  nn::Scalar loss_after = 0;
+  int steps = 0;
+};
+
+}  // namespace
+
+absl::Status Validate(const GbsServerOptions& o) {
+  if (o.num_agents <= 0) return Invalid("GbsServerOptions.num_agents: must be > 0");
+  if (o.obs_dim <= 0) return Invalid("GbsServerOptions.obs_dim: must be > 0");
+  if (o.state_dim <= 0) return Invalid("GbsServerOptions.state_dim: must be > 0");
+  if (o.num_actions <= 0) return Invalid("GbsServerOptions.num_actions: must be > 0");
+  if (o.num_objectives <= 0) return Invalid("GbsServerOptions.num_objectives: must be > 0");
+  for (int h : o.actor_hidden)
+    if (h <= 0) return Invalid("GbsServerOptions.actor_hidden: widths must be > 0");
+  for (int h : o.critic_hidden)
+    if (h <= 0) return Invalid("GbsServerOptions.critic_hidden: widths must be > 0");
+  if (!(o.actor_lr > 0) || !std::isfinite(o.actor_lr))
+    return Invalid("GbsServerOptions.actor_lr: must be finite and > 0");
+  if (!(o.critic_lr > 0) || !std::isfinite(o.critic_lr))
+    return Invalid("GbsServerOptions.critic_lr: must be finite and > 0");
+  if (!(o.gamma >= 0 && o.gamma <= 1)) return Invalid("GbsServerOptions.gamma: must be in [0, 1]");
+  if (!(o.gae_lambda >= 0 && o.gae_lambda <= 1))
+    return Invalid("GbsServerOptions.gae_lambda: must be in [0, 1]");
+  if (o.critic_epochs < 0) return Invalid("GbsServerOptions.critic_epochs: must be >= 0");
+  if (o.critic_minibatch <= 0) return Invalid("GbsServerOptions.critic_minibatch: must be > 0");
+  if (!(o.cosine_delta > 0 && o.cosine_delta <= 1))
+    return Invalid("GbsServerOptions.cosine_delta: must be in (0, 1]");
+  return absl::OkStatus();
+}
+
+GbsServer::GbsServer(const GbsServerOptions& options, const MethodSpec& method, nn::Mlp actor,
+                     nn::Mlp critic)
+    : options_(options),
+      method_(method),
+      actor_(std::move(actor)),
+      critic_(std::move(critic)),
+      actor_adam_(actor_.num_params(), nn::AdamOptions{.lr = options.actor_lr}),
+      critic_adam_(critic_.num_params(), nn::AdamOptions{.lr = options.critic_lr}),
+      global_stats_(options.num_objectives),
+      ewc_(align::EwcOptions{.lambda = method.ewc_lambda}),
+      interval_g_sum_(nn::Vector::Zero(actor_.num_params())) {}
+
+absl::StatusOr<GbsServer> GbsServer::Create(const GbsServerOptions& options,
+                                            const MethodSpec& method) {
+  if (absl::Status s = Validate(options); !s.ok()) return s;
+  if (method.learner != LearnerKind::kMappo) {
+    return Invalid(absl::StrFormat(
+        "GbsServer: method '%s' has learner kind '%s'; GbsServer is the G-MAPPO server",
+        method.name, ToString(method.learner)));
+  }
+  if (!(method.soft_beta >= 0 && method.soft_beta <= 1)) {
+    return Invalid("GbsServer: method.soft_beta must be in [0, 1]");
+  }
+  if (method.ewc && !(method.ewc_lambda >= 0 && std::isfinite(method.ewc_lambda))) {
+    return Invalid("GbsServer: method.ewc_lambda must be finite and >= 0");
+  }
+  Rng actor_rng = Rng::Stream(options.seed, "actor");
+  Rng critic_rng = Rng::Stream(options.seed, "critic");
+  nn::Mlp actor(ActorSpec(options.obs_dim, options.num_actions, options.actor_hidden), actor_rng);
+  nn::Mlp critic(CriticSpec(options.state_dim, options.num_agents, options.num_objectives,
+                            options.critic_hidden),
+                 critic_rng);
+  return GbsServer(options, method, std::move(actor), std::move(critic));
+}
+
+absl::StatusOr<align::RewardStats> GbsServer::MergeStats(
+    const std::vector<align::RewardStats>& clients) {
+  align::RewardStats merged = global_stats_;
+  for (size_t j = 0; j < clients.size(); ++j) {
+    if (clients[j].num_objectives() != options_.num_objectives) {
+      return Invalid(absl::StrFormat("GbsServer::MergeStats: clients[%d] has %d objectives, not %d",
+                                     j, clients[j].num_objectives(), options_.num_objectives));
+    }
+    if (absl::Status s = merged.Merge(clients[j]); !s.ok()) return s;  // parallel Welford
+  }
+  global_stats_ = std::move(merged);
+  return global_stats_;
+}
+
+nn::Matrix GbsServer::CriticInput(const nn::Matrix& states, int agent) const {
+  nn::Matrix x = nn::Matrix::Zero(options_.state_dim + options_.num_agents, states.cols());
+  x.topRows(options_.state_dim) = states;
+  x.row(options_.state_dim + agent).setOnes();
+  return x;
+}
+
+absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
+    const nn::Matrix& states, const std::vector<nn::Matrix>& rewards, bool done) {
+  const int n = options_.num_agents;
+  const int k_count = options_.num_objectives;
+  if (states.rows() != options_.state_dim || states.cols() < 2) {
+    return Invalid(absl::StrFormat(
+        "GbsServer::ComputeAdvantages: states is %d x %d, expected state_dim x (T + 1) = %d x "
+        "(>= 2)",
+        states.rows(), states.cols(), options_.state_dim));
+  }
+  if (!states.allFinite()) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
+  const int t_count = static_cast<int>(states.cols()) - 1;
+  if (static_cast<int>(rewards.size()) != n) {
+    return Invalid(absl::StrFormat(
+        "GbsServer::ComputeAdvantages: rewards has %d agents, expected %d", rewards.size(), n));
+  }
+  for (int i = 0; i < n; ++i) {
+    if (rewards[i].rows() != t_count || rewards[i].cols() != k_count) {
+      return Invalid(absl::StrFormat(
+          "GbsServer::ComputeAdvantages: rewards[%d] is %d x %d, expected T x K = %d x %d", i,
+          rewards[i].rows(), rewards[i].cols(), t_count, k_count));
+    }
+    if (!rewards[i].allFinite()) {
+      return Invalid(absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d] has a NaN/Inf", i));
+    }
+  }
+
+  // Values of V_phi before the fit, GAE per agent, and the regression targets.
+  const int samples = n * t_count;
+  nn::Matrix inputs(options_.state_dim + n, samples);  // the N T fitted samples
+  nn::Matrix targets(k_count, samples);
+  std::vector<bool> dones(t_count, false);
+  dones.back() = done;
+  rl::GaeOptions gae_options{.gamma = options_.gamma, .lambda = options_.gae_lambda};
+  AdvantageSummary out;
+  out.advantages.reserve(n);
+  for (int i = 0; i < n; ++i) {
+    const nn::Matrix x = CriticInput(states, i);
+    const nn::Matrix values = critic_.Forward(x).transpose();  // (T + 1) x K
+    absl::StatusOr<rl::GaeResult> gae = rl::VectorGae(rewards[i], values, dones, gae_options);
+    if (!gae.ok()) return gae.status();
+    out.advantages.push_back(std::move(gae->advantages));
+    inputs.middleCols(i * t_count, t_count) = x.leftCols(t_count);
+    targets.middleCols(i * t_count, t_count) = gae->returns.transpose();
+  }
+
+  // Fit a copy of the critic; commit only when everything succeeded.
+  nn::Mlp critic = critic_;
+  nn::Adam adam = critic_adam_;
+  Rng rng = Rng::Stream(options_.seed, "critic_minibatches").Child(num_critic_fits_);
+  out.value_loss_before = nn::ValueLoss(critic.Forward(inputs), targets, nullptr);
+  nn::MlpCache cache;
+  nn::Matrix dv;
+  nn::Vector grad(critic.num_params());
+  for (int epoch = 0; epoch < options_.critic_epochs; ++epoch) {
+    for (const std::vector<int>& mb :
+         rl::MinibatchIndices(samples, options_.critic_minibatch, rng)) {
+      nn::Matrix xb(inputs.rows(), mb.size()), yb(k_count, mb.size());
+      for (size_t b = 0; b < mb.size(); ++b) {
+        xb.col(b) = inputs.col(mb[b]);
+        yb.col(b) = targets.col(mb[b]);
+      }
+      const nn::Matrix v = critic.Forward(xb, &cache);
+      nn::ValueLoss(v, yb, &dv);
+      grad.setZero();
+      critic.Backward(cache, dv, &grad);
+      critic.set_params(critic.params() + adam.Step(grad));
+      ++out.critic_steps;
+    }
+  }
+  out.value_loss_after = nn::ValueLoss(critic.Forward(inputs), targets, nullptr);
+  if (!critic.params().allFinite()) {
+    return absl::InternalError("GbsServer::ComputeAdvantages: the critic diverged (NaN/Inf)");
+  }
+  critic_ = std::move(critic);
+  critic_adam_ = std::move(adam);
+  ++num_critic_fits_;
+  interval_reset_pending_ = true;
+  return out;
+}
+
+absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::ClientUpdate>& updates,
+                                                  const std::vector<LocalDiagnostics>& diagnostics) {
+  const Eigen::Index p = actor_.num_params();
+  if (updates.empty()) return Invalid("GbsServer::ApplyRound: updates is empty");
+  for (size_t j = 0; j < updates.size(); ++j) {
+    const align::ClientUpdate& u = updates[j];
+    if (u.client_id < 0 || u.client_id >= options_.num_agents) {
+      return Invalid(absl::StrFormat("GbsServer::ApplyRound: updates[%d].client_id %d outside [0, %d)",
+                                     j, u.client_id, options_.num_agents));
+    }
+    if (u.g.size() != p) {
+      return Invalid(absl::StrFormat(
+          "GbsServer::ApplyRound: updates[%d].g (client %d) has %d entries, the actor has %d", j,
+          u.client_id, u.g.size(), p));
+    }
+    if (!u.g.allFinite()) {
+      return Invalid(absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d) has a NaN/Inf",
+                                     j, u.client_id));
+    }
+  }
+  absl::StatusOr<std::vector<int>> order = align::SortedClientOrder(updates);
+  if (!order.ok()) return Invalid(absl::StrCat("GbsServer::ApplyRound: updates: ", order.status().message()));
+  std::vector<const LocalDiagnostics*> diag_of(options_.num_agents, nullptr);
+  if (!diagnostics.empty()) {
+    if (diagnostics.size() != updates.size()) {
+      return Invalid("GbsServer::ApplyRound: diagnostics must be empty or one per update");
+    }
+    for (const LocalDiagnostics& d : diagnostics) {
+      if (d.client_id < 0 || d.client_id >= options_.num_agents || diag_of[d.client_id] != nullptr) {
+        return Invalid(absl::StrFormat("GbsServer::ApplyRound: diagnostics.client_id %d is invalid",
+                                       d.client_id));
+      }
+      diag_of[d.client_id] = &d;
+    }
+    for (const align::ClientUpdate& u : updates) {
+      if (diag_of[u.client_id] == nullptr) {
+        return Invalid(absl::StrFormat(
+            "GbsServer::ApplyRound: diagnostics has no entry for client %d", u.client_id));
+      }
+    }
+  }
+
+  // Stage 2: spatial aggregation (eqs. 19-21) or FedAvg, clients in id order.
+  absl::StatusOr<align::Aggregate> agg =
+      method_.aggregation == AggregationMode::kCosine
+          ? align::CosineAggregate(updates, {.delta = options_.cosine_delta})
+          : align::FedAvg(updates);
+  if (!agg.ok()) return agg.status();
+
+  RoundResult result;
+  RoundSummary& s = result.summary;
+  s.round = num_rounds_;
+  s.client_ids = agg->client_ids;
+  s.weights = agg->weights;
+  s.cosines = agg->cosines;
+  for (int j : *order) {
+    s.client_grad_norms.push_back(updates[j].g.norm());
+    if (!diagnostics.empty()) {
+      s.conflicting_pairs.push_back(diag_of[updates[j].client_id]->conflicting_pairs);
+      s.conflicts_resolved.push_back(diag_of[updates[j].client_id]->conflicts_resolved);
+    }
+  }
+  s.g_agg_norm = agg->g_agg.norm();
+
+  // The loss gradient the optimiser sees: g_agg plus the EWC penalty gradient.
+  nn::Vector g = agg->g_agg;
+  const nn::Vector& theta = actor_.params();
+  if (method_.ewc && ewc_.num_tasks() > 0) {
+    absl::StatusOr<nn::Vector> ewc_grad = ewc_.Gradient(theta);
+    absl::StatusOr<nn::Scalar> penalty = ewc_.Penalty(theta);
+    if (!ewc_grad.ok()) return ewc_grad.status();
+    if (!penalty.ok()) return penalty.status();
+    s.ewc_penalty = *penalty;
+    s.ewc_grad_norm = ewc_grad->norm();
+    g += *ewc_grad;
+  }
+
+  // The Adam step, then Stage 3 on the step actually taken (SPEC 8): u = -dtheta / lr, project
+  // (eq. 22), dtheta = -lr u.
+  nn::Adam adam = actor_adam_;
+  nn::Vector dtheta = adam.Step(g);
+  const nn::Scalar lr = options_.actor_lr;
+  s.update_norm_before = dtheta.norm() / lr;
+  s.update_norm_after = s.update_norm_before;
+  if (method_.temporal != TemporalMode::kNone && !anchors_.empty()) {
+    const nn::Vector u = -dtheta / lr;
+    absl::StatusOr<align::ProjectionSummary> proj =
+        align::ProjectUpdate(anchors_, u, ProjectionOf(method_));
+    if (!proj.ok()) return proj.status();
+    dtheta = -lr * proj->u;
+    s.update_norm_after = proj->u.norm();
+    s.anchor_dot_before = proj->dot_before;
+    s.anchor_dot_after = proj->dot_after;
+    s.num_projections = proj->num_projections;
+    for (int j = 0; j < anchors_.size(); ++j) {
+      s.anchor_norms.push_back(std::sqrt(anchors_.SquaredNorms()[j]));
+    }
+  }
+  s.step_norm = dtheta.norm();
+  nn::Vector theta_new = theta + dtheta;
+  if (!theta_new.allFinite()) {
+    return absl::InternalError("GbsServer::ApplyRound: the actor step is not finite");
+  }
+
+  // Commit.
+  actor_.set_params(theta_new);
+  actor_adam_ = std::move(adam);
+  ++num_rounds_;
+  if (interval_reset_pending_) {
+    interval_g_sum_.setZero();
+    interval_rounds_ = 0;
+    interval_reset_pending_ = false;
+  }
+  interval_g_sum_ += agg->g_agg;
+  ++interval_rounds_;
+  result.actor_params = std::move(theta_new);
+  return result;
+}
+
+absl::StatusOr<TaskEndSummary> GbsServer::EndTask(std::string_view task,
+                                                  const std::vector<align::DiagonalFisher>& fishers) {
+  if (task.empty()) return Invalid("GbsServer::EndTask: task name is empty");
+  const Eigen::Index p = actor_.num_params();
+  TaskEndSummary out;
+  out.task = std::string(task);
+
+  align::AnchorMemory anchors = anchors_;
+  if (method_.temporal != TemporalMode::kNone) {
+    if (interval_rounds_ == 0) {
+      return absl::FailedPreconditionError(
+          "GbsServer::EndTask: no federated round to extract the anchor from");
+    }
+    const nn::Vector anchor = interval_g_sum_ / static_cast<nn::Scalar>(interval_rounds_);
+    if (absl::Status st = anchors.Add(task, anchor); !st.ok()) {
+      return Invalid(absl::StrCat("GbsServer::EndTask: anchor: ", st.message()));
+    }
+    out.anchor_stored = true;
+    out.anchor_norm = std::sqrt(anchors.SquaredNorms()[anchors.size() - 1]);
+    out.anchor_rounds = static_cast<int>(interval_rounds_);
+  }
+  out.num_anchors = anchors.size();
+
+  align::Ewc ewc = ewc_;
+  if (method_.ewc) {
+    align::DiagonalFisher merged(p);
+    for (size_t j = 0; j < fishers.size(); ++j) {
+      if (fishers[j].num_params() != p) {
+        return Invalid(absl::StrFormat("GbsServer::EndTask: fishers[%d] has %d parameters, not %d",
+                                       j, fishers[j].num_params(), p));
+      }
+      if (absl::Status st = merged.Merge(fishers[j]); !st.ok()) return st;
+    }
+    if (merged.count() == 0) {
+      return absl::FailedPreconditionError("GbsServer::EndTask: EWC needs Fisher samples");
+    }
+    absl::StatusOr<nn::Vector> f = merged.Mean();
+    if (!f.ok()) return f.status();
+    if (absl::Status st = ewc.Consolidate(task, actor_.params(), *f); !st.ok()) {
+      return Invalid(absl::StrCat("GbsServer::EndTask: ewc: ", st.message()));
+    }
+    out.ewc_consolidated = true;
+    out.fisher_samples = merged.count();
+  }
+  out.ewc_tasks = ewc.num_tasks();
+  anchors_ = std::move(anchors);
+  ewc_ = std::move(ewc);
+  return out;
+}
+
+std::string GbsServer::Save() const {
+  std::string out;
+  nn::AppendString(&out, kCheckpointTag);
+  nn::AppendString(&out, method_.name);
+  for (int64_t v : {int64_t{options_.num_agents}, int64_t{options_.obs_dim},
+                    int64_t{options_.state_dim}, int64_t{options_.num_actions},
+                    int64_t{options_.num_objectives}}) {
+    nn::AppendInt(&out, v);
+  }
+  nn::AppendInt(&out, static_cast<int64_t>(options_.seed));
+  nn::AppendVector(&out, actor_.params());
+  nn::AppendVector(&out, actor_adam_.m());
+  nn::AppendVector(&out, actor_adam_.v());
+  nn::AppendInt(&out, actor_adam_.t());
+  nn::AppendVector(&out, critic_.params());
+  nn::AppendVector(&out, critic_adam_.m());
+  nn::AppendVector(&out, critic_adam_.v());
+  nn::AppendInt(&out, critic_adam_.t());
+  global_stats_.AppendTo(&out);
+  anchors_.AppendTo(&out);
+  ewc_.AppendTo(&out);
+  nn::AppendInt(&out, num_rounds_);
+  nn::AppendInt(&out, num_critic_fits_);
+  nn::AppendVector(&out, interval_g_sum_);
+  nn::AppendInt(&out, interval_rounds_);
+  nn::AppendInt(&out, interval_reset_pending_ ? 1 : 0);
+  return out;
+}
+
+absl::Status GbsServer::Restore(std::string_view data) {
+  auto fail = [](absl::string_view why) {
+    return absl::InvalidArgumentError(absl::StrCat("GbsServer::Restore: ", why));
+  };
+  std::string_view in = data;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return fail(tag.status().message());
+  if (*tag != kCheckpointTag) return fail("not a GbsServer checkpoint");
+  absl::StatusOr<std::string> name = nn::ReadString(&in);
+  if (!name.ok()) return fail(name.status().message());
+  if (*name != method_.name) {
+    return fail(absl::StrFormat("checkpoint of method '%s', this server runs '%s'", *name,
+                                method_.name));
+  }
+  const int64_t expected[5] = {options_.num_agents, options_.obs_dim, options_.state_dim,
+                               options_.num_actions, options_.num_objectives};
+  for (int64_t e : expected) {
+    absl::StatusOr<int64_t> v = nn::ReadInt(&in);
+    if (!v.ok()) return fail(v.status().message());
+    if (*v != e) return fail("the checkpoint's shapes differ from this server's options");
+  }
+  absl::StatusOr<int64_t> seed = nn::ReadInt(&in);
+  if (!seed.ok()) return fail(seed.status().message());
+  // Reads one network and its Adam state into copies.
+  auto read_net = [&](const nn::Mlp& net, const nn::Adam& adam, nn::Mlp* net_out,
+                      nn::Adam* adam_out) -> absl::Status {
+    absl::StatusOr<nn::Vector> params = nn::ReadVector(&in);
+    if (!params.ok()) return fail(params.status().message());
+    absl::StatusOr<nn::Vector> m = nn::ReadVector(&in);
+    if (!m.ok()) return fail(m.status().message());
+    absl::StatusOr<nn::Vector> v = nn::ReadVector(&in);
+    if (!v.ok()) return fail(v.status().message());
+    absl::StatusOr<int64_t> t = nn::ReadInt(&in);
+    if (!t.ok()) return fail(t.status().message());
+    if (params->size() != net.num_params() || !params->allFinite()) {
+      return fail("network parameters of the wrong size or not finite");
+    }
+    nn::Adam restored(adam.size(), adam.options());
+    if (absl::Status s = restored.Restore(*m, *v, *t); !s.ok()) return fail(s.message());
+    *net_out = net;
+    net_out->set_params(*params);
+    *adam_out = std::move(restored);
+    return absl::OkStatus();
+  };
+  nn::Mlp actor = actor_, critic = critic_;
+  nn::Adam actor_adam = actor_adam_, critic_adam = critic_adam_;
+  if (absl::Status s = read_net(actor_, actor_adam_, &actor, &actor_adam); !s.ok()) return s;
+  if (absl::Status s = read_net(critic_, critic_adam_, &critic, &critic_adam); !s.ok()) return s;
+  absl::StatusOr<align::RewardStats> stats = align::RewardStats::Parse(&in);
+  if (!stats.ok()) return fail(stats.status().message());
+  if (stats->num_objectives() != options_.num_objectives) return fail("statistics of the wrong K");
+  absl::StatusOr<align::AnchorMemory> anchors = align::AnchorMemory::Parse(&in);
+  if (!anchors.ok()) return fail(anchors.status().message());
+  if (!anchors->empty() && anchors->dimension() != actor_.num_params()) {
+    return fail("anchors of the wrong dimension");
+  }
+  absl::StatusOr<align::Ewc> ewc = align::Ewc::Parse(&in);
+  if (!ewc.ok()) return fail(ewc.status().message());
+  if (ewc->num_tasks() > 0 && ewc->num_params() != actor_.num_params()) {
+    return fail("EWC tasks of the wrong dimension");
+  }
+  int64_t counters[2];
+  for (int64_t& c : counters) {
+    absl::StatusOr<int64_t> v = nn::ReadInt(&in);
+    if (!v.ok()) return fail(v.status().message());
+    if (*v < 0) return fail("negative counter");
+    c = *v;
+  }
+  absl::StatusOr<nn::Vector> g_sum = nn::ReadVector(&in);
+  if (!g_sum.ok()) return fail(g_sum.status().message());
+  if (g_sum->size() != actor_.num_params() || !g_sum->allFinite()) {
+    return fail("anchor accumulator of the wrong size or not finite");
+  }
+  absl::StatusOr<int64_t> rounds = nn::ReadInt(&in);
+  if (!rounds.ok()) return fail(rounds.status().message());
+  absl::StatusOr<int64_t> pending = nn::ReadInt(&in);
+  if (!pending.ok()) return fail(pending.status().message());
+  if (*rounds < 0 || (*pending != 0 && *pending != 1)) return fail("bad interval counters");
+  if (!in.empty()) return fail("trailing bytes");
+
+  options_.seed = static_cast<uint64_t>(*seed);  // the run's streams continue, whatever seed built us
+  actor_ = std::move(actor);
+  critic_ = std::move(critic);
+  actor_adam_ = std::move(actor_adam);
+  critic_adam_ = std::move(critic_adam);
+  global_stats_ = std::move(*stats);
+  anchors_ = std::move(*anchors);
+  ewc_ = std::move(*ewc);
+  num_rounds_ = counters[0];
+  num_critic_fits_ = counters[1];
+  interval_g_sum_ = std::move(*g_sum);
+  interval_rounds_ = *rounds;
+  interval_reset_pending_ = *pending == 1;
+  return absl::OkStatus();
+}
+
+}  // namespace scfl::experiment

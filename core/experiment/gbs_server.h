@@ -1,0 +1,190 @@
+// The ground base station of G-MAPPO (paper Algorithm 1, the "At GBS" lines; SPEC section 8): the
+// class the FederationService hosts. It owns
+//   - the global actor pi_theta (Adam, lr 1e-4), broadcast to the learners after every round;
+//   - the multi-head critic V_phi(s ++ one-hot UAV id) -> K heads (Adam, lr 1e-3);
+//   - the global GDPO statistics (eq. 17), merged from the learners' interval statistics;
+//   - Stage 2 (cosine aggregation, eqs. 19-21, or FedAvg), the optional EWC penalty, and Stage 3
+//     (eq. 22) applied to the Adam step actually taken;
+//   - the anchor memory and the EWC tasks, extracted at every task end.
+// What each stage does is read from the MethodSpec; nothing branches on a method's name.
+//
+// Every public method validates its inputs and returns InvalidArgument naming the field; on any
+// error nothing is applied (Save() before == Save() after). Thread safety: none; the service
+// serialises calls.
+#ifndef SCFL_CORE_EXPERIMENT_GBS_SERVER_H_
+#define SCFL_CORE_EXPERIMENT_GBS_SERVER_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/align/anchor_memory.h"
+#include "core/align/client_update.h"
+#include "core/align/ewc.h"
+#include "core/align/gdpo.h"
+#include "core/experiment/method.h"
+#include "core/experiment/uav_learner.h"
+#include "core/nn/adam.h"
+#include "core/nn/mlp.h"
+#include "core/nn/types.h"
+
+namespace scfl::experiment {
+
+struct GbsServerOptions {
+  int num_agents = 4;                           // N UAVs (client ids 0..N-1)
+  int obs_dim = 0;                              // |o_i| (actor input)
+  int state_dim = 0;                            // |s| (critic input without the one-hot id)
+  int num_actions = 7;                          // |A|
+  int num_objectives = 5;                       // K critic heads
+  std::vector<int> actor_hidden = {128, 128};   // SPEC 8
+  std::vector<int> critic_hidden = {128, 128};  // SPEC 8
+  nn::Scalar actor_lr = 1e-4;                   // Adam of the global actor
+  nn::Scalar critic_lr = 1e-3;                  // Adam of V_phi
+  nn::Scalar gamma = 0.99;                      // discount
+  nn::Scalar gae_lambda = 0.95;                 // GAE trace decay
+  int critic_epochs = 5;                        // passes over an interval's N T samples
+  int critic_minibatch = 64;                    // samples per critic Adam step
+  nn::Scalar cosine_delta = 0.01;               // delta of eq. 20
+  uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
+};
+
+// Returns OK or InvalidArgument naming the first bad field.
+absl::Status Validate(const GbsServerOptions& options);
+
+struct AdvantageSummary {
+  std::vector<nn::Matrix> advantages;  // per agent (in id order) T x K, A_{i,k}(t)
+  nn::Scalar value_loss_before = 0;    // vector value loss on the interval before the critic fit
+  nn::Scalar value_loss_after = 0;     // ... and after it
+  int critic_steps = 0;                // Adam steps taken on V_phi
+};
+
+// One federated round, as rounds.jsonl logs it. Per-client fields are in ascending id order.
+struct RoundSummary {
+  int64_t round = 0;                          // rounds applied before this one
+  std::vector<int> client_ids;
+  std::vector<nn::Scalar> weights;            // tilde omega_i (eq. 21) or 1/N (FedAvg)
+  std::vector<nn::Scalar> cosines;            // cos(g_i, g_avg) (eq. 20); empty for FedAvg
+  std::vector<nn::Scalar> client_grad_norms;  // |g_i|
+  std::vector<int> conflicting_pairs;         // from the learners' diagnostics (empty if not given)
+  std::vector<int> conflicts_resolved;        // applications of eq. 18 per client (idem)
+  nn::Scalar g_agg_norm = 0;                  // |g_agg|, Stage 1+2 output
+  nn::Scalar ewc_penalty = 0;                 // lambda/2 sum F (theta - theta*)^2 before the step
+  nn::Scalar ewc_grad_norm = 0;               // |its gradient| (0 without EWC)
+  nn::Scalar update_norm_before = 0;          // |u| = |dtheta| / lr before Stage 3
+  nn::Scalar update_norm_after = 0;           // |u| after Stage 3 (the update applied)
+  std::vector<nn::Scalar> anchor_norms;       // |a_j|
+  std::vector<nn::Scalar> anchor_dot_before;  // a_j . u before Stage 3
+  std::vector<nn::Scalar> anchor_dot_after;   // a_j . u applied (>= 0 up to rounding)
+  int num_projections = 0;                    // Stage 3 projections (or active constraints)
+  nn::Scalar step_norm = 0;                   // |dtheta| applied
+};
+
+struct RoundResult {
+  nn::Vector actor_params;  // the new global actor, to broadcast
+  RoundSummary summary;
+};
+
+struct TaskEndSummary {
+  std::string task;
+  bool anchor_stored = false;     // the method has Stage 3 and an anchor was added
+  nn::Scalar anchor_norm = 0;     // |anchor| (as stored, float32)
+  int anchor_rounds = 0;          // rounds averaged into it
+  int num_anchors = 0;            // anchors in memory afterwards
+  bool ewc_consolidated = false;  // the method has EWC and the task was consolidated
+  int ewc_tasks = 0;              // consolidated tasks afterwards
+  int64_t fisher_samples = 0;     // samples behind the Fisher
+};
+
+class GbsServer {
+ public:
+  // Returns a server with the actor and critic initialised from the streams "actor" and "critic"
+  // of options.seed, zero Adam moments, empty statistics, no anchors. Errors (InvalidArgument):
+  // bad options, a method whose learner kind is not kMappo, soft_beta outside [0, 1].
+  static absl::StatusOr<GbsServer> Create(const GbsServerOptions& options, const MethodSpec& method);
+
+  const GbsServerOptions& options() const { return options_; }
+  const MethodSpec& method() const { return method_; }
+  const nn::Mlp& actor() const { return actor_; }
+  const nn::Vector& actor_params() const { return actor_.params(); }
+  const nn::Mlp& critic() const { return critic_; }
+  const nn::Adam& actor_adam() const { return actor_adam_; }
+  const align::RewardStats& global_stats() const { return global_stats_; }
+  const align::AnchorMemory& anchors() const { return anchors_; }
+  const align::Ewc& ewc() const { return ewc_; }
+  int64_t num_rounds() const { return num_rounds_; }
+
+  // Merges the learners' interval statistics (in the order given) into the running global GDPO
+  // statistics and returns them (to broadcast for eq. 17). Errors: an entry with K' != K.
+  absl::StatusOr<align::RewardStats> MergeStats(const std::vector<align::RewardStats>& clients);
+
+  // Returns every agent's vector advantages for one interval and fits the critic on it.
+  // states: state_dim x (T + 1), column t = s(t), column T the bootstrap state after the last step;
+  // rewards: N matrices (agent i at index i), each T x K normalised rewards; done: the episode
+  // ended at the last step (no bootstrap). Values come from V_phi before the fit; the critic then
+  // takes critic_epochs x ceil(N T / critic_minibatch) Adam steps on the value loss towards the
+  // GAE returns (gamma, gae_lambda). Starts a new anchor-extraction interval.
+  // Errors (InvalidArgument): states with the wrong rows, fewer than 2 columns or a NaN/Inf;
+  // rewards not N entries, an entry not T x K or with a NaN/Inf.
+  absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
+                                                     const std::vector<nn::Matrix>& rewards,
+                                                     bool done);
+
+  // Applies one federated round and returns the new actor and its summary:
+  // Stage 2 (cosine or FedAvg, clients sorted by id) -> g_agg; + the EWC penalty gradient when the
+  // method has EWC; one Adam step dtheta; Stage 3 on u = -dtheta / lr against the anchors
+  // (dtheta = -lr u'); theta <- theta + dtheta. `diagnostics` (optional; empty or one per update,
+  // same ids) only feeds the summary. A client that sent nothing is simply absent.
+  // Errors (InvalidArgument): no update, an id outside [0, N) or repeated, a gradient whose size
+  // is not the actor's or with a NaN/Inf, diagnostics whose ids do not match the updates;
+  // Internal if the step is not finite.
+  absl::StatusOr<RoundResult> ApplyRound(const std::vector<align::ClientUpdate>& updates,
+                                         const std::vector<LocalDiagnostics>& diagnostics = {});
+
+  // Closes task `task`: when the method has Stage 3, stores the anchor = the mean g_agg of the
+  // rounds of the most recent interval that had rounds; when it has EWC, consolidates the task at
+  // the current theta with the Fisher merged from `fishers` (the learners' FisherContribution()).
+  // Errors: InvalidArgument for an empty task name, Fishers of the wrong size, or an anchor the
+  // memory refuses (zero); FailedPrecondition when Stage 3 has no round to average or EWC gets no
+  // Fisher sample. Nothing changes on error.
+  absl::StatusOr<TaskEndSummary> EndTask(std::string_view task,
+                                         const std::vector<align::DiagonalFisher>& fishers = {});
+
+  // Returns the whole state (actor, critic, both Adam states, statistics, anchors, EWC tasks,
+  // counters and the interval's anchor accumulator) in the core/nn/serialize.h format.
+  std::string Save() const;
+  // Restores a state written by Save of a server with the same options' shapes and method; the
+  // run seed is part of the state (options().seed becomes the checkpoint's), so the restored
+  // server continues exactly as the saved one would have.
+  // Errors: InvalidArgument on a malformed or mismatching checkpoint (nothing changes then).
+  absl::Status Restore(std::string_view data);
+
+ private:
+  GbsServer(const GbsServerOptions& options, const MethodSpec& method, nn::Mlp actor,
+            nn::Mlp critic);
+
+  // Returns the critic input [s_t ; onehot(agent)] for every column of states.
+  nn::Matrix CriticInput(const nn::Matrix& states, int agent) const;
+
+  GbsServerOptions options_;
+  MethodSpec method_;
+  nn::Mlp actor_;
+  nn::Mlp critic_;
+  nn::Adam actor_adam_;
+  nn::Adam critic_adam_;
+  align::RewardStats global_stats_;
+  align::AnchorMemory anchors_;
+  align::Ewc ewc_;
+  int64_t num_rounds_ = 0;
+  int64_t num_critic_fits_ = 0;  // seeds the critic minibatch stream of each fit
+  // Anchor extraction: sum of g_agg over the rounds of the most recent interval with rounds.
+  nn::Vector interval_g_sum_;
+  int64_t interval_rounds_ = 0;
+  bool interval_reset_pending_ = false;  // a new interval began; reset at its first round
+};
+
+}  // namespace scfl::experiment
+
+#endif  // SCFL_CORE_EXPERIMENT_GBS_SERVER_H_
