@@ -1,0 +1,303 @@
+#include "core/experiment/trainer.h"
+
+#include <algorithm>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/baselines/placement.h"
+#include "core/rl/rollout_buffer.h"
+#include "core/rl/schedules.h"
+
+namespace scfl::experiment {
+namespace {
+
+absl::Status Context(const absl::Status& s, const std::string& what) {
+  if (s.ok()) return s;
+  return absl::Status(s.code(), absl::StrCat("Trainer: ", what, ": ", s.message()));
+}
+
+nn::Vector WeightsOf(const env::SwarmConfig& config) {
+  return nn::Vector(config.reward.weights);
+}
+
+}  // namespace
+
+absl::Status Validate(const TrainerOptions& o) {
+  if (absl::Status s = env::Validate(o.env); !s.ok()) return s;
+  if (absl::Status s = env::Validate(o.chain); !s.ok()) return s;
+  if (o.interval <= 0) return absl::InvalidArgumentError("TrainerOptions.interval: must be > 0");
+  if (o.epochs <= 0) return absl::InvalidArgumentError("TrainerOptions.epochs: must be > 0");
+  if (o.minibatch <= 0) return absl::InvalidArgumentError("TrainerOptions.minibatch: must be > 0");
+  if (o.critic_epochs < 0) {
+    return absl::InvalidArgumentError("TrainerOptions.critic_epochs: must be >= 0");
+  }
+  if (o.critic_minibatch <= 0) {
+    return absl::InvalidArgumentError("TrainerOptions.critic_minibatch: must be > 0");
+  }
+  return absl::OkStatus();
+}
+
+Trainer::Trainer(const TrainerOptions& options, const MethodSpec& method, env::SwarmEnv env)
+    : options_(options),
+      method_(method),
+      env_(std::move(env)),
+      maddpg_stats_(env::kNumObjectives),
+      maddpg_rng_(Rng::Stream(options.seed, "maddpg")),
+      kmeans_rng_(Rng::Stream(options.seed, "kmeans")) {}
+
+absl::StatusOr<Trainer> Trainer::Create(const TrainerOptions& options, const MethodSpec& method) {
+  if (absl::Status s = Validate(options); !s.ok()) return s;
+  absl::StatusOr<env::SwarmEnv> env = env::SwarmEnv::Create(options.env);
+  if (!env.ok()) return env.status();
+  Trainer t(options, method, std::move(*env));
+  const int n = options.env.num_uavs;
+  const int obs_dim = t.env_.obs_dim();
+  switch (method.learner) {
+    case LearnerKind::kMappo: {
+      GbsServerOptions so;
+      so.num_agents = n;
+      so.obs_dim = obs_dim;
+      so.state_dim = t.env_.state_dim();
+      so.num_actions = env::kNumActions;
+      so.num_objectives = env::kNumObjectives;
+      so.actor_hidden = options.actor_hidden;
+      so.critic_hidden = options.critic_hidden;
+      so.critic_epochs = options.critic_epochs;
+      so.critic_minibatch = options.critic_minibatch;
+      so.seed = options.seed;
+      absl::StatusOr<GbsServer> server = GbsServer::Create(so, method);
+      if (!server.ok()) return server.status();
+      t.server_.emplace(std::move(*server));
+      UavLearnerOptions lo;
+      lo.obs_dim = obs_dim;
+      lo.num_actions = env::kNumActions;
+      lo.num_objectives = env::kNumObjectives;
+      lo.actor_hidden = options.actor_hidden;
+      for (int i = 0; i < n; ++i) {
+        absl::StatusOr<UavLearner> l = UavLearner::Create(i, lo, method, t.server_->actor_params());
+        if (!l.ok()) return l.status();
+        t.learners_.push_back(std::move(*l));
+        t.act_rngs_.push_back(Rng::Stream(options.seed, "agent").Child(i));
+        t.stage1_rngs_.push_back(Rng::Stream(options.seed, "stage1").Child(i));
+        t.minibatch_rngs_.push_back(Rng::Stream(options.seed, "minibatch").Child(i));
+      }
+      break;
+    }
+    case LearnerKind::kMaddpg: {
+      baselines::FedMaddpgOptions mo = options.maddpg;
+      mo.num_agents = n;
+      mo.obs_dim = obs_dim;
+      mo.state_dim = t.env_.state_dim();
+      mo.num_actions = env::kNumActions;
+      Rng init = Rng::Stream(options.seed, "maddpg_init");
+      absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(mo, init);
+      if (!m.ok()) return m.status();
+      t.maddpg_.emplace(std::move(*m));
+      break;
+    }
+    case LearnerKind::kStaticKmeans:
+      break;
+  }
+  return t;
+}
+
+void Trainer::Accumulate(const env::StepResult& step, EpisodeRow* row) {
+  row->kpis += step.kpis;
+  row->total_reward += step.total_reward;
+  row->energy_j += step.energy_j.sum();
+  row->violations += step.violations_boundary + step.violations_collision;
+}
+
+absl::StatusOr<std::vector<EpisodeRow>> Trainer::Run() {
+  std::vector<EpisodeRow> rows;
+  const int total = options_.chain.total_episodes();
+  for (int e = 0; e < total; ++e) {
+    const env::PhaseSpec& phase = options_.chain.phases[options_.chain.PhaseOf(e)];
+    if (absl::Status s = env_.Reset(env::EpisodeSeed(options_.seed, e), phase); !s.ok()) {
+      return Context(s, "env reset");
+    }
+    EpisodeRow row;
+    row.method = method_.name;
+    row.seed = options_.seed;
+    row.phase = phase.name;
+    row.episode = e;
+    row.episode_in_phase = options_.chain.EpisodeInPhase(e);
+    row.num_users = phase.users.num_users;
+    absl::Status s;
+    switch (method_.learner) {
+      case LearnerKind::kMappo: s = RunMappoEpisode(e, &row); break;
+      case LearnerKind::kMaddpg: s = RunMaddpgEpisode(e, &row); break;
+      case LearnerKind::kStaticKmeans: s = RunKmeansEpisode(e, &row); break;
+    }
+    if (!s.ok()) return s;
+    if (env_.t() > 0) row.kpis /= static_cast<double>(env_.t());
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+absl::Status Trainer::RunMappoEpisode(int episode, EpisodeRow* row) {
+  const int n = options_.env.num_uavs;
+  const int horizon = options_.env.horizon;
+  const bool last_of_phase =
+      options_.chain.EpisodeInPhase(episode) ==
+      options_.chain.phases[options_.chain.PhaseOf(episode)].episodes - 1;
+  std::vector<nn::Vector> states = {env_.last().state};
+  std::vector<int> actions(n);
+  std::vector<Action> acts(n);
+  for (int t = 0; t < horizon; ++t) {
+    const nn::Matrix obs = env_.last().observations;
+    for (int i = 0; i < n; ++i) {
+      absl::StatusOr<Action> a = learners_[i].Act(obs.col(i), false, act_rngs_[i]);
+      if (!a.ok()) return Context(a.status(), "act");
+      acts[i] = *a;
+      actions[i] = a->action;
+    }
+    absl::StatusOr<const env::StepResult*> step = env_.Step(actions);
+    if (!step.ok()) return Context(step.status(), "env step");
+    const env::StepResult& r = **step;
+    Accumulate(r, row);
+    for (int i = 0; i < n; ++i) {
+      if (absl::Status s = learners_[i].Store(obs.col(i), acts[i].action, acts[i].log_prob,
+                                              r.rewards.col(i), r.done);
+          !s.ok()) {
+        return Context(s, "store");
+      }
+    }
+    states.push_back(r.state);
+    ++steps_done_;
+    const bool episode_end = r.done || t + 1 == horizon;
+    if (learners_[0].num_steps() == options_.interval || episode_end) {
+      nn::Matrix s(env_.state_dim(), static_cast<Eigen::Index>(states.size()));
+      for (size_t c = 0; c < states.size(); ++c) s.col(c) = states[c];
+      if (absl::Status st = Federate(s, episode, episode_end && last_of_phase, row); !st.ok()) {
+        return st;
+      }
+      states = {r.state};
+    }
+    if (r.done) break;
+  }
+  return absl::OkStatus();
+}
+
+absl::Status Trainer::Federate(const nn::Matrix& states, int episode, bool end_task,
+                               EpisodeRow* row) {
+  GbsServer& server = *server_;
+  std::vector<align::RewardStats> local;
+  for (const UavLearner& l : learners_) local.push_back(l.LocalRewardStats());
+  absl::StatusOr<align::RewardStats> global = server.MergeStats(local);
+  if (!global.ok()) return Context(global.status(), "merge stats");
+  std::vector<nn::Matrix> rewards;
+  for (const UavLearner& l : learners_) {
+    absl::StatusOr<nn::Matrix> z = l.NormalisedRewards(*global);  // eq. 17
+    if (!z.ok()) return Context(z.status(), "normalise rewards");
+    rewards.push_back(std::move(*z));
+  }
+  // Episode ends are time limits: bootstrap from the final state (done = false).
+  absl::StatusOr<AdvantageSummary> adv = server.ComputeAdvantages(states, rewards, false);
+  if (!adv.ok()) return Context(adv.status(), "advantages");
+
+  const int64_t total_steps =
+      static_cast<int64_t>(options_.chain.total_episodes()) * options_.env.horizon;
+  UpdateOptions uo;
+  uo.clip_epsilon = rl::ClipEpsilon(static_cast<double>(steps_done_) / total_steps);
+  uo.entropy_coef = rl::EntropyCoefficient(episode);
+  uo.weights = WeightsOf(options_.env);
+  const int n = static_cast<int>(learners_.size());
+  const int t_count = learners_[0].num_steps();
+  for (int epoch = 0; epoch < options_.epochs; ++epoch) {
+    std::vector<std::vector<std::vector<int>>> mbs(n);
+    for (int i = 0; i < n; ++i) {
+      mbs[i] = rl::MinibatchIndices(t_count, options_.minibatch, minibatch_rngs_[i]);
+    }
+    for (size_t b = 0; b < mbs[0].size(); ++b) {
+      std::vector<align::ClientUpdate> uploads;
+      std::vector<LocalDiagnostics> diags;
+      for (int i = 0; i < n; ++i) {
+        absl::StatusOr<LearnerUpdate> u =
+            learners_[i].ComputeUpdate(adv->advantages[i], mbs[i][b], uo, stage1_rngs_[i]);
+        if (!u.ok()) return Context(u.status(), "learner update");
+        uploads.push_back(std::move(u->upload));
+        diags.push_back(std::move(u->diagnostics));
+      }
+      absl::StatusOr<RoundResult> round = server.ApplyRound(uploads, diags);
+      if (!round.ok()) return Context(round.status(), "round");
+      for (UavLearner& l : learners_) {
+        if (absl::Status s = l.SetActor(round->actor_params); !s.ok()) return Context(s, "broadcast");
+      }
+      ++row->rounds;
+      if (round_observer_) round_observer_(episode, round->summary);
+    }
+  }
+  if (end_task) {
+    std::vector<align::DiagonalFisher> fishers;
+    if (method_.ewc) {
+      for (const UavLearner& l : learners_) {
+        absl::StatusOr<align::DiagonalFisher> f = l.FisherContribution();
+        if (!f.ok()) return Context(f.status(), "fisher");
+        fishers.push_back(std::move(*f));
+      }
+    }
+    absl::StatusOr<TaskEndSummary> end = server.EndTask(row->phase, fishers);
+    if (!end.ok()) return Context(end.status(), "end task");
+  }
+  for (UavLearner& l : learners_) l.ClearInterval();
+  return absl::OkStatus();
+}
+
+absl::Status Trainer::RunMaddpgEpisode(int episode, EpisodeRow* row) {
+  baselines::FedMaddpg& m = *maddpg_;
+  const nn::Vector w = WeightsOf(options_.env);
+  for (int t = 0; t < options_.env.horizon; ++t) {
+    baselines::MaddpgTransition tr;
+    tr.state = env_.last().state;
+    tr.obs = env_.last().observations;
+    tr.actions = m.ActAll(tr.obs, true, maddpg_rng_);
+    absl::StatusOr<const env::StepResult*> step = env_.Step(tr.actions);
+    if (!step.ok()) return Context(step.status(), "env step");
+    const env::StepResult& r = **step;
+    Accumulate(r, row);
+    // The scalarised normalised team reward: z-score with the running statistics (eq. 17), then
+    // the mean over UAVs of w . z_i.
+    const nn::Matrix raw = r.rewards.transpose();  // N x K
+    if (absl::Status s = maddpg_stats_.Update(raw); !s.ok()) return Context(s, "reward stats");
+    absl::StatusOr<nn::Matrix> z = maddpg_stats_.Normalize(raw);
+    if (!z.ok()) return Context(z.status(), "normalise rewards");
+    tr.reward = (*z * w).mean();
+    tr.next_state = r.state;
+    tr.next_obs = r.observations;
+    tr.done = false;  // time limit
+    if (absl::Status s = m.Store(tr); !s.ok()) return Context(s, "replay");
+    absl::StatusOr<baselines::MaddpgDiagnostics> d = m.Update(maddpg_rng_);
+    if (!d.ok()) return Context(d.status(), "maddpg update");
+    if (d->updated) ++row->rounds;
+    ++steps_done_;
+    if (r.done) break;
+  }
+  return absl::OkStatus();
+}
+
+absl::Status Trainer::RunKmeansEpisode(int episode, EpisodeRow* row) {
+  const nn::Matrix users = env_.users().positions();
+  absl::StatusOr<nn::Matrix> targets =
+      baselines::PlaceUavs(users, options_.env.num_uavs, options_.kmeans_altitude_m,
+                           baselines::BoundsOf(options_.env), kmeans_rng_);
+  if (!targets.ok()) return Context(targets.status(), "k-means placement");
+  absl::StatusOr<std::vector<int>> match =
+      baselines::MatchUavsToTargets(nn::Matrix(env_.uav_positions()), *targets);
+  if (!match.ok()) return Context(match.status(), "k-means matching");
+  const baselines::MoveSteps steps = baselines::StepsOf(options_.env);
+  for (int t = 0; t < options_.env.horizon; ++t) {
+    const std::vector<int> actions =
+        baselines::StaticKMeansActions(nn::Matrix(env_.uav_positions()), *targets, *match, steps);
+    absl::StatusOr<const env::StepResult*> step = env_.Step(actions);
+    if (!step.ok()) return Context(step.status(), "env step");
+    Accumulate(**step, row);
+    ++steps_done_;
+    if ((*step)->done) break;
+  }
+  return absl::OkStatus();
+}
+
+}  // namespace scfl::experiment
