@@ -188,9 +188,12 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   ppo.clip_epsilon = options.clip_epsilon;
   ppo.entropy_coef = options.entropy_coef;
   ppo.normalize_advantages = options.normalize_advantages;
-  absl::StatusOr<rl::PpoGradients> grads =
-      rl::ObjectiveWiseGradients(actor_, *batch, ppo_weights, ppo);
-  if (!grads.ok()) return grads.status();
+  if (absl::Status s = rl::ObjectiveWiseGradients(actor_, *batch, ppo_weights, ppo,
+                                                  &ppo_workspace_, &ppo_grads_);
+      !s.ok()) {
+    return s;
+  }
+  const rl::PpoGradients* grads = &ppo_grads_;
 
   // Stage 1: pairwise projection of conflicting objective gradients (eq. 18) or the plain sum.
   align::ConflictOptions conflict;

@@ -7,7 +7,8 @@
 //      (ComputeUpdate: objective-wise PPO gradients scaled by w_k, then Stage 1 as the method says).
 // Observations never leave the learner; only statistics, normalised rewards and g_i do.
 //
-// Thread safety: none; one owner drives it. Every method validates its inputs and, on error,
+// Thread safety: none, not even for concurrent const calls (ComputeUpdate reuses scratch buffers);
+// one owner drives it. Every method validates its inputs and, on error,
 // returns InvalidArgument naming the field and changes nothing.
 #ifndef SCFL_CORE_EXPERIMENT_UAV_LEARNER_H_
 #define SCFL_CORE_EXPERIMENT_UAV_LEARNER_H_
@@ -25,6 +26,7 @@
 #include "core/experiment/method.h"
 #include "core/nn/mlp.h"
 #include "core/nn/types.h"
+#include "core/rl/ppo.h"
 #include "core/rl/rollout_buffer.h"
 
 namespace scfl::experiment {
@@ -148,6 +150,10 @@ class UavLearner {
   MethodSpec method_;
   nn::Mlp actor_;
   rl::RolloutBuffer buffer_;
+  // Scratch of ComputeUpdate, reused so that a round allocates no P x K matrix (not state: never
+  // checkpointed; the reason const methods are not thread-safe either).
+  mutable rl::PpoWorkspace ppo_workspace_;
+  mutable rl::PpoGradients ppo_grads_;
 };
 
 }  // namespace scfl::experiment
