@@ -19,14 +19,10 @@ void CheckActions(const Matrix& logits, const std::vector<int>& actions) {
 
 Matrix LogSoftmax(const Matrix& logits) {
   SCFL_NN_CHECK(logits.rows() > 0, "LogSoftmax: no actions");
-  Matrix out(logits.rows(), logits.cols());
-  for (Eigen::Index b = 0; b < logits.cols(); ++b) {
-    // (z - max) - log sum exp(z - max): the shift is exact for the largest logits, so large or
-    // tiny logits lose no precision.
-    const Scalar m = logits.col(b).maxCoeff();
-    out.col(b).array() = logits.col(b).array() - m;
-    out.col(b).array() -= std::log(out.col(b).array().exp().sum());
-  }
+  // (z - max) - log sum exp(z - max): the shift is exact for the largest logits, so large or tiny
+  // logits lose no precision. Whole-matrix array ops so exp/log vectorise.
+  Matrix out = logits.rowwise() - logits.colwise().maxCoeff();
+  out.array().rowwise() -= out.array().exp().colwise().sum().log();
   return out;
 }
 
@@ -38,19 +34,17 @@ Vector LogProb(const Matrix& logits, const std::vector<int>& actions) {
   return out;
 }
 
-Vector Entropy(const Matrix& logits) {
-  const Matrix log_p = LogSoftmax(logits);
-  Vector out(logits.cols());
-  for (Eigen::Index b = 0; b < logits.cols(); ++b) {
-    Scalar h = 0;
-    for (Eigen::Index a = 0; a < logits.rows(); ++a) {
-      const Scalar p = std::exp(log_p(a, b));
-      if (p > 0) h -= p * log_p(a, b);
-    }
-    out(b) = h;
-  }
-  return out;
+namespace {
+
+// H_b = -sum_a p_a log p_a from log p (actions x batch), with 0 log 0 = 0.
+Vector EntropyFromLogProbs(const Matrix& log_p) {
+  const auto p = log_p.array().exp();
+  return -(p > 0).select(p * log_p.array(), 0.0).colwise().sum().transpose();
 }
+
+}  // namespace
+
+Vector Entropy(const Matrix& logits) { return EntropyFromLogProbs(LogSoftmax(logits)); }
 
 Matrix DLogProbDLogits(const Matrix& logits, const std::vector<int>& actions) {
   CheckActions(logits, actions);
@@ -61,15 +55,9 @@ Matrix DLogProbDLogits(const Matrix& logits, const std::vector<int>& actions) {
 
 Matrix DEntropyDLogits(const Matrix& logits) {
   const Matrix log_p = LogSoftmax(logits);
-  const Vector h = Entropy(logits);
-  Matrix out(logits.rows(), logits.cols());
-  for (Eigen::Index b = 0; b < logits.cols(); ++b) {
-    for (Eigen::Index a = 0; a < logits.rows(); ++a) {
-      const Scalar p = std::exp(log_p(a, b));
-      out(a, b) = p > 0 ? -p * (log_p(a, b) + h(b)) : 0.0;
-    }
-  }
-  return out;
+  const Vector h = EntropyFromLogProbs(log_p);
+  const auto p = log_p.array().exp();
+  return (p > 0).select(-p * (log_p.array().rowwise() + h.transpose().array()), 0.0).matrix();
 }
 
 int Sample(const Eigen::Ref<const Vector>& logits, Rng& rng) {

@@ -5,6 +5,7 @@
 #include <Eigen/QR>
 
 #include "core/nn/check.h"
+#include "core/nn/fast_math.h"
 
 namespace scfl::nn {
 namespace {
@@ -65,7 +66,7 @@ void Mlp::set_params(const Vector& p) {
 
 void Mlp::Activate(Matrix* z) const {
   if (spec_.activation == Activation::kTanh) {
-    z->array() = z->array().tanh();
+    TanhInPlace(z);
   } else {
     z->array() = z->array().max(Scalar{0});
   }
@@ -135,24 +136,26 @@ void Mlp::BackwardWeighted(const MlpCache& cache, const Matrix& dy, const Matrix
   const Eigen::Index batch = cache.a[0].cols();
   SCFL_NN_CHECK(dy.rows() == spec_.output && dy.cols() == batch, "BackwardWeighted: dy shape");
   SCFL_NN_CHECK(weights.rows() == batch, "BackwardWeighted: weights.rows() != batch");
-  SCFL_NN_CHECK(grads != nullptr && grads->rows() == num_params() && grads->cols() == weights.cols(),
-                "BackwardWeighted: grads shape");
+  SCFL_NN_CHECK(grads != nullptr, "BackwardWeighted: grads is null");
   const Eigen::Index num_objectives = weights.cols();
-  Matrix delta = dy;
+  grads->resize(num_params(), num_objectives);  // every entry is written below
+  Matrix delta = dy;     // Delta_l = dL/dz_l for the unit-weight upstream dy, out x batch
   Matrix next;
-  Matrix scaled_xt;  // diag(weights_k) X_{l-1}^T, batch x in
+  Matrix scaled_delta;   // Delta_l diag(weights_k)
+  Matrix db;
   for (int l = num_layers() - 1; l >= 0; --l) {
     const Layer& layer = layers_[l];
-    const Matrix& x = cache.a[l];
+    const Matrix& x = cache.a[l];  // X_{l-1}
+    // Scaling the contiguous columns of Delta_l and letting the GEMM read X^T transposed measured
+    // faster than scaling rows of X^T or one concatenated (out x K*in) GEMM (bench/ppo_bench.cc).
     for (Eigen::Index k = 0; k < num_objectives; ++k) {
-      scaled_xt.noalias() = weights.col(k).asDiagonal() * x.transpose();
+      scaled_delta.noalias() = delta * weights.col(k).asDiagonal();
       Eigen::Map<Matrix> dw(grads->col(k).data() + layer.w_offset, layer.out, layer.in);
-      dw.noalias() += delta * scaled_xt;
+      dw.noalias() = scaled_delta * x.transpose();
     }
-    // Bias gradients of all K objectives at once: Delta_l * weights (out x K).
+    db.noalias() = delta * weights;  // bias gradients of all K objectives, out x K
     for (Eigen::Index k = 0; k < num_objectives; ++k) {
-      Eigen::Map<Vector>(grads->col(k).data() + layer.b_offset, layer.out).noalias() +=
-          delta * weights.col(k);
+      Eigen::Map<Vector>(grads->col(k).data() + layer.b_offset, layer.out) = db.col(k);
     }
     if (l > 0) {
       next.noalias() = W(l).transpose() * delta;

@@ -63,13 +63,14 @@ class Mlp {
   // grad->size() == num_params().
   void Backward(const MlpCache& cache, const Matrix& dy, Vector* grad, Matrix* dx = nullptr) const;
 
-  // Objective-wise backward: for every column k of `weights` (batch x K), accumulates (+=) into
-  // grads->col(k) the parameter gradient for the upstream dy * diag(weights.col(k)), i.e. the
-  // gradient of sum_b weights(b, k) * <dy_b, y_b>. Backprop is linear in the upstream gradient and
-  // per-sample, so dy is propagated through the layers ONCE and each layer's K weight gradients are
-  // (Delta_l diag(weights_k)) X_{l-1}^T: one GEMM per objective per layer instead of K backward passes.
+  // Objective-wise backward: writes (=, not +=) into grads->col(k), for every column k of `weights`
+  // (batch x K), the parameter gradient for the upstream dy * diag(weights.col(k)), i.e. the gradient
+  // of sum_b weights(b, k) * <dy_b, y_b>; *grads is resized to num_params() x K. Backprop is linear in
+  // the upstream gradient and per-sample, so dy is propagated through the layers ONCE and each
+  // layer's K weight gradients are (Delta_l diag(weights_k)) X_{l-1}^T: one GEMM per objective per
+  // layer instead of K backward passes.
   // REQUIRES: cache filled by Forward, dy is output x batch, weights.rows() == batch,
-  // grads is num_params() x weights.cols().
+  // grads != nullptr.
   void BackwardWeighted(const MlpCache& cache, const Matrix& dy, const Matrix& weights,
                         Matrix* grads) const;
 

@@ -111,7 +111,6 @@ absl::Status ObjectiveWiseGradients(const nn::Mlp& actor, const PpoMinibatch& ba
   diag.approx_kl = kl_sum * inv_b;
   diag.clip_fraction = static_cast<Scalar>(clipped) * inv_b;
 
-  out->objective_grads.setZero(actor.num_params(), k_count);
   actor.BackwardWeighted(workspace->cache, upstream, coeffs, &out->objective_grads);
 
   const Vector entropy = nn::Entropy(logits);

@@ -9,6 +9,10 @@
 // c_bk * d ratio_b / d logits_b with the per-sample scalar c_bk = -w_k / B * A_bk on samples where the
 // unclipped term is the minimum (0 where the clipped term is, since it is constant in theta), so
 // Mlp::BackwardWeighted propagates d ratio / d logits once and forms each layer's K weight gradients.
+// The entropy gradient takes one more ordinary backward pass (skipped when entropy_coef == 0).
+// Measured (bench/ppo_bench.cc, PpoRound: B = 64, K = 5, 36 -> 128 -> 128 -> 7 tanh): ~0.52 ms CPU,
+// two thirds of it in the K weight-gradient GEMMs (K * P * B multiply-adds, irreducible for K
+// separate gradients); K separate backward passes take ~0.57 ms.
 //
 // The scalarised baselines (Fed-MAPPO, Fed-MAPPO w/ EWC) use K = 1, w = (1), A = sum_k w_k A_k.
 #ifndef SCFL_CORE_RL_PPO_H_

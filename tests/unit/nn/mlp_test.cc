@@ -162,10 +162,12 @@ TEST(MlpTest, BackwardWeightedEqualsOneBackwardPerColumn) {
     const Matrix w = RandomMatrix(batch, k_count, rng);
     MlpCache cache;
     mlp.Forward(x, &cache);
-    Matrix grads = Matrix::Constant(mlp.num_params(), k_count, 0.5);  // accumulates into this
+    Matrix grads = Matrix::Constant(3, 1, 0.5);  // overwritten and resized
     mlp.BackwardWeighted(cache, dy, w, &grads);
+    ASSERT_EQ(grads.rows(), mlp.num_params());
+    ASSERT_EQ(grads.cols(), k_count);
     for (int k = 0; k < k_count; ++k) {
-      Vector expected = Vector::Constant(mlp.num_params(), 0.5);
+      Vector expected = Vector::Zero(mlp.num_params());
       mlp.Backward(cache, dy * w.col(k).asDiagonal(), &expected);
       EXPECT_LT(RelativeError(grads.col(k), expected), 1e-13) << "objective " << k;
     }
