@@ -242,18 +242,23 @@ void SwarmEnv::Observe() {
   const double span_x = config_.area.x_max - config_.area.x_min;
   const double span_y = config_.area.y_max - config_.area.y_min;
   const double span_h = std::max(config_.h_max_m - config_.h_min_m, 1e-9);
+  // Own position and velocity, normalised; shared by o_i and s(t).
+  auto kinematics = [&](int i) {
+    Eigen::Matrix<double, 6, 1> k;
+    k << (uavs_(0, i) - config_.area.x_min) / span_x, (uavs_(1, i) - config_.area.y_min) / span_y,
+        (uavs_(2, i) - config_.h_min_m) / span_h, velocity_(0, i) * config_.dt_s / config_.move_horizontal_m,
+        velocity_(1, i) * config_.dt_s / config_.move_horizontal_m,
+        velocity_(2, i) * config_.dt_s / config_.move_vertical_m;
+    return k;
+  };
   const int g = config_.obs_grid;
   const double cell = config_.obs_cell_m;
   const double half = 0.5 * g * cell;
   for (int i = 0; i < n; ++i) {
     auto o = result_.observations.col(i);
     int idx = 0;
-    o[idx++] = (uavs_(0, i) - config_.area.x_min) / span_x;
-    o[idx++] = (uavs_(1, i) - config_.area.y_min) / span_y;
-    o[idx++] = (uavs_(2, i) - config_.h_min_m) / span_h;
-    o[idx++] = velocity_(0, i) * config_.dt_s / config_.move_horizontal_m;
-    o[idx++] = velocity_(1, i) * config_.dt_s / config_.move_horizontal_m;
-    o[idx++] = velocity_(2, i) * config_.dt_s / config_.move_vertical_m;
+    o.segment<6>(idx) = kinematics(i);
+    idx += 6;
     int cnt = 0;
     for (int j = 0; j < n; ++j)
       if (j != i) neighbour_order_[cnt++] = j;
@@ -292,12 +297,8 @@ void SwarmEnv::Observe() {
   auto& s = result_.state;
   int idx = 0;
   for (int i = 0; i < n; ++i) {
-    s[idx++] = (uavs_(0, i) - config_.area.x_min) / span_x;
-    s[idx++] = (uavs_(1, i) - config_.area.y_min) / span_y;
-    s[idx++] = (uavs_(2, i) - config_.h_min_m) / span_h;
-    s[idx++] = velocity_(0, i) * config_.dt_s / config_.move_horizontal_m;
-    s[idx++] = velocity_(1, i) * config_.dt_s / config_.move_horizontal_m;
-    s[idx++] = velocity_(2, i) * config_.dt_s / config_.move_vertical_m;
+    s.segment<6>(idx) = kinematics(i);
+    idx += 6;
   }
   const int sg = config_.state_grid;
   auto grid = s.segment(idx, sg * sg);

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "core/nn/categorical.h"
+#include "tests/unit/nn/gradient_check.h"
 #include "gtest/gtest.h"
 
 namespace scfl::baselines {
@@ -51,20 +52,10 @@ Mlp Critic(Rng& rng) {
   return Mlp(MlpSpec{.input = kState + kAgents * kActions, .hidden = {8, 6}, .output = 1}, rng);
 }
 
-// Central differences of f at p along every coordinate.
+// Central differences (the shared helper of the learning tests), step 1e-6.
 template <typename F>
-Vector NumericalGradient(F f, const Vector& p, Scalar eps = 1e-6) {
-  Vector g(p.size());
-  Vector q = p;
-  for (Eigen::Index k = 0; k < p.size(); ++k) {
-    q(k) = p(k) + eps;
-    const Scalar up = f(q);
-    q(k) = p(k) - eps;
-    const Scalar down = f(q);
-    q(k) = p(k);
-    g(k) = (up - down) / (2 * eps);
-  }
-  return g;
+Vector NumericalGradient(F f, const Vector& p) {
+  return nn::testing::FiniteDifference(f, p, 1e-6);
 }
 
 TEST(MaddpgLossTest, CriticGradientMatchesFiniteDifferences) {
