@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "gtest/gtest.h"
+#include "tests/unit/baselines/blobs.h"
 
 namespace scfl::baselines {
 namespace {
@@ -12,18 +13,7 @@ namespace {
 using nn::Matrix;
 using nn::Scalar;
 
-// `per_blob` points around each column of `centres` (2 x C), isotropic Gaussian with `sigma`.
-// Points are stored blob by blob.
-Matrix GaussianBlobs(const Matrix& centres, int per_blob, Scalar sigma, Rng& rng) {
-  Matrix points(2, centres.cols() * per_blob);
-  for (Eigen::Index c = 0; c < centres.cols(); ++c) {
-    for (int p = 0; p < per_blob; ++p) {
-      points(0, c * per_blob + p) = rng.Normal(centres(0, c), sigma);
-      points(1, c * per_blob + p) = rng.Normal(centres(1, c), sigma);
-    }
-  }
-  return points;
-}
+using testing::GaussianBlobs;
 
 Matrix UniformPoints(int n, Rng& rng) {
   Matrix points(2, n);

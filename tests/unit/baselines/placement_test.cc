@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "gtest/gtest.h"
+#include "tests/unit/baselines/blobs.h"
 
 namespace scfl::baselines {
 namespace {
@@ -14,16 +15,7 @@ using nn::Matrix;
 using nn::Scalar;
 using nn::Vector;
 
-Matrix Blobs(const Matrix& centres, int per_blob, Scalar sigma, Rng& rng) {
-  Matrix points(2, centres.cols() * per_blob);
-  for (Eigen::Index c = 0; c < centres.cols(); ++c) {
-    for (int p = 0; p < per_blob; ++p) {
-      points(0, c * per_blob + p) = rng.Normal(centres(0, c), sigma);
-      points(1, c * per_blob + p) = rng.Normal(centres(1, c), sigma);
-    }
-  }
-  return points;
-}
+using testing::GaussianBlobs;
 
 // The position after one action, as the environment moves a UAV (no clipping needed here).
 Vector Apply(const Vector& position, int action, const MoveSteps& steps) {
@@ -50,7 +42,7 @@ TEST(PlacementTest, TargetsAreBlobCentresAtHundredMetres) {
   centres << 300.0, 1500.0, 800.0, 1750.0,  //
       450.0, 250.0, 1600.0, 1300.0;
   Rng data_rng(21);
-  const Matrix users = Blobs(centres, 150, 20.0, data_rng);
+  const Matrix users = GaussianBlobs(centres, 150, 20.0, data_rng);
   Rng rng(4);
   absl::StatusOr<Matrix> targets = PlaceUavs(users, 4, 100.0, AreaBounds{}, rng);
   ASSERT_TRUE(targets.ok()) << targets.status();
@@ -75,7 +67,7 @@ TEST(PlacementTest, TargetsAreClippedIntoTheArea) {
   centres << 200.0, 1500.0,  //
       200.0, 1500.0;
   Rng data_rng(1);
-  const Matrix users = Blobs(centres, 50, 10.0, data_rng);
+  const Matrix users = GaussianBlobs(centres, 50, 10.0, data_rng);
   AreaBounds area;
   area.x_max = 1000.0;
   area.y_max = 1200.0;
@@ -192,7 +184,7 @@ TEST(PlacementTest, SwarmFliesToDistinctCentroidsAndHovers) {
   centres << 300.0, 1500.0, 800.0, 1750.0,  //
       450.0, 250.0, 1600.0, 1300.0;
   Rng data_rng(8);
-  const Matrix users = Blobs(centres, 100, 20.0, data_rng);
+  const Matrix users = GaussianBlobs(centres, 100, 20.0, data_rng);
   Rng rng(3);
   absl::StatusOr<Matrix> targets = PlaceUavs(users, 4, 100.0, AreaBounds{}, rng);
   ASSERT_TRUE(targets.ok());
