@@ -61,6 +61,8 @@ scfl_module(align DEPS scfl_nn)
 scfl_module(baselines DEPS scfl_rl scfl_align scfl_env)
 scfl_module(experiment DEPS scfl_env scfl_rl scfl_align scfl_baselines yaml-cpp nlohmann_json::nlohmann_json)
 
+add_subdirectory(protos)
+add_subdirectory(services)
 add_subdirectory(cli)
 add_subdirectory(bench)
 if(BUILD_TESTING)

@@ -21,3 +21,26 @@ scfl_unit_tests(cli cli)
 if(TARGET cli_tests)
   add_dependencies(cli_tests scfl)  # the binary test runs build/bin/scfl
 endif()
+
+# Service classes and adapters (tests/unit/services), label `services`.
+file(GLOB service_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/services/*_test.cc)
+if(service_test_srcs AND TARGET scfl_federation_service AND TARGET scfl_env_service
+   AND TARGET scfl_learner_service)
+  add_executable(services_tests ${service_test_srcs})
+  target_link_libraries(services_tests PRIVATE scfl_env_service scfl_learner_service
+                        scfl_federation_service GTest::gtest_main GTest::gmock)
+  target_compile_definitions(services_tests PRIVATE
+    SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SCFL_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  gtest_discover_tests(services_tests PROPERTIES LABELS services DISCOVERY_TIMEOUT 60)
+endif()
+
+# The platform over real loopback sockets and processes (tests/integration), label `integration`.
+file(GLOB integration_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cc)
+if(integration_test_srcs AND TARGET scfl_platform)
+  add_executable(integration_tests ${integration_test_srcs})
+  target_link_libraries(integration_tests PRIVATE scfl_platform GTest::gtest_main GTest::gmock)
+  target_compile_definitions(integration_tests PRIVATE
+    SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SCFL_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  add_dependencies(integration_tests scfl scfl-env scfl-learner scfl-federation)
+  gtest_discover_tests(integration_tests PROPERTIES LABELS integration DISCOVERY_TIMEOUT 60)
+endif()

@@ -1,0 +1,55 @@
+// Proto <-> domain conversions, with the validation every service applies to what arrives: shapes,
+// finiteness, ids. Errors are InvalidArgument naming the field by the dotted path the caller gives
+// (e.g. "clients[2].rewards: expected 50 x 5, got 50 x 4").
+#ifndef SCFL_SERVICES_COMMON_CONVERT_H_
+#define SCFL_SERVICES_COMMON_CONVERT_H_
+
+#include <string>
+#include <string_view>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/align/gdpo.h"
+#include "core/env/network.h"
+#include "core/experiment/gbs_server.h"
+#include "core/experiment/results.h"
+#include "core/experiment/uav_learner.h"
+#include "core/nn/types.h"
+#include "scfl/v1/common.pb.h"
+#include "google/protobuf/repeated_field.h"
+
+namespace scfl::services {
+
+// Matrix. rows / cols < 0 mean "any". Checks rows * cols == data size, the expected shape, and
+// that every entry is finite.
+void ToProto(const nn::Matrix& m, ::scfl::v1::Matrix* out);
+absl::StatusOr<nn::Matrix> FromProto(const ::scfl::v1::Matrix& m, std::string_view field,
+                                     int rows = -1, int cols = -1);
+
+// Vectors (repeated double). size < 0 means "any"; every entry must be finite.
+void ToProto(const nn::Vector& v, google::protobuf::RepeatedField<double>* out);
+absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<double>& v,
+                                     std::string_view field, int size = -1);
+
+// Reward statistics: K entries in mean and m2, count >= 0, finite, m2 >= 0, count 0 => all zero.
+void ToProto(const align::RewardStats& s, ::scfl::v1::RewardStats* out);
+absl::StatusOr<align::RewardStats> FromProto(const ::scfl::v1::RewardStats& s,
+                                             std::string_view field, int num_objectives);
+
+void ToProto(const env::Kpis& k, ::scfl::v1::Kpis* out);
+env::Kpis FromProto(const ::scfl::v1::Kpis& k);
+
+void ToProto(const experiment::EpisodeRow& row, int steps, ::scfl::v1::EpisodeSummary* out);
+experiment::EpisodeRow FromProto(const ::scfl::v1::EpisodeSummary& s);
+
+void ToProto(const experiment::RoundSummary& s, ::scfl::v1::RoundSummary* out);
+experiment::RoundSummary FromProto(const ::scfl::v1::RoundSummary& s);
+
+void ToProto(const experiment::LocalDiagnostics& d, ::scfl::v1::LocalDiagnostics* out);
+// Checks finiteness and non-negative counts; the id must equal `uav_id`.
+absl::StatusOr<experiment::LocalDiagnostics> FromProto(const ::scfl::v1::LocalDiagnostics& d,
+                                                       std::string_view field, int uav_id);
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_COMMON_CONVERT_H_

@@ -1,0 +1,52 @@
+// Prometheus metrics of the platform (prometheus-cpp; every series is documented in
+// docs/metrics.md). One Metrics per process: each service class records into the one it is given
+// (embedded mode: all three classes and the driver share one), and Serve() exposes it on
+// --metrics-port at /metrics. Thread-safe (prometheus-cpp's metrics are).
+#ifndef SCFL_SERVICES_COMMON_METRICS_H_
+#define SCFL_SERVICES_COMMON_METRICS_H_
+
+#include <memory>
+#include <string>
+#include <string_view>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "prometheus/registry.h"
+#include "scfl/v1/common.pb.h"
+
+namespace scfl::services {
+
+class Metrics {
+ public:
+  Metrics();  // a fresh registry with every family registered
+  Metrics(const Metrics&) = delete;
+  Metrics& operator=(const Metrics&) = delete;
+
+  std::shared_ptr<prometheus::Registry> registry() const { return registry_; }
+
+  // Driver: one finished episode (gauges of the last episode's KPIs and reward, labelled by method
+  // and phase; an episodes counter; a steps/s gauge).
+  void RecordEpisode(const ::scfl::v1::EpisodeSummary& episode, double steps_per_second);
+  // Federation: one applied round (round counter; Stage 1 conflict counters from the diagnostics;
+  // Stage 3 projection counter; per-UAV cosine weight gauges; gradient-norm gauges).
+  void RecordRound(std::string_view method, const ::scfl::v1::RoundSummary& round);
+  // Federation: anchors in memory, EWC tasks, after a task end (and a task-end counter).
+  void RecordTaskEnd(std::string_view method, int num_anchors, int ewc_tasks);
+  // Env: one step taken and its duration.
+  void RecordEnvStep(double seconds);
+  // gRPC adapters: one served call's latency and result code.
+  void RecordRpc(std::string_view service, std::string_view method, double seconds,
+                 absl::StatusCode code);
+
+  // The text exposition of the registry (what /metrics returns), for tests and `scfl run`.
+  std::string Serialize() const;
+
+ private:
+  struct Families;
+  std::shared_ptr<prometheus::Registry> registry_;
+  std::unique_ptr<Families> families_;
+};
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_COMMON_METRICS_H_
