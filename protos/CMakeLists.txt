@@ -1,14 +1,15 @@
-# The API (package scfl.v1): C++ messages and gRPC stubs generated at build time into the build tree
-# by Debian's protoc and grpc_cpp_plugin, as the library scfl_proto.
-set(proto_names common env learner federation)
+# The API (package scfl.v1, plus the standard grpc.health.v1 for its client stubs): C++ messages
+# and gRPC stubs generated at build time into the build tree by Debian's protoc and
+# grpc_cpp_plugin, as the library scfl_proto.
+set(proto_names scfl/v1/common scfl/v1/env scfl/v1/learner scfl/v1/federation grpc/health/v1/health)
 set(proto_dir ${CMAKE_CURRENT_SOURCE_DIR})
 set(gen_dir ${CMAKE_CURRENT_BINARY_DIR}/gen)
 file(MAKE_DIRECTORY ${gen_dir})
 set(gen_srcs)
 foreach(name ${proto_names})
-  set(src ${proto_dir}/scfl/v1/${name}.proto)
-  set(outs ${gen_dir}/scfl/v1/${name}.pb.cc ${gen_dir}/scfl/v1/${name}.pb.h
-           ${gen_dir}/scfl/v1/${name}.grpc.pb.cc ${gen_dir}/scfl/v1/${name}.grpc.pb.h)
+  set(src ${proto_dir}/${name}.proto)
+  set(outs ${gen_dir}/${name}.pb.cc ${gen_dir}/${name}.pb.h
+           ${gen_dir}/${name}.grpc.pb.cc ${gen_dir}/${name}.grpc.pb.h)
   add_custom_command(
     OUTPUT ${outs}
     COMMAND protobuf::protoc
@@ -16,8 +17,8 @@ foreach(name ${proto_names})
       --plugin=protoc-gen-grpc=$<TARGET_FILE:gRPC::grpc_cpp_plugin>
       ${src}
     DEPENDS ${src} ${proto_dir}/scfl/v1/common.proto
-    COMMENT "protoc scfl/v1/${name}.proto")
-  list(APPEND gen_srcs ${gen_dir}/scfl/v1/${name}.pb.cc ${gen_dir}/scfl/v1/${name}.grpc.pb.cc)
+    COMMENT "protoc ${name}.proto")
+  list(APPEND gen_srcs ${gen_dir}/${name}.pb.cc ${gen_dir}/${name}.grpc.pb.cc)
 endforeach()
 add_library(scfl_proto STATIC ${gen_srcs})
 target_include_directories(scfl_proto SYSTEM PUBLIC ${gen_dir})

@@ -1,0 +1,241 @@
+#include "services/platform/run.h"
+
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <iomanip>
+#include <memory>
+#include <ostream>
+#include <sstream>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/experiment/config.h"
+#include "core/experiment/method.h"
+#include "core/experiment/results.h"
+#include "prometheus/exposer.h"
+#include "services/common/convert.h"
+#include "services/common/metrics.h"
+#include "services/env/env_service.h"
+#include "services/federation/federation_service.h"
+#include "services/learner/learner_service.h"
+#include "services/platform/clients.h"
+#include "services/platform/driver.h"
+#include "services/platform/launcher.h"
+
+namespace scfl::services {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// The services of a distributed run: processes and their clients.
+struct Distributed {
+  std::vector<std::unique_ptr<ServiceProcess>> processes;  // env, federation, learners
+  std::unique_ptr<EnvClient> env;
+  std::unique_ptr<FederationClient> federation;
+  std::vector<std::unique_ptr<LearnerClient>> learners;
+
+  // " (learner 2 was killed by signal 9 (Killed))" for every process that has ended.
+  std::string Casualties() {
+    std::string out;
+    for (auto& p : processes) {
+      const std::string how = p->ExitDescription();
+      if (!how.empty()) absl::StrAppend(&out, "; ", p->name(), " (pid ", p->pid(), ") ", how);
+    }
+    return out;
+  }
+};
+
+absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Distributed* d) {
+  const std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--metrics-port", "0"};
+  auto start = [&](const std::string& name, const std::string& binary) -> absl::Status {
+    absl::StatusOr<std::unique_ptr<ServiceProcess>> p =
+        ServiceProcess::Start(name, bin_dir + "/" + binary, args);
+    if (!p.ok()) return p.status();
+    d->processes.push_back(*std::move(p));
+    return absl::OkStatus();
+  };
+  if (absl::Status s = start("env", "scfl-env"); !s.ok()) return s;
+  if (absl::Status s = start("federation", "scfl-federation"); !s.ok()) return s;
+  for (int i = 0; i < num_learners; ++i) {
+    if (absl::Status s = start(absl::StrCat("learner ", i), "scfl-learner"); !s.ok()) return s;
+  }
+  auto connect = [&](const ServiceProcess& p) -> absl::StatusOr<std::shared_ptr<grpc::Channel>> {
+    std::shared_ptr<grpc::Channel> channel = MakeChannel(p.address());
+    if (absl::Status s = WaitConnected(channel, p.name(), std::chrono::milliseconds(10'000));
+        !s.ok()) {
+      return s;
+    }
+    return channel;
+  };
+  for (size_t k = 0; k < d->processes.size(); ++k) {
+    const ServiceProcess& p = *d->processes[k];
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = connect(p);
+    if (!channel.ok()) return channel.status();
+    const std::string name = absl::StrCat(p.name(), " at ", p.address());
+    if (k == 0) {
+      d->env = std::make_unique<EnvClient>(*channel, name);
+    } else if (k == 1) {
+      d->federation = std::make_unique<FederationClient>(*channel, name);
+    } else {
+      d->learners.push_back(std::make_unique<LearnerClient>(*channel, name));
+    }
+  }
+  return absl::OkStatus();
+}
+
+// The progress line: phase, episode, KPIs, steps/s; rewritten in place on a terminal.
+class Progress {
+ public:
+  Progress(std::ostream& err, bool enabled, int total_episodes)
+      : err_(err), enabled_(enabled), tty_(isatty(STDERR_FILENO) == 1), total_(total_episodes) {}
+
+  void Episode(const pb::EpisodeSummary& e, double steps_per_second) {
+    if (!enabled_) return;
+    err_ << (tty_ ? "\r\033[K" : "")
+         << absl::StrFormat(
+                "[scfl] %s %d | episode %d/%d | thr %.1f Mbit/s  JFI %.3f  J_load %.3f  cov %.3f  "
+                "min QoS %.2f Mbit/s | reward %.1f | %d rounds | %.0f steps/s",
+                e.phase(), e.episode_in_phase() + 1, e.episode() + 1, total_,
+                e.kpis().throughput_mbps(), e.kpis().jfi_rate(), e.kpis().jfi_load(),
+                e.kpis().coverage(), e.kpis().min_qos_mbps(), e.total_reward(), e.rounds(),
+                steps_per_second)
+         << (tty_ ? "" : "\n") << std::flush;
+  }
+  void Finish() {
+    if (enabled_ && tty_) err_ << "\n";
+  }
+
+ private:
+  std::ostream& err_;
+  bool enabled_, tty_;
+  int total_;
+};
+
+}  // namespace
+
+int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream& err) {
+  // 1. The config, checked before anything starts.
+  std::vector<std::string> overrides = options.overrides;
+  if (options.seed) overrides.push_back(absl::StrCat("run.seed=", *options.seed));
+  if (options.method) overrides.push_back(absl::StrCat("run.method=", *options.method));
+  absl::StatusOr<experiment::RunConfig> config =
+      experiment::LoadRunConfig(options.config_path, overrides);
+  if (!config.ok()) {
+    err << "scfl run: " << options.config_path << ": " << config.status().message() << "\n";
+    return 2;
+  }
+  absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config->method);
+  if (!method.ok()) {
+    err << "scfl run: " << method.status().message() << "\n";
+    return 2;
+  }
+  const std::string yaml = experiment::ToYaml(*config);
+  const std::string dir = options.out_dir.empty()
+                              ? absl::StrCat("runs/", config->method, "-seed", config->seed)
+                              : options.out_dir;
+  absl::StatusOr<experiment::RunFolder> folder = experiment::RunFolder::Create(dir, *config);
+  if (!folder.ok()) {
+    err << "scfl run: " << folder.status().message() << "\n";
+    return 2;
+  }
+
+  // 2. Metrics.
+  Metrics metrics;
+  std::unique_ptr<prometheus::Exposer> exposer;
+  if (options.metrics_port >= 0) {
+    try {
+      exposer = std::make_unique<prometheus::Exposer>(
+          absl::StrCat("127.0.0.1:", options.metrics_port));
+      exposer->RegisterCollectable(metrics.registry());
+    } catch (const std::exception& e) {
+      err << "scfl run: --metrics-port " << options.metrics_port << ": cannot listen: " << e.what()
+          << "\n";
+      return 2;
+    }
+    out << "metrics: http://127.0.0.1:" << exposer->GetListeningPorts().front() << "/metrics\n"
+        << std::flush;
+  }
+
+  // 3. The services.
+  const int n = config->trainer.env.num_uavs;
+  const bool mappo = method->learner == experiment::LearnerKind::kMappo;
+  ServiceSet set;
+  std::unique_ptr<EnvService> env;
+  std::unique_ptr<FederationService> federation;
+  std::vector<std::unique_ptr<LearnerService>> learners;
+  Distributed distributed;
+  DriverOptions driver_options;
+  if (options.mode == RunMode::kEmbedded) {
+    env = std::make_unique<EnvService>(&metrics);
+    federation = std::make_unique<FederationService>(&metrics);
+    set.env = env.get();
+    set.federation = federation.get();
+    for (int i = 0; mappo && i < n; ++i) {
+      learners.push_back(std::make_unique<LearnerService>(&metrics));
+      set.learners.push_back(learners.back().get());
+    }
+  } else {
+    const std::string bin_dir = options.bin_dir.empty() ? ExecutableDir() : options.bin_dir;
+    if (absl::Status s = StartDistributed(bin_dir, mappo ? n : 0, &distributed); !s.ok()) {
+      err << "scfl run: starting the services: " << s.message() << distributed.Casualties()
+          << "\n";
+      return 1;
+    }
+    set.env = distributed.env.get();
+    set.federation = distributed.federation.get();
+    for (auto& l : distributed.learners) set.learners.push_back(l.get());
+    driver_options.parallel_act = true;
+    for (const auto& p : distributed.processes) {
+      out << p->name() << ": " << p->address() << " (pid " << p->pid() << ", metrics on "
+          << p->metrics_port() << ")\n";
+    }
+    out << std::flush;
+  }
+
+  // 4. Drive the chain, writing the run folder as it goes.
+  const int total = config->trainer.chain.total_episodes();
+  Progress progress(err, options.progress, total);
+  int64_t steps = 0;
+  const Clock::time_point start = Clock::now();
+  Clock::time_point episode_start = start;
+  int64_t episode_steps = 0;
+  DriverHooks hooks;
+  hooks.on_step = [&](int, int) {
+    ++steps;
+    ++episode_steps;
+  };
+  hooks.on_episode = [&](const pb::EpisodeSummary& e) -> absl::Status {
+    const Clock::time_point now = Clock::now();
+    const double secs = std::chrono::duration<double>(now - episode_start).count();
+    const double rate = secs > 0 ? static_cast<double>(episode_steps) / secs : 0.0;
+    episode_start = now;
+    episode_steps = 0;
+    metrics.RecordEpisode(e, rate);
+    progress.Episode(e, rate);
+    return folder->AppendEpisode(FromProto(e));
+  };
+  hooks.on_round = [&](int episode, const std::string& phase,
+                       const pb::RoundSummary& r) -> absl::Status {
+    return folder->AppendRound(episode, phase, FromProto(r));
+  };
+  hooks.on_task_end = [&](const std::string& task, const std::string& ckpt) -> absl::Status {
+    if (ckpt.empty()) return absl::OkStatus();
+    return folder->WriteCheckpoint(task, ckpt);
+  };
+  const absl::Status s = RunChain(*config, yaml, set, hooks, driver_options);
+  progress.Finish();
+  const double secs = std::chrono::duration<double>(Clock::now() - start).count();
+  if (!s.ok()) {
+    err << "scfl run: failed: " << s.message() << distributed.Casualties() << "\n";
+    return 1;
+  }
+  out << absl::StrFormat("done: %s, %d episodes, %d steps in %.1f s (%.0f steps/s), %s mode\n",
+                         config->method, total, steps, secs, secs > 0 ? steps / secs : 0.0,
+                         options.mode == RunMode::kEmbedded ? "embedded" : "distributed")
+      << "results: " << folder->dir() << " (config.yaml, episodes.csv, rounds.jsonl, checkpoints/)\n";
+  return 0;
+}
+
+}  // namespace scfl::services

@@ -1,0 +1,39 @@
+// `scfl run`: loads and checks the config (before anything starts), creates the run folder, hosts
+// or launches the services, exposes the metrics, shows progress and drives the chain
+// (services/platform/driver.h).
+//   embedded (default): the three service classes in this process, called directly;
+//   distributed: scfl-env, scfl-federation and N scfl-learner processes on loopback ports (free
+//   ports chosen by the services), driven over gRPC.
+#ifndef SCFL_SERVICES_PLATFORM_RUN_H_
+#define SCFL_SERVICES_PLATFORM_RUN_H_
+
+#include <cstdint>
+#include <iosfwd>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace scfl::services {
+
+enum class RunMode { kEmbedded, kDistributed };
+
+struct PlatformOptions {
+  std::string config_path;              // configs/*.yaml
+  std::vector<std::string> overrides;   // --set key=value, applied in order
+  std::optional<uint64_t> seed;         // --seed: the same as --set run.seed=S (applied last)
+  std::optional<std::string> method;    // --method: the same as --set run.method=NAME (last)
+  std::string out_dir;                  // "" = runs/<method>-seed<S>
+  RunMode mode = RunMode::kEmbedded;
+  int metrics_port = -1;                // -1: no exposer; 0: a free port
+  bool progress = true;                 // a progress line on `err`
+  std::string bin_dir;                  // where scfl-env & co. are ("" = next to this executable)
+};
+
+// Runs and returns the process exit code: 0 done, 2 a refused config or option (one line naming
+// the key on `err`, nothing started), 1 a failure during the run (what failed on `err`). `out`
+// gets where the results are.
+int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream& err);
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_PLATFORM_RUN_H_

@@ -1,0 +1,134 @@
+// `scfl run` end to end, as a user runs it: the binary, a config, a run folder; both modes.
+#include <regex>
+#include <string>
+#include <vector>
+
+#include "core/experiment/method.h"
+#include "gmock/gmock.h"
+#include "gtest/gtest.h"
+#include "tests/integration/process_util.h"
+
+namespace scfl {
+namespace {
+
+using ::testing::HasSubstr;
+using namespace testing_util;
+
+std::vector<std::string> RunArgs(const std::string& out, const std::string& mode,
+                                 const std::vector<std::string>& extra = {}) {
+  std::vector<std::string> a = {Bin("scfl"), "run", "--config", Source("configs/smoke.yaml"),
+                                "--out", out, "--mode", mode, "--no-progress"};
+  a.insert(a.end(), extra.begin(), extra.end());
+  return a;
+}
+
+// Runs smoke.yaml with `method` in `mode` and returns the run folder.
+std::string RunSmoke(const std::string& name, const std::string& method, const std::string& mode) {
+  const std::string dir = TempDir(name);
+  std::string out, err;
+  const int code = RunToEnd(RunArgs(dir + "/run", mode, {"--method", method}), dir, &out, &err);
+  EXPECT_EQ(code, 0) << "stdout:\n" << out << "stderr:\n" << err;
+  EXPECT_THAT(out, HasSubstr("results: " + dir + "/run"));
+  return dir + "/run";
+}
+
+int CsvRows(const std::string& csv) { return static_cast<int>(Lines(csv).size()) - 1; }
+
+TEST(RunTest, EmbeddedAndDistributedGiveTheSameEpisodes) {
+  const std::string embedded = RunSmoke("emb_scfl", "scfl", "embedded");
+  const std::string distributed = RunSmoke("dist_scfl", "scfl", "distributed");
+  const std::string a = ReadFile(embedded + "/episodes.csv");
+  const std::string b = ReadFile(distributed + "/episodes.csv");
+  ASSERT_GT(CsvRows(a), 2);
+  EXPECT_EQ(a, b);
+  // The rounds log agrees too, and every episode federated at least one round.
+  EXPECT_EQ(ReadFile(embedded + "/rounds.jsonl"), ReadFile(distributed + "/rounds.jsonl"));
+  const std::vector<std::string> lines = Lines(a);
+  for (size_t i = 1; i < lines.size(); ++i) {
+    EXPECT_THAT(lines[i], ::testing::StartsWith("scfl,"));
+    EXPECT_THAT(lines[i], ::testing::Not(::testing::EndsWith(",0")));  // rounds > 0
+  }
+}
+
+TEST(RunTest, RunFolderHoldsConfigEpisodesRoundsAndCheckpoints) {
+  const std::string run = RunSmoke("folder", "scfl", "embedded");
+  const std::string csv = ReadFile(run + "/episodes.csv");
+  EXPECT_THAT(Lines(csv)[0], ::testing::StartsWith("method,seed,phase,episode,episode_in_phase,num_users,"
+                                                   "throughput_mbps,jfi_rate,coverage,min_qos_mbps,jfi_load,"
+                                                   "total_reward,energy_j,violations,rounds"));
+  EXPECT_THAT(ReadFile(run + "/config.yaml"), HasSubstr("method: scfl"));
+  const std::vector<std::string> rounds = Lines(ReadFile(run + "/rounds.jsonl"));
+  ASSERT_FALSE(rounds.empty());
+  EXPECT_THAT(rounds[0], HasSubstr("\"cosines\""));
+  EXPECT_THAT(rounds[0], HasSubstr("\"anchor_dot_before\""));
+  // One checkpoint per task of the chain.
+  for (const char* task : {"urban", "suburban", "rural"}) {
+    EXPECT_TRUE(std::filesystem::exists(run + "/checkpoints/" + task + ".ckpt")) << task;
+  }
+}
+
+TEST(RunTest, EveryMethodCompletesSmokeEmbedded) {
+  for (const std::string& m : experiment::MethodNames()) {
+    SCOPED_TRACE(m);
+    const std::string run = RunSmoke("method_" + m, m, "embedded");
+    const std::string csv = ReadFile(run + "/episodes.csv");
+    EXPECT_GT(CsvRows(csv), 2);
+    EXPECT_THAT(Lines(csv)[1], ::testing::StartsWith(m + ","));
+  }
+}
+
+TEST(RunTest, CentralBaselinesMatchAcrossModes) {
+  for (const std::string m : {"fed_maddpg", "static_kmeans"}) {
+    SCOPED_TRACE(m);
+    const std::string a = RunSmoke("c_emb_" + m, m, "embedded");
+    const std::string b = RunSmoke("c_dist_" + m, m, "distributed");
+    EXPECT_EQ(ReadFile(a + "/episodes.csv"), ReadFile(b + "/episodes.csv"));
+  }
+}
+
+TEST(RunTest, BadConfigIsRefusedNamingTheKeyBeforeAnythingStarts) {
+  const std::string dir = TempDir("badcfg");
+  WriteFile(dir + "/bad.yaml", "run: {method: scfl, seed: 1}\ntraining: {epochs: 3, epocs: 4}\n");
+  std::string out, err;
+  int code = RunToEnd({Bin("scfl"), "run", "--config", dir + "/bad.yaml", "--out", dir + "/run"},
+                      dir, &out, &err);
+  EXPECT_EQ(code, 2);
+  EXPECT_THAT(err, HasSubstr("training.epocs"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/run"));  // nothing started
+  code = RunToEnd(RunArgs(dir + "/run2", "embedded", {"--set", "training.epochs=-1"}), dir, &out,
+                  &err);
+  EXPECT_EQ(code, 2);
+  EXPECT_THAT(err, HasSubstr("training.epochs"));
+  code = RunToEnd(RunArgs(dir + "/run3", "embedded", {"--method", "no_such_method"}), dir, &out,
+                  &err);
+  EXPECT_EQ(code, 2);
+  EXPECT_THAT(err, HasSubstr("no_such_method"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/run2"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/run3"));
+}
+
+TEST(RunTest, KilledLearnerFailsTheRunWithAClearMessage) {
+  const std::string dir = TempDir("kill");
+  Child run(RunArgs(dir + "/run", "distributed", {"--set", "chain.0.episodes=200"}),
+            dir + "/stdout.txt", dir + "/stderr.txt");
+  // The launcher prints every service's pid; wait for learner 2 and its first episode.
+  std::smatch m;
+  const std::regex pid_re(R"(learner 2: \S+ \(pid (\d+))");
+  std::string out;
+  ASSERT_TRUE(WaitFor([&] { out = run.out(); return std::regex_search(out, m, pid_re); },
+                      std::chrono::seconds(30)))
+      << out << run.err();
+  const pid_t learner = std::stoi(m[1].str());
+  ASSERT_TRUE(WaitFor([&] { return CsvRows(ReadFile(dir + "/run/episodes.csv")) >= 1; },
+                      std::chrono::seconds(60)));
+  ASSERT_EQ(kill(learner, SIGKILL), 0);
+  const int code = run.Wait(std::chrono::seconds(60));
+  ASSERT_NE(code, -1) << "the run hangs after a learner died";
+  EXPECT_EQ(code, 1);
+  const std::string err = run.err();
+  EXPECT_THAT(err, HasSubstr("learner 2"));
+  EXPECT_THAT(err, HasSubstr("killed by signal 9"));
+}
+
+}  // namespace
+}  // namespace scfl
