@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <utility>
 
 #include "absl/strings/str_format.h"
 #include "core/nn/serialize.h"
@@ -15,6 +16,13 @@ constexpr std::string_view kEwcTag = "scfl.align.Ewc.v1";
 
 DiagonalFisher::DiagonalFisher(Eigen::Index num_params)
     : sum_sq_(Vector::Zero(std::max<Eigen::Index>(0, num_params))) {}
+
+DiagonalFisher DiagonalFisher::FromSums(Vector sum_sq, int64_t count) {
+  DiagonalFisher f(0);
+  f.sum_sq_ = std::move(sum_sq);
+  f.count_ = std::max<int64_t>(0, count);
+  return f;
+}
 
 absl::Status DiagonalFisher::AddSample(const Vector& grad) {
   if (grad.size() != num_params()) {

@@ -36,8 +36,16 @@ class DiagonalFisher {
   // Errors: InvalidArgument on a size mismatch.
   absl::Status Merge(const DiagonalFisher& other);
 
+  // Returns the accumulator of `count` samples whose squared gradients sum to `sum_sq`: how a
+  // Fisher travels between processes (a learner's sums and count, merged at the GBS), so that
+  // FromSums(f.sum_sq(), f.count()) is f bit for bit. REQUIRES: count >= 0, every entry of sum_sq
+  // finite and >= 0, all zero when count == 0 (a service validates what it receives first).
+  static DiagonalFisher FromSums(Vector sum_sq, int64_t count);
+
   Eigen::Index num_params() const { return sum_sq_.size(); }
   int64_t count() const { return count_; }
+  // Returns sum over samples of grad^2 (P).
+  const Vector& sum_sq() const { return sum_sq_; }
   // Returns the diagonal Fisher F = sum_sq / count (P).
   // Errors: FailedPrecondition when count() == 0.
   absl::StatusOr<Vector> Mean() const;

@@ -51,6 +51,31 @@ TEST(DiagonalFisherTest, RejectsBadInput) {
   EXPECT_EQ(f.count(), 0);
 }
 
+TEST(DiagonalFisherTest, FromSumsRebuildsAnAccumulatorBitExactly) {
+  // A Fisher travels between processes as (sum_sq, count): the rebuilt accumulator has the same
+  // sums, count and mean, and merges like the original.
+  Rng rng(11);
+  DiagonalFisher f(4);
+  for (int b = 0; b < 3; ++b) ASSERT_TRUE(f.AddSample(RandomVector(rng, 4)).ok());
+  const DiagonalFisher g = DiagonalFisher::FromSums(f.sum_sq(), f.count());
+  EXPECT_EQ(g.count(), 3);
+  EXPECT_EQ(g.num_params(), 4);
+  EXPECT_TRUE(BitEqual(g.sum_sq(), f.sum_sq()));
+  EXPECT_TRUE(BitEqual(*g.Mean(), *f.Mean()));
+
+  DiagonalFisher merged_original(4), merged_rebuilt(4);
+  ASSERT_TRUE(merged_original.Merge(f).ok());
+  ASSERT_TRUE(merged_rebuilt.Merge(g).ok());
+  ASSERT_TRUE(merged_rebuilt.Merge(DiagonalFisher::FromSums(Vector::Zero(4), 0)).ok());
+  EXPECT_EQ(merged_rebuilt.count(), 3);
+  EXPECT_TRUE(BitEqual(*merged_rebuilt.Mean(), *merged_original.Mean()));
+
+  // Two samples (1, 2) and (3, -4): sums (10, 20), mean (5, 10).
+  EXPECT_EQ(*DiagonalFisher::FromSums(Vec2(10, 20), 2).Mean(), Vec2(5, 10));
+  EXPECT_EQ(DiagonalFisher::FromSums(Vec2(0, 0), 0).Mean().status().code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
 TEST(EwcTest, PenaltyAndGradientOfAKnownCase) {
   // F = (1, 2), theta* = (0, 1), theta = (1, 3): sum F (theta - theta*)^2 = 1 + 8 = 9;
   // penalty = 10 / 2 * 9 = 45; gradient = 10 * (1 * 1, 2 * 2) = (10, 40).
