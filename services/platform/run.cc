@@ -47,6 +47,42 @@ struct Distributed {
   }
 };
 
+// Connects the clients to services already running at the given addresses.
+absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, Distributed* d) {
+  if (o.env_address.empty() || o.federation_address.empty()) {
+    return absl::InvalidArgumentError("remote mode needs --env-address and --federation-address");
+  }
+  if (static_cast<int>(o.learner_addresses.size()) != num_learners) {
+    return absl::InvalidArgumentError(absl::StrCat("remote mode needs ", num_learners,
+                                                   " --learner-address (one per UAV), got ",
+                                                   o.learner_addresses.size()));
+  }
+  auto connect = [](const std::string& name, const std::string& address)
+      -> absl::StatusOr<std::shared_ptr<grpc::Channel>> {
+    std::shared_ptr<grpc::Channel> channel = MakeChannel(address);
+    if (absl::Status s = WaitConnected(channel, name + " at " + address,
+                                       std::chrono::milliseconds(30'000));
+        !s.ok()) {
+      return s;
+    }
+    return channel;
+  };
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> env = connect("env", o.env_address);
+  if (!env.ok()) return env.status();
+  d->env = std::make_unique<EnvClient>(*env, "env at " + o.env_address);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> fed = connect("federation", o.federation_address);
+  if (!fed.ok()) return fed.status();
+  d->federation = std::make_unique<FederationClient>(*fed, "federation at " + o.federation_address);
+  for (int i = 0; i < num_learners; ++i) {
+    const std::string name = absl::StrCat("learner ", i);
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> l = connect(name, o.learner_addresses[i]);
+    if (!l.ok()) return l.status();
+    d->learners.push_back(
+        std::make_unique<LearnerClient>(*l, name + " at " + o.learner_addresses[i]));
+  }
+  return absl::OkStatus();
+}
+
 absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Distributed* d) {
   const std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--metrics-port", "0"};
   auto start = [&](const std::string& name, const std::string& binary) -> absl::Status {
@@ -178,7 +214,10 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     }
   } else {
     const std::string bin_dir = options.bin_dir.empty() ? ExecutableDir() : options.bin_dir;
-    if (absl::Status s = StartDistributed(bin_dir, mappo ? n : 0, &distributed); !s.ok()) {
+    const absl::Status s = options.mode == RunMode::kRemote
+                               ? ConnectRemote(options, mappo ? n : 0, &distributed)
+                               : StartDistributed(bin_dir, mappo ? n : 0, &distributed);
+    if (!s.ok()) {
       err << "scfl run: starting the services: " << s.message() << distributed.Casualties()
           << "\n";
       return 1;
@@ -233,7 +272,9 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   }
   out << absl::StrFormat("done: %s, %d episodes, %d steps in %.1f s (%.0f steps/s), %s mode\n",
                          config->method, total, steps, secs, secs > 0 ? steps / secs : 0.0,
-                         options.mode == RunMode::kEmbedded ? "embedded" : "distributed")
+                         options.mode == RunMode::kEmbedded     ? "embedded"
+                         : options.mode == RunMode::kRemote ? "remote"
+                                                            : "distributed")
       << "results: " << folder->dir() << " (config.yaml, episodes.csv, rounds.jsonl, checkpoints/)\n";
   return 0;
 }

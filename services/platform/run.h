@@ -3,7 +3,9 @@
 // (services/platform/driver.h).
 //   embedded (default): the three service classes in this process, called directly;
 //   distributed: scfl-env, scfl-federation and N scfl-learner processes on loopback ports (free
-//   ports chosen by the services), driven over gRPC.
+//   ports chosen by the services), driven over gRPC;
+//   remote: services already running elsewhere (e.g. deploy/docker-compose.yml), at the addresses
+//   given, driven over gRPC.
 #ifndef SCFL_SERVICES_PLATFORM_RUN_H_
 #define SCFL_SERVICES_PLATFORM_RUN_H_
 
@@ -15,7 +17,7 @@
 
 namespace scfl::services {
 
-enum class RunMode { kEmbedded, kDistributed };
+enum class RunMode { kEmbedded, kDistributed, kRemote };
 
 struct PlatformOptions {
   std::string config_path;              // configs/*.yaml
@@ -27,6 +29,9 @@ struct PlatformOptions {
   int metrics_port = -1;                // -1: no exposer; 0: a free port
   bool progress = true;                 // a progress line on `err`
   std::string bin_dir;                  // where scfl-env & co. are ("" = next to this executable)
+  // kRemote: host:port of each service (one learner per UAV, in UAV order).
+  std::string env_address, federation_address;
+  std::vector<std::string> learner_addresses;
 };
 
 // Runs and returns the process exit code: 0 done, 2 a refused config or option (one line naming
