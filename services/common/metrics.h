@@ -19,6 +19,7 @@ namespace scfl::services {
 class Metrics {
  public:
   Metrics();  // a fresh registry with every family registered
+  ~Metrics();
   Metrics(const Metrics&) = delete;
   Metrics& operator=(const Metrics&) = delete;
 

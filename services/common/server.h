@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "absl/status/status.h"
+#include "absl/status/statusor.h"
 #include "grpcpp/grpcpp.h"
 #include "services/common/metrics.h"
 
@@ -33,6 +34,41 @@ struct ServeOptions {
 // (0 after a clean shutdown, 1 if it could not listen, with the reason on stderr).
 int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Service*>& services,
                      Metrics* metrics);
+
+// The serving half of ServeUntilSignal without the signal handling and the stdout line, for
+// tests and for hosts that own their lifetime: the same builder, health service, reflection and
+// exposer. Shutdown() (or the destructor) stops the gRPC server (in-flight calls get up to
+// `grace`) and then the exposer.
+class RunningServer {
+ public:
+  ~RunningServer();
+  RunningServer(const RunningServer&) = delete;
+  RunningServer& operator=(const RunningServer&) = delete;
+
+  int port() const { return port_; }                  // the gRPC port chosen
+  int metrics_port() const { return metrics_port_; }  // -1 without an exposer
+  std::string host() const { return host_; }          // the host part of ServeOptions.listen
+  std::string address() const;                        // host:port, for a client channel
+  grpc::Server* server() { return server_.get(); }
+  void Shutdown(std::chrono::milliseconds grace = std::chrono::seconds(5));
+
+ private:
+  friend absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
+      const ServeOptions&, const std::vector<grpc::Service*>&, Metrics*);
+  RunningServer() = default;
+
+  std::string host_;
+  int port_ = 0;
+  int metrics_port_ = -1;
+  std::unique_ptr<grpc::Server> server_;
+  std::shared_ptr<void> exposer_;  // prometheus::Exposer (kept out of this header)
+  bool shut_down_ = false;
+};
+
+// Starts serving as described above. Errors: InvalidArgument for a malformed listen address or a
+// metrics_port < -1; Unavailable when the address or the metrics port cannot be bound.
+absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
+    const ServeOptions& options, const std::vector<grpc::Service*>& services, Metrics* metrics);
 
 }  // namespace scfl::services
 

@@ -1,0 +1,266 @@
+#include "services/common/convert.h"
+
+#include <cmath>
+#include <cstdint>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+
+namespace scfl::services {
+namespace {
+
+namespace pb = ::scfl::v1;
+
+// Debian's Abseil has its own string_view, which StrCat takes but std::string_view does not convert to.
+absl::string_view Sv(std::string_view s) { return absl::string_view(s.data(), s.size()); }
+
+absl::Status Bad(std::string_view field, std::string_view what) {
+  return absl::InvalidArgumentError(absl::StrCat(Sv(field), ": ", Sv(what)));
+}
+
+template <typename T>
+void CopyTo(const std::vector<T>& v, google::protobuf::RepeatedField<T>* out) {
+  out->Clear();
+  out->Reserve(static_cast<int>(v.size()));
+  for (const T& x : v) out->Add(x);
+}
+
+template <typename T>
+std::vector<T> CopyFrom(const google::protobuf::RepeatedField<T>& v) {
+  return std::vector<T>(v.begin(), v.end());
+}
+
+absl::Status CheckFinite(double x, std::string_view field) {
+  if (!std::isfinite(x)) return Bad(field, absl::StrCat("must be finite (got ", x, ")"));
+  return absl::OkStatus();
+}
+
+absl::Status CheckCount(int64_t x, std::string_view field) {
+  if (x < 0) return Bad(field, absl::StrCat("must be >= 0 (got ", x, ")"));
+  return absl::OkStatus();
+}
+
+}  // namespace
+
+void ToProto(const nn::Matrix& m, pb::Matrix* out) {
+  out->set_rows(static_cast<int32_t>(m.rows()));
+  out->set_cols(static_cast<int32_t>(m.cols()));
+  auto* data = out->mutable_data();
+  data->Resize(static_cast<int>(m.size()), 0.0);
+  // nn::Matrix is column-major, like the proto.
+  for (Eigen::Index i = 0; i < m.size(); ++i) data->Set(static_cast<int>(i), m.data()[i]);
+}
+
+absl::StatusOr<nn::Matrix> FromProto(const pb::Matrix& m, std::string_view field, int rows,
+                                     int cols) {
+  if (m.rows() < 0 || m.cols() < 0) {
+    return Bad(field, absl::StrCat("negative shape ", m.rows(), " x ", m.cols()));
+  }
+  const int64_t expected_size = static_cast<int64_t>(m.rows()) * m.cols();
+  if (expected_size != m.data_size()) {
+    return Bad(field, absl::StrCat(m.data_size(), " values for a ", m.rows(), " x ", m.cols(),
+                                   " matrix (expected ", expected_size, ")"));
+  }
+  if ((rows >= 0 && m.rows() != rows) || (cols >= 0 && m.cols() != cols)) {
+    return Bad(field, absl::StrCat("expected ", rows >= 0 ? absl::StrCat(rows) : "any", " x ",
+                                   cols >= 0 ? absl::StrCat(cols) : "any", ", got ", m.rows(),
+                                   " x ", m.cols()));
+  }
+  nn::Matrix out(m.rows(), m.cols());
+  for (int i = 0; i < m.data_size(); ++i) {
+    const double x = m.data(i);
+    if (!std::isfinite(x)) {
+      return Bad(field, absl::StrCat("entry (", i % m.rows(), ", ", i / m.rows(),
+                                     ") must be finite (got ", x, ")"));
+    }
+    out.data()[i] = x;
+  }
+  return out;
+}
+
+void ToProto(const nn::Vector& v, google::protobuf::RepeatedField<double>* out) {
+  out->Resize(static_cast<int>(v.size()), 0.0);
+  for (Eigen::Index i = 0; i < v.size(); ++i) out->Set(static_cast<int>(i), v[i]);
+}
+
+absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<double>& v,
+                                     std::string_view field, int size) {
+  if (size >= 0 && v.size() != size) {
+    return Bad(field, absl::StrCat("expected ", size, " values, got ", v.size()));
+  }
+  nn::Vector out(v.size());
+  for (int i = 0; i < v.size(); ++i) {
+    if (!std::isfinite(v[i])) {
+      return Bad(absl::StrCat(Sv(field), "[", i, "]"), absl::StrCat("must be finite (got ", v[i], ")"));
+    }
+    out[i] = v[i];
+  }
+  return out;
+}
+
+void ToProto(const align::RewardStats& s, pb::RewardStats* out) {
+  out->set_count(s.count());
+  ToProto(s.Mean(), out->mutable_mean());
+  ToProto(s.M2(), out->mutable_m2());
+}
+
+absl::StatusOr<align::RewardStats> FromProto(const pb::RewardStats& s, std::string_view field,
+                                             int num_objectives) {
+  if (absl::Status st = CheckCount(s.count(), absl::StrCat(Sv(field), ".count")); !st.ok()) return st;
+  absl::StatusOr<nn::Vector> mean = FromProto(s.mean(), absl::StrCat(Sv(field), ".mean"),
+                                              num_objectives);
+  if (!mean.ok()) return mean.status();
+  absl::StatusOr<nn::Vector> m2 = FromProto(s.m2(), absl::StrCat(Sv(field), ".m2"), num_objectives);
+  if (!m2.ok()) return m2.status();
+  for (Eigen::Index k = 0; k < m2->size(); ++k) {
+    if ((*m2)[k] < 0) {
+      return Bad(absl::StrCat(Sv(field), ".m2[", k, "]"),
+                 absl::StrCat("must be >= 0 (got ", (*m2)[k], ")"));
+    }
+  }
+  if (s.count() == 0 && (!mean->isZero(0) || !m2->isZero(0))) {
+    return Bad(field, "count 0 with a non-zero mean or m2");
+  }
+  absl::StatusOr<align::RewardStats> out = align::RewardStats::FromMoments(s.count(), *mean, *m2);
+  if (!out.ok()) return Bad(field, std::string(out.status().message()));
+  return out;
+}
+
+void ToProto(const env::Kpis& k, pb::Kpis* out) {
+  out->set_throughput_mbps(k.throughput_mbps);
+  out->set_jfi_rate(k.jfi_rate);
+  out->set_coverage(k.coverage);
+  out->set_min_qos_mbps(k.min_qos_mbps);
+  out->set_jfi_load(k.jfi_load);
+}
+
+env::Kpis FromProto(const pb::Kpis& k) {
+  env::Kpis out;
+  out.throughput_mbps = k.throughput_mbps();
+  out.jfi_rate = k.jfi_rate();
+  out.coverage = k.coverage();
+  out.min_qos_mbps = k.min_qos_mbps();
+  out.jfi_load = k.jfi_load();
+  return out;
+}
+
+void ToProto(const experiment::EpisodeRow& row, int steps, pb::EpisodeSummary* out) {
+  out->set_method(row.method);
+  out->set_seed(row.seed);
+  out->set_phase(row.phase);
+  out->set_episode(row.episode);
+  out->set_episode_in_phase(row.episode_in_phase);
+  out->set_num_users(row.num_users);
+  ToProto(row.kpis, out->mutable_kpis());
+  out->set_total_reward(row.total_reward);
+  out->set_energy_j(row.energy_j);
+  out->set_violations(row.violations);
+  out->set_rounds(row.rounds);
+  out->set_steps(steps);
+}
+
+experiment::EpisodeRow FromProto(const pb::EpisodeSummary& s) {
+  experiment::EpisodeRow row;
+  row.method = s.method();
+  row.seed = s.seed();
+  row.phase = s.phase();
+  row.episode = s.episode();
+  row.episode_in_phase = s.episode_in_phase();
+  row.num_users = s.num_users();
+  row.kpis = FromProto(s.kpis());
+  row.total_reward = s.total_reward();
+  row.energy_j = s.energy_j();
+  row.violations = s.violations();
+  row.rounds = s.rounds();
+  return row;
+}
+
+void ToProto(const experiment::RoundSummary& s, pb::RoundSummary* out) {
+  out->set_round(s.round);
+  CopyTo(s.client_ids, out->mutable_client_ids());
+  CopyTo(s.weights, out->mutable_weights());
+  CopyTo(s.cosines, out->mutable_cosines());
+  CopyTo(s.client_grad_norms, out->mutable_client_grad_norms());
+  CopyTo(s.conflicting_pairs, out->mutable_conflicting_pairs());
+  CopyTo(s.conflicts_resolved, out->mutable_conflicts_resolved());
+  out->set_g_agg_norm(s.g_agg_norm);
+  out->set_ewc_penalty(s.ewc_penalty);
+  out->set_ewc_grad_norm(s.ewc_grad_norm);
+  out->set_update_norm_before(s.update_norm_before);
+  out->set_update_norm_after(s.update_norm_after);
+  CopyTo(s.anchor_norms, out->mutable_anchor_norms());
+  CopyTo(s.anchor_dot_before, out->mutable_anchor_dot_before());
+  CopyTo(s.anchor_dot_after, out->mutable_anchor_dot_after());
+  out->set_num_projections(s.num_projections);
+  out->set_step_norm(s.step_norm);
+}
+
+experiment::RoundSummary FromProto(const pb::RoundSummary& s) {
+  experiment::RoundSummary out;
+  out.round = s.round();
+  out.client_ids = CopyFrom(s.client_ids());
+  out.weights = CopyFrom(s.weights());
+  out.cosines = CopyFrom(s.cosines());
+  out.client_grad_norms = CopyFrom(s.client_grad_norms());
+  out.conflicting_pairs = CopyFrom(s.conflicting_pairs());
+  out.conflicts_resolved = CopyFrom(s.conflicts_resolved());
+  out.g_agg_norm = s.g_agg_norm();
+  out.ewc_penalty = s.ewc_penalty();
+  out.ewc_grad_norm = s.ewc_grad_norm();
+  out.update_norm_before = s.update_norm_before();
+  out.update_norm_after = s.update_norm_after();
+  out.anchor_norms = CopyFrom(s.anchor_norms());
+  out.anchor_dot_before = CopyFrom(s.anchor_dot_before());
+  out.anchor_dot_after = CopyFrom(s.anchor_dot_after());
+  out.num_projections = s.num_projections();
+  out.step_norm = s.step_norm();
+  return out;
+}
+
+void ToProto(const experiment::LocalDiagnostics& d, pb::LocalDiagnostics* out) {
+  out->set_uav_id(d.client_id);
+  out->set_conflicting_pairs(d.conflicting_pairs);
+  out->set_conflicts_resolved(d.conflicts_resolved);
+  out->set_grad_norm(d.grad_norm);
+  ToProto(d.objective_grad_norms, out->mutable_objective_grad_norms());
+  out->set_entropy(d.entropy);
+  out->set_approx_kl(d.approx_kl);
+  out->set_clip_fraction(d.clip_fraction);
+  out->set_num_samples(d.num_samples);
+}
+
+absl::StatusOr<experiment::LocalDiagnostics> FromProto(const pb::LocalDiagnostics& d,
+                                                       std::string_view field, int uav_id) {
+  if (d.uav_id() != uav_id) {
+    return Bad(absl::StrCat(Sv(field), ".uav_id"),
+               absl::StrCat("expected ", uav_id, ", got ", d.uav_id()));
+  }
+  for (const auto& [value, name] : {std::pair<int64_t, const char*>{d.conflicting_pairs(),
+                                                                    "conflicting_pairs"},
+                                    {d.conflicts_resolved(), "conflicts_resolved"},
+                                    {d.num_samples(), "num_samples"}}) {
+    if (absl::Status s = CheckCount(value, absl::StrCat(Sv(field), ".", name)); !s.ok()) return s;
+  }
+  for (const auto& [value, name] : {std::pair<double, const char*>{d.grad_norm(), "grad_norm"},
+                                    {d.entropy(), "entropy"},
+                                    {d.approx_kl(), "approx_kl"},
+                                    {d.clip_fraction(), "clip_fraction"}}) {
+    if (absl::Status s = CheckFinite(value, absl::StrCat(Sv(field), ".", name)); !s.ok()) return s;
+  }
+  absl::StatusOr<nn::Vector> norms =
+      FromProto(d.objective_grad_norms(), absl::StrCat(Sv(field), ".objective_grad_norms"));
+  if (!norms.ok()) return norms.status();
+  experiment::LocalDiagnostics out;
+  out.client_id = d.uav_id();
+  out.conflicting_pairs = d.conflicting_pairs();
+  out.conflicts_resolved = d.conflicts_resolved();
+  out.grad_norm = d.grad_norm();
+  out.objective_grad_norms = std::move(*norms);
+  out.entropy = d.entropy();
+  out.approx_kl = d.approx_kl();
+  out.clip_fraction = d.clip_fraction();
+  out.num_samples = d.num_samples();
+  return out;
+}
+
+}  // namespace scfl::services

@@ -1,0 +1,210 @@
+#include "services/common/server.h"
+
+#include <fcntl.h>
+#include <netdb.h>
+#include <signal.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <cstdio>
+#include <atomic>
+#include <exception>
+#include <iostream>
+#include <thread>
+#include <utility>
+
+#include "absl/strings/numbers.h"
+#include "absl/strings/str_cat.h"
+#include "grpcpp/ext/proto_server_reflection_plugin.h"
+#include "grpcpp/health_check_service_interface.h"
+#include "prometheus/exposer.h"
+
+namespace scfl::services {
+namespace {
+
+// absl::StatusCode and grpc::StatusCode share the canonical numbering 0..16.
+static_assert(static_cast<int>(absl::StatusCode::kUnauthenticated) ==
+              static_cast<int>(grpc::StatusCode::UNAUTHENTICATED));
+static_assert(static_cast<int>(absl::StatusCode::kDeadlineExceeded) ==
+              static_cast<int>(grpc::StatusCode::DEADLINE_EXCEEDED));
+
+// Splits "host:port" at the last ':' ("[::1]:0" -> "[::1]", 0).
+absl::Status SplitHostPort(const std::string& listen, std::string* host, int* port) {
+  const size_t colon = listen.rfind(':');
+  int p = -1;
+  if (colon == std::string::npos || colon == 0 ||
+      !absl::SimpleAtoi(absl::string_view(listen).substr(colon + 1), &p) || p < 0 || p > 65535) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("listen: expected HOST:PORT with PORT in [0, 65535], got \"", listen, "\""));
+  }
+  *host = listen.substr(0, colon);
+  *port = p;
+  return absl::OkStatus();
+}
+
+// The self-pipe that SIGTERM / SIGINT write to; ServeUntilSignal blocks reading it.
+int g_signal_pipe[2] = {-1, -1};
+
+extern "C" void OnSignal(int signo) {
+  const int saved = errno;
+  const char byte = static_cast<char>(signo);
+  [[maybe_unused]] ssize_t n = write(g_signal_pipe[1], &byte, 1);
+  errno = saved;
+}
+
+// Opens and closes a TCP connection to host:port (a wildcard host means this machine).
+void Poke(std::string host, int port) {
+  if (host.size() >= 2 && host.front() == '[' && host.back() == ']') {
+    host = host.substr(1, host.size() - 2);
+  }
+  if (host == "0.0.0.0" || host.empty()) host = "127.0.0.1";
+  if (host == "::") host = "::1";
+  addrinfo hints = {};
+  hints.ai_socktype = SOCK_STREAM;
+  addrinfo* res = nullptr;
+  if (getaddrinfo(host.c_str(), std::to_string(port).c_str(), &hints, &res) != 0) return;
+  for (addrinfo* a = res; a != nullptr; a = a->ai_next) {
+    const int fd = socket(a->ai_family, a->ai_socktype, a->ai_protocol);
+    if (fd < 0) continue;
+    const bool connected = connect(fd, a->ai_addr, a->ai_addrlen) == 0;
+    close(fd);
+    if (connected) break;
+  }
+  freeaddrinfo(res);
+}
+
+}  // namespace
+
+grpc::Status ToGrpc(const absl::Status& status) {
+  if (status.ok()) return grpc::Status::OK;
+  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), std::string(status.message()));
+}
+
+absl::Status FromGrpc(const grpc::Status& status) {
+  if (status.ok()) return absl::OkStatus();
+  return absl::Status(static_cast<absl::StatusCode>(status.error_code()), status.error_message());
+}
+
+void SetDeadline(grpc::ClientContext* context, std::chrono::milliseconds timeout) {
+  context->set_deadline(std::chrono::system_clock::now() + timeout);
+}
+
+RunningServer::~RunningServer() { Shutdown(); }
+
+std::string RunningServer::address() const { return absl::StrCat(host_, ":", port_); }
+
+void RunningServer::Shutdown(std::chrono::milliseconds grace) {
+  if (shut_down_) return;
+  shut_down_ = true;
+  if (server_) {
+    if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
+      health->SetServingStatus(false);
+    }
+    server_->Shutdown(std::chrono::system_clock::now() + grace);
+    server_->Wait();
+  }
+  if (exposer_) {
+    // civetweb's listener polls with a 2 s timeout before it sees the stop request; a connection
+    // wakes it, so the exposer stops in milliseconds rather than seconds.
+    std::atomic<bool> stopped = false;
+    std::thread stopper([&] {
+      exposer_.reset();
+      stopped = true;
+    });
+    for (int i = 0; i < 400 && !stopped; ++i) {
+      Poke(host_, metrics_port_);
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    stopper.join();
+  }
+}
+
+absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
+    const ServeOptions& options, const std::vector<grpc::Service*>& services, Metrics* metrics) {
+  std::unique_ptr<RunningServer> running(new RunningServer());
+  int requested_port = 0;
+  if (absl::Status s = SplitHostPort(options.listen, &running->host_, &requested_port); !s.ok()) {
+    return s;
+  }
+  if (options.metrics_port < -1 || options.metrics_port > 65535) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("metrics_port: must be -1 (none), 0 (a free port) or a port, got ",
+                     options.metrics_port));
+  }
+
+  if (options.metrics_port >= 0) {
+    const std::string bind = absl::StrCat(running->host_, ":", options.metrics_port);
+    try {
+      auto exposer = std::make_shared<prometheus::Exposer>(bind, /*num_threads=*/2);
+      if (metrics != nullptr) exposer->RegisterCollectable(metrics->registry());
+      const std::vector<int> ports = exposer->GetListeningPorts();
+      if (ports.empty()) {
+        return absl::UnavailableError(absl::StrCat("metrics: no port bound on ", bind));
+      }
+      running->metrics_port_ = ports.front();
+      running->exposer_ = std::move(exposer);
+    } catch (const std::exception& e) {
+      return absl::UnavailableError(
+          absl::StrCat("metrics: cannot listen on ", bind, ": ", e.what()));
+    }
+  }
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &running->port_);
+  for (grpc::Service* service : services) builder.RegisterService(service);
+  running->server_ = builder.BuildAndStart();
+  if (running->server_ == nullptr || running->port_ == 0) {
+    running->server_.reset();
+    running->exposer_.reset();
+    running->shut_down_ = true;
+    return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
+  }
+  if (grpc::HealthCheckServiceInterface* health = running->server_->GetHealthCheckService()) {
+    health->SetServingStatus(true);
+  }
+  return running;
+}
+
+int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Service*>& services,
+                     Metrics* metrics) {
+  if (g_signal_pipe[0] < 0) {
+    if (pipe(g_signal_pipe) != 0) {
+      std::cerr << options.name << ": pipe: " << std::strerror(errno) << "\n";
+      return 1;
+    }
+    fcntl(g_signal_pipe[1], F_SETFL, fcntl(g_signal_pipe[1], F_GETFL) | O_NONBLOCK);
+  }
+  struct sigaction action = {};
+  action.sa_handler = OnSignal;
+  sigemptyset(&action.sa_mask);
+  sigaction(SIGTERM, &action, nullptr);
+  sigaction(SIGINT, &action, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+
+  absl::StatusOr<std::unique_ptr<RunningServer>> running =
+      StartServer(options, services, metrics);
+  if (!running.ok()) {
+    std::cerr << options.name << ": " << running.status().message() << "\n";
+    return 1;
+  }
+  std::cout << options.name << " listening on " << (*running)->address() << " metrics on "
+            << (*running)->metrics_port() << std::endl;
+
+  char byte = 0;
+  while (true) {
+    const ssize_t n = read(g_signal_pipe[0], &byte, 1);
+    if (n == 1) break;
+    if (n < 0 && errno == EINTR) continue;
+    std::cerr << options.name << ": signal pipe closed\n";
+    break;
+  }
+  std::cerr << options.name << ": signal " << static_cast<int>(byte) << ", shutting down\n";
+  (*running)->Shutdown(std::chrono::seconds(5));
+  return 0;
+}
+
+}  // namespace scfl::services

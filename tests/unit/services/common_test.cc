@@ -1,0 +1,436 @@
+// services/common: conversions (round trips, refusals naming the field), status mapping, client
+// deadlines, the metrics registry (families, values, `promtool check metrics`) and the server
+// bootstrap's argument checks.
+#include <sys/wait.h>
+
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <regex>
+#include <set>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "services/common/convert.h"
+#include "services/common/metrics.h"
+#include "services/common/server.h"
+
+namespace scfl::services {
+namespace {
+
+using ::testing::HasSubstr;
+namespace pb = ::scfl::v1;
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+#define EXPECT_REFUSED(expr, needle)                                              \
+  do {                                                                            \
+    const absl::Status _s = (expr).status();                                      \
+    EXPECT_EQ(_s.code(), absl::StatusCode::kInvalidArgument) << _s;               \
+    EXPECT_THAT(std::string(_s.message()), HasSubstr(needle));                    \
+  } while (0)
+
+TEST(ConvertMatrix, RoundTripIsBitExactAndColumnMajor) {
+  nn::Matrix m(3, 2);
+  m << 1.0, -2.5, 1e-300, 0.1, 3.0, -0.0;
+  pb::Matrix p;
+  ToProto(m, &p);
+  EXPECT_EQ(p.rows(), 3);
+  EXPECT_EQ(p.cols(), 2);
+  ASSERT_EQ(p.data_size(), 6);
+  EXPECT_EQ(p.data(1), 1e-300);  // (1, 0): column-major
+  EXPECT_EQ(p.data(3), -2.5);    // (0, 1)
+  absl::StatusOr<nn::Matrix> back = FromProto(p, "m", 3, 2);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(*back, m);
+  EXPECT_TRUE(std::signbit((*back)(2, 1)));
+  // "any" shape
+  ASSERT_TRUE(FromProto(p, "m").ok());
+  // An empty matrix.
+  ToProto(nn::Matrix(0, 4), &p);
+  absl::StatusOr<nn::Matrix> empty = FromProto(p, "m", 0, 4);
+  ASSERT_TRUE(empty.ok()) << empty.status();
+  EXPECT_EQ(empty->cols(), 4);
+}
+
+TEST(ConvertMatrix, RefusalsNameTheField) {
+  pb::Matrix p;
+  ToProto(nn::Matrix::Ones(50, 4), &p);
+  EXPECT_REFUSED(FromProto(p, "clients[2].rewards", 50, 5),
+                 "clients[2].rewards: expected 50 x 5, got 50 x 4");
+  EXPECT_REFUSED(FromProto(p, "x", -1, 3), "x: expected any x 3, got 50 x 4");
+  p.add_data(1.0);
+  EXPECT_REFUSED(FromProto(p, "obs"), "obs: 201 values for a 50 x 4 matrix");
+  ToProto(nn::Matrix::Ones(2, 2), &p);
+  p.set_data(3, kNaN);
+  EXPECT_REFUSED(FromProto(p, "obs", 2, 2), "obs: entry (1, 1) must be finite");
+  p.set_data(3, kInf);
+  EXPECT_REFUSED(FromProto(p, "obs", 2, 2), "obs: entry (1, 1) must be finite");
+  p.set_rows(-2);
+  p.set_cols(-2);
+  EXPECT_REFUSED(FromProto(p, "obs"), "obs: negative shape");
+}
+
+TEST(ConvertVector, RoundTripAndRefusals) {
+  nn::Vector v(4);
+  v << 0.5, -1e9, 3.25, 7.0;
+  pb::RewardStats holder;  // any message with a repeated double
+  ToProto(v, holder.mutable_mean());
+  ASSERT_EQ(holder.mean_size(), 4);
+  absl::StatusOr<nn::Vector> back = FromProto(holder.mean(), "state", 4);
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(*back, v);
+  // Overwrites, does not append.
+  ToProto(nn::Vector::Zero(2), holder.mutable_mean());
+  EXPECT_EQ(holder.mean_size(), 2);
+  EXPECT_REFUSED(FromProto(holder.mean(), "state", 3), "state: expected 3 values, got 2");
+  holder.set_mean(1, kNaN);
+  EXPECT_REFUSED(FromProto(holder.mean(), "state"), "state[1]: must be finite");
+}
+
+TEST(ConvertRewardStats, RoundTripAndRefusals) {
+  align::RewardStats s(3);
+  nn::Matrix batch(4, 3);
+  batch << 1, 2, 3, 4, 5, 6, -1, 0.5, 2, 8, 1, 0;
+  ASSERT_TRUE(s.Update(batch).ok());
+  pb::RewardStats p;
+  ToProto(s, &p);
+  EXPECT_EQ(p.count(), 4);
+  absl::StatusOr<align::RewardStats> back = FromProto(p, "stats", 3);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->count(), 4);
+  EXPECT_EQ(back->Mean(), s.Mean());
+  EXPECT_EQ(back->M2(), s.M2());
+
+  EXPECT_REFUSED(FromProto(p, "clients[1].stats", 5), "clients[1].stats.mean: expected 5 values");
+  pb::RewardStats bad = p;
+  bad.set_count(-1);
+  EXPECT_REFUSED(FromProto(bad, "stats", 3), "stats.count: must be >= 0");
+  bad = p;
+  bad.set_m2(1, -0.5);
+  EXPECT_REFUSED(FromProto(bad, "stats", 3), "stats.m2[1]: must be >= 0");
+  bad = p;
+  bad.set_mean(2, kInf);
+  EXPECT_REFUSED(FromProto(bad, "stats", 3), "stats.mean[2]: must be finite");
+  bad = p;
+  bad.set_count(0);
+  EXPECT_REFUSED(FromProto(bad, "stats", 3), "stats: count 0 with a non-zero mean or m2");
+  // Empty statistics are fine.
+  ToProto(align::RewardStats(3), &p);
+  ASSERT_TRUE(FromProto(p, "stats", 3).ok());
+}
+
+TEST(ConvertRows, KpisEpisodeRoundAndDiagnosticsRoundTrip) {
+  env::Kpis k{101.5, 0.75, 0.9, 0.125, 0.6};
+  pb::Kpis pk;
+  ToProto(k, &pk);
+  const env::Kpis kb = FromProto(pk);
+  EXPECT_EQ(kb.throughput_mbps, 101.5);
+  EXPECT_EQ(kb.jfi_rate, 0.75);
+  EXPECT_EQ(kb.coverage, 0.9);
+  EXPECT_EQ(kb.min_qos_mbps, 0.125);
+  EXPECT_EQ(kb.jfi_load, 0.6);
+
+  experiment::EpisodeRow row;
+  row.method = "scfl";
+  row.seed = 18446744073709551615ULL;
+  row.phase = "rural";
+  row.episode = 5;
+  row.episode_in_phase = 1;
+  row.num_users = 20;
+  row.kpis = k;
+  row.total_reward = -3.5;
+  row.energy_j = 1234.5;
+  row.violations = 7;
+  row.rounds = 4;
+  pb::EpisodeSummary ps;
+  ToProto(row, 20, &ps);
+  EXPECT_EQ(ps.steps(), 20);
+  const experiment::EpisodeRow rb = FromProto(ps);
+  EXPECT_EQ(rb.method, row.method);
+  EXPECT_EQ(rb.seed, row.seed);
+  EXPECT_EQ(rb.phase, row.phase);
+  EXPECT_EQ(rb.episode, 5);
+  EXPECT_EQ(rb.episode_in_phase, 1);
+  EXPECT_EQ(rb.num_users, 20);
+  EXPECT_EQ(rb.kpis.jfi_load, 0.6);
+  EXPECT_EQ(rb.total_reward, -3.5);
+  EXPECT_EQ(rb.energy_j, 1234.5);
+  EXPECT_EQ(rb.violations, 7);
+  EXPECT_EQ(rb.rounds, 4);
+
+  experiment::RoundSummary r;
+  r.round = 41;
+  r.client_ids = {0, 1};
+  r.weights = {0.25, 0.75};
+  r.cosines = {0.1, 0.9};
+  r.client_grad_norms = {2.0, 3.0};
+  r.conflicting_pairs = {3, 1};
+  r.conflicts_resolved = {2, 0};
+  r.g_agg_norm = 1.5;
+  r.ewc_penalty = 0.01;
+  r.ewc_grad_norm = 0.02;
+  r.update_norm_before = 4.0;
+  r.update_norm_after = 3.5;
+  r.anchor_norms = {1.0};
+  r.anchor_dot_before = {-0.5};
+  r.anchor_dot_after = {0.0};
+  r.num_projections = 1;
+  r.step_norm = 3.5e-4;
+  pb::RoundSummary pr;
+  ToProto(r, &pr);
+  const experiment::RoundSummary b = FromProto(pr);
+  EXPECT_EQ(b.round, 41);
+  EXPECT_EQ(b.client_ids, r.client_ids);
+  EXPECT_EQ(b.weights, r.weights);
+  EXPECT_EQ(b.cosines, r.cosines);
+  EXPECT_EQ(b.client_grad_norms, r.client_grad_norms);
+  EXPECT_EQ(b.conflicting_pairs, r.conflicting_pairs);
+  EXPECT_EQ(b.conflicts_resolved, r.conflicts_resolved);
+  EXPECT_EQ(b.g_agg_norm, 1.5);
+  EXPECT_EQ(b.ewc_penalty, 0.01);
+  EXPECT_EQ(b.ewc_grad_norm, 0.02);
+  EXPECT_EQ(b.update_norm_before, 4.0);
+  EXPECT_EQ(b.update_norm_after, 3.5);
+  EXPECT_EQ(b.anchor_norms, r.anchor_norms);
+  EXPECT_EQ(b.anchor_dot_before, r.anchor_dot_before);
+  EXPECT_EQ(b.anchor_dot_after, r.anchor_dot_after);
+  EXPECT_EQ(b.num_projections, 1);
+  EXPECT_EQ(b.step_norm, 3.5e-4);
+
+  experiment::LocalDiagnostics d;
+  d.client_id = 3;
+  d.conflicting_pairs = 4;
+  d.conflicts_resolved = 2;
+  d.grad_norm = 0.5;
+  d.objective_grad_norms = nn::Vector::LinSpaced(5, 0.1, 0.5);
+  d.entropy = 1.9;
+  d.approx_kl = 1e-3;
+  d.clip_fraction = 0.2;
+  d.num_samples = 64;
+  pb::LocalDiagnostics pd;
+  ToProto(d, &pd);
+  EXPECT_EQ(pd.uav_id(), 3);
+  absl::StatusOr<experiment::LocalDiagnostics> db = FromProto(pd, "diagnostics", 3);
+  ASSERT_TRUE(db.ok()) << db.status();
+  EXPECT_EQ(db->client_id, 3);
+  EXPECT_EQ(db->conflicting_pairs, 4);
+  EXPECT_EQ(db->conflicts_resolved, 2);
+  EXPECT_EQ(db->grad_norm, 0.5);
+  EXPECT_EQ(db->objective_grad_norms, d.objective_grad_norms);
+  EXPECT_EQ(db->entropy, 1.9);
+  EXPECT_EQ(db->approx_kl, 1e-3);
+  EXPECT_EQ(db->clip_fraction, 0.2);
+  EXPECT_EQ(db->num_samples, 64);
+}
+
+TEST(ConvertDiagnostics, RefusalsNameTheField) {
+  experiment::LocalDiagnostics d;
+  d.client_id = 1;
+  d.objective_grad_norms = nn::Vector::Ones(5);
+  pb::LocalDiagnostics p;
+  ToProto(d, &p);
+  ASSERT_TRUE(FromProto(p, "diagnostics", 1).ok());
+  EXPECT_REFUSED(FromProto(p, "diagnostics", 2), "diagnostics.uav_id: expected 2, got 1");
+  pb::LocalDiagnostics bad = p;
+  bad.set_conflicting_pairs(-1);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.conflicting_pairs: must be >= 0");
+  bad = p;
+  bad.set_conflicts_resolved(-3);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.conflicts_resolved: must be >= 0");
+  bad = p;
+  bad.set_num_samples(-1);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.num_samples: must be >= 0");
+  bad = p;
+  bad.set_grad_norm(kNaN);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.grad_norm: must be finite");
+  bad = p;
+  bad.set_entropy(kInf);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.entropy: must be finite");
+  bad = p;
+  bad.set_approx_kl(kNaN);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.approx_kl");
+  bad = p;
+  bad.set_clip_fraction(-kInf);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.clip_fraction");
+  bad = p;
+  bad.set_objective_grad_norms(4, kNaN);
+  EXPECT_REFUSED(FromProto(bad, "diagnostics", 1), "diagnostics.objective_grad_norms[4]");
+}
+
+TEST(StatusMapping, EveryCodeAndMessageSurviveBothWays) {
+  for (int c = 0; c <= 16; ++c) {
+    const absl::Status s(static_cast<absl::StatusCode>(c), c == 0 ? "" : "t: expected 3, got 4");
+    const grpc::Status g = ToGrpc(s);
+    EXPECT_EQ(static_cast<int>(g.error_code()), c);
+    if (c != 0) {
+      EXPECT_EQ(g.error_message(), "t: expected 3, got 4");
+    }
+    const absl::Status back = FromGrpc(g);
+    EXPECT_EQ(back, s);
+  }
+  EXPECT_EQ(ToGrpc(absl::InvalidArgumentError("x")).error_code(),
+            grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_EQ(FromGrpc(grpc::Status(grpc::StatusCode::DEADLINE_EXCEEDED, "late")).code(),
+            absl::StatusCode::kDeadlineExceeded);
+}
+
+TEST(SetDeadline, SetsNowPlusTimeout) {
+  grpc::ClientContext c;
+  const auto before = std::chrono::system_clock::now();
+  SetDeadline(&c, std::chrono::milliseconds(1500));
+  const auto after = std::chrono::system_clock::now();
+  EXPECT_GE(c.deadline(), before + std::chrono::milliseconds(1500));
+  EXPECT_LE(c.deadline(), after + std::chrono::milliseconds(1500));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Metrics.
+
+// Runs Debian's promtool on the text; returns its exit status and output.
+std::pair<int, std::string> Promtool(const std::string& text) {
+  const std::string path =
+      (std::filesystem::path(::testing::TempDir()) / "scfl_metrics_common_test.prom").string();
+  std::ofstream(path) << text;
+  FILE* p = popen(("/usr/bin/promtool check metrics < " + path + " 2>&1").c_str(), "r");
+  if (p == nullptr) return {-1, "popen failed"};
+  std::string out;
+  char buf[512];
+  while (fgets(buf, sizeof buf, p) != nullptr) out += buf;
+  const int status = pclose(p);
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, out};
+}
+
+void RecordOneOfEverything(Metrics* m) {
+  pb::EpisodeSummary e;
+  e.set_method("scfl");
+  e.set_phase("urban");
+  e.set_episode(3);
+  e.mutable_kpis()->set_throughput_mbps(250.5);
+  e.mutable_kpis()->set_jfi_rate(0.75);
+  e.mutable_kpis()->set_coverage(0.875);
+  e.mutable_kpis()->set_min_qos_mbps(1.25);
+  e.mutable_kpis()->set_jfi_load(0.5);
+  e.set_total_reward(-12.5);
+  e.set_energy_j(4000);
+  e.set_violations(2);
+  m->RecordEpisode(e, 1234.0);
+  m->RecordEpisode(e, 1234.0);
+
+  pb::RoundSummary r;
+  for (int i = 0; i < 2; ++i) {
+    r.add_client_ids(i);
+    r.add_weights(i == 0 ? 0.25 : 0.75);
+    r.add_client_grad_norms(1.0 + i);
+    r.add_conflicting_pairs(3);
+    r.add_conflicts_resolved(2);
+  }
+  r.set_num_projections(1);
+  r.set_g_agg_norm(0.5);
+  m->RecordRound("scfl", r);
+  m->RecordRound("scfl", r);
+  m->RecordTaskEnd("scfl", 1, 0);
+  m->RecordEnvStep(3e-5);
+  m->RecordEnvStep(2e-3);
+  m->RecordRpc("EnvService", "Step", 1e-4, absl::StatusCode::kOk);
+  m->RecordRpc("EnvService", "Step", 2e-4, absl::StatusCode::kInvalidArgument);
+}
+
+TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
+  Metrics m;
+  RecordOneOfEverything(&m);
+  const std::string text = m.Serialize();
+  for (const char* family :
+       {"scfl_episode_throughput_mbps", "scfl_episode_jfi_rate", "scfl_episode_jfi_load",
+        "scfl_episode_coverage_ratio", "scfl_episode_min_qos_mbps", "scfl_episode_reward",
+        "scfl_episode_energy_joules", "scfl_episodes_total", "scfl_run_steps_per_second",
+        "scfl_federation_rounds_total", "scfl_stage1_conflicting_pairs_total",
+        "scfl_stage1_conflicts_resolved_total", "scfl_stage3_projections_total",
+        "scfl_cosine_weight", "scfl_client_grad_norm", "scfl_anchor_memory_size", "scfl_ewc_tasks",
+        "scfl_task_ends_total", "scfl_env_steps_total", "scfl_env_step_duration_seconds",
+        "scfl_rpc_duration_seconds", "scfl_rpc_errors_total"}) {
+    EXPECT_THAT(text, HasSubstr(std::string("# HELP ") + family + " ")) << family;
+    EXPECT_THAT(text, HasSubstr(std::string("# TYPE ") + family + " ")) << family;
+  }
+  // Every family has a help text.
+  std::set<std::string> typed, helped;
+  const std::regex type_re("# TYPE (\\S+) "), help_re("# HELP (\\S+) \\S");
+  for (std::sregex_iterator it(text.begin(), text.end(), type_re), end; it != end; ++it) {
+    typed.insert((*it)[1]);
+  }
+  for (std::sregex_iterator it(text.begin(), text.end(), help_re), end; it != end; ++it) {
+    helped.insert((*it)[1]);
+  }
+  EXPECT_EQ(typed, helped);
+  const auto [code, out] = Promtool(text);
+  EXPECT_EQ(code, 0) << out << "\n" << text;
+  EXPECT_EQ(out, "") << "promtool found problems";
+}
+
+TEST(Metrics, RecordedValuesAppearInTheExposition) {
+  Metrics m;
+  RecordOneOfEverything(&m);
+  const std::string text = m.Serialize();
+  EXPECT_THAT(text, HasSubstr("scfl_episode_throughput_mbps{method=\"scfl\",phase=\"urban\"} 250.5"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_coverage_ratio{method=\"scfl\",phase=\"urban\"} 0.875"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_reward{method=\"scfl\",phase=\"urban\"} -12.5"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_energy_joules{method=\"scfl\",phase=\"urban\"} 4000"));
+  EXPECT_THAT(text, HasSubstr("scfl_episodes_total{method=\"scfl\",phase=\"urban\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_run_steps_per_second{method=\"scfl\"} 1234"));
+  EXPECT_THAT(text, HasSubstr("scfl_federation_rounds_total{method=\"scfl\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_stage1_conflicting_pairs_total{method=\"scfl\"} 12"));
+  EXPECT_THAT(text, HasSubstr("scfl_stage1_conflicts_resolved_total{method=\"scfl\"} 8"));
+  EXPECT_THAT(text, HasSubstr("scfl_stage3_projections_total{method=\"scfl\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_cosine_weight{method=\"scfl\",uav=\"1\"} 0.75"));
+  EXPECT_THAT(text, HasSubstr("scfl_client_grad_norm{method=\"scfl\",uav=\"0\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_anchor_memory_size{method=\"scfl\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_ewc_tasks{method=\"scfl\"} 0"));
+  EXPECT_THAT(text, HasSubstr("scfl_task_ends_total{method=\"scfl\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_env_steps_total 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_env_step_duration_seconds_count 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_env_step_duration_seconds_bucket{le=\"5e-05\"} 1"));
+  EXPECT_THAT(text, HasSubstr(
+                        "scfl_rpc_duration_seconds_count{method=\"Step\",service=\"EnvService\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"INVALID_ARGUMENT\",method=\"Step\","
+                              "service=\"EnvService\"} 1"));
+}
+
+// ---------------------------------------------------------------------------------------------
+// Server bootstrap.
+
+TEST(StartServer, RefusesBadArgumentsNamingThem) {
+  Metrics m;
+  absl::StatusOr<std::unique_ptr<RunningServer>> s = StartServer({"t", "localhost", -1}, {}, &m);
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(s.status().message()), HasSubstr("listen"));
+  s = StartServer({"t", "127.0.0.1:70000", -1}, {}, &m);
+  EXPECT_THAT(std::string(s.status().message()), HasSubstr("listen"));
+  s = StartServer({"t", "127.0.0.1:0", -2}, {}, &m);
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(s.status().message()), HasSubstr("metrics_port"));
+  s = StartServer({"t", "256.1.1.1:0", -1}, {}, &m);
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kUnavailable) << s.status();
+}
+
+TEST(StartServer, PicksFreePortsAndShutsDown) {
+  Metrics m;
+  absl::StatusOr<std::unique_ptr<RunningServer>> s = StartServer({"t", "127.0.0.1:0", 0}, {}, &m);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_GT((*s)->port(), 0);
+  EXPECT_GT((*s)->metrics_port(), 0);
+  EXPECT_NE((*s)->port(), (*s)->metrics_port());
+  EXPECT_EQ((*s)->address(), "127.0.0.1:" + std::to_string((*s)->port()));
+  (*s)->Shutdown();
+  (*s)->Shutdown();  // idempotent
+  absl::StatusOr<std::unique_ptr<RunningServer>> none = StartServer({"t", "127.0.0.1:0", -1}, {}, &m);
+  ASSERT_TRUE(none.ok()) << none.status();
+  EXPECT_EQ((*none)->metrics_port(), -1);
+}
+
+}  // namespace
+}  // namespace scfl::services
