@@ -1,4 +1,4 @@
-// `scfl evaluate`: the SPEC 7 contract over core/env/deployment.h.
+// `scfl evaluate`: the SPEC 7 contract (core/experiment/scenario.h, shared with the EnvService).
 #ifndef SCFL_CLI_EVALUATE_H_
 #define SCFL_CLI_EVALUATE_H_
 
@@ -7,15 +7,13 @@
 
 #include "absl/status/statusor.h"
 #include "core/env/deployment.h"
+#include "core/experiment/scenario.h"
 
 namespace scfl::cli {
 
-// Parses the scenario JSON of SPEC 7 strictly: unknown keys, wrong types and wrong arities are
-// errors naming the key. Returns InvalidArgument with a one-line message.
-absl::StatusOr<env::Deployment> ParseScenario(const std::string& json_text);
-
-// The SPEC 7 output document for a result (keys in the documented order).
-std::string ResultToJson(const env::DeploymentResult& result);
+// The parser and the output document live in core/experiment/scenario.h.
+using experiment::ParseScenario;
+using experiment::ResultToJson;
 
 // Reads a scenario from `in`, writes the result JSON to `out` and returns 0; on bad input writes one
 // line "scfl evaluate: <problem>" to `err`, nothing to `out`, and returns 2.
