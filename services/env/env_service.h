@@ -1,0 +1,118 @@
+// The EnvService (protos/scfl/v1/env.proto) over core/env: one env::SwarmEnv built from the run
+// config, reset exactly as core/experiment/trainer.cc resets it (env::EpisodeSeed(seed, episode)
+// and the chain's phase of the episode), stepped through the barrier of env.proto, with the
+// episode's row accumulated as the embedded Trainer accumulates it. No algorithm of its own
+// (ARCHITECTURE principle 2): validation, the barrier, conversions and metrics.
+//
+// The Step barrier: a request carries actions for step t (the env's current t) of some UAVs. The
+// submissions for t collect until every UAV 0..N-1 has one; the caller that completes the set
+// steps the env once (actions in UAV id order) and every caller waiting on t gets the same
+// response. A caller that has waited `step_timeout` without the step being taken fails with
+// DEADLINE_EXCEEDED naming the missing UAVs; the submissions for t are then dropped (every caller
+// waiting on t gets that error), so nothing is half-applied and t can be submitted afresh.
+// Configure or Reset while submissions are pending drop them the same way (ABORTED).
+//
+// Thread-safe: every method may be called from any thread (the gRPC server's).
+#ifndef SCFL_SERVICES_ENV_ENV_SERVICE_H_
+#define SCFL_SERVICES_ENV_ENV_SERVICE_H_
+
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/synchronization/mutex.h"
+#include "absl/time/time.h"
+#include "core/env/swarm_env.h"
+#include "core/experiment/config.h"
+#include "core/experiment/results.h"
+#include "scfl/v1/env.grpc.pb.h"
+#include "services/common/api.h"
+#include "services/common/metrics.h"
+
+namespace scfl::services {
+
+class EnvService final : public EnvApi {
+ public:
+  // `metrics` may be nullptr (nothing recorded); it must outlive the service.
+  explicit EnvService(Metrics* metrics, absl::Duration step_timeout = absl::Seconds(30));
+  ~EnvService() override;
+
+  // Errors: InvalidArgument "config: KEY: reason" for a config the strict loader refuses (or that
+  // the env refuses); nothing changes then.
+  absl::Status Configure(const pb::ConfigureEnvRequest& request,
+                         pb::ConfigureEnvResponse* response) override;
+  // Errors: FailedPrecondition before Configure; InvalidArgument "episode: ..." outside
+  // [0, total_episodes).
+  absl::Status Reset(const pb::ResetRequest& request, pb::ResetResponse* response) override;
+  // Errors: FailedPrecondition before Reset or after the episode's last step; InvalidArgument
+  // naming the field for a t other than the env's current t, an empty action list, a uav_id
+  // outside [0, N), a UAV twice (in the request or already submitted for t), an action outside
+  // [0, 7); DeadlineExceeded (see above); Aborted when a Configure / Reset dropped the step.
+  absl::Status Step(const pb::StepRequest& request, pb::StepResponse* response) override;
+  // Errors: FailedPrecondition before Reset.
+  absl::Status GetState(const pb::GetStateRequest& request,
+                        pb::GetStateResponse* response) override;
+  // The `scfl evaluate` contract (experiment::EvaluateScenarioJson, SPEC constants); needs no
+  // Configure. Errors: InvalidArgument "scenario_json: <problem>".
+  absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
+                                  pb::EvaluateDeploymentResponse* response) override;
+
+ private:
+  // The submissions for one step t; shared with the callers waiting on it.
+  struct PendingStep {
+    int t = 0;
+    std::vector<int> actions;  // N, -1 = not yet submitted
+    int submitted = 0;
+    bool finished = false;
+    absl::Status status;       // the outcome, once finished
+    pb::StepResponse response;
+  };
+
+  // Finishes the pending step (if any) with `status` and wakes its waiters.
+  void DropPending(const absl::Status& status) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Steps the env with the pending actions and fills pending_->response.
+  absl::Status TakeStep(PendingStep* pending) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  Metrics* const metrics_;
+  const absl::Duration step_timeout_;
+
+  absl::Mutex mu_;
+  absl::CondVar step_done_;
+  std::optional<experiment::RunConfig> config_ ABSL_GUARDED_BY(mu_);
+  std::optional<env::SwarmEnv> env_ ABSL_GUARDED_BY(mu_);
+  bool reset_ ABSL_GUARDED_BY(mu_) = false;  // an episode has been started
+  int episode_ ABSL_GUARDED_BY(mu_) = -1;
+  experiment::EpisodeRow row_ ABSL_GUARDED_BY(mu_);  // the running episode's sums
+  std::shared_ptr<PendingStep> pending_ ABSL_GUARDED_BY(mu_);
+};
+
+// The gRPC adapter: forwards every call to an EnvApi, maps the status (ToGrpc) and records
+// Metrics::RecordRpc("EnvService", method, seconds, code); for the Step stream one record per
+// message. Step reads a request, calls the class, writes the response, until the client closes;
+// an error ends the stream with that status.
+class EnvGrpcService final : public ::scfl::v1::EnvService::Service {
+ public:
+  // Neither pointer is owned; `metrics` may be nullptr.
+  EnvGrpcService(EnvApi* impl, Metrics* metrics);
+
+  grpc::Status Configure(grpc::ServerContext* context, const pb::ConfigureEnvRequest* request,
+                         pb::ConfigureEnvResponse* response) override;
+  grpc::Status Reset(grpc::ServerContext* context, const pb::ResetRequest* request,
+                     pb::ResetResponse* response) override;
+  grpc::Status Step(grpc::ServerContext* context,
+                    grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) override;
+  grpc::Status GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,
+                        pb::GetStateResponse* response) override;
+  grpc::Status EvaluateDeployment(grpc::ServerContext* context,
+                                  const pb::EvaluateDeploymentRequest* request,
+                                  pb::EvaluateDeploymentResponse* response) override;
+
+ private:
+  EnvApi* const impl_;
+  Metrics* const metrics_;
+};
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_ENV_ENV_SERVICE_H_
