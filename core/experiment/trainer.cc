@@ -1,6 +1,7 @@
 #include "core/experiment/trainer.h"
 
 #include <algorithm>
+#include <cmath>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -35,6 +36,21 @@ absl::Status Validate(const TrainerOptions& o) {
   if (o.critic_minibatch <= 0) {
     return absl::InvalidArgumentError("TrainerOptions.critic_minibatch: must be > 0");
   }
+  if (!(o.actor_lr > 0) || !std::isfinite(o.actor_lr)) {
+    return absl::InvalidArgumentError("TrainerOptions.actor_lr: must be finite and > 0");
+  }
+  if (!(o.critic_lr > 0) || !std::isfinite(o.critic_lr)) {
+    return absl::InvalidArgumentError("TrainerOptions.critic_lr: must be finite and > 0");
+  }
+  if (!(o.gamma >= 0 && o.gamma <= 1)) {
+    return absl::InvalidArgumentError("TrainerOptions.gamma: must be in [0, 1]");
+  }
+  if (!(o.gae_lambda >= 0 && o.gae_lambda <= 1)) {
+    return absl::InvalidArgumentError("TrainerOptions.gae_lambda: must be in [0, 1]");
+  }
+  if (!(o.cosine_delta > 0 && o.cosine_delta <= 1)) {
+    return absl::InvalidArgumentError("TrainerOptions.cosine_delta: must be in (0, 1]");
+  }
   return absl::OkStatus();
 }
 
@@ -65,6 +81,11 @@ absl::StatusOr<Trainer> Trainer::Create(const TrainerOptions& options, const Met
       so.critic_hidden = options.critic_hidden;
       so.critic_epochs = options.critic_epochs;
       so.critic_minibatch = options.critic_minibatch;
+      so.actor_lr = options.actor_lr;
+      so.critic_lr = options.critic_lr;
+      so.gamma = options.gamma;
+      so.gae_lambda = options.gae_lambda;
+      so.cosine_delta = options.cosine_delta;
       so.seed = options.seed;
       absl::StatusOr<GbsServer> server = GbsServer::Create(so, method);
       if (!server.ok()) return server.status();

@@ -48,6 +48,12 @@ struct TrainerOptions {
   std::vector<int> critic_hidden = {128, 128};  // SPEC 8
   int critic_epochs = 5;                        // critic passes per interval
   int critic_minibatch = 64;                    // critic samples per Adam step
+  // The GBS hyperparameters (paper Table II), passed to GbsServerOptions; defaults are its own.
+  nn::Scalar actor_lr = GbsServerOptions{}.actor_lr;          // Adam of the global actor
+  nn::Scalar critic_lr = GbsServerOptions{}.critic_lr;        // Adam of V_phi
+  nn::Scalar gamma = GbsServerOptions{}.gamma;                // discount
+  nn::Scalar gae_lambda = GbsServerOptions{}.gae_lambda;      // GAE trace decay
+  nn::Scalar cosine_delta = GbsServerOptions{}.cosine_delta;  // delta of eq. 20
   nn::Scalar kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
   baselines::FedMaddpgOptions maddpg;           // Fed-MADDPG; its sizes are set by the trainer
 };
