@@ -1,0 +1,846 @@
+#include "core/experiment/config.h"
+
+#include <charconv>
+#include <cmath>
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <set>
+#include <sstream>
+#include <system_error>
+#include <utility>
+
+#include <yaml-cpp/yaml.h>
+
+#include "absl/status/status.h"
+#include "absl/strings/ascii.h"
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "absl/strings/str_split.h"
+#include "core/env/channel.h"
+#include "core/env/task_chain.h"
+#include "core/experiment/method.h"
+
+namespace scfl::experiment {
+namespace {
+
+// The config is read and written by walking one description of its fields (the Visit* templates
+// below) with either a Reader (YAML node -> structs, every value checked) or a Writer (structs ->
+// YAML). A field added to a Visit* function is therefore read, checked and written in one place.
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+absl::Status Bad(const std::string& key, absl::string_view why) {
+  return absl::InvalidArgumentError(absl::StrCat(key, ": ", why));
+}
+
+std::string JoinKey(const std::string& parent, absl::string_view key) {
+  return parent.empty() ? std::string(key) : absl::StrCat(parent, ".", key);
+}
+
+// A decimal form that reads back as the same double: the shortest round-trip digits (std::to_chars),
+// in fixed notation unless scientific is much shorter ("0.0001", "2e9", "1e-300", "120").
+std::string FormatDouble(double v) {
+  char buf[512];
+  auto r = std::to_chars(buf, buf + sizeof(buf), v, std::chars_format::fixed);
+  const std::string fixed = r.ec == std::errc() ? std::string(buf, r.ptr) : "";
+  r = std::to_chars(buf, buf + sizeof(buf), v, std::chars_format::scientific);
+  std::string sci(buf, r.ptr);
+  // "2e+09" -> "2e9", "1e-04" -> "1e-4".
+  if (const size_t e = sci.find('e'); e != std::string::npos) {
+    std::string exp = sci.substr(e + 1);
+    const bool negative = exp[0] == '-';
+    if (exp[0] == '+' || exp[0] == '-') exp.erase(0, 1);
+    exp.erase(0, std::min(exp.find_first_not_of('0'), exp.size() - 1));
+    sci = absl::StrCat(sci.substr(0, e), "e", negative ? "-" : "", exp);
+  }
+  return !fixed.empty() && fixed.size() <= sci.size() + 3 ? fixed : sci;
+}
+
+// A numeric range [lo, hi], either end open or infinite. Values must also be finite.
+struct Range {
+  double lo = -kInf, hi = kInf;
+  bool lo_open = false, hi_open = false;
+
+  // Returns "" when v is inside, else "must be ... (got v)".
+  std::string Check(double v) const {
+    const bool below = lo_open ? !(v > lo) : !(v >= lo);
+    const bool above = hi_open ? !(v < hi) : !(v <= hi);
+    if (!below && !above) return "";
+    std::string want;
+    if (hi == kInf) {
+      want = absl::StrCat(lo_open ? "> " : ">= ", FormatDouble(lo));
+    } else if (lo == -kInf) {
+      want = absl::StrCat(hi_open ? "< " : "<= ", FormatDouble(hi));
+    } else {
+      want = absl::StrCat("in ", lo_open ? "(" : "[", FormatDouble(lo), ", ", FormatDouble(hi),
+                          hi_open ? ")" : "]");
+    }
+    return absl::StrCat("must be ", want, " (got ", FormatDouble(v), ")");
+  }
+};
+constexpr Range kAny{};
+constexpr Range kPositive{0.0, kInf, true, false};
+constexpr Range kNonNegative{0.0, kInf, false, false};
+constexpr Range kUnit{0.0, 1.0, false, false};
+constexpr Range kUnitOpenBelow{0.0, 1.0, true, false};
+constexpr Range Between(double lo, double hi) { return Range{lo, hi, false, false}; }
+
+// A string check: returns "" when the value is fine, else why not.
+using StringCheck = std::function<std::string(const std::string&)>;
+
+template <class E>
+struct EnumName {
+  E value;
+  const char* name;
+};
+constexpr EnumName<env::UserLayout> kLayouts[] = {{env::UserLayout::kUrban, "thomas"},
+                                                  {env::UserLayout::kSuburban, "gmm"},
+                                                  {env::UserLayout::kRural, "poisson"}};
+constexpr EnumName<nn::Activation> kActivations[] = {{nn::Activation::kTanh, "tanh"},
+                                                     {nn::Activation::kRelu, "relu"}};
+
+// "a, b or c"
+std::string OrList(const std::vector<std::string>& names) {
+  if (names.size() <= 1) return absl::StrJoin(names, "");
+  return absl::StrCat(absl::StrJoin(names.begin(), names.end() - 1, ", "), " or ", names.back());
+}
+
+template <class E, size_t N>
+std::string EnumNames(const EnumName<E> (&table)[N]) {
+  std::vector<std::string> names;
+  for (const auto& e : table) names.push_back(e.name);
+  return OrList(names);
+}
+
+std::string NotEmpty(const std::string& s) { return s.empty() ? "must not be empty" : ""; }
+
+std::string KnownMethod(const std::string& s) {
+  if (FindMethod(s).ok()) return "";
+  return absl::StrCat("unknown method \"", s, "\" (expected ", absl::StrJoin(MethodNames(), ", "),
+                      ")");
+}
+
+std::string KnownEnvironment(const std::string& s) {
+  absl::StatusOr<env::LosEnvironment> e = env::LosEnvironmentByName(s);
+  return e.ok() ? "" : std::string(e.status().message());
+}
+
+// ---------------------------------------------------------------------------------------------
+// Reader: one YAML map at a dotted path. Every accessor marks its key as known; Finish() reports the
+// keys nobody asked for. The first error is kept in *status and every later call is a no-op, so a
+// Visit* function needs no error plumbing.
+
+// The YAML kind of a node, for "expected X, got Y" messages.
+std::string Describe(const YAML::Node& n) {
+  if (n.IsNull()) return "an empty value";
+  if (n.IsSequence()) return "a list";
+  if (n.IsMap()) return "a map";
+  if (n.Tag() == "!") return absl::StrCat("the string \"", n.Scalar(), "\"");
+  return n.Scalar();
+}
+
+// A quoted scalar ('5', "5") is a string, never a number.
+bool IsPlainScalar(const YAML::Node& n) { return n.IsScalar() && n.Tag() != "!"; }
+
+// Parses a YAML number (optional leading '+'). Returns false unless the whole text is consumed.
+template <class T>
+bool ParseNumber(std::string_view text, T* out) {
+  if (!text.empty() && text.front() == '+') text.remove_prefix(1);
+  if (text.empty() || text.front() == '+' || text.front() == ' ') return false;
+  const auto r = std::from_chars(text.data(), text.data() + text.size(), *out);
+  return r.ec == std::errc() && r.ptr == text.data() + text.size();
+}
+
+class Reader {
+ public:
+  Reader(const YAML::Node& node, std::string path, absl::Status* status)
+      : node_(node), path_(std::move(path)), status_(status) {
+    if (ok() && !node_.IsMap() && !node_.IsNull()) {
+      Fail(path_.empty() ? "(document)" : path_, absl::StrCat("expected a map, got ", Describe(node_)));
+    }
+  }
+
+  bool ok() const { return status_->ok(); }
+  const std::string& path() const { return path_; }
+  absl::Status* status() const { return status_; }
+
+  void Fail(const std::string& key, absl::string_view why) {
+    if (ok()) *status_ = Bad(key, why);
+  }
+
+  // Returns the value of `key` (marking it known), or an undefined node when it is absent or an
+  // error is pending.
+  YAML::Node Find(const char* key) {
+    known_.insert(key);
+    if (!ok() || !node_.IsMap()) return YAML::Node(YAML::NodeType::Undefined);
+    for (auto it = node_.begin(); it != node_.end(); ++it) {
+      if (it->first.IsScalar() && it->first.Scalar() == key) return it->second;
+    }
+    return YAML::Node(YAML::NodeType::Undefined);
+  }
+
+  void Int(const char* key, int& v, Range r) {
+    const YAML::Node n = Find(key);
+    if (n.IsDefined()) ReadInt(n, JoinKey(path_, key), v, r);
+  }
+  void Uint64(const char* key, uint64_t& v) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined()) return;
+    const std::string k = JoinKey(path_, key);
+    uint64_t x = 0;
+    if (!IsPlainScalar(n) || !ParseNumber(n.Scalar(), &x)) {
+      return Fail(k, absl::StrCat("expected an unsigned integer, got ", Describe(n)));
+    }
+    v = x;
+  }
+  void Double(const char* key, double& v, Range r) {
+    const YAML::Node n = Find(key);
+    if (n.IsDefined()) ReadDouble(n, JoinKey(path_, key), v, r);
+  }
+  void String(const char* key, std::string& v, const StringCheck& check) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined()) return;
+    const std::string k = JoinKey(path_, key);
+    if (!n.IsScalar()) return Fail(k, absl::StrCat("expected a string, got ", Describe(n)));
+    if (check) {
+      if (std::string why = check(n.Scalar()); !why.empty()) return Fail(k, why);
+    }
+    v = n.Scalar();
+  }
+  template <class E, size_t N>
+  void Enum(const char* key, E& v, const EnumName<E> (&table)[N], const char* what) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined()) return;
+    const std::string k = JoinKey(path_, key);
+    if (!n.IsScalar()) return Fail(k, absl::StrCat("expected a ", what, " name, got ", Describe(n)));
+    for (const auto& e : table) {
+      if (n.Scalar() == e.name) {
+        v = e.value;
+        return;
+      }
+    }
+    Fail(k, absl::StrCat("unknown ", what, " \"", n.Scalar(), "\" (expected ", EnumNames(table), ")"));
+  }
+  // A list of integers of any length (hidden widths).
+  void IntList(const char* key, std::vector<int>& v, Range r) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined()) return;
+    const std::string k = JoinKey(path_, key);
+    if (!n.IsSequence()) return Fail(k, absl::StrCat("expected a list of integers, got ", Describe(n)));
+    std::vector<int> out(n.size());
+    for (size_t i = 0; i < n.size() && ok(); ++i) ReadInt(n[i], JoinKey(k, std::to_string(i)), out[i], r);
+    if (ok()) v = std::move(out);
+  }
+  // A list of exactly Rows numbers.
+  template <int Rows>
+  void Vector(const char* key, Eigen::Matrix<double, Rows, 1>& v, Range r) {
+    const YAML::Node n = Find(key);
+    if (n.IsDefined()) ReadFixed<Rows>(n, JoinKey(path_, key), v, r);
+  }
+  // A list of [x, y] pairs of any length.
+  void Points(const char* key, std::vector<Eigen::Vector2d>& v) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined()) return;
+    const std::string k = JoinKey(path_, key);
+    if (!n.IsSequence()) return Fail(k, absl::StrCat("expected a list of [x, y], got ", Describe(n)));
+    std::vector<Eigen::Vector2d> out(n.size());
+    for (size_t i = 0; i < n.size() && ok(); ++i) {
+      ReadFixed<2>(n[i], JoinKey(k, std::to_string(i)), out[i], kAny);
+    }
+    if (ok()) v = std::move(out);
+  }
+  // A nested map: body(Reader&) reads its fields, then its unknown keys are reported.
+  template <class F>
+  void Map(const char* key, F&& body) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined() || !ok()) return;
+    Reader sub(n, JoinKey(path_, key), status_);
+    body(sub);
+    sub.Finish();
+  }
+
+  // Reports a duplicated key or a key no accessor asked for.
+  void Finish() {
+    if (!ok() || !node_.IsMap()) return;
+    std::set<std::string> seen;
+    for (auto it = node_.begin(); it != node_.end(); ++it) {
+      if (!it->first.IsScalar()) {
+        return Fail(path_.empty() ? "(document)" : path_, "a key must be a plain name");
+      }
+      const std::string& key = it->first.Scalar();
+      const std::string k = JoinKey(path_, key);
+      if (!seen.insert(key).second) return Fail(k, "duplicate key");
+      if (!known_.count(key)) return Fail(k, "unknown key");
+    }
+  }
+
+ private:
+  void ReadInt(const YAML::Node& n, const std::string& k, int& v, Range r) {
+    if (!ok()) return;
+    int64_t x = 0;
+    if (!IsPlainScalar(n) || !ParseNumber(n.Scalar(), &x)) {
+      return Fail(k, absl::StrCat("expected an integer, got ", Describe(n)));
+    }
+    if (x < std::numeric_limits<int>::min() || x > std::numeric_limits<int>::max()) {
+      return Fail(k, absl::StrCat("integer out of range (got ", x, ")"));
+    }
+    if (std::string why = r.Check(static_cast<double>(x)); !why.empty()) return Fail(k, why);
+    v = static_cast<int>(x);
+  }
+  void ReadDouble(const YAML::Node& n, const std::string& k, double& v, Range r) {
+    if (!ok()) return;
+    double x = 0;
+    if (!IsPlainScalar(n) || !ParseNumber(n.Scalar(), &x)) {
+      return Fail(k, absl::StrCat("expected a number, got ", Describe(n)));
+    }
+    if (!std::isfinite(x)) return Fail(k, absl::StrCat("must be finite (got ", n.Scalar(), ")"));
+    if (std::string why = r.Check(x); !why.empty()) return Fail(k, why);
+    v = x;
+  }
+  template <int Rows>
+  void ReadFixed(const YAML::Node& n, const std::string& k, Eigen::Matrix<double, Rows, 1>& v,
+                 Range r) {
+    if (!ok()) return;
+    if (!n.IsSequence()) {
+      return Fail(k, absl::StrCat("expected a list of ", Rows, " numbers, got ", Describe(n)));
+    }
+    if (n.size() != static_cast<size_t>(Rows)) {
+      return Fail(k, absl::StrCat("expected a list of ", Rows, " numbers, got ", n.size(),
+                                  n.size() == 1 ? " entry" : " entries"));
+    }
+    Eigen::Matrix<double, Rows, 1> out;
+    for (int i = 0; i < Rows && ok(); ++i) ReadDouble(n[i], JoinKey(k, std::to_string(i)), out[i], r);
+    if (ok()) v = out;
+  }
+
+  YAML::Node node_;
+  std::string path_;
+  absl::Status* status_;
+  std::set<std::string> known_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// Writer: the same accessors, emitting every field (checks ignored).
+
+// Whether a string can be written unquoted and read back as the same string.
+bool PlainSafe(const std::string& s) {
+  if (s.empty()) return false;
+  if (!absl::ascii_isalpha(s[0]) && s[0] != '_') return false;
+  for (char c : s) {
+    if (!absl::ascii_isalnum(c) && c != '_' && c != '-') return false;
+  }
+  static const std::set<std::string> kReserved = {"null", "true", "false", "yes", "no",
+                                                  "on",   "off",  "y",     "n"};
+  return !kReserved.count(absl::AsciiStrToLower(s));
+}
+
+class Writer {
+ public:
+  explicit Writer(YAML::Emitter& out) : out_(out) {}
+  YAML::Emitter& out() { return out_; }
+
+  void Int(const char* key, const int& v, Range) { out_ << YAML::Key << key << YAML::Value << v; }
+  void Uint64(const char* key, const uint64_t& v) {
+    out_ << YAML::Key << key << YAML::Value << std::to_string(v);
+  }
+  void Double(const char* key, const double& v, Range) {
+    out_ << YAML::Key << key << YAML::Value << FormatDouble(v);
+  }
+  void String(const char* key, const std::string& v, const StringCheck&) {
+    out_ << YAML::Key << key << YAML::Value;
+    if (PlainSafe(v)) {
+      out_ << v;
+    } else {
+      out_ << YAML::DoubleQuoted << v;
+    }
+  }
+  template <class E, size_t N>
+  void Enum(const char* key, const E& v, const EnumName<E> (&table)[N], const char*) {
+    for (const auto& e : table) {
+      if (e.value == v) out_ << YAML::Key << key << YAML::Value << e.name;
+    }
+  }
+  void IntList(const char* key, const std::vector<int>& v, Range) {
+    out_ << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
+    for (int x : v) out_ << x;
+    out_ << YAML::EndSeq;
+  }
+  template <int Rows>
+  void Vector(const char* key, const Eigen::Matrix<double, Rows, 1>& v, Range) {
+    out_ << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
+    for (int i = 0; i < Rows; ++i) out_ << FormatDouble(v[i]);
+    out_ << YAML::EndSeq;
+  }
+  void Points(const char* key, const std::vector<Eigen::Vector2d>& v) {
+    out_ << YAML::Key << key << YAML::Value << YAML::Flow << YAML::BeginSeq;
+    for (const Eigen::Vector2d& p : v) {
+      out_ << YAML::Flow << YAML::BeginSeq << FormatDouble(p.x()) << FormatDouble(p.y())
+           << YAML::EndSeq;
+    }
+    out_ << YAML::EndSeq;
+  }
+  template <class F>
+  void Map(const char* key, F&& body) {
+    out_ << YAML::Key << key << YAML::Value << YAML::BeginMap;
+    body(*this);
+    out_ << YAML::EndMap;
+  }
+
+ private:
+  YAML::Emitter& out_;
+};
+
+// ---------------------------------------------------------------------------------------------
+// The field descriptions. S is the struct, const for the Writer.
+
+template <class V, class S>
+void VisitArea(V& v, S& a) {
+  v.Double("x_min", a.x_min, kAny);
+  v.Double("x_max", a.x_max, kAny);
+  v.Double("y_min", a.y_min, kAny);
+  v.Double("y_max", a.y_max, kAny);
+}
+
+template <class V, class S>
+void VisitChannel(V& v, S& c) {
+  v.Double("carrier_hz", c.carrier_hz, kPositive);
+  v.Double("bandwidth_hz", c.bandwidth_hz, kPositive);
+  v.Double("noise_dbm_per_hz", c.noise_dbm_per_hz, kAny);
+  v.Double("noise_figure_db", c.noise_figure_db, kNonNegative);
+  v.Double("uav_tx_dbm", c.uav_tx_dbm, kAny);
+  v.Double("gbs_tx_dbm", c.gbs_tx_dbm, kAny);
+  v.Double("uav_gain_dbi", c.uav_gain_dbi, kAny);
+  v.Double("gbs_gain_dbi", c.gbs_gain_dbi, kAny);
+  v.Double("gbs_kappa", c.gbs_kappa, kPositive);
+  v.Double("gbs_d_ref_m", c.gbs_d_ref_m, kPositive);
+  v.Double("shadowing_sigma_db", c.shadowing_sigma_db, kNonNegative);
+  v.Double("rate_threshold_bps", c.rate_threshold_bps, kPositive);
+}
+
+template <class V, class S>
+void VisitPropulsion(V& v, S& p) {
+  v.Double("p0_w", p.p0_w, kNonNegative);
+  v.Double("pi_w", p.pi_w, kNonNegative);
+  v.Double("u_tip_mps", p.u_tip_mps, kPositive);
+  v.Double("v0_mps", p.v0_mps, kPositive);
+  v.Double("d0", p.d0, kNonNegative);
+  v.Double("rho", p.rho, kPositive);
+  v.Double("s", p.s, kNonNegative);
+  v.Double("area_m2", p.area_m2, kPositive);
+}
+
+template <class V, class S>
+void VisitReward(V& v, S& r) {
+  v.template Vector<env::kNumObjectives>("weights", r.weights, kAny);
+  v.Double("penalty_boundary", r.penalty_boundary, kNonNegative);
+  v.Double("penalty_collision", r.penalty_collision, kNonNegative);
+}
+
+template <class V, class S>
+void VisitSwarm(V& v, S& c) {
+  v.Map("area", [&](auto& m) { VisitArea(m, c.area); });
+  v.Int("num_uavs", c.num_uavs, Between(1, 64));
+  v.Double("h_min_m", c.h_min_m, kPositive);
+  v.Double("h_max_m", c.h_max_m, kPositive);
+  v.Double("h_init_m", c.h_init_m, kPositive);
+  v.Points("initial_xy", c.initial_xy);
+  v.Double("d_min_m", c.d_min_m, kNonNegative);
+  v.Double("dt_s", c.dt_s, kPositive);
+  v.Int("horizon", c.horizon, kPositive);
+  v.Double("move_horizontal_m", c.move_horizontal_m, kPositive);
+  v.Double("move_vertical_m", c.move_vertical_m, kPositive);
+  v.template Vector<3>("gbs_position", c.gbs_position, kAny);
+  v.Map("channel", [&](auto& m) { VisitChannel(m, c.channel); });
+  v.Map("propulsion", [&](auto& m) { VisitPropulsion(m, c.propulsion); });
+  v.Map("reward", [&](auto& m) { VisitReward(m, c.reward); });
+  v.Int("obs_grid", c.obs_grid, Between(1, 15));
+  v.Double("obs_cell_m", c.obs_cell_m, kPositive);
+  v.Int("state_grid", c.state_grid, Between(1, 64));
+}
+
+template <class V, class S>
+void VisitUsers(V& v, S& u) {
+  v.Enum("layout", u.layout, kLayouts, "layout");
+  v.Int("num_users", u.num_users, kPositive);
+  v.Int("num_hotspots", u.num_hotspots, kPositive);
+  v.Double("sigma_pop_m", u.sigma_pop_m, kPositive);
+  v.Double("background_share", u.background_share, kUnit);
+  v.Int("num_clusters", u.num_clusters, kPositive);
+  v.Double("cluster_sigma_m", u.cluster_sigma_m, kPositive);
+  v.Double("alpha_m", u.alpha_m, kUnit);
+  v.Double("sigma_z_mps", u.sigma_z_mps, kNonNegative);
+  v.Double("reference_speed_mps", u.reference_speed_mps, kNonNegative);
+}
+
+template <class V, class S>
+void VisitPhase(V& v, S& p) {
+  v.String("name", p.name, NotEmpty);
+  v.String("environment", p.environment, KnownEnvironment);
+  v.Int("episodes", p.episodes, kNonNegative);
+  v.Map("users", [&](auto& m) { VisitUsers(m, p.users); });
+}
+
+template <class V, class S>
+void VisitTraining(V& v, S& t) {
+  v.Int("interval", t.interval, kPositive);
+  v.Int("epochs", t.epochs, kPositive);
+  v.Int("minibatch", t.minibatch, kPositive);
+  v.IntList("actor_hidden", t.actor_hidden, kPositive);
+  v.IntList("critic_hidden", t.critic_hidden, kPositive);
+  v.Int("critic_epochs", t.critic_epochs, kNonNegative);
+  v.Int("critic_minibatch", t.critic_minibatch, kPositive);
+  v.Double("actor_lr", t.actor_lr, kPositive);
+  v.Double("critic_lr", t.critic_lr, kPositive);
+  v.Double("gamma", t.gamma, kUnit);
+  v.Double("gae_lambda", t.gae_lambda, kUnit);
+  v.Double("cosine_delta", t.cosine_delta, kUnitOpenBelow);
+  v.Double("kmeans_altitude_m", t.kmeans_altitude_m, kPositive);
+}
+
+template <class V, class S>
+void VisitMaddpg(V& v, S& m) {
+  v.IntList("actor_hidden", m.actor_hidden, kPositive);
+  v.IntList("critic_hidden", m.critic_hidden, kPositive);
+  v.Enum("activation", m.activation, kActivations, "activation");
+  v.Double("actor_lr", m.actor_lr, kPositive);
+  v.Double("critic_lr", m.critic_lr, kPositive);
+  v.Double("gamma", m.gamma, kUnit);
+  v.Double("tau_polyak", m.tau_polyak, kUnitOpenBelow);
+  v.Double("temperature", m.temperature, kPositive);
+  v.Double("logit_l2", m.logit_l2, kNonNegative);
+  v.Int("batch_size", m.batch_size, kPositive);
+  v.Int("replay_capacity", m.replay_capacity, kPositive);
+  v.Int("warmup", m.warmup, kNonNegative);
+}
+
+// The chain: a list of phase maps. Reading: an entry starts from its preset (if any), every other
+// key overrides it.
+void VisitChain(Reader& v, std::vector<env::PhaseSpec>& phases) {
+  const YAML::Node n = v.Find("chain");
+  if (!n.IsDefined() || !v.ok()) return;
+  const std::string key = JoinKey(v.path(), "chain");
+  if (!n.IsSequence()) return v.Fail(key, absl::StrCat("expected a list of phases, got ", Describe(n)));
+  if (n.size() == 0) return v.Fail(key, "must have at least one phase");
+  std::vector<env::PhaseSpec> out;
+  for (size_t i = 0; i < n.size() && v.ok(); ++i) {
+    const std::string entry_key = JoinKey(key, std::to_string(i));
+    if (!n[i].IsMap()) return v.Fail(entry_key, absl::StrCat("expected a map, got ", Describe(n[i])));
+    Reader entry(n[i], entry_key, v.status());
+    std::string preset;
+    entry.String("preset", preset, [](const std::string& s) -> std::string {
+      if (s == "urban" || s == "suburban" || s == "rural") return "";
+      return absl::StrCat("unknown preset \"", s, "\" (expected urban, suburban or rural)");
+    });
+    env::PhaseSpec phase;
+    if (preset == "urban") phase = env::UrbanPhase(100, 100);
+    if (preset == "suburban") phase = env::SuburbanPhase(100, 100);
+    if (preset == "rural") phase = env::RuralPhase(100, 100);
+    VisitPhase(entry, phase);
+    entry.Finish();
+    out.push_back(std::move(phase));
+  }
+  if (v.ok()) phases = std::move(out);
+}
+
+void VisitChain(Writer& v, const std::vector<env::PhaseSpec>& phases) {
+  YAML::Emitter& out = v.out();
+  out << YAML::Key << "chain" << YAML::Value << YAML::BeginSeq;
+  for (const env::PhaseSpec& p : phases) {
+    out << YAML::BeginMap;
+    VisitPhase(v, p);
+    out << YAML::EndMap;
+  }
+  out << YAML::EndSeq;
+}
+
+template <class V, class S>
+void VisitRunConfig(V& v, S& c) {
+  v.Map("run", [&](auto& m) {
+    m.String("method", c.method, KnownMethod);
+    m.Uint64("seed", c.seed);
+  });
+  v.Map("env", [&](auto& m) { VisitSwarm(m, c.trainer.env); });
+  VisitChain(v, c.trainer.chain.phases);
+  v.Map("training", [&](auto& m) { VisitTraining(m, c.trainer); });
+  v.Map("maddpg", [&](auto& m) { VisitMaddpg(m, c.trainer.maddpg); });
+}
+
+// ---------------------------------------------------------------------------------------------
+
+// The checks that involve more than one field, with the dotted key of the field that is wrong.
+absl::Status CheckCrossFields(const RunConfig& c) {
+  const env::SwarmConfig& e = c.trainer.env;
+  const auto num = [](double x) { return FormatDouble(x); };
+  if (!(e.area.x_max > e.area.x_min)) {
+    return Bad("env.area.x_max", absl::StrCat("must be > env.area.x_min (", num(e.area.x_min),
+                                              ") (got ", num(e.area.x_max), ")"));
+  }
+  if (!(e.area.y_max > e.area.y_min)) {
+    return Bad("env.area.y_max", absl::StrCat("must be > env.area.y_min (", num(e.area.y_min),
+                                              ") (got ", num(e.area.y_max), ")"));
+  }
+  if (!(e.h_max_m >= e.h_min_m)) {
+    return Bad("env.h_max_m", absl::StrCat("must be >= env.h_min_m (", num(e.h_min_m), ") (got ",
+                                           num(e.h_max_m), ")"));
+  }
+  if (!(e.h_init_m >= e.h_min_m && e.h_init_m <= e.h_max_m)) {
+    return Bad("env.h_init_m", absl::StrCat("must be in [env.h_min_m, env.h_max_m] = [",
+                                            num(e.h_min_m), ", ", num(e.h_max_m), "] (got ",
+                                            num(e.h_init_m), ")"));
+  }
+  if (static_cast<int>(e.initial_xy.size()) != e.num_uavs) {
+    return Bad("env.initial_xy", absl::StrCat("has ", e.initial_xy.size(),
+                                              " positions for env.num_uavs = ", e.num_uavs,
+                                              " UAVs (one [x, y] per UAV)"));
+  }
+  for (size_t i = 0; i < e.initial_xy.size(); ++i) {
+    const Eigen::Vector2d& p = e.initial_xy[i];
+    const std::string k = absl::StrCat("env.initial_xy.", i);
+    if (!(p.x() >= e.area.x_min && p.x() <= e.area.x_max && p.y() >= e.area.y_min &&
+          p.y() <= e.area.y_max)) {
+      return Bad(k, absl::StrCat("[", num(p.x()), ", ", num(p.y()), "] is outside env.area (C2)"));
+    }
+    for (size_t j = 0; j < i; ++j) {
+      if ((p - e.initial_xy[j]).norm() < e.d_min_m) {
+        return Bad(k, absl::StrCat("is closer than env.d_min_m (", num(e.d_min_m),
+                                   ") to env.initial_xy.", j, " (C3)"));
+      }
+    }
+  }
+  const std::vector<env::PhaseSpec>& phases = c.trainer.chain.phases;
+  for (size_t i = 0; i < phases.size(); ++i) {
+    for (size_t j = 0; j < i; ++j) {
+      if (phases[i].name == phases[j].name) {
+        return Bad(absl::StrCat("chain.", i, ".name"),
+                   absl::StrCat("\"", phases[i].name, "\" is already used by chain.", j));
+      }
+    }
+  }
+  const baselines::FedMaddpgOptions& m = c.trainer.maddpg;
+  if (m.replay_capacity < m.batch_size) {
+    return Bad("maddpg.replay_capacity", absl::StrCat("must be >= maddpg.batch_size (", m.batch_size,
+                                                      ") (got ", m.replay_capacity, ")"));
+  }
+  if (m.warmup > m.replay_capacity) {
+    return Bad("maddpg.warmup", absl::StrCat("must be <= maddpg.replay_capacity (",
+                                             m.replay_capacity, ") (got ", m.warmup, ")"));
+  }
+  return absl::OkStatus();
+}
+
+absl::Status Prefixed(const absl::Status& s, absl::string_view prefix) {
+  if (s.ok()) return s;
+  return absl::Status(s.code(), absl::StrCat(prefix, s.message()));
+}
+
+// The domain validators of the components, as a last line of defence behind the converter's checks.
+absl::Status CheckDomain(const RunConfig& c) {
+  if (absl::Status s = env::Validate(c.trainer.env); !s.ok()) return Prefixed(s, "env.");
+  if (absl::Status s = env::Validate(c.trainer.chain); !s.ok()) return Prefixed(s, "chain: ");
+  if (absl::Status s = Validate(c.trainer); !s.ok()) return Prefixed(s, "training: ");
+  baselines::FedMaddpgOptions m = c.trainer.maddpg;  // with plausible sizes, as the trainer sets them
+  m.obs_dim = env::ObservationSize(c.trainer.env);
+  m.state_dim = env::StateSize(c.trainer.env);
+  m.num_agents = c.trainer.env.num_uavs;
+  m.num_actions = env::kNumActions;
+  if (absl::Status s = baselines::Validate(m); !s.ok()) return Prefixed(s, "maddpg: ");
+  return absl::OkStatus();
+}
+
+// The one converter: a YAML document tree -> a checked RunConfig.
+absl::StatusOr<RunConfig> Convert(const YAML::Node& root) {
+  RunConfig c;
+  absl::Status status;
+  try {
+    Reader reader(root, "", &status);
+    VisitRunConfig(reader, c);
+    reader.Finish();
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("YAML error: ", e.what()));
+  }
+  if (!status.ok()) return status;
+  c.trainer.seed = c.seed;
+  if (absl::Status s = CheckCrossFields(c); !s.ok()) return s;
+  if (absl::Status s = CheckDomain(c); !s.ok()) return s;
+  return c;
+}
+
+absl::StatusOr<YAML::Node> ParseYaml(std::string_view text) {
+  try {
+    std::vector<YAML::Node> docs = YAML::LoadAll(std::string(text));
+    if (docs.size() > 1) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("the text holds ", docs.size(), " YAML documents; expected one"));
+    }
+    return docs.empty() ? YAML::Node(YAML::NodeType::Null) : docs[0];
+  } catch (const YAML::ParserException& e) {
+    return absl::InvalidArgumentError(absl::StrCat("YAML syntax error at line ", e.mark.line + 1,
+                                                   ", column ", e.mark.column + 1, ": ", e.msg));
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("YAML error: ", e.what()));
+  }
+}
+
+bool IsIndex(std::string_view s) {
+  if (s.empty() || s.size() > 9) return false;
+  for (char c : s) {
+    if (!absl::ascii_isdigit(c)) return false;
+  }
+  return true;
+}
+
+// Returns the child `seg` of a map or list node without modifying it (undefined when absent).
+YAML::Node Child(const YAML::Node& n, const std::string& seg) {
+  if (n.IsMap()) {
+    for (auto it = n.begin(); it != n.end(); ++it) {
+      if (it->first.IsScalar() && it->first.Scalar() == seg) return it->second;
+    }
+  } else if (n.IsSequence() && IsIndex(seg) && std::stoul(seg) < n.size()) {
+    return n[std::stoul(seg)];
+  }
+  return YAML::Node(YAML::NodeType::Undefined);
+}
+
+// Applies one "a.b.c=value" to the document tree `root` (edited in place). `defaults` is the tree
+// of RunConfig{}: a list the document does not have starts from it.
+absl::Status ApplyOverride(YAML::Node& root, const std::string& override,
+                           const YAML::Node& defaults) {
+  const size_t eq = override.find('=');
+  const std::string key(absl::StripAsciiWhitespace(override.substr(0, std::min(eq, override.size()))));
+  if (eq == std::string::npos || key.empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("--set \"", override, "\": expected KEY=VALUE, e.g. training.epochs=5"));
+  }
+  const std::vector<std::string> segments = absl::StrSplit(key, '.');
+  for (const std::string& s : segments) {
+    if (s.empty()) {
+      return absl::InvalidArgumentError(absl::StrCat("--set \"", override, "\": empty key segment"));
+    }
+  }
+  const std::string text = override.substr(eq + 1);
+  YAML::Node value;
+  try {
+    value = YAML::Load(text);
+  } catch (const YAML::ParserException& e) {
+    return Bad(key, absl::StrCat("the --set value \"", text, "\" is not valid YAML (", e.msg, ")"));
+  }
+
+  if (!root.IsDefined() || root.IsNull()) root = YAML::Node(YAML::NodeType::Map);
+  YAML::Node cur = root;
+  YAML::Node def = defaults;
+  std::string path;
+  for (size_t i = 0; i < segments.size(); ++i) {
+    const std::string& seg = segments[i];
+    const bool last = i + 1 == segments.size();
+    const std::string where = path.empty() ? "(document)" : path;
+    const YAML::Node next_def = Child(def, seg);
+    if (cur.IsNull()) cur = YAML::Node(YAML::NodeType::Map);  // "training:" with no value
+    YAML::Node child;
+    if (cur.IsMap()) {
+      if (last) {
+        cur[seg] = value;
+        return absl::OkStatus();
+      }
+      if (!Child(cur, seg).IsDefined()) {
+        // A list the document lacks starts as its default; anything else as an empty map.
+        cur[seg] = IsIndex(segments[i + 1]) && next_def.IsSequence()
+                       ? YAML::Clone(next_def)
+                       : YAML::Node(YAML::NodeType::Map);
+      }
+      child.reset(cur[seg]);
+    } else if (cur.IsSequence()) {
+      if (!IsIndex(seg)) {
+        return Bad(where, absl::StrCat("is a list; \"", seg, "\" is not an index (--set ", key, ")"));
+      }
+      const size_t index = std::stoul(seg);
+      if (index > cur.size()) {
+        return Bad(JoinKey(path, seg),
+                   absl::StrCat("no such entry: ", where, " has ", cur.size(),
+                                " entries (index ", cur.size(), " appends one) (--set ", key, ")"));
+      }
+      if (last) {
+        if (index == cur.size()) {
+          cur.push_back(value);
+        } else {
+          cur[index] = value;
+        }
+        return absl::OkStatus();
+      }
+      if (index == cur.size()) cur.push_back(YAML::Node(YAML::NodeType::Map));
+      child.reset(cur[index]);
+    } else {
+      return Bad(where, absl::StrCat("is a single value, not a map or a list (--set ", key, ")"));
+    }
+    cur.reset(child);
+    def.reset(next_def);
+    path = JoinKey(path, seg);
+  }
+  return absl::OkStatus();
+}
+
+absl::StatusOr<RunConfig> ParseWithOverrides(std::string_view yaml_text,
+                                             const std::vector<std::string>& overrides) {
+  absl::StatusOr<YAML::Node> root = ParseYaml(yaml_text);
+  if (!root.ok()) return root.status();
+  try {
+    const YAML::Node defaults = overrides.empty() ? YAML::Node() : YAML::Load(ToYaml(RunConfig{}));
+    for (const std::string& o : overrides) {
+      if (absl::Status s = ApplyOverride(*root, o, defaults); !s.ok()) return s;
+    }
+  } catch (const YAML::Exception& e) {
+    return absl::InvalidArgumentError(absl::StrCat("--set: YAML error: ", e.what()));
+  }
+  return Convert(*root);
+}
+
+absl::StatusOr<std::string> ReadFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot read the config file"));
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  if (in.bad()) return absl::NotFoundError(absl::StrCat(path, ": cannot read the config file"));
+  return ss.str();
+}
+
+}  // namespace
+
+TrainerOptions DefaultTrainerOptions() {
+  TrainerOptions o;
+  o.chain = env::DefaultTaskChain();
+  o.seed = 1;
+  return o;
+}
+
+absl::StatusOr<RunConfig> ParseRunConfig(std::string_view yaml_text) {
+  return ParseWithOverrides(yaml_text, {});
+}
+
+absl::StatusOr<RunConfig> ParseRunConfig(std::string_view yaml_text,
+                                         const std::vector<std::string>& overrides) {
+  return ParseWithOverrides(yaml_text, overrides);
+}
+
+absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path) { return LoadRunConfig(path, {}); }
+
+absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path,
+                                        const std::vector<std::string>& overrides) {
+  absl::StatusOr<std::string> text = ReadFile(path);
+  if (!text.ok()) return text.status();
+  absl::StatusOr<RunConfig> c = ParseWithOverrides(*text, overrides);
+  if (!c.ok()) {
+    return absl::Status(c.status().code(), absl::StrCat(c.status().message(), " (in ", path, ")"));
+  }
+  return c;
+}
+
+std::string ToYaml(const RunConfig& config) {
+  YAML::Emitter out;
+  out << YAML::BeginMap;
+  Writer writer(out);
+  VisitRunConfig(writer, config);
+  out << YAML::EndMap;
+  return std::string(out.c_str()) + "\n";
+}
+
+}  // namespace scfl::experiment

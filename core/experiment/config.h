@@ -1,0 +1,146 @@
+// The run configuration: one YAML file (configs/*.yaml) that fixes everything a run does — the
+// method, the seed, the swarm, the task chain and every learning hyperparameter — converted by one
+// strict, validating converter into a RunConfig (SPEC 1-9; paper Table II gives the defaults).
+//
+// Key layout (every key optional; a missing key takes its default, the SPEC / Table II values of the
+// C++ structs; key names are the struct fields' names):
+//
+//   run:                        RunConfig
+//     method: scfl              a registry name (FindMethod: scfl, fed_mappo, fed_maddpg, ...)
+//     seed: 1                   run seed (unsigned 64-bit); also TrainerOptions.seed
+//   env:                        env::SwarmConfig
+//     area: {x_min: 0, x_max: 2000, y_min: 0, y_max: 2000}        D, metres
+//     num_uavs: 4               N, in [1, 64]
+//     h_min_m: 80               C1 range [h_min, h_max], 0 < h_min <= h_max
+//     h_max_m: 120
+//     h_init_m: 100             initial altitude, in [h_min, h_max]
+//     initial_xy: [[500, 500], [1500, 500], [500, 1500], [1500, 1500]]   one [x, y] per UAV
+//     d_min_m: 20               C3, 3D distance, >= 0
+//     dt_s: 1                   > 0
+//     horizon: 200              T_hor, steps per episode, >= 1
+//     move_horizontal_m: 10     > 0
+//     move_vertical_m: 5        > 0
+//     gbs_position: [1000, 1000, 25]                             [x, y, h], metres
+//     channel: {carrier_hz: 2e9, bandwidth_hz: 20e6, noise_dbm_per_hz: -174, noise_figure_db: 0,
+//               uav_tx_dbm: 23, gbs_tx_dbm: 43, uav_gain_dbi: 2, gbs_gain_dbi: 15, gbs_kappa: 3.5,
+//               gbs_d_ref_m: 1, shadowing_sigma_db: 8, rate_threshold_bps: 1e6}
+//     propulsion: {p0_w: 79.856, pi_w: 88.628, u_tip_mps: 120, v0_mps: 4.03, d0: 0.6, rho: 1.225,
+//                  s: 0.05, area_m2: 0.503}
+//     reward: {weights: [0.2, 0.3, 0.8, 1.2, 0.8], penalty_boundary: 0.1, penalty_collision: 0.5}
+//                               weights: exactly 5 (ee, fair, load, cov, qos); penalties >= 0
+//     obs_grid: 3               G, in [1, 15]
+//     obs_cell_m: 250           c, > 0
+//     state_grid: 8             S, in [1, 64]
+//   chain:                      env::TaskChain, the phases in order (default: Urban -> Suburban ->
+//                               Rural, M = 100, 100 episodes each)
+//     - preset: urban           optional: urban | suburban | rural starts the entry from
+//                               env::UrbanPhase / SuburbanPhase / RuralPhase(100, 100); every key
+//                               below then overrides it. Without a preset: env::PhaseSpec{}.
+//       name: urban             label in results, unique and non-empty
+//       environment: urban      Al-Hourani: suburban | urban | dense_urban | highrise
+//       episodes: 100           >= 0
+//       users:                  env::UserProcessOptions
+//         layout: thomas        thomas (urban, eq. 6) | gmm (suburban, eq. 7) | poisson (rural, eq. 8)
+//         num_users: 100        M, >= 1
+//         num_hotspots: 4       C (thomas), >= 1
+//         sigma_pop_m: 100      sigma_pop (thomas), > 0
+//         background_share: 0.3 alpha (gmm), in [0, 1]
+//         num_clusters: 3       C' (gmm), >= 1
+//         cluster_sigma_m: 200  sigma (gmm), > 0
+//         alpha_m: 0.8          Gauss-Markov memory (eq. 9), in [0, 1]
+//         sigma_z_mps: 1        GM noise per axis, >= 0
+//         reference_speed_mps: 0.5   drift of the cluster reference points, >= 0
+//   training:                   TrainerOptions
+//     interval: 50              aggregation interval, steps, > 0
+//     epochs: 10                PPO epochs per interval, > 0
+//     minibatch: 64             samples per minibatch (= per federated round), > 0
+//     actor_hidden: [128, 128]  widths >= 1 (may be empty)
+//     critic_hidden: [128, 128]
+//     critic_epochs: 5          >= 0
+//     critic_minibatch: 64      > 0
+//     actor_lr: 1.0e-4          > 0
+//     critic_lr: 1.0e-3         > 0
+//     gamma: 0.99               in [0, 1]
+//     gae_lambda: 0.95          in [0, 1]
+//     cosine_delta: 0.01        delta of eq. 20, in (0, 1]
+//     kmeans_altitude_m: 100    static K-means hover altitude, > 0 (clipped into C1 by the baseline)
+//   maddpg:                     baselines::FedMaddpgOptions (its sizes num_agents, obs_dim,
+//                               state_dim, num_actions are set by the trainer and not configurable)
+//     actor_hidden: [128, 128]
+//     critic_hidden: [128, 128]
+//     activation: tanh          tanh | relu
+//     actor_lr: 1.0e-4
+//     critic_lr: 1.0e-3
+//     gamma: 0.99
+//     tau_polyak: 0.01          in (0, 1]
+//     temperature: 1            Gumbel-softmax temperature, > 0
+//     logit_l2: 1.0e-3          >= 0
+//     batch_size: 64            >= 1
+//     replay_capacity: 20000    >= batch_size
+//     warmup: 1000              in [0, replay_capacity]
+//
+// Strictness: an unknown or duplicated key at any level, a wrong type (a quoted string or a list
+// where a number is expected, a non-integer for an int, a list of the wrong length), an out-of-range
+// value or an unknown name (method, environment, layout, preset, activation) is InvalidArgument
+// whose message starts with the full dotted key, e.g. `training.epochs: must be > 0 (got -1)`,
+// `env.foo: unknown key`, `chain.1.environment: unknown environment "moon" (...)`. List entries are
+// keyed by their index (`chain.0.users.num_users`, `env.reward.weights.2`). A YAML syntax error
+// names the line and column. After conversion the domain validators (env::Validate(SwarmConfig),
+// env::Validate(TaskChain), experiment::Validate(TrainerOptions), baselines::Validate of the
+// Fed-MADDPG options) run too; their errors are returned prefixed with the section (`env.`,
+// `chain: `, `training: `, `maddpg: `). Nothing is returned partially.
+#ifndef SCFL_CORE_EXPERIMENT_CONFIG_H_
+#define SCFL_CORE_EXPERIMENT_CONFIG_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "absl/status/statusor.h"
+#include "core/experiment/trainer.h"
+
+namespace scfl::experiment {
+
+// Returns the TrainerOptions a config without keys gives: the struct defaults, with the SPEC chain
+// env::DefaultTaskChain() (Urban -> Suburban -> Rural, M = 100, 100 episodes each) and seed 1.
+TrainerOptions DefaultTrainerOptions();
+
+struct RunConfig {
+  std::string method = "scfl";                       // a registry name (FindMethod)
+  uint64_t seed = 1;                                 // run seed
+  TrainerOptions trainer = DefaultTrainerOptions();  // trainer.seed == seed
+};
+
+// Converts YAML text (the layout above) into a RunConfig. An empty document gives RunConfig{}.
+// Errors: InvalidArgument as described above.
+absl::StatusOr<RunConfig> ParseRunConfig(std::string_view yaml_text);
+
+// The same, after applying `overrides` in order. Each is "dotted.key=value", e.g.
+// "training.epochs=5", "run.method=fed_mappo", "chain.0.episodes=3",
+// "env.reward.weights=[0.2,0.3,0.8,1.2,0.8]". The value is parsed as YAML and replaces the node at
+// that key in the document's tree (missing maps on the way are created; a list index must exist or
+// be the list's length, which appends; a list missing from the document starts as its default); the
+// edited tree then goes through the same converter as a file, so an override is checked exactly
+// like the file. Errors (InvalidArgument): an override without '=' or with an empty key (naming the
+// override), a value that is not valid YAML, a path through a scalar or a bad index (naming the
+// key), and every error of the converter (an unknown override key is `KEY: unknown key`).
+absl::StatusOr<RunConfig> ParseRunConfig(std::string_view yaml_text,
+                                         const std::vector<std::string>& overrides);
+
+// Reads the file at `path` and parses it as ParseRunConfig does. Errors: NotFound if the file
+// cannot be read; the parse errors, with " (in PATH)" appended.
+absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path);
+absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path,
+                                        const std::vector<std::string>& overrides);
+
+// Returns the resolved config as YAML in the layout above: every key with its effective value
+// (defaults included; chain entries fully written out, without presets). Doubles are written with
+// the shortest decimal form that reads back as the same double, so
+// ParseRunConfig(ToYaml(c)) reproduces c exactly (every configurable field; the FedMaddpgOptions
+// sizes the trainer sets are not part of a config).
+std::string ToYaml(const RunConfig& config);
+
+}  // namespace scfl::experiment
+
+#endif  // SCFL_CORE_EXPERIMENT_CONFIG_H_
