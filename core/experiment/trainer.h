@@ -34,6 +34,7 @@
 #include "core/env/task_chain.h"
 #include "core/experiment/gbs_server.h"
 #include "core/experiment/method.h"
+#include "core/experiment/results.h"
 
 namespace scfl::experiment {
 
@@ -60,21 +61,6 @@ struct TrainerOptions {
 
 // Returns OK or InvalidArgument naming the first bad field.
 absl::Status Validate(const TrainerOptions& options);
-
-// One episode's results (one row of the per-episode CSV).
-struct EpisodeRow {
-  std::string method;
-  uint64_t seed = 0;
-  std::string phase;
-  int episode = 0;           // 0-based over the chain
-  int episode_in_phase = 0;
-  int num_users = 0;         // M
-  env::Kpis kpis;            // the five KPIs averaged over the episode's steps
-  double total_reward = 0;   // sum over steps of sum_i w . r_i
-  double energy_j = 0;       // sum over steps and UAVs of (P_fly + P_tx) dt
-  int violations = 0;        // C1/C2 clips + C3 cancellations over the episode
-  int rounds = 0;            // federated rounds applied during the episode
-};
 
 class Trainer {
  public:
