@@ -1,4 +1,4 @@
-# A minutes-long run (about a minute embedded for scfl): the paper's sizes (M = 100, 200 steps,
+# A short run (about 20 s embedded for scfl on 2 cores, 20-25 s for fed_mappo): the paper's sizes (M = 100, 200 steps,
 # Table II hyperparameters) with fewer episodes per phase, enough for the learning curves to move.
 # Everything not given is the paper's value (configs/paper.yaml, core/experiment/config.h).
 
