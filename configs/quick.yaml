@@ -1,5 +1,5 @@
-# A short run (about 20 s embedded for scfl on 2 cores, 20-25 s for fed_mappo): the paper's sizes (M = 100, 200 steps,
-# Table II hyperparameters) with fewer episodes per phase, enough for the learning curves to move.
+# A short run of the paper's sizes (M = 100, 200 steps, Table II hyperparameters) with 25 episodes
+# per phase instead of 100: about 20 s embedded for scfl and fed_mappo on 2 cores.
 # Everything not given is the paper's value (configs/paper.yaml, core/experiment/config.h).
 
 run:
