@@ -1,0 +1,173 @@
+// The LearnerService (protos/scfl/v1/learner.proto): one UAV agent of G-MAPPO, an adapter over one
+// experiment::UavLearner (ARCHITECTURE principles 2 and 3: it validates, orders and converts; the
+// algorithm is the learner's). It reproduces the embedded Trainer exactly: the learner options of
+// Trainer::Create and the random streams of UAV i, Rng::Stream(seed, NAME).Child(i) with NAME
+//   "agent"      the actions (Act),
+//   "stage1"     the Stage 1 projection order (ComputeUpdate),
+//   "minibatch"  the permutation of each epoch (rl::MinibatchIndices),
+// so the per-learner order of draws of Trainer::Federate is kept whatever the transport.
+//
+// Protocol, per aggregation interval:
+//   Act(observation) -> action pending; Act(feedback [, next observation]) stores the pending
+//   (o, a, log pi) with its raw reward, ... ; GetRewardStats; NormaliseRewards(global);
+//   SetAdvantages(T x K, clip, entropy, minibatch) -> num_batches; ComputeUpdate(epoch, batch) for
+//   epoch 0..E-1 and batch 0..num_batches-1 in order, each followed by SetActor(new global actor);
+//   [GetFisher]; EndInterval.
+//
+// Errors: FailedPrecondition before Configure or out of order (feedback with no action pending, an
+// observation while an action waits for its feedback, feedback while the interval's advantages are
+// set, SetAdvantages with no step, ComputeUpdate before SetAdvantages); InvalidArgument naming the
+// field for a bad request. A refused call changes nothing (random streams included).
+// Thread safety: every method locks one mutex.
+#ifndef SCFL_SERVICES_LEARNER_LEARNER_SERVICE_H_
+#define SCFL_SERVICES_LEARNER_LEARNER_SERVICE_H_
+
+#include <cstdint>
+#include <optional>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "core/common/random.h"
+#include "core/experiment/config.h"
+#include "core/experiment/method.h"
+#include "core/experiment/uav_learner.h"
+#include "core/nn/types.h"
+#include "scfl/v1/learner.grpc.pb.h"
+#include "services/common/api.h"
+#include "services/common/metrics.h"
+
+namespace scfl::services {
+
+// Returns the initial global actor of a G-MAPPO run config: the GBS's actor before any round,
+// what FederationService.Join returns after Configure with the same config (used by scfl-learner
+// --config). Errors: FailedPrecondition for a method without learners; InvalidArgument for bad
+// options.
+absl::StatusOr<nn::Vector> InitialGlobalActor(const experiment::RunConfig& config);
+
+class LearnerService final : public LearnerApi {
+ public:
+  // `metrics` may be nullptr (nothing recorded); the class itself records nothing today (the gRPC
+  // adapter records the RPCs), it is kept for symmetry with the other services.
+  explicit LearnerService(Metrics* metrics);
+
+  // Makes this process UAV request.uav_id of the run config with the global actor given; replaces
+  // any previous agent (fresh streams, empty interval, zero counters). Errors: InvalidArgument
+  // "config: KEY: ..." for a bad config, "uav_id" outside [0, N), "actor_params" of the wrong
+  // size or non-finite; FailedPrecondition for a method without learners (fed_maddpg,
+  // static_kmeans: the federation service hosts them).
+  absl::Status Configure(const pb::ConfigureLearnerRequest& request,
+                         pb::ConfigureLearnerResponse* response) override;
+  // First the feedback (when feedback.raw_reward is non-empty: K raw rewards of the pending action,
+  // stored with feedback.done), then the observation (when non-empty: obs_dim values; acts, greedy
+  // or sampled, and keeps the action pending). An empty request is InvalidArgument.
+  absl::Status Act(const pb::ActRequest& request, pb::ActResponse* response) override;
+  absl::Status GetRewardStats(const pb::GetRewardStatsRequest& request,
+                              pb::GetRewardStatsResponse* response) override;
+  // Errors: InvalidArgument for "global" not K moments or empty (count 0); FailedPrecondition with
+  // no step stored.
+  absl::Status NormaliseRewards(const pb::NormaliseRewardsRequest& request,
+                                pb::NormaliseRewardsResponse* response) override;
+  // Stores the interval's T x K advantages and the round hyperparameters (the objective weights
+  // are the config's env.reward.weights); the next ComputeUpdate starts epoch 0. Returns
+  // num_batches = ceil(T / minibatch). Errors: "advantages" not T x K or non-finite,
+  // "clip_epsilon" outside [0, 1), "entropy_coef" non-finite, "minibatch" <= 0; FailedPrecondition
+  // with no step stored.
+  absl::Status SetAdvantages(const pb::SetAdvantagesRequest& request,
+                             pb::SetAdvantagesResponse* response) override;
+  // The gradient of minibatch `batch` of epoch `epoch`: epoch == current + 1 with batch 0 starts an
+  // epoch (a fresh permutation from the "minibatch" stream; the first call after SetAdvantages is
+  // epoch 0 batch 0); otherwise epoch == current and batch in [0, num_batches). Errors:
+  // InvalidArgument naming "epoch" or "batch" for any other pair; FailedPrecondition before
+  // SetAdvantages.
+  absl::Status ComputeUpdate(const pb::ComputeUpdateRequest& request,
+                             pb::ComputeUpdateResponse* response) override;
+  // Errors: "actor_params" of the wrong size or non-finite.
+  absl::Status SetActor(const pb::SetActorRequest& request, pb::SetActorResponse* response) override;
+  // The interval's EWC Fisher contribution as sums (sum_sq, count). FailedPrecondition with no step.
+  absl::Status GetFisher(const pb::GetFisherRequest& request,
+                         pb::GetFisherResponse* response) override;
+  // Forgets the interval's transitions and advantages (an action still pending stays pending: its
+  // feedback goes into the next interval).
+  absl::Status EndInterval(const pb::EndIntervalRequest& request,
+                           pb::EndIntervalResponse* response) override;
+  // Always OK; configured = false before Configure.
+  absl::Status GetStatus(const pb::GetLearnerStatusRequest& request,
+                         pb::LearnerStatus* response) override;
+
+ private:
+  struct Pending {  // the last action, waiting for its raw reward
+    nn::Vector obs;
+    experiment::Action action;
+  };
+  struct Round {  // the interval's advantages and the current epoch
+    nn::Matrix advantages;  // T x K
+    experiment::UpdateOptions options;
+    int minibatch = 0;
+    int num_batches = 0;
+    int epoch = -1;  // -1: no ComputeUpdate yet
+    std::vector<std::vector<int>> batches;  // the current epoch's minibatches
+  };
+  struct Agent {
+    experiment::RunConfig config;
+    experiment::UavLearner learner;
+    nn::Vector weights;  // w, the config's objective weights
+    Rng act_rng, stage1_rng, minibatch_rng;
+    std::optional<Pending> pending;
+    std::optional<Round> round;
+    int64_t actions = 0;
+    int64_t updates = 0;
+  };
+
+  absl::StatusOr<Agent*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  Metrics* metrics_;
+  absl::Mutex mu_;
+  std::optional<Agent> agent_ ABSL_GUARDED_BY(mu_);
+};
+
+// The gRPC adapter: forwards every call to `api`, maps the status (ToGrpc) and records each call
+// (each Act message) with Metrics::RecordRpc("LearnerService", method, seconds, code).
+// The Act stream answers every request until the client closes it; an error ends it with that
+// status. `metrics` may be nullptr.
+class LearnerGrpcService final : public ::scfl::v1::LearnerService::Service {
+ public:
+  LearnerGrpcService(LearnerApi* api, Metrics* metrics);
+
+  grpc::Status Configure(grpc::ServerContext* context, const pb::ConfigureLearnerRequest* request,
+                         pb::ConfigureLearnerResponse* response) override;
+  grpc::Status Act(grpc::ServerContext* context,
+                   grpc::ServerReaderWriter<pb::ActResponse, pb::ActRequest>* stream) override;
+  grpc::Status GetRewardStats(grpc::ServerContext* context, const pb::GetRewardStatsRequest* request,
+                              pb::GetRewardStatsResponse* response) override;
+  grpc::Status NormaliseRewards(grpc::ServerContext* context,
+                                const pb::NormaliseRewardsRequest* request,
+                                pb::NormaliseRewardsResponse* response) override;
+  grpc::Status SetAdvantages(grpc::ServerContext* context, const pb::SetAdvantagesRequest* request,
+                             pb::SetAdvantagesResponse* response) override;
+  grpc::Status ComputeUpdate(grpc::ServerContext* context, const pb::ComputeUpdateRequest* request,
+                             pb::ComputeUpdateResponse* response) override;
+  grpc::Status SetActor(grpc::ServerContext* context, const pb::SetActorRequest* request,
+                        pb::SetActorResponse* response) override;
+  grpc::Status GetFisher(grpc::ServerContext* context, const pb::GetFisherRequest* request,
+                         pb::GetFisherResponse* response) override;
+  grpc::Status EndInterval(grpc::ServerContext* context, const pb::EndIntervalRequest* request,
+                           pb::EndIntervalResponse* response) override;
+  grpc::Status GetStatus(grpc::ServerContext* context, const pb::GetLearnerStatusRequest* request,
+                         pb::LearnerStatus* response) override;
+
+ private:
+  template <typename Request, typename Response>
+  grpc::Status Forward(const char* method,
+                       absl::Status (LearnerApi::*call)(const Request&, Response*),
+                       const Request* request, Response* response);
+
+  LearnerApi* api_;
+  Metrics* metrics_;
+};
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_LEARNER_LEARNER_SERVICE_H_

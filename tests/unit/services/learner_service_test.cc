@@ -1,0 +1,559 @@
+// The LearnerService class and its gRPC adapter: the same actions, statistics, normalised rewards,
+// gradients (epoch by epoch, minibatch by minibatch) and Fisher as a hand-driven UavLearner with
+// the Trainer's streams, bit for bit; every bad request InvalidArgument naming the field and
+// changing nothing (the next good call still matches the reference); out-of-order calls
+// FailedPrecondition; the Act stream over loopback.
+#include "services/learner/learner_service.h"
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_replace.h"
+#include "core/env/swarm_env.h"
+#include "core/experiment/config.h"
+#include "core/rl/rollout_buffer.h"
+#include "grpcpp/grpcpp.h"
+#include "services/common/convert.h"
+#include "services/common/metrics.h"
+#include "services/common/server.h"
+#include "services/federation/domain_options.h"
+
+namespace scfl::services {
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::StartsWith;
+namespace v1 = ::scfl::v1;
+
+#define ASSERT_OK(expr)                          \
+  do {                                           \
+    const absl::Status _s = (expr);              \
+    ASSERT_TRUE(_s.ok()) << #expr << ": " << _s; \
+  } while (0)
+
+std::string LearnerYaml(const std::string& method = "scfl") {
+  return absl::StrCat("run: {method: ", method, ", seed: 9}\n", R"(env:
+  num_uavs: 2
+  initial_xy: [[600, 700], [1400, 1300]]
+  horizon: 20
+chain:
+  - {preset: urban, episodes: 1, users: {num_users: 10}}
+training: {interval: 10, epochs: 2, minibatch: 4, actor_hidden: [16, 16], critic_hidden: [16]}
+)");
+}
+
+experiment::RunConfig ConfigOf(const std::string& yaml) {
+  absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml);
+  EXPECT_TRUE(c.ok()) << c.status();
+  return *c;
+}
+
+void ExpectBitEqual(const google::protobuf::RepeatedField<double>& p, const nn::Vector& v,
+                    const std::string& what) {
+  ASSERT_EQ(p.size(), v.size()) << what;
+  for (int j = 0; j < p.size(); ++j) ASSERT_EQ(p[j], v[j]) << what << " entry " << j;
+}
+
+void ExpectBitEqual(const v1::Matrix& p, const nn::Matrix& m, const std::string& what) {
+  ASSERT_EQ(p.rows(), m.rows()) << what;
+  ASSERT_EQ(p.cols(), m.cols()) << what;
+  for (int j = 0; j < p.data_size(); ++j) ASSERT_EQ(p.data(j), m.data()[j]) << what << " " << j;
+}
+
+// A LearnerService for UAV `id` next to the reference: a UavLearner built the same way, driven by
+// hand with the Trainer's streams of UAV `id`.
+class LearnerFixture : public testing::Test {
+ protected:
+  static constexpr int kId = 1;
+
+  void SetUp() override {
+    yaml_ = LearnerYaml();
+    config_ = ConfigOf(yaml_);
+    absl::StatusOr<nn::Vector> actor = InitialGlobalActor(config_);
+    ASSERT_TRUE(actor.ok()) << actor.status();
+    actor_ = *actor;
+    v1::ConfigureLearnerRequest r = ConfigureRequest();
+    v1::ConfigureLearnerResponse resp;
+    ASSERT_OK(service_.Configure(r, &resp));
+    EXPECT_EQ(resp.obs_dim(), env::ObservationSize(config_.trainer.env));
+    EXPECT_EQ(resp.num_params(), actor_.size());
+    absl::StatusOr<experiment::UavLearner> ref = experiment::UavLearner::Create(
+        kId, LearnerOptionsOf(config_.trainer), *experiment::FindMethod("scfl"), actor_);
+    ASSERT_TRUE(ref.ok());
+    ref_.emplace(std::move(*ref));
+    const uint64_t seed = config_.trainer.seed;
+    act_rng_ = Rng::Stream(seed, "agent").Child(kId);
+    stage1_rng_ = Rng::Stream(seed, "stage1").Child(kId);
+    minibatch_rng_ = Rng::Stream(seed, "minibatch").Child(kId);
+    env_.emplace(config_.trainer.env);
+    ASSERT_OK(env_->Reset(env::EpisodeSeed(seed, 0), config_.trainer.chain.phases[0]));
+  }
+
+  v1::ConfigureLearnerRequest ConfigureRequest() {
+    v1::ConfigureLearnerRequest r;
+    r.mutable_config()->set_yaml(yaml_);
+    r.set_uav_id(kId);
+    ToProto(actor_, r.mutable_actor_params());
+    return r;
+  }
+
+  nn::Vector Obs() const { return env_->last().observations.col(kId); }
+  nn::Vector Reward() const { return env_->last().rewards.col(kId); }
+
+  // One step of both: the service acts on the current observation (with the previous step's
+  // feedback when `feedback`), the reference acts and stores the same; then the env steps.
+  void Step(bool feedback) {
+    v1::ActRequest r;
+    if (feedback) ToProto(Reward(), r.mutable_feedback()->mutable_raw_reward());
+    ToProto(Obs(), r.mutable_observation());
+    v1::ActResponse a;
+    ASSERT_OK(service_.Act(r, &a));
+    if (feedback) StoreReference();
+    absl::StatusOr<experiment::Action> expected = ref_->Act(Obs(), false, act_rng_);
+    ASSERT_TRUE(expected.ok());
+    EXPECT_TRUE(a.acted());
+    EXPECT_EQ(a.action(), expected->action);
+    EXPECT_EQ(a.log_prob(), expected->log_prob);
+    EXPECT_EQ(a.num_steps(), ref_->num_steps());
+    pending_obs_ = Obs();
+    pending_ = *expected;
+    std::vector<int> actions(2, 0);
+    actions[kId] = a.action();
+    ASSERT_TRUE(env_->Step(actions).ok());
+  }
+  void StoreReference() {
+    ASSERT_OK(ref_->Store(pending_obs_, pending_.action, pending_.log_prob, Reward(), false));
+  }
+  // Steps `steps` times and delivers the last feedback: `steps` transitions stored.
+  void Interval(int steps) {
+    for (int t = 0; t < steps; ++t) {
+      Step(t > 0);
+      if (HasFatalFailure()) return;
+    }
+    v1::ActRequest r;
+    ToProto(Reward(), r.mutable_feedback()->mutable_raw_reward());
+    v1::ActResponse a;
+    ASSERT_OK(service_.Act(r, &a));
+    EXPECT_FALSE(a.acted());
+    StoreReference();
+    EXPECT_EQ(a.num_steps(), steps);
+  }
+
+  v1::SetAdvantagesRequest AdvantagesRequest(const nn::Matrix& adv) {
+    v1::SetAdvantagesRequest r;
+    ToProto(adv, r.mutable_advantages());
+    r.set_clip_epsilon(0.15);
+    r.set_entropy_coef(0.04);
+    r.set_minibatch(4);
+    return r;
+  }
+  experiment::UpdateOptions Options() const {
+    experiment::UpdateOptions o;
+    o.clip_epsilon = 0.15;
+    o.entropy_coef = 0.04;
+    o.weights = nn::Vector(config_.trainer.env.reward.weights);
+    return o;
+  }
+  static nn::Matrix RandomAdvantages(int t, uint64_t seed) {
+    Rng rng(seed);
+    nn::Matrix a(t, env::kNumObjectives);
+    for (Eigen::Index j = 0; j < a.size(); ++j) a.data()[j] = rng.Normal();
+    return a;
+  }
+
+  int NumSteps() {
+    v1::LearnerStatus s;
+    EXPECT_TRUE(service_.GetStatus({}, &s).ok());
+    return s.num_steps();
+  }
+
+  std::string yaml_;
+  experiment::RunConfig config_;
+  nn::Vector actor_;
+  LearnerService service_{nullptr};
+  std::optional<experiment::UavLearner> ref_;
+  Rng act_rng_, stage1_rng_, minibatch_rng_;
+  std::optional<env::SwarmEnv> env_;
+  nn::Vector pending_obs_;
+  experiment::Action pending_;
+  v1::EndIntervalResponse end_resp_;
+  v1::SetActorResponse actor_resp_;
+};
+
+TEST_F(LearnerFixture, AnIntervalEqualsTheHandDrivenLearnerBitForBit) {
+  Interval(10);
+  ASSERT_FALSE(HasFatalFailure());
+  // Statistics and normalised rewards (eq. 17).
+  v1::GetRewardStatsResponse stats;
+  ASSERT_OK(service_.GetRewardStats({}, &stats));
+  EXPECT_EQ(stats.uav_id(), kId);
+  EXPECT_EQ(stats.num_steps(), 10);
+  const align::RewardStats expected_stats = ref_->LocalRewardStats();
+  EXPECT_EQ(stats.stats().count(), expected_stats.count());
+  ExpectBitEqual(stats.stats().mean(), expected_stats.Mean(), "mean");
+  ExpectBitEqual(stats.stats().m2(), expected_stats.M2(), "m2");
+  v1::NormaliseRewardsRequest nr;
+  *nr.mutable_global() = stats.stats();
+  v1::NormaliseRewardsResponse z;
+  ASSERT_OK(service_.NormaliseRewards(nr, &z));
+  ExpectBitEqual(z.rewards(), *ref_->NormalisedRewards(expected_stats), "normalised rewards");
+
+  // Two epochs of ceil(10 / 4) = 3 minibatches, a broadcast actor after every round.
+  const nn::Matrix adv = RandomAdvantages(10, 4);
+  v1::SetAdvantagesResponse set;
+  ASSERT_OK(service_.SetAdvantages(AdvantagesRequest(adv), &set));
+  EXPECT_EQ(set.num_batches(), 3);
+  Rng perturb(17);
+  for (int epoch = 0; epoch < 2; ++epoch) {
+    const std::vector<std::vector<int>> batches = rl::MinibatchIndices(10, 4, minibatch_rng_);
+    for (int b = 0; b < 3; ++b) {
+      SCOPED_TRACE(absl::StrCat("epoch ", epoch, " batch ", b));
+      // A refused call first: nothing drawn, the good one still matches.
+      v1::ComputeUpdateRequest bad;
+      bad.set_epoch(epoch + 2);
+      v1::ComputeUpdateResponse u;
+      EXPECT_EQ(service_.ComputeUpdate(bad, &u).code(), absl::StatusCode::kInvalidArgument);
+      v1::ComputeUpdateRequest r;
+      r.set_epoch(epoch);
+      r.set_batch(b);
+      ASSERT_OK(service_.ComputeUpdate(r, &u));
+      absl::StatusOr<experiment::LearnerUpdate> expected =
+          ref_->ComputeUpdate(adv, batches[b], Options(), stage1_rng_);
+      ASSERT_TRUE(expected.ok());
+      EXPECT_EQ(u.uav_id(), kId);
+      EXPECT_EQ(u.num_samples(), static_cast<int64_t>(batches[b].size()));
+      ExpectBitEqual(u.gradient(), expected->upload.g, "gradient");
+      EXPECT_EQ(u.diagnostics().uav_id(), kId);
+      EXPECT_EQ(u.diagnostics().conflicting_pairs(), expected->diagnostics.conflicting_pairs);
+      EXPECT_EQ(u.diagnostics().entropy(), expected->diagnostics.entropy);
+      nn::Vector theta = ref_->actor().params();
+      for (Eigen::Index j = 0; j < theta.size(); ++j) theta[j] += 1e-3 * perturb.Normal();
+      ASSERT_OK(ref_->SetActor(theta));
+      v1::SetActorRequest broadcast;
+      ToProto(theta, broadcast.mutable_actor_params());
+      v1::SetActorResponse ok;
+      ASSERT_OK(service_.SetActor(broadcast, &ok));
+    }
+  }
+  // The Fisher as sums.
+  v1::GetFisherResponse fisher;
+  ASSERT_OK(service_.GetFisher({}, &fisher));
+  const align::DiagonalFisher expected_fisher = *ref_->FisherContribution();
+  EXPECT_EQ(fisher.uav_id(), kId);
+  EXPECT_EQ(fisher.count(), 10);
+  ExpectBitEqual(fisher.sum_sq(), expected_fisher.sum_sq(), "fisher");
+
+  v1::LearnerStatus status;
+  ASSERT_OK(service_.GetStatus({}, &status));
+  EXPECT_TRUE(status.configured());
+  EXPECT_EQ(status.uav_id(), kId);
+  EXPECT_EQ(status.method(), "scfl");
+  EXPECT_EQ(status.actions(), 10);
+  EXPECT_EQ(status.updates(), 6);
+
+  // EndInterval forgets the steps and the advantages; the next interval continues the streams.
+  ASSERT_OK(service_.EndInterval({}, &end_resp_));
+  ref_->ClearInterval();
+  EXPECT_EQ(NumSteps(), 0);
+  v1::ComputeUpdateResponse u;
+  EXPECT_EQ(service_.ComputeUpdate({}, &u).code(), absl::StatusCode::kFailedPrecondition);
+  Interval(5);
+  ASSERT_FALSE(HasFatalFailure());
+  const nn::Matrix adv2 = RandomAdvantages(5, 5);
+  ASSERT_OK(service_.SetAdvantages(AdvantagesRequest(adv2), &set));
+  EXPECT_EQ(set.num_batches(), 2);
+  ASSERT_OK(service_.ComputeUpdate({}, &u));
+  const std::vector<std::vector<int>> batches = rl::MinibatchIndices(5, 4, minibatch_rng_);
+  ExpectBitEqual(u.gradient(), ref_->ComputeUpdate(adv2, batches[0], Options(), stage1_rng_)->upload.g,
+                 "second interval gradient");
+}
+
+TEST_F(LearnerFixture, BadActRequestsAreRefusedAndChangeNothing) {
+  const auto code = absl::StatusCode::kInvalidArgument;
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  v1::ActResponse a;
+  auto expect = [&](const v1::ActRequest& r, absl::StatusCode c, const std::string& field) {
+    const absl::Status s = service_.Act(r, &a);
+    EXPECT_EQ(s.code(), c) << s;
+    EXPECT_THAT(std::string(s.message()), StartsWith(field));
+  };
+  v1::ActRequest r;
+  expect(r, code, "observation: empty");
+  r.mutable_feedback()->set_done(true);
+  expect(r, code, "feedback.raw_reward");
+  r.Clear();
+  ToProto(nn::Vector(Obs().head(Obs().size() - 1)), r.mutable_observation());
+  expect(r, code, "observation");
+  r.Clear();
+  ToProto(Obs(), r.mutable_observation());
+  r.set_observation(3, std::nan(""));
+  expect(r, code, "observation[3]");
+  r.Clear();
+  ToProto(Reward(), r.mutable_feedback()->mutable_raw_reward());
+  ToProto(Obs(), r.mutable_observation());
+  expect(r, pre, "feedback: no action is pending");
+  EXPECT_EQ(NumSteps(), 0);
+
+  Step(false);  // an action is pending now
+  ASSERT_FALSE(HasFatalFailure());
+  r.Clear();
+  ToProto(Obs(), r.mutable_observation());
+  expect(r, pre, "observation: the previous action is still pending");
+  r.Clear();
+  ToProto(nn::Vector(Reward().head(4)), r.mutable_feedback()->mutable_raw_reward());
+  ToProto(Obs(), r.mutable_observation());
+  expect(r, code, "feedback.raw_reward");
+  r.Clear();
+  ToProto(Reward(), r.mutable_feedback()->mutable_raw_reward());
+  r.mutable_feedback()->set_raw_reward(2, std::numeric_limits<double>::infinity());
+  ToProto(Obs(), r.mutable_observation());
+  expect(r, code, "feedback.raw_reward[2]");
+  r.Clear();  // a good feedback with a bad observation: the feedback is not stored either
+  ToProto(Reward(), r.mutable_feedback()->mutable_raw_reward());
+  ToProto(nn::Vector(Obs().head(3)), r.mutable_observation());
+  expect(r, code, "observation");
+  EXPECT_EQ(NumSteps(), 0);
+  // Nothing changed: the next steps still match the reference, stream included.
+  Step(true);
+  Step(true);
+  ASSERT_FALSE(HasFatalFailure());
+  EXPECT_EQ(NumSteps(), 2);
+}
+
+TEST_F(LearnerFixture, BadRoundRequestsAreRefusedNamingTheField) {
+  const auto code = absl::StatusCode::kInvalidArgument;
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  auto expect = [&](const absl::Status& s, absl::StatusCode c, const std::string& field) {
+    EXPECT_EQ(s.code(), c) << s;
+    EXPECT_THAT(std::string(s.message()), StartsWith(field));
+  };
+  v1::SetAdvantagesResponse set;
+  v1::ComputeUpdateResponse u;
+  v1::GetFisherResponse f;
+  v1::NormaliseRewardsResponse z;
+  // Nothing stored yet.
+  EXPECT_EQ(service_.SetAdvantages(AdvantagesRequest(RandomAdvantages(1, 1)), &set).code(), pre);
+  EXPECT_EQ(service_.GetFisher({}, &f).code(), pre);
+  v1::NormaliseRewardsRequest nr;
+  ToProto(ref_->LocalRewardStats(), nr.mutable_global());
+  expect(service_.NormaliseRewards(nr, &z), code, "global: empty");
+
+  Interval(6);
+  ASSERT_FALSE(HasFatalFailure());
+  nr.mutable_global()->mutable_mean()->RemoveLast();
+  expect(service_.NormaliseRewards(nr, &z), code, "global.mean");
+  EXPECT_EQ(service_.ComputeUpdate({}, &u).code(), pre);
+  const nn::Matrix adv = RandomAdvantages(6, 2);
+  v1::SetAdvantagesRequest r = AdvantagesRequest(RandomAdvantages(5, 2));
+  expect(service_.SetAdvantages(r, &set), code, "advantages");
+  r = AdvantagesRequest(adv);
+  r.mutable_advantages()->set_data(7, std::nan(""));
+  expect(service_.SetAdvantages(r, &set), code, "advantages");
+  r = AdvantagesRequest(adv);
+  r.set_clip_epsilon(1.0);
+  expect(service_.SetAdvantages(r, &set), code, "clip_epsilon");
+  r = AdvantagesRequest(adv);
+  r.set_entropy_coef(std::numeric_limits<double>::infinity());
+  expect(service_.SetAdvantages(r, &set), code, "entropy_coef");
+  r = AdvantagesRequest(adv);
+  r.set_minibatch(0);
+  expect(service_.SetAdvantages(r, &set), code, "minibatch");
+  EXPECT_EQ(service_.ComputeUpdate({}, &u).code(), pre);  // none of those was applied
+
+  ASSERT_OK(service_.SetAdvantages(AdvantagesRequest(adv), &set));
+  EXPECT_EQ(set.num_batches(), 2);
+  // Feedback would change T under the advantages: refused until EndInterval.
+  Step(false);
+  v1::ActRequest fb;
+  ToProto(Reward(), fb.mutable_feedback()->mutable_raw_reward());
+  v1::ActResponse a;
+  expect(service_.Act(fb, &a), pre, "feedback: the interval's advantages are set");
+  // A bad epoch sequence.
+  v1::ComputeUpdateRequest cu;
+  cu.set_epoch(1);
+  expect(service_.ComputeUpdate(cu, &u), code, "epoch: 1; expected 0");
+  cu.set_epoch(0);
+  cu.set_batch(1);
+  expect(service_.ComputeUpdate(cu, &u), code, "batch: 1; epoch 0 starts at batch 0");
+  cu.set_batch(0);
+  ASSERT_OK(service_.ComputeUpdate(cu, &u));
+  cu.set_batch(2);
+  expect(service_.ComputeUpdate(cu, &u), code, "batch: 2 outside [0, 2)");
+  cu.set_epoch(2);
+  cu.set_batch(0);
+  expect(service_.ComputeUpdate(cu, &u), code, "epoch: 2; expected 1");
+  cu.set_epoch(1);
+  ASSERT_OK(service_.ComputeUpdate(cu, &u));
+  // Streams untouched by the refusals: both rounds equal the reference.
+  const std::vector<std::vector<int>> epoch0 = rl::MinibatchIndices(6, 4, minibatch_rng_);
+  ASSERT_TRUE(ref_->ComputeUpdate(adv, epoch0[0], Options(), stage1_rng_).ok());
+  const std::vector<std::vector<int>> epoch1 = rl::MinibatchIndices(6, 4, minibatch_rng_);
+  ExpectBitEqual(u.gradient(), ref_->ComputeUpdate(adv, epoch1[0], Options(), stage1_rng_)->upload.g,
+                 "epoch 1 gradient");
+
+  v1::SetActorRequest actor;
+  ToProto(actor_, actor.mutable_actor_params());
+  actor.mutable_actor_params()->RemoveLast();
+  expect(service_.SetActor(actor, &actor_resp_), code, "actor_params");
+  ToProto(actor_, actor.mutable_actor_params());
+  actor.set_actor_params(0, std::nan(""));
+  expect(service_.SetActor(actor, &actor_resp_), code, "actor_params[0]");
+
+  // After EndInterval the pending action's feedback starts the next interval.
+  ASSERT_OK(service_.EndInterval({}, &end_resp_));
+  ASSERT_OK(service_.Act(fb, &a));
+  EXPECT_EQ(a.num_steps(), 1);
+}
+
+TEST_F(LearnerFixture, ConfigureRefusesBadRequestsAndKeepsTheAgent) {
+  Step(false);
+  ASSERT_FALSE(HasFatalFailure());
+  v1::ConfigureLearnerResponse resp;
+  auto expect = [&](const v1::ConfigureLearnerRequest& r, absl::StatusCode c,
+                    const std::string& message) {
+    const absl::Status s = service_.Configure(r, &resp);
+    EXPECT_EQ(s.code(), c) << s;
+    EXPECT_THAT(std::string(s.message()), StartsWith(message));
+  };
+  const auto code = absl::StatusCode::kInvalidArgument;
+  v1::ConfigureLearnerRequest r = ConfigureRequest();
+  r.mutable_config()->set_yaml(absl::StrReplaceAll(yaml_, {{"minibatch: 4", "minibatch: 0"}}));
+  expect(r, code, "config: training.minibatch");
+  r.mutable_config()->set_yaml(absl::StrCat(yaml_, "extra: 1\n"));
+  expect(r, code, "config: extra");
+  r = ConfigureRequest();
+  r.set_uav_id(2);
+  expect(r, code, "uav_id: 2 outside [0, 2)");
+  r.set_uav_id(-1);
+  expect(r, code, "uav_id");
+  r = ConfigureRequest();
+  r.mutable_actor_params()->RemoveLast();
+  expect(r, code, "actor_params");
+  r = ConfigureRequest();
+  r.set_actor_params(5, std::nan(""));
+  expect(r, code, "actor_params[5]");
+  for (const char* baseline : {"fed_maddpg", "static_kmeans"}) {
+    r = ConfigureRequest();
+    r.mutable_config()->set_yaml(LearnerYaml(baseline));
+    expect(r, absl::StatusCode::kFailedPrecondition,
+           absl::StrCat("method ", baseline,
+                        " is a central-planner baseline hosted by the federation service; it has "
+                        "no learner"));
+  }
+  // The agent is the one configured before, its action still pending.
+  v1::LearnerStatus status;
+  ASSERT_OK(service_.GetStatus({}, &status));
+  EXPECT_EQ(status.uav_id(), kId);
+  EXPECT_EQ(status.actions(), 1);
+  Step(true);
+  ASSERT_FALSE(HasFatalFailure());
+  // A good Configure replaces the agent: fresh streams, nothing pending, zero counters.
+  ASSERT_OK(service_.Configure(ConfigureRequest(), &resp));
+  ASSERT_OK(service_.GetStatus({}, &status));
+  EXPECT_EQ(status.actions(), 0);
+  EXPECT_EQ(status.num_steps(), 0);
+  v1::ActRequest act;
+  ToProto(Obs(), act.mutable_observation());
+  v1::ActResponse a;
+  ASSERT_OK(service_.Act(act, &a));
+  Rng fresh = Rng::Stream(config_.trainer.seed, "agent").Child(kId);
+  EXPECT_EQ(a.action(), ref_->Act(Obs(), false, fresh)->action);
+}
+
+TEST(LearnerServiceTest, EveryCallBeforeConfigureIsAPrecondition) {
+  LearnerService service(nullptr);
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  v1::ActResponse a;
+  EXPECT_EQ(service.Act({}, &a).code(), pre);
+  v1::GetRewardStatsResponse b;
+  EXPECT_EQ(service.GetRewardStats({}, &b).code(), pre);
+  v1::NormaliseRewardsResponse c;
+  EXPECT_EQ(service.NormaliseRewards({}, &c).code(), pre);
+  v1::SetAdvantagesResponse d;
+  EXPECT_EQ(service.SetAdvantages({}, &d).code(), pre);
+  v1::ComputeUpdateResponse e;
+  EXPECT_EQ(service.ComputeUpdate({}, &e).code(), pre);
+  v1::SetActorResponse f;
+  EXPECT_EQ(service.SetActor({}, &f).code(), pre);
+  v1::GetFisherResponse g;
+  EXPECT_EQ(service.GetFisher({}, &g).code(), pre);
+  v1::EndIntervalResponse h;
+  EXPECT_EQ(service.EndInterval({}, &h).code(), pre);
+  v1::LearnerStatus status;
+  ASSERT_OK(service.GetStatus({}, &status));
+  EXPECT_FALSE(status.configured());
+}
+
+TEST_F(LearnerFixture, TheActStreamServesOverLoopbackUntilABadRequest) {
+  Metrics metrics;
+  LearnerService service(&metrics);
+  LearnerGrpcService grpc_service(&service, &metrics);
+  absl::StatusOr<std::unique_ptr<RunningServer>> server =
+      StartServer({.name = "test", .listen = "127.0.0.1:0"}, {&grpc_service}, &metrics);
+  ASSERT_TRUE(server.ok()) << server.status();
+  auto stub = v1::LearnerService::NewStub(
+      grpc::CreateChannel((*server)->address(), grpc::InsecureChannelCredentials()));
+  {
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    v1::ConfigureLearnerResponse resp;
+    ASSERT_TRUE(stub->Configure(&context, ConfigureRequest(), &resp).ok());
+    EXPECT_EQ(resp.num_params(), actor_.size());
+  }
+  {
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    auto stream = stub->Act(&context);
+    v1::ActRequest r;
+    ToProto(Obs(), r.mutable_observation());
+    v1::ActResponse a;
+    ASSERT_TRUE(stream->Write(r));
+    ASSERT_TRUE(stream->Read(&a));
+    EXPECT_TRUE(a.acted());
+    EXPECT_EQ(a.action(), ref_->Act(Obs(), false, act_rng_)->action);
+    ASSERT_TRUE(env_->Step({0, a.action()}).ok());
+    r.Clear();
+    ToProto(Reward(), r.mutable_feedback()->mutable_raw_reward());
+    ASSERT_TRUE(stream->Write(r));
+    ASSERT_TRUE(stream->Read(&a));
+    EXPECT_FALSE(a.acted());
+    EXPECT_EQ(a.num_steps(), 1);
+    stream->Write(r);  // feedback again: nothing is pending
+    EXPECT_FALSE(stream->Read(&a));
+    const grpc::Status s = stream->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+    EXPECT_THAT(s.error_message(), StartsWith("feedback: no action is pending"));
+  }
+  {  // still serving
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    v1::LearnerStatus status;
+    ASSERT_TRUE(stub->GetStatus(&context, {}, &status).ok());
+    EXPECT_EQ(status.num_steps(), 1);
+    EXPECT_EQ(status.actions(), 1);
+  }
+  {  // a unary refusal
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    v1::SetActorRequest r;
+    r.add_actor_params(1.0);
+    v1::SetActorResponse resp;
+    const grpc::Status s = stub->SetActor(&context, r, &resp);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(s.error_message(), StartsWith("actor_params"));
+  }
+  EXPECT_THAT(metrics.Serialize(), HasSubstr("service=\"LearnerService\""));
+  (*server)->Shutdown();
+}
+
+}  // namespace
+}  // namespace scfl::services
