@@ -1,0 +1,555 @@
+#include "services/federation/federation_service.h"
+
+#include <string>
+#include <string_view>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/align/ewc.h"
+#include "core/baselines/placement.h"
+#include "core/env/swarm_env.h"
+#include "core/nn/serialize.h"
+#include "services/common/convert.h"
+#include "services/federation/domain_options.h"
+
+namespace scfl::services {
+namespace {
+
+constexpr std::string_view kMaddpgCheckpointTag = "scfl.services.FederationService.FedMaddpg.v1";
+
+absl::Status Prefixed(const absl::Status& s, const std::string& prefix) {
+  if (s.ok()) return s;
+  return absl::Status(s.code(), absl::StrCat(prefix, s.message()));
+}
+
+std::string Item(const char* list, int j) { return absl::StrFormat("%s[%d]", list, j); }
+
+// Validates the uav_id of every entry of a client list (in [0, n), distinct) and returns, per id,
+// the index of its entry (-1 when absent). With `require_all`, every id must be present.
+template <typename Entry>
+absl::StatusOr<std::vector<int>> IndexById(const google::protobuf::RepeatedPtrField<Entry>& entries,
+                                           const char* list, int n, bool require_all) {
+  std::vector<int> index(n, -1);
+  for (int j = 0; j < entries.size(); ++j) {
+    const int id = entries[j].uav_id();
+    if (id < 0 || id >= n) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("%s.uav_id: %d outside [0, %d)", Item(list, j), id, n));
+    }
+    if (index[id] >= 0) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "%s.uav_id: %d repeats %s", Item(list, j), id, Item(list, index[id])));
+    }
+    index[id] = j;
+  }
+  if (require_all) {
+    for (int id = 0; id < n; ++id) {
+      if (index[id] < 0) {
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "%s: UAV %d is missing (all %d UAVs are required, got %d)", list, id, n, entries.size()));
+      }
+    }
+  }
+  return index;
+}
+
+bool Given(const ::scfl::v1::Matrix& m) { return m.rows() != 0 || m.cols() != 0 || m.data_size() != 0; }
+
+}  // namespace
+
+FederationService::FederationService(Metrics* metrics) : metrics_(metrics) {}
+
+absl::StatusOr<FederationService::State*> FederationService::Configured() {
+  if (!state_.has_value()) {
+    return absl::FailedPreconditionError(
+        "FederationService: not configured (call Configure first)");
+  }
+  return &*state_;
+}
+
+absl::StatusOr<experiment::GbsServer*> FederationService::Server() {
+  absl::StatusOr<State*> s = Configured();
+  if (!s.ok()) return s.status();
+  if (!(*s)->server.has_value()) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "method %s is a central-planner baseline: it has no GBS rounds (use CentralAct)",
+        (*s)->method.name));
+  }
+  return &*(*s)->server;
+}
+
+absl::Status FederationService::Configure(const pb::ConfigureFederationRequest& request,
+                                          pb::ConfigureFederationResponse* response) {
+  absl::StatusOr<experiment::RunConfig> config =
+      experiment::ParseRunConfig(request.config().yaml());
+  if (!config.ok()) return Prefixed(config.status(), "config: ");
+  absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config->method);
+  if (!method.ok()) return Prefixed(method.status(), "config: run.method: ");
+  const experiment::TrainerOptions& o = config->trainer;
+
+  State s;
+  s.config = *config;
+  s.method = *method;
+  s.num_agents = o.env.num_uavs;
+  s.obs_dim = env::ObservationSize(o.env);
+  s.state_dim = env::StateSize(o.env);
+  s.maddpg_stats = align::RewardStats(env::kNumObjectives);
+  s.maddpg_rng = Rng::Stream(o.seed, "maddpg");
+  s.kmeans_rng = Rng::Stream(o.seed, "kmeans");
+  int64_t num_params = 0;
+  switch (method->learner) {
+    case experiment::LearnerKind::kMappo: {
+      absl::StatusOr<experiment::GbsServer> server =
+          experiment::GbsServer::Create(ServerOptionsOf(o), *method);
+      if (!server.ok()) return Prefixed(server.status(), "config: ");
+      num_params = server->actor().num_params();
+      s.server.emplace(std::move(*server));
+      break;
+    }
+    case experiment::LearnerKind::kMaddpg: {
+      Rng init = Rng::Stream(o.seed, "maddpg_init");
+      absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(o), init);
+      if (!m.ok()) return Prefixed(m.status(), "config: ");
+      s.maddpg.emplace(std::move(*m));
+      break;
+    }
+    case experiment::LearnerKind::kStaticKmeans:
+      break;
+  }
+  response->set_method(method->name);
+  response->set_num_agents(s.num_agents);
+  response->set_num_params(num_params);
+  absl::MutexLock lock(&mu_);
+  state_.emplace(std::move(s));
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::Join(const pb::JoinRequest& request, pb::JoinResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::GbsServer*> server = Server();
+  if (!server.ok()) return server.status();
+  const int n = state_->num_agents;
+  if (request.uav_id() < 0 || request.uav_id() >= n) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("uav_id: %d outside [0, %d)", request.uav_id(), n));
+  }
+  ToProto((*server)->actor_params(), response->mutable_actor_params());
+  response->set_round((*server)->num_rounds());
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::MergeRewardStats(const pb::MergeRewardStatsRequest& request,
+                                                 pb::MergeRewardStatsResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::GbsServer*> server = Server();
+  if (!server.ok()) return server.status();
+  const int n = state_->num_agents;
+  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, true);
+  if (!index.ok()) return index.status();
+  std::vector<align::RewardStats> stats;
+  stats.reserve(n);
+  for (int id = 0; id < n; ++id) {  // merged in id order, whatever the arrival order
+    const int j = (*index)[id];
+    absl::StatusOr<align::RewardStats> s =
+        FromProto(request.clients(j).stats(), Item("clients", j) + ".stats", env::kNumObjectives);
+    if (!s.ok()) return s.status();
+    stats.push_back(std::move(*s));
+  }
+  absl::StatusOr<align::RewardStats> global = (*server)->MergeStats(stats);
+  if (!global.ok()) return global.status();
+  ToProto(*global, response->mutable_global());
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::ComputeAdvantages(const pb::ComputeAdvantagesRequest& request,
+                                                  pb::ComputeAdvantagesResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::GbsServer*> server = Server();
+  if (!server.ok()) return server.status();
+  const int n = state_->num_agents;
+  absl::StatusOr<nn::Matrix> states = FromProto(request.states(), "states", state_->state_dim);
+  if (!states.ok()) return states.status();
+  if (states->cols() < 2) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "states: %d columns; needs T + 1 >= 2 (the interval's states and the bootstrap state)",
+        states->cols()));
+  }
+  const int t_count = static_cast<int>(states->cols()) - 1;
+  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, true);
+  if (!index.ok()) return index.status();
+  std::vector<nn::Matrix> rewards;
+  rewards.reserve(n);
+  for (int id = 0; id < n; ++id) {
+    const int j = (*index)[id];
+    absl::StatusOr<nn::Matrix> r = FromProto(request.clients(j).rewards(),
+                                             Item("clients", j) + ".rewards", t_count,
+                                             env::kNumObjectives);
+    if (!r.ok()) return r.status();
+    rewards.push_back(std::move(*r));
+  }
+  absl::StatusOr<experiment::AdvantageSummary> adv =
+      (*server)->ComputeAdvantages(*states, rewards, request.done());
+  if (!adv.ok()) return adv.status();
+  for (int id = 0; id < n; ++id) {
+    pb::ClientAdvantages* c = response->add_clients();
+    c->set_uav_id(id);
+    ToProto(adv->advantages[id], c->mutable_advantages());
+  }
+  response->set_value_loss_before(adv->value_loss_before);
+  response->set_value_loss_after(adv->value_loss_after);
+  response->set_critic_steps(adv->critic_steps);
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::SubmitGradients(const pb::SubmitGradientsRequest& request,
+                                                pb::SubmitGradientsResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::GbsServer*> server = Server();
+  if (!server.ok()) return server.status();
+  const int n = state_->num_agents;
+  if (request.clients().empty()) {
+    return absl::InvalidArgumentError("clients: empty (a round needs at least one gradient)");
+  }
+  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, false);
+  if (!index.ok()) return index.status();
+  const int p = static_cast<int>((*server)->actor().num_params());
+  const bool with_diagnostics = request.clients(0).has_diagnostics();
+  std::vector<align::ClientUpdate> updates;
+  std::vector<experiment::LocalDiagnostics> diagnostics;
+  for (int id = 0; id < n; ++id) {
+    const int j = (*index)[id];
+    if (j < 0) continue;
+    const pb::ClientGradient& c = request.clients(j);
+    absl::StatusOr<nn::Vector> g = FromProto(c.gradient(), Item("clients", j) + ".gradient", p);
+    if (!g.ok()) return g.status();
+    if (c.num_samples() < 1) {
+      return absl::InvalidArgumentError(absl::StrFormat("%s.num_samples: %d, must be >= 1",
+                                                        Item("clients", j), c.num_samples()));
+    }
+    if (c.has_diagnostics() != with_diagnostics) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "%s.diagnostics: %s, unlike clients[0] (give them for every client or none)",
+          Item("clients", j), c.has_diagnostics() ? "given" : "missing"));
+    }
+    if (with_diagnostics) {
+      absl::StatusOr<experiment::LocalDiagnostics> d =
+          FromProto(c.diagnostics(), Item("clients", j) + ".diagnostics", id);
+      if (!d.ok()) return d.status();
+      diagnostics.push_back(std::move(*d));
+    }
+    updates.push_back(align::ClientUpdate{.client_id = id, .g = std::move(*g),
+                                          .num_samples = c.num_samples()});
+  }
+  absl::StatusOr<experiment::RoundResult> round = (*server)->ApplyRound(updates, diagnostics);
+  if (!round.ok()) return round.status();
+  ToProto(round->actor_params, response->mutable_actor_params());
+  ToProto(round->summary, response->mutable_summary());
+  if (metrics_ != nullptr) metrics_->RecordRound(state_->method.name, response->summary());
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::EndTask(const pb::EndTaskRequest& request,
+                                        pb::EndTaskResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::GbsServer*> server = Server();
+  if (!server.ok()) return server.status();
+  const experiment::MethodSpec& method = state_->method;
+  if (request.task().empty()) return absl::InvalidArgumentError("task: empty");
+  if (!method.ewc && !request.fishers().empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("fishers: method %s has no EWC; send none", method.name));
+  }
+  const int n = state_->num_agents;
+  absl::StatusOr<std::vector<int>> index = IndexById(request.fishers(), "fishers", n, false);
+  if (!index.ok()) return index.status();
+  const int p = static_cast<int>((*server)->actor().num_params());
+  std::vector<align::DiagonalFisher> fishers;
+  for (int id = 0; id < n; ++id) {  // merged in id order
+    const int j = (*index)[id];
+    if (j < 0) continue;
+    const pb::ClientFisher& f = request.fishers(j);
+    absl::StatusOr<nn::Vector> sum = FromProto(f.sum_sq(), Item("fishers", j) + ".sum_sq", p);
+    if (!sum.ok()) return sum.status();
+    if ((sum->array() < 0.0).any()) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("%s.sum_sq: has a negative entry (a sum of squares)", Item("fishers", j)));
+    }
+    if (f.count() < 0) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("%s.count: %d, must be >= 0", Item("fishers", j), f.count()));
+    }
+    if (f.count() == 0 && !sum->isZero(0)) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("%s.count: 0 with non-zero sums", Item("fishers", j)));
+    }
+    fishers.push_back(align::DiagonalFisher::FromSums(std::move(*sum), f.count()));
+  }
+  absl::StatusOr<experiment::TaskEndSummary> end = (*server)->EndTask(request.task(), fishers);
+  if (!end.ok()) return end.status();
+  response->set_task(end->task);
+  response->set_anchor_stored(end->anchor_stored);
+  response->set_anchor_norm(end->anchor_norm);
+  response->set_anchor_rounds(end->anchor_rounds);
+  response->set_num_anchors(end->num_anchors);
+  response->set_ewc_consolidated(end->ewc_consolidated);
+  response->set_ewc_tasks(end->ewc_tasks);
+  response->set_fisher_samples(end->fisher_samples);
+  if (metrics_ != nullptr) metrics_->RecordTaskEnd(method.name, end->num_anchors, end->ewc_tasks);
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::CentralAct(const pb::CentralActRequest& request,
+                                           pb::CentralActResponse* response) {
+  response->Clear();  // a stream's caller may reuse its response
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<State*> s = Configured();
+  if (!s.ok()) return s.status();
+  if (request.episode() < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("episode: %d, must be >= 0", request.episode()));
+  }
+  if (request.t() < 0) {
+    return absl::InvalidArgumentError(absl::StrFormat("t: %d, must be >= 0", request.t()));
+  }
+  switch ((*s)->method.learner) {
+    case experiment::LearnerKind::kMaddpg: return MaddpgAct(**s, request, response);
+    case experiment::LearnerKind::kStaticKmeans: return KmeansAct(**s, request, response);
+    case experiment::LearnerKind::kMappo: break;
+  }
+  return absl::FailedPreconditionError(absl::StrFormat(
+      "method %s is a G-MAPPO method: its UAVs act in their LearnerService, not in CentralAct",
+      (*s)->method.name));
+}
+
+absl::Status FederationService::MaddpgAct(State& s, const pb::CentralActRequest& request,
+                                          pb::CentralActResponse* response) {
+  const int n = s.num_agents;
+  const int episode = request.episode();
+  const int t = request.t();
+  // Validate everything first.
+  absl::StatusOr<nn::Matrix> obs = FromProto(request.observations(), "observations", s.obs_dim, n);
+  if (!obs.ok()) return obs.status();
+  absl::StatusOr<nn::Vector> state = FromProto(request.state(), "state", s.state_dim);
+  if (!state.ok()) return state.status();
+  const bool has_rewards = Given(request.rewards());
+  nn::Matrix raw;  // N x K, the layout of the Trainer's statistics
+  if (has_rewards) {
+    absl::StatusOr<nn::Matrix> r = FromProto(request.rewards(), "rewards", env::kNumObjectives, n);
+    if (!r.ok()) return r.status();
+    raw = r->transpose();
+  }
+  if (s.pending.has_value()) {
+    const Transition& p = *s.pending;
+    if (!has_rewards) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "rewards: missing; the transition of episode %d t %d waits for them", p.episode, p.t));
+    }
+    if (episode != p.episode || t != p.t + 1) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "t: episode %d t %d, but the pending transition is episode %d t %d (expected t %d)",
+          episode, t, p.episode, p.t, p.t + 1));
+    }
+  } else {
+    if (has_rewards) {
+      return absl::FailedPreconditionError("rewards: no transition is pending");
+    }
+    if (request.feedback_only()) {
+      return absl::FailedPreconditionError("feedback_only: no transition is pending");
+    }
+    const bool resumes = s.feedback_step.has_value() &&
+                         *s.feedback_step == std::make_pair(episode, t);
+    if (t != 0 && !resumes) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "t: %d with no transition pending; a step without rewards starts an episode (t = 0)", t));
+    }
+  }
+
+  baselines::FedMaddpg& m = *s.maddpg;
+  bool updated = false;
+  if (s.pending.has_value()) {
+    // Trainer::RunMaddpgEpisode: the scalarised normalised team reward (eq. 17 with the running
+    // statistics), then Store and Update.
+    align::RewardStats stats = s.maddpg_stats;
+    if (absl::Status st = stats.Update(raw); !st.ok()) return Prefixed(st, "rewards: ");
+    absl::StatusOr<nn::Matrix> z = stats.Normalize(raw);
+    if (!z.ok()) return Prefixed(z.status(), "rewards: ");
+    const nn::Vector w(s.config.trainer.env.reward.weights);
+    baselines::MaddpgTransition tr;
+    tr.state = std::move(s.pending->state);
+    tr.obs = std::move(s.pending->obs);
+    tr.actions = std::move(s.pending->actions);
+    tr.reward = (*z * w).mean();
+    tr.next_state = *state;
+    tr.next_obs = *obs;
+    tr.done = false;  // time limit
+    if (absl::Status st = m.Store(tr); !st.ok()) {
+      s.pending->state = std::move(tr.state);
+      s.pending->obs = std::move(tr.obs);
+      s.pending->actions = std::move(tr.actions);
+      return st;
+    }
+    s.maddpg_stats = std::move(stats);
+    s.pending.reset();
+    absl::StatusOr<baselines::MaddpgDiagnostics> d = m.Update(s.maddpg_rng);
+    if (!d.ok()) return d.status();
+    updated = d->updated;
+  }
+  if (request.feedback_only()) {
+    s.feedback_step = std::make_pair(episode, t);
+  } else {
+    std::vector<int> actions = m.ActAll(*obs, true, s.maddpg_rng);
+    for (int a : actions) response->add_actions(a);
+    s.pending = Transition{.episode = episode, .t = t, .state = std::move(*state),
+                           .obs = std::move(*obs), .actions = std::move(actions)};
+    s.feedback_step.reset();
+  }
+  response->set_updated(updated);
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::KmeansAct(State& s, const pb::CentralActRequest& request,
+                                          pb::CentralActResponse* response) {
+  const int n = s.num_agents;
+  const experiment::TrainerOptions& o = s.config.trainer;
+  if (Given(request.rewards())) {  // checked, not used: K-means does not learn
+    absl::StatusOr<nn::Matrix> r = FromProto(request.rewards(), "rewards", env::kNumObjectives, n);
+    if (!r.ok()) return r.status();
+  }
+  if (request.feedback_only()) {
+    if (Given(request.uav_positions())) {
+      absl::StatusOr<nn::Matrix> uav = FromProto(request.uav_positions(), "uav_positions", 3, n);
+      if (!uav.ok()) return uav.status();
+    }
+    response->set_updated(false);
+    return absl::OkStatus();
+  }
+  absl::StatusOr<nn::Matrix> uav = FromProto(request.uav_positions(), "uav_positions", 3, n);
+  if (!uav.ok()) return uav.status();
+  if (request.t() == 0) {
+    // Trainer::RunKmeansEpisode at the reset: k-means++ targets of the users' (x, y), matched.
+    absl::StatusOr<nn::Matrix> users = FromProto(request.user_positions(), "user_positions", 3);
+    if (!users.ok()) return users.status();
+    Rng rng = s.kmeans_rng;
+    absl::StatusOr<nn::Matrix> targets =
+        baselines::PlaceUavs(nn::Matrix(users->topRows(2)), n, o.kmeans_altitude_m,
+                             baselines::BoundsOf(o.env), rng);
+    if (!targets.ok()) return Prefixed(targets.status(), "user_positions: ");
+    absl::StatusOr<std::vector<int>> match = baselines::MatchUavsToTargets(*uav, *targets);
+    if (!match.ok()) return Prefixed(match.status(), "uav_positions: ");
+    s.kmeans_rng = rng;
+    s.placement = Placement{.episode = request.episode(), .targets = std::move(*targets),
+                            .target_of_uav = std::move(*match)};
+  } else {
+    if (!s.placement.has_value()) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "t: %d, but no K-means placement yet (send t = 0 with user_positions first)",
+          request.t()));
+    }
+    if (request.episode() != s.placement->episode) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "episode: %d at t %d, but the K-means targets are those of episode %d (t = 0 places "
+          "an episode's targets)",
+          request.episode(), request.t(), s.placement->episode));
+    }
+  }
+  const std::vector<int> actions = baselines::StaticKMeansActions(
+      *uav, s.placement->targets, s.placement->target_of_uav, baselines::StepsOf(o.env));
+  for (int a : actions) response->add_actions(a);
+  response->set_updated(false);
+  return absl::OkStatus();
+}
+
+absl::Status FederationService::Checkpoint(const pb::CheckpointRequest& request,
+                                           pb::CheckpointResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<State*> st = Configured();
+  if (!st.ok()) return st.status();
+  State& s = **st;
+  if (s.server.has_value()) {
+    response->set_state(s.server->Save());
+    response->set_round(s.server->num_rounds());
+    return absl::OkStatus();
+  }
+  if (s.maddpg.has_value()) {
+    if (s.pending.has_value()) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "Checkpoint: the transition of episode %d t %d is pending (send its rewards first)",
+          s.pending->episode, s.pending->t));
+    }
+    std::string out;
+    nn::AppendString(&out, kMaddpgCheckpointTag);
+    nn::AppendString(&out, s.maddpg->Save());
+    s.maddpg_stats.AppendTo(&out);
+    response->set_state(std::move(out));
+    response->set_round(s.maddpg->num_updates());
+    return absl::OkStatus();
+  }
+  return absl::FailedPreconditionError(absl::StrFormat(
+      "method %s learns nothing: it has no state to checkpoint", s.method.name));
+}
+
+absl::Status FederationService::Restore(const pb::RestoreRequest& request,
+                                        pb::RestoreResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<State*> st = Configured();
+  if (!st.ok()) return st.status();
+  State& s = **st;
+  if (s.server.has_value()) {
+    if (absl::Status r = s.server->Restore(request.state()); !r.ok()) {
+      return Prefixed(r, "state: ");
+    }
+    response->set_round(s.server->num_rounds());
+    return absl::OkStatus();
+  }
+  if (s.maddpg.has_value()) {
+    std::string_view in = request.state();
+    absl::StatusOr<std::string> tag = nn::ReadString(&in);
+    if (!tag.ok()) return Prefixed(tag.status(), "state: ");
+    if (*tag != kMaddpgCheckpointTag) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "state: a \"%s\" checkpoint, not a Fed-MADDPG federation's (\"%s\")", *tag,
+          kMaddpgCheckpointTag));
+    }
+    absl::StatusOr<std::string> learner = nn::ReadString(&in);
+    if (!learner.ok()) return Prefixed(learner.status(), "state: ");
+    absl::StatusOr<align::RewardStats> stats = align::RewardStats::Parse(&in);
+    if (!stats.ok()) return Prefixed(stats.status(), "state: ");
+    if (stats->num_objectives() != env::kNumObjectives) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "state: reward statistics of %d objectives, not %d", stats->num_objectives(),
+          env::kNumObjectives));
+    }
+    if (!in.empty()) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("state: %d trailing bytes after the checkpoint", in.size()));
+    }
+    if (absl::Status r = s.maddpg->Restore(*learner); !r.ok()) return Prefixed(r, "state: ");
+    s.maddpg_stats = std::move(*stats);
+    s.pending.reset();
+    s.feedback_step.reset();
+    response->set_round(s.maddpg->num_updates());
+    return absl::OkStatus();
+  }
+  return absl::FailedPreconditionError(absl::StrFormat(
+      "method %s learns nothing: it has no state to restore", s.method.name));
+}
+
+absl::Status FederationService::GetStatus(const pb::GetFederationStatusRequest& request,
+                                          pb::FederationStatus* response) {
+  absl::MutexLock lock(&mu_);
+  response->set_configured(state_.has_value());
+  if (!state_.has_value()) return absl::OkStatus();
+  const State& s = *state_;
+  response->set_method(s.method.name);
+  response->set_num_agents(s.num_agents);
+  if (s.server.has_value()) {
+    response->set_rounds(s.server->num_rounds());
+    response->set_num_anchors(s.server->anchors().size());
+    response->set_ewc_tasks(s.server->ewc().num_tasks());
+  }
+  if (s.maddpg.has_value()) response->set_maddpg_updates(s.maddpg->num_updates());
+  return absl::OkStatus();
+}
+
+}  // namespace scfl::services

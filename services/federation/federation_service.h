@@ -1,0 +1,184 @@
+// The FederationService (protos/scfl/v1/federation.proto): the macro GBS, an adapter over
+// experiment::GbsServer for the G-MAPPO methods and, for the central-planner baselines, over
+// baselines::FedMaddpg (Fed-MADDPG) or the static K-means placement (ARCHITECTURE principles 2 and
+// 3: it validates, orders and converts; the algorithms are core's). It reproduces the embedded
+// Trainer exactly: the options of Trainer::Create (services/federation/domain_options.h), the
+// streams "maddpg_init" / "maddpg" / "kmeans" of the run seed, and the per-step logic of
+// Trainer::RunMaddpgEpisode / RunKmeansEpisode split into CentralAct calls:
+//   Fed-MADDPG, request (episode, t): when a transition is pending and `rewards` (K x N, the raw
+//     rewards of step t - 1) are given, it is completed with next_state = state, next_obs =
+//     observations and the scalarised team reward mean_i w . z_i (z: eq. 17 with the running
+//     statistics, updated with these rewards first), stored, and one FedMaddpg::Update taken
+//     (`updated`); then, unless feedback_only, ActAll(observations, explore) picks the N actions
+//     and (state, observations, actions) become the pending transition.
+//   Static K-means: at t = 0 the targets are PlaceUavs(user_positions x/y rows, N, the config's
+//     kmeans_altitude_m, BoundsOf(env), "kmeans" stream) matched to uav_positions; every step
+//     returns StaticKMeansActions(uav_positions, ...). Rewards are checked for shape and ignored.
+//
+// Sizes: N = env.num_uavs, K = 5 objectives, P = |theta|. Client lists are validated whole (ids
+// distinct and in [0, N); the calls that need every UAV say so) and processed in ascending id
+// order, so arrival order never changes a result. Errors: FailedPrecondition before Configure, for
+// an RPC the method does not have (Join / MergeRewardStats / ComputeAdvantages / SubmitGradients /
+// EndTask for the baselines, CentralAct for G-MAPPO, Checkpoint for static K-means) or out of
+// order; InvalidArgument naming the field otherwise. A refused call changes nothing
+// (Checkpoint bytes equal before and after). Thread safety: every method locks one mutex.
+#ifndef SCFL_SERVICES_FEDERATION_FEDERATION_SERVICE_H_
+#define SCFL_SERVICES_FEDERATION_FEDERATION_SERVICE_H_
+
+#include <cstdint>
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "absl/base/thread_annotations.h"
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
+#include "core/align/gdpo.h"
+#include "core/baselines/maddpg.h"
+#include "core/common/random.h"
+#include "core/experiment/config.h"
+#include "core/experiment/gbs_server.h"
+#include "core/experiment/method.h"
+#include "core/nn/types.h"
+#include "scfl/v1/federation.grpc.pb.h"
+#include "services/common/api.h"
+#include "services/common/metrics.h"
+
+namespace scfl::services {
+
+class FederationService final : public FederationApi {
+ public:
+  // `metrics` receives RecordRound / RecordTaskEnd; may be nullptr (nothing recorded).
+  explicit FederationService(Metrics* metrics);
+
+  // (Re)creates the GBS (G-MAPPO), the Fed-MADDPG learner or the K-means planner of the config's
+  // method. Errors: InvalidArgument "config: KEY: ...".
+  absl::Status Configure(const pb::ConfigureFederationRequest& request,
+                         pb::ConfigureFederationResponse* response) override;
+  // The current global actor. Errors: "uav_id" outside [0, N); FailedPrecondition for baselines.
+  absl::Status Join(const pb::JoinRequest& request, pb::JoinResponse* response) override;
+  // Every UAV's interval statistics (all N, distinct ids), merged in id order. Errors:
+  // "clients[j].uav_id" (outside [0, N) or repeated), "clients[j].stats" (not K moments, ...),
+  // "clients" (a UAV missing).
+  absl::Status MergeRewardStats(const pb::MergeRewardStatsRequest& request,
+                                pb::MergeRewardStatsResponse* response) override;
+  // Errors: "states" (not state_dim x (T + 1) with T >= 1, non-finite), "clients[j].uav_id",
+  // "clients[j].rewards" (not T x K, non-finite), "clients" (a UAV missing).
+  absl::Status ComputeAdvantages(const pb::ComputeAdvantagesRequest& request,
+                                 pb::ComputeAdvantagesResponse* response) override;
+  // One round (GbsServer::ApplyRound; Metrics::RecordRound). Errors: "clients" (empty),
+  // "clients[j].uav_id", "clients[j].gradient" (not P finite values), "clients[j].num_samples"
+  // (< 1), "clients[j].diagnostics" (bad, or given for some clients only).
+  absl::Status SubmitGradients(const pb::SubmitGradientsRequest& request,
+                               pb::SubmitGradientsResponse* response) override;
+  // GbsServer::EndTask with the Fishers rebuilt from their sums (DiagonalFisher::FromSums, merged in
+  // id order); Metrics::RecordTaskEnd. Errors: "task" (empty), "fishers" (given to a method
+  // without EWC), "fishers[j].uav_id", "fishers[j].sum_sq" (not P finite values >= 0),
+  // "fishers[j].count" (< 0, or 0 with non-zero sums); FailedPrecondition from the GBS (no round
+  // to take the anchor from, EWC without samples).
+  absl::Status EndTask(const pb::EndTaskRequest& request, pb::EndTaskResponse* response) override;
+  // The central planner of the baselines, one step per call (see above). Errors: "episode", "t"
+  // (not the step after the pending transition, or a K-means step of another episode),
+  // "rewards" (not K x N), "observations" (not obs_dim x N), "state" (not state_dim),
+  // "uav_positions" (not 3 x N), "user_positions" (not 3 x M at t = 0); FailedPrecondition for a
+  // pending transition without rewards, rewards or feedback_only with nothing pending, K-means
+  // steps before a t = 0 placement.
+  absl::Status CentralAct(const pb::CentralActRequest& request,
+                          pb::CentralActResponse* response) override;
+  // G-MAPPO: GbsServer::Save() (round = rounds applied). Fed-MADDPG: FedMaddpg::Save() and the
+  // reward statistics of the team reward (round = updates taken); refused (FailedPrecondition)
+  // while a transition is pending. The random streams are not part of a checkpoint.
+  absl::Status Checkpoint(const pb::CheckpointRequest& request,
+                          pb::CheckpointResponse* response) override;
+  // Restores a Checkpoint of a federation with the same config shapes and method; forgets any
+  // pending transition. Errors: InvalidArgument "state: ..." (nothing changes).
+  absl::Status Restore(const pb::RestoreRequest& request, pb::RestoreResponse* response) override;
+  // Always OK; configured = false before Configure.
+  absl::Status GetStatus(const pb::GetFederationStatusRequest& request,
+                         pb::FederationStatus* response) override;
+
+ private:
+  struct Transition {  // a Fed-MADDPG step waiting for its rewards
+    int episode = 0;
+    int t = 0;
+    nn::Vector state;
+    nn::Matrix obs;
+    std::vector<int> actions;
+  };
+  struct Placement {  // the K-means targets of one episode
+    int episode = 0;
+    nn::Matrix targets;  // 3 x N
+    std::vector<int> target_of_uav;
+  };
+  struct State {
+    experiment::RunConfig config;
+    experiment::MethodSpec method;
+    int num_agents = 0, obs_dim = 0, state_dim = 0;
+    std::optional<experiment::GbsServer> server;    // kMappo
+    std::optional<baselines::FedMaddpg> maddpg;     // kMaddpg
+    align::RewardStats maddpg_stats{0};             // kMaddpg: the raw-reward statistics
+    Rng maddpg_rng, kmeans_rng;
+    std::optional<Transition> pending;              // kMaddpg
+    std::optional<std::pair<int, int>> feedback_step;  // kMaddpg: (episode, t) of a feedback_only
+    std::optional<Placement> placement;             // kStaticKmeans
+  };
+
+  absl::StatusOr<State*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<experiment::GbsServer*> Server() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status MaddpgAct(State& s, const pb::CentralActRequest& request,
+                         pb::CentralActResponse* response) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Status KmeansAct(State& s, const pb::CentralActRequest& request,
+                         pb::CentralActResponse* response) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+
+  Metrics* metrics_;
+  absl::Mutex mu_;
+  std::optional<State> state_ ABSL_GUARDED_BY(mu_);
+};
+
+// The gRPC adapter: forwards every call to `api`, maps the status (ToGrpc) and records each call
+// (each CentralAct message) with Metrics::RecordRpc("FederationService", method, seconds,
+// code). The CentralAct stream answers every request until the client closes it; an error ends it
+// with that status. `metrics` may be nullptr.
+class FederationGrpcService final : public ::scfl::v1::FederationService::Service {
+ public:
+  FederationGrpcService(FederationApi* api, Metrics* metrics);
+
+  grpc::Status Configure(grpc::ServerContext* context, const pb::ConfigureFederationRequest* request,
+                         pb::ConfigureFederationResponse* response) override;
+  grpc::Status Join(grpc::ServerContext* context, const pb::JoinRequest* request,
+                    pb::JoinResponse* response) override;
+  grpc::Status MergeRewardStats(grpc::ServerContext* context,
+                                const pb::MergeRewardStatsRequest* request,
+                                pb::MergeRewardStatsResponse* response) override;
+  grpc::Status ComputeAdvantages(grpc::ServerContext* context,
+                                 const pb::ComputeAdvantagesRequest* request,
+                                 pb::ComputeAdvantagesResponse* response) override;
+  grpc::Status SubmitGradients(grpc::ServerContext* context,
+                               const pb::SubmitGradientsRequest* request,
+                               pb::SubmitGradientsResponse* response) override;
+  grpc::Status EndTask(grpc::ServerContext* context, const pb::EndTaskRequest* request,
+                       pb::EndTaskResponse* response) override;
+  grpc::Status CentralAct(
+      grpc::ServerContext* context,
+      grpc::ServerReaderWriter<pb::CentralActResponse, pb::CentralActRequest>* stream) override;
+  grpc::Status Checkpoint(grpc::ServerContext* context, const pb::CheckpointRequest* request,
+                          pb::CheckpointResponse* response) override;
+  grpc::Status Restore(grpc::ServerContext* context, const pb::RestoreRequest* request,
+                       pb::RestoreResponse* response) override;
+  grpc::Status GetStatus(grpc::ServerContext* context, const pb::GetFederationStatusRequest* request,
+                         pb::FederationStatus* response) override;
+
+ private:
+  template <typename Request, typename Response>
+  grpc::Status Forward(const char* method,
+                       absl::Status (FederationApi::*call)(const Request&, Response*),
+                       const Request* request, Response* response);
+
+  FederationApi* api_;
+  Metrics* metrics_;
+};
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_FEDERATION_FEDERATION_SERVICE_H_

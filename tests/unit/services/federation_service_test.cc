@@ -1,0 +1,1041 @@
+// The FederationService class (with N LearnerServices and a core SwarmEnv) and its gRPC adapter:
+// a tiny chain driven through the services gives the embedded Trainer's GBS state and episode
+// rewards bit for bit (scfl, fed_mappo_ewc); CentralAct reproduces the Trainer's Fed-MADDPG and
+// static K-means episodes and the direct FedMaddpg / placement calls; every bad request is
+// InvalidArgument naming the field with the checkpoint unchanged; out-of-order calls are
+// FailedPrecondition; Checkpoint / Restore round-trips; the adapter serves over loopback.
+#include "services/federation/federation_service.h"
+
+#include <cmath>
+#include <limits>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_replace.h"
+#include "core/baselines/placement.h"
+#include "core/env/swarm_env.h"
+#include "core/experiment/config.h"
+#include "core/experiment/trainer.h"
+#include "core/rl/schedules.h"
+#include "grpcpp/grpcpp.h"
+#include "services/common/convert.h"
+#include "services/common/metrics.h"
+#include "services/common/server.h"
+#include "services/federation/domain_options.h"
+#include "services/learner/learner_service.h"
+
+namespace scfl::services {
+namespace {
+
+using ::testing::HasSubstr;
+using ::testing::StartsWith;
+namespace v1 = ::scfl::v1;
+
+// Two UAVs, two one-episode phases of 20 steps, intervals of 10: two aggregations per episode and
+// 2 epochs of 2 minibatches (8 + 2 samples) each; small networks.
+std::string TinyYaml(const std::string& method, int seed = 3) {
+  return absl::StrCat("run: {method: ", method, ", seed: ", seed, "}\n", R"(env:
+  num_uavs: 2
+  initial_xy: [[600, 700], [1400, 1300]]
+  horizon: 20
+chain:
+  - {preset: urban, episodes: 1, users: {num_users: 10}}
+  - {preset: rural, episodes: 1, users: {num_users: 12}}
+training:
+  interval: 10
+  epochs: 2
+  minibatch: 8
+  actor_hidden: [16, 16]
+  critic_hidden: [16, 16]
+  critic_epochs: 2
+  critic_minibatch: 8
+maddpg:
+  actor_hidden: [16, 16]
+  critic_hidden: [16, 16]
+  batch_size: 8
+  warmup: 8
+  replay_capacity: 100
+)");
+}
+
+experiment::RunConfig ConfigOf(const std::string& yaml) {
+  absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml);
+  EXPECT_TRUE(c.ok()) << c.status();
+  return *c;
+}
+
+// The Trainer's episode rows and, for G-MAPPO, its GBS state after the chain.
+struct TrainerResult {
+  std::vector<experiment::EpisodeRow> rows;
+  std::string server_state;
+};
+
+TrainerResult RunTrainer(const std::string& yaml) {
+  const experiment::RunConfig c = ConfigOf(yaml);
+  absl::StatusOr<experiment::Trainer> t =
+      experiment::Trainer::Create(c.trainer, *experiment::FindMethod(c.method));
+  EXPECT_TRUE(t.ok()) << t.status();
+  absl::StatusOr<std::vector<experiment::EpisodeRow>> rows = t->Run();
+  EXPECT_TRUE(rows.ok()) << rows.status();
+  TrainerResult r;
+  r.rows = *rows;
+  if (t->server() != nullptr) r.server_state = t->server()->Save();
+  return r;
+}
+
+#define ASSERT_OK(expr)                          \
+  do {                                           \
+    const absl::Status _s = (expr);              \
+    ASSERT_TRUE(_s.ok()) << #expr << ": " << _s; \
+  } while (0)
+
+void Column(const nn::Matrix& m, int i, google::protobuf::RepeatedField<double>* out) {
+  ToProto(nn::Vector(m.col(i)), out);
+}
+
+// What the services-driven run gives per episode.
+struct EpisodeTotals {
+  double total_reward = 0;
+  int rounds = 0;
+};
+
+// A minimal driver of the G-MAPPO methods over the service classes, in the order of
+// Trainer::RunMappoEpisode / Federate (the platform's driver does the same over the interfaces).
+class MappoHarness {
+ public:
+  explicit MappoHarness(const std::string& yaml) : yaml_(yaml), config_(ConfigOf(yaml)) {}
+
+  void Setup() {
+    v1::ConfigureFederationRequest fr;
+    fr.mutable_config()->set_yaml(yaml_);
+    v1::ConfigureFederationResponse fresp;
+    ASSERT_OK(fed_.Configure(fr, &fresp));
+    const int n = config_.trainer.env.num_uavs;
+    for (int i = 0; i < n; ++i) {
+      v1::JoinRequest join;
+      join.set_uav_id(i);
+      v1::JoinResponse joined;
+      ASSERT_OK(fed_.Join(join, &joined));
+      learners_.push_back(std::make_unique<LearnerService>(nullptr));
+      v1::ConfigureLearnerRequest lr;
+      lr.mutable_config()->set_yaml(yaml_);
+      lr.set_uav_id(i);
+      *lr.mutable_actor_params() = joined.actor_params();
+      v1::ConfigureLearnerResponse lresp;
+      ASSERT_OK(learners_[i]->Configure(lr, &lresp));
+      EXPECT_EQ(lresp.num_params(), fresp.num_params());
+    }
+  }
+
+  // Runs the whole chain; one EpisodeTotals per episode.
+  void Run(std::vector<EpisodeTotals>* out) {
+    const experiment::TrainerOptions& o = config_.trainer;
+    const int n = o.env.num_uavs;
+    env::SwarmEnv env(o.env);
+    const int total = o.chain.total_episodes();
+    total_steps_ = static_cast<int64_t>(total) * o.env.horizon;
+    for (int e = 0; e < total; ++e) {
+      const env::PhaseSpec& phase = o.chain.phases[o.chain.PhaseOf(e)];
+      const bool last_of_phase = o.chain.EpisodeInPhase(e) == phase.episodes - 1;
+      ASSERT_OK(env.Reset(env::EpisodeSeed(o.seed, e), phase));
+      EpisodeTotals totals;
+      std::vector<nn::Vector> states = {env.last().state};
+      const env::StepResult* last = nullptr;
+      for (int t = 0; t < o.env.horizon; ++t) {
+        const nn::Matrix obs = env.last().observations;
+        std::vector<int> actions(n);
+        for (int i = 0; i < n; ++i) {
+          v1::ActRequest r;
+          if (last != nullptr) {
+            Column(last->rewards, i, r.mutable_feedback()->mutable_raw_reward());
+            r.mutable_feedback()->set_done(last->done);
+          }
+          Column(obs, i, r.mutable_observation());
+          v1::ActResponse a;
+          ASSERT_OK(learners_[i]->Act(r, &a));
+          ASSERT_TRUE(a.acted());
+          actions[i] = a.action();
+        }
+        absl::StatusOr<const env::StepResult*> step = env.Step(actions);
+        ASSERT_TRUE(step.ok()) << step.status();
+        last = *step;
+        totals.total_reward += last->total_reward;
+        states.push_back(last->state);
+        ++steps_done_;
+        const bool episode_end = last->done || t + 1 == o.env.horizon;
+        v1::GetLearnerStatusRequest sr;
+        v1::LearnerStatus status;
+        ASSERT_OK(learners_[0]->GetStatus(sr, &status));
+        if (status.num_steps() + 1 == o.interval || episode_end) {
+          for (int i = 0; i < n; ++i) {  // the last step's feedback, no new action
+            v1::ActRequest r;
+            Column(last->rewards, i, r.mutable_feedback()->mutable_raw_reward());
+            r.mutable_feedback()->set_done(last->done);
+            v1::ActResponse a;
+            ASSERT_OK(learners_[i]->Act(r, &a));
+            EXPECT_FALSE(a.acted());
+          }
+          last = nullptr;
+          nn::Matrix s(env.state_dim(), static_cast<Eigen::Index>(states.size()));
+          for (size_t c = 0; c < states.size(); ++c) s.col(c) = states[c];
+          Federate(s, e, episode_end && last_of_phase, phase.name, &totals);
+          if (testing::Test::HasFatalFailure()) return;
+          states = {env.last().state};
+        }
+        if (env.last().done) break;
+      }
+      out->push_back(totals);
+    }
+  }
+
+  void Federate(const nn::Matrix& states, int episode, bool end_task, const std::string& task,
+                EpisodeTotals* totals) {
+    const experiment::TrainerOptions& o = config_.trainer;
+    const int n = o.env.num_uavs;
+    v1::MergeRewardStatsRequest merge;
+    for (int i = n - 1; i >= 0; --i) {  // arrival order must not matter
+      v1::GetRewardStatsResponse local;
+      ASSERT_OK(learners_[i]->GetRewardStats({}, &local));
+      v1::ClientRewardStats* c = merge.add_clients();
+      c->set_uav_id(local.uav_id());
+      *c->mutable_stats() = local.stats();
+    }
+    v1::MergeRewardStatsResponse global;
+    ASSERT_OK(fed_.MergeRewardStats(merge, &global));
+    v1::ComputeAdvantagesRequest adv_request;
+    ToProto(states, adv_request.mutable_states());
+    for (int i = 0; i < n; ++i) {
+      v1::NormaliseRewardsRequest nr;
+      *nr.mutable_global() = global.global();
+      v1::NormaliseRewardsResponse z;
+      ASSERT_OK(learners_[i]->NormaliseRewards(nr, &z));
+      v1::ClientRewards* c = adv_request.add_clients();
+      c->set_uav_id(i);
+      *c->mutable_rewards() = z.rewards();
+    }
+    v1::ComputeAdvantagesResponse adv;
+    ASSERT_OK(fed_.ComputeAdvantages(adv_request, &adv));
+    ASSERT_EQ(adv.clients_size(), n);
+    int num_batches = 0;
+    for (int i = 0; i < n; ++i) {
+      ASSERT_EQ(adv.clients(i).uav_id(), i);
+      v1::SetAdvantagesRequest r;
+      *r.mutable_advantages() = adv.clients(i).advantages();
+      r.set_clip_epsilon(rl::ClipEpsilon(static_cast<double>(steps_done_) / total_steps_));
+      r.set_entropy_coef(rl::EntropyCoefficient(episode));
+      r.set_minibatch(o.minibatch);
+      v1::SetAdvantagesResponse resp;
+      ASSERT_OK(learners_[i]->SetAdvantages(r, &resp));
+      num_batches = resp.num_batches();
+    }
+    for (int epoch = 0; epoch < o.epochs; ++epoch) {
+      for (int b = 0; b < num_batches; ++b) {
+        v1::SubmitGradientsRequest submit;
+        for (int i = 0; i < n; ++i) {
+          v1::ComputeUpdateRequest r;
+          r.set_epoch(epoch);
+          r.set_batch(b);
+          v1::ComputeUpdateResponse u;
+          ASSERT_OK(learners_[i]->ComputeUpdate(r, &u));
+          v1::ClientGradient* c = submit.add_clients();
+          c->set_uav_id(u.uav_id());
+          *c->mutable_gradient() = u.gradient();
+          c->set_num_samples(u.num_samples());
+          *c->mutable_diagnostics() = u.diagnostics();
+        }
+        v1::SubmitGradientsResponse round;
+        ASSERT_OK(fed_.SubmitGradients(submit, &round));
+        v1::SetActorRequest broadcast;
+        *broadcast.mutable_actor_params() = round.actor_params();
+        for (int i = 0; i < n; ++i) {
+          v1::SetActorResponse r;
+          ASSERT_OK(learners_[i]->SetActor(broadcast, &r));
+        }
+        ++totals->rounds;
+      }
+    }
+    if (end_task) {
+      v1::EndTaskRequest r;
+      r.set_task(task);
+      if (experiment::FindMethod(config_.method)->ewc) {
+        for (int i = 0; i < n; ++i) {
+          v1::GetFisherResponse f;
+          ASSERT_OK(learners_[i]->GetFisher({}, &f));
+          v1::ClientFisher* c = r.add_fishers();
+          c->set_uav_id(f.uav_id());
+          *c->mutable_sum_sq() = f.sum_sq();
+          c->set_count(f.count());
+        }
+      }
+      v1::EndTaskResponse end;
+      ASSERT_OK(fed_.EndTask(r, &end));
+      end_tasks_.push_back(end);
+    }
+    for (int i = 0; i < n; ++i) {
+      v1::EndIntervalResponse r;
+      ASSERT_OK(learners_[i]->EndInterval({}, &r));
+    }
+  }
+
+  std::string Checkpoint() {
+    v1::CheckpointResponse c;
+    EXPECT_TRUE(fed_.Checkpoint({}, &c).ok());
+    return c.state();
+  }
+
+  FederationService& fed() { return fed_; }
+  LearnerService& learner(int i) { return *learners_[i]; }
+  const std::vector<v1::EndTaskResponse>& end_tasks() const { return end_tasks_; }
+
+ private:
+  std::string yaml_;
+  experiment::RunConfig config_;
+  FederationService fed_{nullptr};
+  std::vector<std::unique_ptr<LearnerService>> learners_;
+  int64_t steps_done_ = 0;
+  int64_t total_steps_ = 1;
+  std::vector<v1::EndTaskResponse> end_tasks_;
+};
+
+TEST(FederationServiceTest, MappoChainThroughTheServicesEqualsTheTrainerBitForBit) {
+  for (const char* method : {"scfl", "fed_mappo_ewc"}) {
+    SCOPED_TRACE(method);
+    const std::string yaml = TinyYaml(method);
+    const TrainerResult expected = RunTrainer(yaml);
+    MappoHarness h(yaml);
+    h.Setup();
+    std::vector<EpisodeTotals> got;
+    h.Run(&got);
+    ASSERT_FALSE(testing::Test::HasFatalFailure());
+    ASSERT_EQ(got.size(), expected.rows.size());
+    for (size_t e = 0; e < got.size(); ++e) {
+      EXPECT_EQ(got[e].total_reward, expected.rows[e].total_reward) << "episode " << e;
+      EXPECT_EQ(got[e].rounds, expected.rows[e].rounds) << "episode " << e;
+      EXPECT_EQ(got[e].rounds, 8);  // 2 intervals x 2 epochs x 2 minibatches
+    }
+    // The whole GBS: actor, critic, both Adam states, statistics, anchors, EWC, counters.
+    EXPECT_TRUE(h.Checkpoint() == expected.server_state);
+    ASSERT_EQ(h.end_tasks().size(), 2u);
+    const bool ewc = std::string(method) == "fed_mappo_ewc";
+    EXPECT_EQ(h.end_tasks()[1].anchor_stored(), !ewc);
+    EXPECT_EQ(h.end_tasks()[1].num_anchors(), ewc ? 0 : 2);
+    EXPECT_EQ(h.end_tasks()[1].ewc_tasks(), ewc ? 2 : 0);
+    EXPECT_EQ(h.end_tasks()[1].fisher_samples(), ewc ? 2 * 10 : 0);  // 2 UAVs x the last interval
+    v1::FederationStatus status;
+    ASSERT_OK(h.fed().GetStatus({}, &status));
+    EXPECT_TRUE(status.configured());
+    EXPECT_EQ(status.method(), method);
+    EXPECT_EQ(status.rounds(), 16);
+  }
+}
+
+TEST(FederationServiceTest, InitialGlobalActorIsWhatJoinReturns) {
+  const std::string yaml = TinyYaml("scfl");
+  FederationService fed(nullptr);
+  v1::ConfigureFederationRequest r;
+  r.mutable_config()->set_yaml(yaml);
+  v1::ConfigureFederationResponse resp;
+  ASSERT_OK(fed.Configure(r, &resp));
+  EXPECT_EQ(resp.method(), "scfl");
+  EXPECT_EQ(resp.num_agents(), 2);
+  v1::JoinRequest join;
+  join.set_uav_id(1);
+  v1::JoinResponse joined;
+  ASSERT_OK(fed.Join(join, &joined));
+  EXPECT_EQ(joined.round(), 0);
+  absl::StatusOr<nn::Vector> actor = InitialGlobalActor(ConfigOf(yaml));
+  ASSERT_TRUE(actor.ok()) << actor.status();
+  ASSERT_EQ(joined.actor_params_size(), actor->size());
+  EXPECT_EQ(resp.num_params(), actor->size());
+  for (int j = 0; j < joined.actor_params_size(); ++j) ASSERT_EQ(joined.actor_params(j), (*actor)[j]);
+  EXPECT_EQ(InitialGlobalActor(ConfigOf(TinyYaml("fed_maddpg"))).status().code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
+// --- Refusals -----------------------------------------------------------------------------------
+
+class ConfiguredFederation : public testing::Test {
+ protected:
+  void SetUp() override { Init(TinyYaml("scfl")); }
+
+  // Configures the federation and two learners for `yaml` and stores 3 steps in every learner, so
+  // that requests can be built from real data.
+  void Init(const std::string& yaml) {
+    yaml_ = yaml;
+    merge_.Clear();
+    h_ = std::make_unique<MappoHarness>(yaml_);
+    h_->Setup();
+    ASSERT_FALSE(HasFatalFailure());
+    config_ = ConfigOf(yaml_);
+    env::SwarmEnv env(config_.trainer.env);
+    ASSERT_OK(env.Reset(env::EpisodeSeed(config_.seed, 0), config_.trainer.chain.phases[0]));
+    states_ = nn::Matrix(env.state_dim(), 4);
+    states_.col(0) = env.last().state;
+    for (int t = 0; t < 3; ++t) {
+      const nn::Matrix obs = env.last().observations;
+      std::vector<int> actions;
+      for (int i = 0; i < 2; ++i) {
+        v1::ActRequest r;
+        Column(obs, i, r.mutable_observation());
+        v1::ActResponse a;
+        ASSERT_OK(h_->learner(i).Act(r, &a));
+        actions.push_back(a.action());
+      }
+      absl::StatusOr<const env::StepResult*> step = env.Step(actions);
+      ASSERT_TRUE(step.ok());
+      for (int i = 0; i < 2; ++i) {
+        v1::ActRequest r;
+        Column((*step)->rewards, i, r.mutable_feedback()->mutable_raw_reward());
+        v1::ActResponse a;
+        ASSERT_OK(h_->learner(i).Act(r, &a));
+      }
+      states_.col(t + 1) = (*step)->state;
+    }
+    for (int i = 0; i < 2; ++i) {
+      v1::GetRewardStatsResponse local;
+      ASSERT_OK(h_->learner(i).GetRewardStats({}, &local));
+      v1::ClientRewardStats* c = merge_.add_clients();
+      c->set_uav_id(i);
+      *c->mutable_stats() = local.stats();
+    }
+  }
+
+  // Expects `status` to be `code` with a message starting with `field`, and the GBS unchanged.
+  void ExpectRefused(const absl::Status& status, absl::StatusCode code, const std::string& field,
+                     const std::string& before) {
+    EXPECT_EQ(status.code(), code) << status;
+    EXPECT_THAT(std::string(status.message()), StartsWith(field));
+    EXPECT_TRUE(h_->Checkpoint() == before) << "the GBS changed after a refused call: " << status;
+  }
+
+  v1::ComputeAdvantagesRequest AdvantagesRequest() {
+    v1::MergeRewardStatsResponse global;
+    EXPECT_TRUE(h_->fed().MergeRewardStats(merge_, &global).ok());
+    v1::ComputeAdvantagesRequest r;
+    ToProto(states_, r.mutable_states());
+    for (int i = 0; i < 2; ++i) {
+      v1::NormaliseRewardsRequest nr;
+      *nr.mutable_global() = global.global();
+      v1::NormaliseRewardsResponse z;
+      EXPECT_TRUE(h_->learner(i).NormaliseRewards(nr, &z).ok());
+      v1::ClientRewards* c = r.add_clients();
+      c->set_uav_id(i);
+      *c->mutable_rewards() = z.rewards();
+    }
+    return r;
+  }
+
+  v1::SubmitGradientsRequest GradientsRequest() {
+    v1::ComputeAdvantagesResponse adv;
+    EXPECT_TRUE(h_->fed().ComputeAdvantages(AdvantagesRequest(), &adv).ok());
+    v1::SubmitGradientsRequest submit;
+    for (int i = 0; i < 2; ++i) {
+      v1::SetAdvantagesRequest r;
+      *r.mutable_advantages() = adv.clients(i).advantages();
+      r.set_clip_epsilon(0.2);
+      r.set_entropy_coef(0.05);
+      r.set_minibatch(8);
+      v1::SetAdvantagesResponse resp;
+      EXPECT_TRUE(h_->learner(i).SetAdvantages(r, &resp).ok());
+      v1::ComputeUpdateResponse u;
+      EXPECT_TRUE(h_->learner(i).ComputeUpdate({}, &u).ok());
+      v1::ClientGradient* c = submit.add_clients();
+      c->set_uav_id(i);
+      *c->mutable_gradient() = u.gradient();
+      c->set_num_samples(u.num_samples());
+      *c->mutable_diagnostics() = u.diagnostics();
+    }
+    return submit;
+  }
+
+  std::string yaml_;
+  experiment::RunConfig config_;
+  std::unique_ptr<MappoHarness> h_;
+  nn::Matrix states_;
+  v1::MergeRewardStatsRequest merge_;
+};
+
+TEST_F(ConfiguredFederation, BadRewardStatsAreRefusedNamingTheField) {
+  const std::string before = h_->Checkpoint();
+  const auto code = absl::StatusCode::kInvalidArgument;
+  v1::MergeRewardStatsResponse out;
+  v1::MergeRewardStatsRequest r = merge_;
+  r.mutable_clients(1)->set_uav_id(0);
+  ExpectRefused(h_->fed().MergeRewardStats(r, &out), code, "clients[1].uav_id", before);
+  r = merge_;
+  r.mutable_clients(0)->set_uav_id(7);
+  ExpectRefused(h_->fed().MergeRewardStats(r, &out), code, "clients[0].uav_id", before);
+  r = merge_;
+  r.mutable_clients()->RemoveLast();
+  ExpectRefused(h_->fed().MergeRewardStats(r, &out), code, "clients: UAV 1 is missing", before);
+  r = merge_;
+  r.mutable_clients(1)->mutable_stats()->mutable_mean()->RemoveLast();
+  ExpectRefused(h_->fed().MergeRewardStats(r, &out), code, "clients[1].stats.mean", before);
+  r = merge_;
+  r.mutable_clients(0)->mutable_stats()->set_m2(2, std::nan(""));
+  ExpectRefused(h_->fed().MergeRewardStats(r, &out), code, "clients[0].stats.m2[2]", before);
+  // Still serving: the good request goes through, in any order of arrival.
+  r = merge_;
+  r.mutable_clients()->SwapElements(0, 1);
+  ASSERT_OK(h_->fed().MergeRewardStats(r, &out));
+  EXPECT_EQ(out.global().count(), 2 * 3);
+}
+
+TEST_F(ConfiguredFederation, BadAdvantageRequestsAreRefusedNamingTheField) {
+  const v1::ComputeAdvantagesRequest good = AdvantagesRequest();
+  const std::string before = h_->Checkpoint();
+  const auto code = absl::StatusCode::kInvalidArgument;
+  v1::ComputeAdvantagesResponse out;
+  v1::ComputeAdvantagesRequest r = good;
+  ToProto(nn::Matrix(states_.topRows(states_.rows() - 1)), r.mutable_states());
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "states", before);
+  r = good;
+  ToProto(nn::Matrix(states_.leftCols(1)), r.mutable_states());
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "states: 1 columns", before);
+  r = good;
+  r.mutable_states()->set_data(5, std::numeric_limits<double>::infinity());
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "states", before);
+  r = good;
+  ToProto(nn::Matrix(states_.leftCols(3)), r.mutable_states());  // T = 2, rewards have T = 3
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "clients[0].rewards", before);
+  r = good;
+  r.mutable_clients(1)->mutable_rewards()->set_data(0, std::nan(""));
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "clients[1].rewards", before);
+  r = good;
+  r.mutable_clients()->RemoveLast();
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "clients: UAV 1 is missing", before);
+  r = good;
+  r.mutable_clients(0)->set_uav_id(1);
+  ExpectRefused(h_->fed().ComputeAdvantages(r, &out), code, "clients[1].uav_id", before);
+  ASSERT_OK(h_->fed().ComputeAdvantages(good, &out));
+  ASSERT_EQ(out.clients_size(), 2);
+  EXPECT_EQ(out.clients(1).advantages().rows(), 3);
+  EXPECT_EQ(out.clients(1).advantages().cols(), 5);
+  EXPECT_GT(out.critic_steps(), 0);
+}
+
+TEST_F(ConfiguredFederation, BadGradientsAreRefusedNamingTheField) {
+  const v1::SubmitGradientsRequest good = GradientsRequest();
+  const std::string before = h_->Checkpoint();
+  const auto code = absl::StatusCode::kInvalidArgument;
+  v1::SubmitGradientsResponse out;
+  ExpectRefused(h_->fed().SubmitGradients({}, &out), code, "clients: empty", before);
+  v1::SubmitGradientsRequest r = good;
+  r.mutable_clients(1)->mutable_gradient()->RemoveLast();
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[1].gradient", before);
+  r = good;
+  r.mutable_clients(0)->set_gradient(4, std::nan(""));
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[0].gradient[4]", before);
+  r = good;
+  r.mutable_clients(1)->set_uav_id(0);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[1].uav_id", before);
+  r = good;
+  r.mutable_clients(1)->set_uav_id(-1);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[1].uav_id", before);
+  r = good;
+  r.mutable_clients(0)->set_num_samples(0);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[0].num_samples", before);
+  r = good;
+  r.mutable_clients(1)->clear_diagnostics();
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[1].diagnostics", before);
+  r = good;
+  r.mutable_clients(1)->mutable_diagnostics()->set_uav_id(0);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[1].diagnostics.uav_id", before);
+  r = good;
+  r.mutable_clients(0)->mutable_diagnostics()->set_entropy(std::nan(""));
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[0].diagnostics.entropy", before);
+
+  // A subset of the clients is a valid round (a UAV that sent nothing is absent), in any order.
+  r = good;
+  r.mutable_clients()->SwapElements(0, 1);
+  ASSERT_OK(h_->fed().SubmitGradients(r, &out));
+  EXPECT_EQ(out.summary().round(), 0);
+  ASSERT_EQ(out.summary().client_ids_size(), 2);
+  EXPECT_EQ(out.summary().client_ids(0), 0);
+  EXPECT_EQ(out.summary().client_ids(1), 1);
+  r = good;
+  r.mutable_clients()->RemoveLast();
+  ASSERT_OK(h_->fed().SubmitGradients(r, &out));
+  EXPECT_EQ(out.summary().round(), 1);
+  EXPECT_EQ(out.summary().client_ids_size(), 1);
+}
+
+TEST_F(ConfiguredFederation, BadTaskEndsAreRefusedAndOutOfOrderIsAPrecondition) {
+  const std::string before = h_->Checkpoint();
+  v1::EndTaskResponse out;
+  v1::EndTaskRequest r;
+  ExpectRefused(h_->fed().EndTask(r, &out), absl::StatusCode::kInvalidArgument, "task", before);
+  r.set_task("urban");
+  // Stage 3 needs a round to take the anchor from.
+  ExpectRefused(h_->fed().EndTask(r, &out), absl::StatusCode::kFailedPrecondition,
+                "GbsServer::EndTask", before);
+  v1::ClientFisher* f = r.add_fishers();
+  f->set_uav_id(0);
+  f->set_count(1);
+  ExpectRefused(h_->fed().EndTask(r, &out), absl::StatusCode::kInvalidArgument,
+                "fishers: method scfl has no EWC", before);
+
+  // A join with a bad id; calls a G-MAPPO GBS does not have.
+  v1::JoinRequest join;
+  join.set_uav_id(2);
+  v1::JoinResponse joined;
+  ExpectRefused(h_->fed().Join(join, &joined), absl::StatusCode::kInvalidArgument, "uav_id",
+                before);
+  v1::CentralActResponse acted;
+  ExpectRefused(h_->fed().CentralAct({}, &acted), absl::StatusCode::kFailedPrecondition,
+                "method scfl is a G-MAPPO method", before);
+  // A bad config leaves the configured GBS as it was.
+  v1::ConfigureFederationRequest bad;
+  bad.mutable_config()->set_yaml(absl::StrReplaceAll(yaml_, {{"epochs: 2", "epochs: -1"}}));
+  v1::ConfigureFederationResponse configured;
+  ExpectRefused(h_->fed().Configure(bad, &configured), absl::StatusCode::kInvalidArgument,
+                "config: training.epochs", before);
+  bad.mutable_config()->set_yaml("run: {method: scfl, sed: 1}\n");
+  ExpectRefused(h_->fed().Configure(bad, &configured), absl::StatusCode::kInvalidArgument,
+                "config: run.sed", before);
+}
+
+TEST_F(ConfiguredFederation, EwcFishersAreValidatedAndMergedInIdOrder) {
+  // Reconfigure as Fed-MAPPO w/ EWC and take one round so that a task can end.
+  Init(TinyYaml("fed_mappo_ewc"));
+  ASSERT_FALSE(HasFatalFailure());
+  v1::SubmitGradientsResponse round;
+  ASSERT_OK(h_->fed().SubmitGradients(GradientsRequest(), &round));
+  std::vector<v1::GetFisherResponse> fishers(2);
+  for (int i = 0; i < 2; ++i) ASSERT_OK(h_->learner(i).GetFisher({}, &fishers[i]));
+  EXPECT_EQ(fishers[1].count(), 3);
+  v1::EndTaskRequest good;
+  good.set_task("urban");
+  for (int i = 1; i >= 0; --i) {  // arrival order does not matter
+    v1::ClientFisher* f = good.add_fishers();
+    f->set_uav_id(fishers[i].uav_id());
+    *f->mutable_sum_sq() = fishers[i].sum_sq();
+    f->set_count(fishers[i].count());
+  }
+  const std::string before = h_->Checkpoint();
+  const auto code = absl::StatusCode::kInvalidArgument;
+  v1::EndTaskResponse out;
+  v1::EndTaskRequest r = good;
+  r.mutable_fishers(0)->mutable_sum_sq()->RemoveLast();
+  ExpectRefused(h_->fed().EndTask(r, &out), code, "fishers[0].sum_sq", before);
+  r = good;
+  r.mutable_fishers(1)->set_sum_sq(3, -1.0);
+  ExpectRefused(h_->fed().EndTask(r, &out), code, "fishers[1].sum_sq", before);
+  r = good;
+  r.mutable_fishers(1)->set_count(-2);
+  ExpectRefused(h_->fed().EndTask(r, &out), code, "fishers[1].count", before);
+  r = good;
+  r.mutable_fishers(1)->set_count(0);
+  ExpectRefused(h_->fed().EndTask(r, &out), code, "fishers[1].count", before);
+  r = good;
+  r.mutable_fishers(1)->set_uav_id(1);
+  ExpectRefused(h_->fed().EndTask(r, &out), code, "fishers[1].uav_id", before);
+  ASSERT_OK(h_->fed().EndTask(good, &out));
+  EXPECT_TRUE(out.ewc_consolidated());
+  EXPECT_FALSE(out.anchor_stored());
+  EXPECT_EQ(out.ewc_tasks(), 1);
+  EXPECT_EQ(out.fisher_samples(), 6);
+}
+
+TEST(FederationServiceTest, EveryCallBeforeConfigureIsAPrecondition) {
+  FederationService fed(nullptr);
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  v1::JoinResponse a;
+  EXPECT_EQ(fed.Join({}, &a).code(), pre);
+  v1::MergeRewardStatsResponse b;
+  EXPECT_EQ(fed.MergeRewardStats({}, &b).code(), pre);
+  v1::ComputeAdvantagesResponse c;
+  EXPECT_EQ(fed.ComputeAdvantages({}, &c).code(), pre);
+  v1::SubmitGradientsResponse d;
+  EXPECT_EQ(fed.SubmitGradients({}, &d).code(), pre);
+  v1::EndTaskResponse e;
+  EXPECT_EQ(fed.EndTask({}, &e).code(), pre);
+  v1::CentralActResponse f;
+  EXPECT_EQ(fed.CentralAct({}, &f).code(), pre);
+  v1::CheckpointResponse g;
+  EXPECT_EQ(fed.Checkpoint({}, &g).code(), pre);
+  v1::RestoreResponse h;
+  EXPECT_EQ(fed.Restore({}, &h).code(), pre);
+  v1::FederationStatus status;
+  ASSERT_OK(fed.GetStatus({}, &status));
+  EXPECT_FALSE(status.configured());
+}
+
+TEST_F(ConfiguredFederation, CheckpointRestoreRoundTripsAndRefusesGarbage) {
+  v1::SubmitGradientsResponse round;
+  ASSERT_OK(h_->fed().SubmitGradients(GradientsRequest(), &round));
+  v1::CheckpointResponse saved;
+  ASSERT_OK(h_->fed().Checkpoint({}, &saved));
+  EXPECT_EQ(saved.round(), 1);
+  // Another round changes the GBS; restoring brings the saved one back bit for bit.
+  v1::SubmitGradientsRequest again;
+  *again.add_clients() = GradientsRequest().clients(0);
+  ASSERT_OK(h_->fed().SubmitGradients(again, &round));
+  EXPECT_FALSE(h_->Checkpoint() == saved.state());
+  const std::string after = h_->Checkpoint();
+  v1::RestoreRequest bad;
+  bad.set_state(saved.state().substr(0, saved.state().size() / 2));
+  v1::RestoreResponse restored;
+  ExpectRefused(h_->fed().Restore(bad, &restored), absl::StatusCode::kInvalidArgument, "state",
+                after);
+  bad.set_state("not a checkpoint");
+  ExpectRefused(h_->fed().Restore(bad, &restored), absl::StatusCode::kInvalidArgument, "state",
+                after);
+  v1::RestoreRequest good;
+  good.set_state(saved.state());
+  ASSERT_OK(h_->fed().Restore(good, &restored));
+  EXPECT_EQ(restored.round(), 1);
+  EXPECT_TRUE(h_->Checkpoint() == saved.state());
+}
+
+// --- The central planners -----------------------------------------------------------------------
+
+// Drives a baseline's chain through CentralAct as the platform's driver does; one EpisodeTotals
+// per episode, and the first request's actions.
+void RunCentral(FederationService& fed, const experiment::RunConfig& config,
+                std::vector<EpisodeTotals>* out, std::vector<int>* first_actions) {
+  const experiment::TrainerOptions& o = config.trainer;
+  env::SwarmEnv env(o.env);
+  for (int e = 0; e < o.chain.total_episodes(); ++e) {
+    ASSERT_OK(env.Reset(env::EpisodeSeed(o.seed, e), o.chain.phases[o.chain.PhaseOf(e)]));
+    EpisodeTotals totals;
+    const env::StepResult* last = nullptr;
+    for (int t = 0; t < o.env.horizon; ++t) {
+      v1::CentralActRequest r;
+      r.set_episode(e);
+      r.set_t(t);
+      ToProto(env.last().observations, r.mutable_observations());
+      ToProto(env.last().state, r.mutable_state());
+      ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+      if (last != nullptr) ToProto(last->rewards, r.mutable_rewards());
+      if (t == 0) {
+        nn::Matrix users = nn::Matrix::Zero(3, env.users().size());
+        users.topRows(2) = env.users().positions();
+        ToProto(users, r.mutable_user_positions());
+      }
+      v1::CentralActResponse a;
+      ASSERT_OK(fed.CentralAct(r, &a));
+      totals.rounds += a.updated();
+      const std::vector<int> actions(a.actions().begin(), a.actions().end());
+      if (first_actions->empty()) *first_actions = actions;
+      absl::StatusOr<const env::StepResult*> step = env.Step(actions);
+      ASSERT_TRUE(step.ok()) << step.status();
+      last = *step;
+      totals.total_reward += last->total_reward;
+      if (last->done) break;
+    }
+    v1::CentralActRequest r;
+    r.set_episode(e);
+    r.set_t(o.env.horizon);
+    r.set_feedback_only(true);
+    ToProto(last->rewards, r.mutable_rewards());
+    ToProto(last->observations, r.mutable_observations());
+    ToProto(last->state, r.mutable_state());
+    ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+    v1::CentralActResponse a;
+    ASSERT_OK(fed.CentralAct(r, &a));
+    EXPECT_EQ(a.actions_size(), 0);
+    totals.rounds += a.updated();
+    out->push_back(totals);
+  }
+}
+
+TEST(FederationServiceTest, CentralActReproducesTheTrainersBaselines) {
+  for (const char* method : {"fed_maddpg", "static_kmeans"}) {
+    SCOPED_TRACE(method);
+    const std::string yaml = TinyYaml(method);
+    const experiment::RunConfig config = ConfigOf(yaml);
+    const TrainerResult expected = RunTrainer(yaml);
+    FederationService fed(nullptr);
+    v1::ConfigureFederationRequest cr;
+    cr.mutable_config()->set_yaml(yaml);
+    v1::ConfigureFederationResponse configured;
+    ASSERT_OK(fed.Configure(cr, &configured));
+    EXPECT_EQ(configured.num_params(), 0);
+    std::vector<EpisodeTotals> got;
+    std::vector<int> first;
+    RunCentral(fed, config, &got, &first);
+    ASSERT_FALSE(testing::Test::HasFatalFailure());
+    ASSERT_EQ(got.size(), expected.rows.size());
+    for (size_t e = 0; e < got.size(); ++e) {
+      EXPECT_EQ(got[e].total_reward, expected.rows[e].total_reward) << "episode " << e;
+      EXPECT_EQ(got[e].rounds, expected.rows[e].rounds) << "episode " << e;
+    }
+
+    // The first step's actions equal the direct calls of the baseline with the Trainer's streams.
+    const experiment::TrainerOptions& o = config.trainer;
+    env::SwarmEnv env(o.env);
+    ASSERT_OK(env.Reset(env::EpisodeSeed(o.seed, 0), o.chain.phases[0]));
+    std::vector<int> direct;
+    if (std::string(method) == "fed_maddpg") {
+      EXPECT_GT(got[1].rounds, 0);  // it learned: warm-up 8 < 40 steps
+      Rng init = Rng::Stream(o.seed, "maddpg_init");
+      absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(o), init);
+      ASSERT_TRUE(m.ok());
+      Rng rng = Rng::Stream(o.seed, "maddpg");
+      direct = m->ActAll(env.last().observations, true, rng);
+      v1::FederationStatus status;
+      ASSERT_OK(fed.GetStatus({}, &status));
+      EXPECT_EQ(status.maddpg_updates(), got[0].rounds + got[1].rounds);
+    } else {
+      Rng rng = Rng::Stream(o.seed, "kmeans");
+      absl::StatusOr<nn::Matrix> targets = baselines::PlaceUavs(
+          env.users().positions(), 2, o.kmeans_altitude_m, baselines::BoundsOf(o.env), rng);
+      ASSERT_TRUE(targets.ok());
+      absl::StatusOr<std::vector<int>> match =
+          baselines::MatchUavsToTargets(nn::Matrix(env.uav_positions()), *targets);
+      ASSERT_TRUE(match.ok());
+      direct = baselines::StaticKMeansActions(nn::Matrix(env.uav_positions()), *targets, *match,
+                                              baselines::StepsOf(o.env));
+    }
+    EXPECT_EQ(first, direct);
+  }
+}
+
+// A Fed-MADDPG federation after `steps` CentralAct steps of episode 0 (the last one pending).
+struct MaddpgFixture {
+  experiment::RunConfig config = ConfigOf(TinyYaml("fed_maddpg"));
+  FederationService fed{nullptr};
+  env::SwarmEnv env{config.trainer.env};
+
+  v1::CentralActRequest Request(int t, bool with_rewards) {
+    v1::CentralActRequest r;
+    r.set_episode(0);
+    r.set_t(t);
+    ToProto(env.last().observations, r.mutable_observations());
+    ToProto(env.last().state, r.mutable_state());
+    if (with_rewards) ToProto(env.last().rewards, r.mutable_rewards());
+    return r;
+  }
+  void Start(int steps) {
+    v1::ConfigureFederationRequest cr;
+    cr.mutable_config()->set_yaml(TinyYaml("fed_maddpg"));
+    v1::ConfigureFederationResponse configured;
+    ASSERT_OK(fed.Configure(cr, &configured));
+    ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.trainer.chain.phases[0]));
+    for (int t = 0; t < steps; ++t) {
+      v1::CentralActResponse a;
+      ASSERT_OK(fed.CentralAct(Request(t, t > 0), &a));
+      ASSERT_TRUE(env.Step(std::vector<int>(a.actions().begin(), a.actions().end())).ok());
+    }
+  }
+};
+
+TEST(FederationServiceTest, CentralActRefusalsNameTheFieldAndChangeNothing) {
+  MaddpgFixture m;
+  m.Start(3);  // step 2's transition is pending; the next request is t = 3 with rewards
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
+  const auto code = absl::StatusCode::kInvalidArgument;
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  v1::CentralActResponse out;
+  auto expect = [&](const v1::CentralActRequest& r, absl::StatusCode c, const std::string& field) {
+    const absl::Status s = m.fed.CentralAct(r, &out);
+    EXPECT_EQ(s.code(), c) << s;
+    EXPECT_THAT(std::string(s.message()), StartsWith(field));
+  };
+  v1::CentralActRequest r = m.Request(3, true);
+  r.mutable_observations()->set_rows(r.observations().rows() - 1);
+  expect(r, code, "observations");
+  r = m.Request(3, true);
+  r.mutable_state()->RemoveLast();
+  expect(r, code, "state");
+  r = m.Request(3, true);
+  r.mutable_rewards()->set_data(0, std::nan(""));
+  expect(r, code, "rewards");
+  r = m.Request(3, true);
+  r.mutable_rewards()->set_rows(2);
+  r.mutable_rewards()->set_cols(5);
+  expect(r, code, "rewards");
+  expect(m.Request(4, true), code, "t: episode 0 t 4");
+  expect(m.Request(3, false), pre, "rewards: missing");
+  r = m.Request(3, true);
+  r.set_episode(-1);
+  expect(r, code, "episode");
+  // Checkpoints are refused while a transition is pending (it would be lost).
+  v1::CheckpointResponse ckpt;
+  EXPECT_EQ(m.fed.Checkpoint({}, &ckpt).code(), pre);
+
+  // Nothing changed: the same run continued from here equals an untouched one.
+  MaddpgFixture untouched;
+  untouched.Start(3);
+  for (MaddpgFixture* f : {&m, &untouched}) {
+    v1::CentralActResponse a;
+    ASSERT_OK(f->fed.CentralAct(f->Request(3, true), &a));
+    ASSERT_TRUE(f->env.Step(std::vector<int>(a.actions().begin(), a.actions().end())).ok());
+    v1::CentralActRequest fb = f->Request(4, true);
+    fb.set_feedback_only(true);
+    ASSERT_OK(f->fed.CentralAct(fb, &a));
+    EXPECT_EQ(a.actions_size(), 0);
+  }
+  v1::CheckpointResponse a, b;
+  ASSERT_OK(m.fed.Checkpoint({}, &a));
+  ASSERT_OK(untouched.fed.Checkpoint({}, &b));
+  EXPECT_TRUE(a.state() == b.state());
+
+  // With nothing pending: rewards and feedback_only are out of order; a step resumes at the
+  // feedback step or starts an episode at t = 0.
+  expect(m.Request(5, true), pre, "rewards: no transition is pending");
+  r = m.Request(4, false);
+  r.set_feedback_only(true);
+  expect(r, pre, "feedback_only");
+  expect(m.Request(6, false), code, "t: 6");
+  ASSERT_OK(m.fed.CentralAct(m.Request(4, false), &out));
+  EXPECT_EQ(out.actions_size(), 2);
+}
+
+TEST(FederationServiceTest, MaddpgCheckpointRoundTrips) {
+  MaddpgFixture m;
+  m.Start(12);  // past the warm-up of 8: updates taken
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
+  v1::CentralActRequest fb = m.Request(12, true);
+  fb.set_feedback_only(true);
+  v1::CentralActResponse out;
+  ASSERT_OK(m.fed.CentralAct(fb, &out));
+  EXPECT_TRUE(out.updated());
+  v1::CheckpointResponse saved;
+  ASSERT_OK(m.fed.Checkpoint({}, &saved));
+  EXPECT_GT(saved.round(), 0);
+  ASSERT_OK(m.fed.CentralAct(m.Request(12, false), &out));
+  ASSERT_TRUE(m.env.Step(std::vector<int>(out.actions().begin(), out.actions().end())).ok());
+  ASSERT_OK(m.fed.CentralAct(m.Request(13, true), &out));  // one more update
+  v1::RestoreRequest bad;
+  bad.set_state(saved.state().substr(0, 40));
+  v1::RestoreResponse restored;
+  const absl::Status refused = m.fed.Restore(bad, &restored);
+  EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(refused.message()), StartsWith("state"));
+  v1::RestoreRequest good;
+  good.set_state(saved.state());
+  ASSERT_OK(m.fed.Restore(good, &restored));  // also forgets the pending transition
+  EXPECT_EQ(restored.round(), saved.round());
+  v1::CheckpointResponse again;
+  ASSERT_OK(m.fed.Checkpoint({}, &again));
+  EXPECT_TRUE(again.state() == saved.state());
+}
+
+TEST(FederationServiceTest, KmeansRefusalsAndBaselinesHaveNoGbsCalls) {
+  const experiment::RunConfig config = ConfigOf(TinyYaml("static_kmeans"));
+  FederationService fed(nullptr);
+  v1::ConfigureFederationRequest cr;
+  cr.mutable_config()->set_yaml(TinyYaml("static_kmeans"));
+  v1::ConfigureFederationResponse configured;
+  ASSERT_OK(fed.Configure(cr, &configured));
+  env::SwarmEnv env(config.trainer.env);
+  ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.trainer.chain.phases[0]));
+  v1::CentralActRequest r;
+  r.set_t(3);
+  ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+  v1::CentralActResponse out;
+  EXPECT_EQ(fed.CentralAct(r, &out).code(), absl::StatusCode::kFailedPrecondition);
+  r.set_t(0);
+  absl::Status s = fed.CentralAct(r, &out);  // no user positions
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(s.message()), StartsWith("user_positions"));
+  ToProto(nn::Matrix(env.users().positions()), r.mutable_user_positions());  // 2 x M, not 3 x M
+  s = fed.CentralAct(r, &out);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(s.message()), StartsWith("user_positions"));
+  nn::Matrix users = nn::Matrix::Zero(3, env.users().size());
+  users.topRows(2) = env.users().positions();
+  ToProto(users, r.mutable_user_positions());
+  ToProto(nn::Matrix(env.uav_positions().leftCols(1)), r.mutable_uav_positions());
+  s = fed.CentralAct(r, &out);
+  EXPECT_THAT(std::string(s.message()), StartsWith("uav_positions"));
+  ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+  ASSERT_OK(fed.CentralAct(r, &out));
+  EXPECT_EQ(out.actions_size(), 2);
+  r.set_episode(1);
+  r.set_t(1);
+  s = fed.CentralAct(r, &out);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(s.message()), StartsWith("episode"));
+
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  v1::JoinResponse joined;
+  s = fed.Join({}, &joined);
+  EXPECT_EQ(s.code(), pre);
+  EXPECT_THAT(std::string(s.message()), HasSubstr("static_kmeans is a central-planner baseline"));
+  v1::MergeRewardStatsResponse merged;
+  EXPECT_EQ(fed.MergeRewardStats({}, &merged).code(), pre);
+  v1::SubmitGradientsResponse round;
+  EXPECT_EQ(fed.SubmitGradients({}, &round).code(), pre);
+  v1::CheckpointResponse ckpt;
+  EXPECT_EQ(fed.Checkpoint({}, &ckpt).code(), pre);
+}
+
+// --- The gRPC adapter ---------------------------------------------------------------------------
+
+TEST(FederationGrpcServiceTest, ServesOverLoopbackAndKeepsServingAfterABadRequest) {
+  Metrics metrics;
+  FederationService service(&metrics);
+  FederationGrpcService grpc_service(&service, &metrics);
+  absl::StatusOr<std::unique_ptr<RunningServer>> server =
+      StartServer({.name = "test", .listen = "127.0.0.1:0"}, {&grpc_service}, &metrics);
+  ASSERT_TRUE(server.ok()) << server.status();
+  auto stub = v1::FederationService::NewStub(
+      grpc::CreateChannel((*server)->address(), grpc::InsecureChannelCredentials()));
+
+  {  // a bad config: INVALID_ARGUMENT naming the key
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    v1::ConfigureFederationRequest r;
+    r.mutable_config()->set_yaml("training: {epochs: 0}\n");
+    v1::ConfigureFederationResponse resp;
+    const grpc::Status s = stub->Configure(&context, r, &resp);
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(s.error_message(), StartsWith("config: training.epochs"));
+  }
+  {
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    v1::ConfigureFederationRequest r;
+    r.mutable_config()->set_yaml(TinyYaml("static_kmeans"));
+    v1::ConfigureFederationResponse resp;
+    ASSERT_TRUE(stub->Configure(&context, r, &resp).ok());
+    EXPECT_EQ(resp.num_agents(), 2);
+  }
+  {  // the CentralAct stream: answers, then an error ends it with that status
+    const experiment::RunConfig config = ConfigOf(TinyYaml("static_kmeans"));
+    env::SwarmEnv env(config.trainer.env);
+    ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.trainer.chain.phases[0]));
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    auto stream = stub->CentralAct(&context);
+    v1::CentralActRequest r;
+    ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+    nn::Matrix users = nn::Matrix::Zero(3, env.users().size());
+    users.topRows(2) = env.users().positions();
+    ToProto(users, r.mutable_user_positions());
+    v1::CentralActResponse resp;
+    ASSERT_TRUE(stream->Write(r));
+    ASSERT_TRUE(stream->Read(&resp));
+    EXPECT_EQ(resp.actions_size(), 2);
+    r.set_t(1);
+    r.mutable_uav_positions()->set_cols(3);
+    stream->Write(r);
+    EXPECT_FALSE(stream->Read(&resp));
+    const grpc::Status s = stream->Finish();
+    EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_THAT(s.error_message(), StartsWith("uav_positions"));
+  }
+  {  // still serving
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    v1::FederationStatus status;
+    ASSERT_TRUE(stub->GetStatus(&context, {}, &status).ok());
+    EXPECT_TRUE(status.configured());
+    EXPECT_EQ(status.method(), "static_kmeans");
+  }
+  const std::string text = metrics.Serialize();
+  EXPECT_THAT(text, HasSubstr("service=\"FederationService\""));
+  EXPECT_THAT(text, HasSubstr("CentralAct"));
+  (*server)->Shutdown();
+}
+
+}  // namespace
+}  // namespace scfl::services
