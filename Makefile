@@ -19,7 +19,7 @@ build: configure
 
 # The main job on the embedded default (see README).
 run: build
-	@./scripts/run-main.sh
+	@./scripts/run-main.sh $(ARGS)
 
 test: build
 	@cd $(BUILD_DIR) && ctest --output-on-failure -j $(JOBS)

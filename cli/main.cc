@@ -6,6 +6,7 @@
 
 #include "cli/demo.h"
 #include "cli/evaluate.h"
+#include "services/platform/run.h"
 
 int main(int argc, char** argv) {
   CLI::App app{"scfl: Spatiotemporal Continual Federated Learning for multi-UAV edge networks"};
@@ -24,6 +25,29 @@ int main(int argc, char** argv) {
   demo_cmd->add_option("--users", demo.num_users, "Users per phase (M)")->check(CLI::Range(1, 100000));
   demo_cmd->add_option("--episodes", demo.episodes_per_phase, "Episodes per phase")->check(CLI::Range(1, 100000));
 
+  scfl::services::PlatformOptions run;
+  std::string mode = "embedded";
+  uint64_t seed = 0;
+  std::string method;
+  bool no_progress = false;
+  auto* run_cmd = app.add_subcommand("run", "Train one method on a task chain (configs/*.yaml) and write a run folder");
+  run_cmd->add_option("--config", run.config_path, "Run config (YAML), e.g. configs/quick.yaml")->required();
+  run_cmd->add_option("--out", run.out_dir, "Run folder (default runs/<method>-seed<seed>)");
+  run_cmd->add_option("--mode", mode,
+                      "embedded (one process), distributed (the services as local processes over gRPC) or "
+                      "remote (services already running at --*-address)")
+      ->check(CLI::IsMember({"embedded", "distributed", "remote"}));
+  run_cmd->add_option("--env-address", run.env_address, "remote mode: host:port of scfl-env");
+  run_cmd->add_option("--federation-address", run.federation_address, "remote mode: host:port of scfl-federation");
+  run_cmd->add_option("--learner-address", run.learner_addresses,
+                      "remote mode: host:port of the scfl-learner of each UAV, in UAV order (repeatable)");
+  run_cmd->add_option("--metrics-port", run.metrics_port, "Expose Prometheus metrics on this port (0: a free one)")
+      ->check(CLI::Range(0, 65535));
+  auto* seed_opt = run_cmd->add_option("--seed", seed, "Run seed (same as --set run.seed=S)");
+  auto* method_opt = run_cmd->add_option("--method", method, "Method of the registry (same as --set run.method=NAME)");
+  run_cmd->add_option("--set", run.overrides, "Override a config key: key=value (repeatable), e.g. training.epochs=5");
+  run_cmd->add_flag("--no-progress", no_progress, "No progress line");
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -38,6 +62,15 @@ int main(int argc, char** argv) {
       return 2;
     }
     return scfl::cli::RunEvaluate(in, std::cout, std::cerr);
+  }
+  if (*run_cmd) {
+    if (*seed_opt) run.seed = seed;
+    if (*method_opt) run.method = method;
+    run.mode = mode == "distributed" ? scfl::services::RunMode::kDistributed
+               : mode == "remote"    ? scfl::services::RunMode::kRemote
+                                     : scfl::services::RunMode::kEmbedded;
+    run.progress = !no_progress;
+    return scfl::services::RunPlatform(run, std::cout, std::cerr);
   }
   if (*demo_cmd) return scfl::cli::RunDemo(demo, std::cout, std::cerr);
   return 0;

@@ -1,5 +1,6 @@
 #include "services/platform/launcher.h"
 
+#include <fcntl.h>
 #include <poll.h>
 #include <signal.h>
 #include <sys/prctl.h>

@@ -309,7 +309,7 @@ TEST(LiveMetricsTest, ScrapedMetricsOfADistributedRunPassPromtool) {
   const std::string env = HttpGet(env_port, "/metrics");
   EXPECT_THAT(env, HasSubstr("scfl_env_steps_total"));
   EXPECT_THAT(env, HasSubstr("scfl_rpc_duration_seconds"));
-  for (const std::string* text : {&driver, &fed, &env}) {
+  for (const std::string* text : std::initializer_list<const std::string*>{&driver, &fed, &env}) {
     bool ok = false;
     const std::string report = Promtool(*text, dir, &ok);
     EXPECT_TRUE(ok) << report;
