@@ -226,6 +226,23 @@ TEST_F(ServicesRpcTest, FederationAndLearnerRefuseMalformedRequestsAndKeepServin
   EXPECT_INVALID(Call([&](auto* c) { return learner_stub_->NormaliseRewards(c, bad_norm, &norm); }),
                  "global");
 
+  // One valid transition (act, then its reward), so that the interval holds T = 1 step.
+  {
+    grpc::ClientContext c;
+    c.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+    auto stream = learner_stub_->Act(&c);
+    pb::ActRequest act;
+    for (int k = 0; k < configured.obs_dim(); ++k) act.add_observation(0.1);
+    pb::ActResponse acted;
+    ASSERT_TRUE(stream->Write(act) && stream->Read(&acted));
+    EXPECT_TRUE(acted.acted());
+    pb::ActRequest feedback;
+    for (int k = 0; k < 5; ++k) feedback.mutable_feedback()->add_raw_reward(0.5);
+    ASSERT_TRUE(stream->Write(feedback) && stream->Read(&acted));
+    EXPECT_EQ(acted.num_steps(), 1);
+    stream->WritesDone();
+    ASSERT_TRUE(stream->Finish().ok());
+  }
   pb::SetAdvantagesRequest bad_set;
   bad_set.mutable_advantages()->set_rows(2);
   bad_set.mutable_advantages()->set_cols(5);
@@ -260,7 +277,7 @@ TEST_F(ServicesRpcTest, FederationAndLearnerRefuseMalformedRequestsAndKeepServin
                 return learner_stub_->GetStatus(c, pb::GetLearnerStatusRequest(), &ls);
               }).ok());
   EXPECT_TRUE(ls.configured());
-  EXPECT_EQ(ls.num_steps(), 0);
+  EXPECT_EQ(ls.num_steps(), 1);  // the one valid transition, nothing from the refused calls
 }
 
 // Runs promtool on an exposition; returns its output and sets *ok.
