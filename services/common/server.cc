@@ -1,5 +1,9 @@
 #include "services/common/server.h"
 
+#include "absl/synchronization/mutex.h"
+
+#include <malloc.h>
+
 #include <fcntl.h>
 #include <netdb.h>
 #include <signal.h>
@@ -156,6 +160,9 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &running->port_);
   for (grpc::Service* service : services) builder.RegisterService(service);
+  // Unlimited message sizes (an actor is ~22k doubles, a checkpoint several MB).
+  builder.SetMaxReceiveMessageSize(-1);
+  builder.SetMaxSendMessageSize(-1);
   running->server_ = builder.BuildAndStart();
   if (running->server_ == nullptr || running->port_ == 0) {
     running->server_.reset();
@@ -171,6 +178,7 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
 
 int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Service*>& services,
                      Metrics* metrics) {
+  TuneProcess();
   if (g_signal_pipe[0] < 0) {
     if (pipe(g_signal_pipe) != 0) {
       std::cerr << options.name << ": pipe: " << std::strerror(errno) << "\n";
@@ -205,6 +213,16 @@ int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Servic
   std::cerr << options.name << ": signal " << static_cast<int>(byte) << ", shutting down\n";
   (*running)->Shutdown(std::chrono::seconds(5));
   return 0;
+}
+
+void TuneProcess() {
+  // Messages of an actor's size (~176 kB) are above glibc's initial mmap threshold: without this
+  // every message is a fresh mmap, page-faulted in and unmapped again (measured: 30% of a
+  // distributed run's wall time).
+  mallopt(M_MMAP_THRESHOLD, 64 << 20);
+  mallopt(M_TRIM_THRESHOLD, 256 << 20);
+  // Debian's Abseil checks every Mutex acquisition for lock cycles; the services' locks are flat.
+  absl::SetMutexDeadlockDetectionMode(absl::OnDeadlockCycle::kIgnore);
 }
 
 }  // namespace scfl::services

@@ -21,6 +21,10 @@ absl::Status FromGrpc(const grpc::Status& status);
 // Sets a deadline of `timeout` from now on a client call (every client call has one).
 void SetDeadline(grpc::ClientContext* context, std::chrono::milliseconds timeout);
 
+// Process-wide settings of every platform process (allocator thresholds, Abseil's mutex cycle
+// detection off); ServeUntilSignal and scfl run call it first.
+void TuneProcess();
+
 struct ServeOptions {
   std::string name;          // "scfl-env", ... (logs)
   std::string listen;        // host:port; port 0 picks a free one

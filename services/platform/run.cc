@@ -17,6 +17,7 @@
 #include "prometheus/exposer.h"
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
+#include "services/common/server.h"
 #include "services/env/env_service.h"
 #include "services/federation/federation_service.h"
 #include "services/learner/learner_service.h"
@@ -152,6 +153,7 @@ class Progress {
 }  // namespace
 
 int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream& err) {
+  TuneProcess();
   // 1. The config, checked before anything starts.
   std::vector<std::string> overrides = options.overrides;
   if (options.seed) overrides.push_back(absl::StrCat("run.seed=", *options.seed));
