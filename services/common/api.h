@@ -40,6 +40,23 @@ class LearnerApi {
   virtual absl::Status Configure(const pb::ConfigureLearnerRequest& request,
                                  pb::ConfigureLearnerResponse* response) = 0;
   virtual absl::Status Act(const pb::ActRequest& request, pb::ActResponse* response) = 0;
+  // Act split in two, so that a caller can send every learner its request before waiting for any
+  // answer (a gRPC client writes on StartAct and reads on FinishAct; in-process, StartAct acts).
+  // REQUIRES: StartAct and FinishAct alternate.
+  virtual absl::Status StartAct(const pb::ActRequest& request) {
+    started_ = Act(request, &started_response_);
+    return absl::OkStatus();
+  }
+  virtual absl::Status FinishAct(pb::ActResponse* response) {
+    response->Swap(&started_response_);
+    return started_;
+  }
+
+ private:
+  absl::Status started_;
+  pb::ActResponse started_response_;
+
+ public:
   virtual absl::Status GetRewardStats(const pb::GetRewardStatsRequest& request,
                                       pb::GetRewardStatsResponse* response) = 0;
   virtual absl::Status NormaliseRewards(const pb::NormaliseRewardsRequest& request,

@@ -36,12 +36,26 @@ class StreamCall {
 
   // One request -> one response on the open stream (opened on first use).
   absl::Status Call(const Request& request, Response* response) {
+    if (absl::Status s = Send(request); !s.ok()) return s;
+    return Receive(response);
+  }
+  // The two halves of Call.
+  absl::Status Send(const Request& request) {
     if (!stream_) {
       context_ = std::make_unique<grpc::ClientContext>();
       SetDeadline(context_.get(), timeout_);
       stream_ = open_(context_.get());
     }
-    if (stream_->Write(request) && stream_->Read(response)) return absl::OkStatus();
+    if (stream_->Write(request)) return absl::OkStatus();
+    return Failed();
+  }
+  absl::Status Receive(Response* response) {
+    if (stream_ && stream_->Read(response)) return absl::OkStatus();
+    return Failed();
+  }
+
+  // The stream broke: its final status (never OK).
+  absl::Status Failed() {
     absl::Status s = Close();
     if (s.ok()) s = absl::UnavailableError("the stream was closed by the peer");
     return s;
@@ -142,6 +156,19 @@ absl::Status LearnerClient::Act(const pb::ActRequest& request, pb::ActResponse* 
         [this](grpc::ClientContext* c) { return stub_->Act(c); }, timeouts_.stream);
   }
   return Wrap(act_->Call(request, response), name_, "Act");
+}
+
+absl::Status LearnerClient::StartAct(const pb::ActRequest& request) {
+  if (!act_) {
+    act_ = std::make_unique<StreamCall<pb::ActRequest, pb::ActResponse>>(
+        [this](grpc::ClientContext* c) { return stub_->Act(c); }, timeouts_.stream);
+  }
+  return Wrap(act_->Send(request), name_, "Act");
+}
+
+absl::Status LearnerClient::FinishAct(pb::ActResponse* response) {
+  if (!act_) return Wrap(absl::FailedPreconditionError("FinishAct without StartAct"), name_, "Act");
+  return Wrap(act_->Receive(response), name_, "Act");
 }
 
 absl::Status LearnerClient::GetRewardStats(const pb::GetRewardStatsRequest& request,

@@ -63,6 +63,8 @@ class LearnerClient final : public LearnerApi {
   absl::Status Configure(const pb::ConfigureLearnerRequest& request,
                          pb::ConfigureLearnerResponse* response) override;
   absl::Status Act(const pb::ActRequest& request, pb::ActResponse* response) override;
+  absl::Status StartAct(const pb::ActRequest& request) override;
+  absl::Status FinishAct(pb::ActResponse* response) override;
   absl::Status GetRewardStats(const pb::GetRewardStatsRequest& request,
                               pb::GetRewardStatsResponse* response) override;
   absl::Status NormaliseRewards(const pb::NormaliseRewardsRequest& request,

@@ -44,6 +44,20 @@ class Run {
                         const pb::ResetResponse& reset, bool end_task, pb::EpisodeSummary* row);
   absl::Status EndTask(const std::string& task, std::vector<pb::ClientFisher> fishers);
   absl::Status Step(int t, const pb::StepRequest& request, pb::StepResponse* response);
+  // Every learner's Act: all requests out first, then all answers (so remote learners work
+  // concurrently without a thread per learner); the first error in UAV order.
+  absl::Status ActAll(const std::vector<pb::ActRequest>& requests,
+                      std::vector<pb::ActResponse>* responses) {
+    const int n = num_learners();
+    std::vector<absl::Status> started(n);
+    for (int i = 0; i < n; ++i) started[i] = s_.learners[i]->StartAct(requests[i]);
+    absl::Status first;
+    for (int i = 0; i < n; ++i) {
+      absl::Status s = started[i].ok() ? s_.learners[i]->FinishAct(&(*responses)[i]) : started[i];
+      if (first.ok() && !s.ok()) first = s;
+    }
+    return first;
+  }
   absl::Status ForLearners(const std::function<absl::Status(int)>& fn) {
     return fan_out_.Run(num_learners(), fn);
   }
@@ -56,7 +70,6 @@ class Run {
   const DriverOptions& options_;
   experiment::MethodSpec method_;
   FanOut fan_out_;
-  FanOut serial_{0};
   int episode_ = 0;
   pb::ConfigureEnvResponse dims_;
   int64_t steps_done_ = 0;
@@ -142,10 +155,7 @@ absl::Status Run::RunMappoEpisode(const pb::ResetResponse& reset, pb::EpisodeSum
       feedback(i, &act[i]);
       AppendColumn(*obs, i, act[i].mutable_observation());
     }
-    auto act_one = [&](int i) { return s_.learners[i]->Act(act[i], &acted[i]); };
-    absl::Status s = options_.parallel_act ? ForLearners(act_one)
-                                           : serial_.Run(n, act_one);
-    if (!s.ok()) return s;
+    if (absl::Status s = ActAll(act, &acted); !s.ok()) return s;
     pb::StepRequest step_request;
     step_request.set_t(t);
     for (int i = 0; i < n; ++i) {
@@ -168,8 +178,7 @@ absl::Status Run::RunMappoEpisode(const pb::ResetResponse& reset, pb::EpisodeSum
         act[i].Clear();
         feedback(i, &act[i]);
       }
-      absl::Status fb = serial_.Run(n, [&](int i) { return s_.learners[i]->Act(act[i], &acted[i]); });
-      if (!fb.ok()) return fb;
+      if (absl::Status fb = ActAll(act, &acted); !fb.ok()) return fb;
       last = nullptr;
       if (absl::Status f = Federate(states, reset, episode_end && reset.last_of_phase(), row);
           !f.ok()) {

@@ -48,10 +48,10 @@ struct DriverHooks {
 };
 
 struct DriverOptions {
-  // Call the learners of one round (and of one step, when parallel_act) concurrently. Results do
-  // not depend on it (each learner only touches its own state).
+  // Call the learners of one round concurrently (a small thread pool). Results do not depend on it
+  // (each learner only touches its own state). A step's Act calls are always sent to every learner
+  // before any answer is awaited (LearnerApi::StartAct / FinishAct).
   bool parallel_learners = true;
-  bool parallel_act = false;
 };
 
 // Configures every service from `config_yaml` (the resolved config, whose parse is `config`), then

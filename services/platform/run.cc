@@ -227,7 +227,6 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     set.env = distributed.env.get();
     set.federation = distributed.federation.get();
     for (auto& l : distributed.learners) set.learners.push_back(l.get());
-    driver_options.parallel_act = true;
     for (const auto& p : distributed.processes) {
       out << p->name() << ": " << p->address() << " (pid " << p->pid() << ", metrics on "
           << p->metrics_port() << ")\n";
