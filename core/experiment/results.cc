@@ -51,6 +51,17 @@ absl::Status IoError(const std::string& path, absl::string_view what) {
 
 }  // namespace
 
+void AddStep(const env::StepResult& step, EpisodeRow* row) {
+  row->kpis += step.kpis;
+  row->total_reward += step.total_reward;
+  row->energy_j += step.energy_j.sum();
+  row->violations += step.violations_boundary + step.violations_collision;
+}
+
+void FinishEpisode(int steps, EpisodeRow* row) {
+  if (steps > 0) row->kpis /= static_cast<double>(steps);
+}
+
 std::string EpisodesCsvHeader() {
   return "method,seed,phase,episode,episode_in_phase,num_users,throughput_mbps,jfi_rate,coverage,"
          "min_qos_mbps,jfi_load,total_reward,energy_j,violations,rounds";

@@ -20,6 +20,7 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "core/env/network.h"
+#include "core/env/swarm_env.h"
 #include "core/experiment/gbs_server.h"
 
 namespace scfl::experiment {
@@ -40,6 +41,11 @@ struct EpisodeRow {
   int violations = 0;        // C1/C2 clips + C3 cancellations over the episode
   int rounds = 0;            // federated rounds applied during the episode
 };
+
+// Adds one step's outcome to an episode's sums (KPIs, reward, energy, violations).
+void AddStep(const env::StepResult& step, EpisodeRow* row);
+// Turns the sums of `steps` steps into the row: the KPIs become their mean over the steps.
+void FinishEpisode(int steps, EpisodeRow* row);
 
 // Returns the episodes.csv header line (no newline):
 // method,seed,phase,episode,episode_in_phase,num_users,throughput_mbps,jfi_rate,coverage,

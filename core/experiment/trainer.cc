@@ -54,6 +54,44 @@ absl::Status Validate(const TrainerOptions& o) {
   return absl::OkStatus();
 }
 
+UavLearnerOptions LearnerOptionsOf(const TrainerOptions& o) {
+  UavLearnerOptions lo;
+  lo.obs_dim = env::ObservationSize(o.env);
+  lo.num_actions = env::kNumActions;
+  lo.num_objectives = env::kNumObjectives;
+  lo.actor_hidden = o.actor_hidden;
+  return lo;
+}
+
+GbsServerOptions ServerOptionsOf(const TrainerOptions& o) {
+  GbsServerOptions so;
+  so.num_agents = o.env.num_uavs;
+  so.obs_dim = env::ObservationSize(o.env);
+  so.state_dim = env::StateSize(o.env);
+  so.num_actions = env::kNumActions;
+  so.num_objectives = env::kNumObjectives;
+  so.actor_hidden = o.actor_hidden;
+  so.critic_hidden = o.critic_hidden;
+  so.critic_epochs = o.critic_epochs;
+  so.critic_minibatch = o.critic_minibatch;
+  so.actor_lr = o.actor_lr;
+  so.critic_lr = o.critic_lr;
+  so.gamma = o.gamma;
+  so.gae_lambda = o.gae_lambda;
+  so.cosine_delta = o.cosine_delta;
+  so.seed = o.seed;
+  return so;
+}
+
+baselines::FedMaddpgOptions MaddpgOptionsOf(const TrainerOptions& o) {
+  baselines::FedMaddpgOptions mo = o.maddpg;
+  mo.num_agents = o.env.num_uavs;
+  mo.obs_dim = env::ObservationSize(o.env);
+  mo.state_dim = env::StateSize(o.env);
+  mo.num_actions = env::kNumActions;
+  return mo;
+}
+
 Trainer::Trainer(const TrainerOptions& options, const MethodSpec& method, env::SwarmEnv env)
     : options_(options),
       method_(method),
@@ -68,33 +106,12 @@ absl::StatusOr<Trainer> Trainer::Create(const TrainerOptions& options, const Met
   if (!env.ok()) return env.status();
   Trainer t(options, method, std::move(*env));
   const int n = options.env.num_uavs;
-  const int obs_dim = t.env_.obs_dim();
   switch (method.learner) {
     case LearnerKind::kMappo: {
-      GbsServerOptions so;
-      so.num_agents = n;
-      so.obs_dim = obs_dim;
-      so.state_dim = t.env_.state_dim();
-      so.num_actions = env::kNumActions;
-      so.num_objectives = env::kNumObjectives;
-      so.actor_hidden = options.actor_hidden;
-      so.critic_hidden = options.critic_hidden;
-      so.critic_epochs = options.critic_epochs;
-      so.critic_minibatch = options.critic_minibatch;
-      so.actor_lr = options.actor_lr;
-      so.critic_lr = options.critic_lr;
-      so.gamma = options.gamma;
-      so.gae_lambda = options.gae_lambda;
-      so.cosine_delta = options.cosine_delta;
-      so.seed = options.seed;
-      absl::StatusOr<GbsServer> server = GbsServer::Create(so, method);
+      absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);
       if (!server.ok()) return server.status();
       t.server_.emplace(std::move(*server));
-      UavLearnerOptions lo;
-      lo.obs_dim = obs_dim;
-      lo.num_actions = env::kNumActions;
-      lo.num_objectives = env::kNumObjectives;
-      lo.actor_hidden = options.actor_hidden;
+      const UavLearnerOptions lo = LearnerOptionsOf(options);
       for (int i = 0; i < n; ++i) {
         absl::StatusOr<UavLearner> l = UavLearner::Create(i, lo, method, t.server_->actor_params());
         if (!l.ok()) return l.status();
@@ -106,13 +123,9 @@ absl::StatusOr<Trainer> Trainer::Create(const TrainerOptions& options, const Met
       break;
     }
     case LearnerKind::kMaddpg: {
-      baselines::FedMaddpgOptions mo = options.maddpg;
-      mo.num_agents = n;
-      mo.obs_dim = obs_dim;
-      mo.state_dim = t.env_.state_dim();
-      mo.num_actions = env::kNumActions;
       Rng init = Rng::Stream(options.seed, "maddpg_init");
-      absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(mo, init);
+      absl::StatusOr<baselines::FedMaddpg> m =
+          baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
       if (!m.ok()) return m.status();
       t.maddpg_.emplace(std::move(*m));
       break;
@@ -121,13 +134,6 @@ absl::StatusOr<Trainer> Trainer::Create(const TrainerOptions& options, const Met
       break;
   }
   return t;
-}
-
-void Trainer::Accumulate(const env::StepResult& step, EpisodeRow* row) {
-  row->kpis += step.kpis;
-  row->total_reward += step.total_reward;
-  row->energy_j += step.energy_j.sum();
-  row->violations += step.violations_boundary + step.violations_collision;
 }
 
 absl::StatusOr<std::vector<EpisodeRow>> Trainer::Run() {
@@ -152,7 +158,7 @@ absl::StatusOr<std::vector<EpisodeRow>> Trainer::Run() {
       case LearnerKind::kStaticKmeans: s = RunKmeansEpisode(e, &row); break;
     }
     if (!s.ok()) return s;
-    if (env_.t() > 0) row.kpis /= static_cast<double>(env_.t());
+    FinishEpisode(env_.t(), &row);
     rows.push_back(std::move(row));
   }
   return rows;
@@ -178,7 +184,7 @@ absl::Status Trainer::RunMappoEpisode(int episode, EpisodeRow* row) {
     absl::StatusOr<const env::StepResult*> step = env_.Step(actions);
     if (!step.ok()) return Context(step.status(), "env step");
     const env::StepResult& r = **step;
-    Accumulate(r, row);
+    AddStep(r, row);
     for (int i = 0; i < n; ++i) {
       if (absl::Status s = learners_[i].Store(obs.col(i), acts[i].action, acts[i].log_prob,
                                               r.rewards.col(i), r.done);
@@ -278,7 +284,7 @@ absl::Status Trainer::RunMaddpgEpisode(int episode, EpisodeRow* row) {
     absl::StatusOr<const env::StepResult*> step = env_.Step(tr.actions);
     if (!step.ok()) return Context(step.status(), "env step");
     const env::StepResult& r = **step;
-    Accumulate(r, row);
+    AddStep(r, row);
     // The scalarised normalised team reward: z-score with the running statistics (eq. 17), then
     // the mean over UAVs of w . z_i.
     const nn::Matrix raw = r.rewards.transpose();  // N x K
@@ -314,7 +320,7 @@ absl::Status Trainer::RunKmeansEpisode(int episode, EpisodeRow* row) {
         baselines::StaticKMeansActions(nn::Matrix(env_.uav_positions()), *targets, *match, steps);
     absl::StatusOr<const env::StepResult*> step = env_.Step(actions);
     if (!step.ok()) return Context(step.status(), "env step");
-    Accumulate(**step, row);
+    AddStep(**step, row);
     ++steps_done_;
     if ((*step)->done) break;
   }

@@ -62,6 +62,13 @@ struct TrainerOptions {
 // Returns OK or InvalidArgument naming the first bad field.
 absl::Status Validate(const TrainerOptions& options);
 
+// The component options a run builds from its TrainerOptions, one definition for the Trainer and
+// the services (the same seed must build identical objects everywhere):
+// UAV i's learner, the GBS, and Fed-MADDPG (the config's, with the swarm's sizes).
+UavLearnerOptions LearnerOptionsOf(const TrainerOptions& options);
+GbsServerOptions ServerOptionsOf(const TrainerOptions& options);
+baselines::FedMaddpgOptions MaddpgOptionsOf(const TrainerOptions& options);
+
 class Trainer {
  public:
   // Returns a trainer for `method` on options.chain, or InvalidArgument for bad options.
@@ -90,8 +97,6 @@ class Trainer {
   // One aggregation boundary of G-MAPPO: statistics, advantages, epochs x minibatch rounds, and
   // the task end when `end_task`.
   absl::Status Federate(const nn::Matrix& states, int episode, bool end_task, EpisodeRow* row);
-  // Adds one step's outcome to the row.
-  static void Accumulate(const env::StepResult& step, EpisodeRow* row);
 
   TrainerOptions options_;
   MethodSpec method_;

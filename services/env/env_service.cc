@@ -127,11 +127,7 @@ absl::Status EnvService::TakeStep(PendingStep* pending) {
   if (!step.ok()) return step.status();  // the env changed nothing
   if (metrics_ != nullptr) metrics_->RecordEnvStep(SecondsSince(start));
   const env::StepResult& r = **step;
-  // The episode's sums, as Trainer::Accumulate forms them.
-  row_.kpis += r.kpis;
-  row_.total_reward += r.total_reward;
-  row_.energy_j += r.energy_j.sum();
-  row_.violations += r.violations_boundary + r.violations_collision;
+  experiment::AddStep(r, &row_);  // the episode's sums, as the Trainer forms them
 
   pb::StepResponse& out = pending->response;
   out.set_t(env_->t());
@@ -147,7 +143,7 @@ absl::Status EnvService::TakeStep(PendingStep* pending) {
   ToProto(nn::Matrix(env_->uav_positions()), out.mutable_uav_positions());
   if (r.done) {
     experiment::EpisodeRow row = row_;
-    if (env_->t() > 0) row.kpis /= static_cast<double>(env_->t());  // as Trainer::Run
+    experiment::FinishEpisode(env_->t(), &row);
     ToProto(row, env_->t(), out.mutable_episode());
   }
   return absl::OkStatus();

@@ -11,7 +11,7 @@
 #include "core/env/swarm_env.h"
 #include "core/nn/serialize.h"
 #include "services/common/convert.h"
-#include "services/federation/domain_options.h"
+#include "core/experiment/trainer.h"
 
 namespace scfl::services {
 namespace {

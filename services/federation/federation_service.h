@@ -2,7 +2,7 @@
 // experiment::GbsServer for the G-MAPPO methods and, for the central-planner baselines, over
 // baselines::FedMaddpg (Fed-MADDPG) or the static K-means placement (ARCHITECTURE principles 2 and
 // 3: it validates, orders and converts; the algorithms are core's). It reproduces the embedded
-// Trainer exactly: the options of Trainer::Create (services/federation/domain_options.h), the
+// Trainer exactly: the options of Trainer::Create (experiment::ServerOptionsOf & co., core/experiment/trainer.h), the
 // streams "maddpg_init" / "maddpg" / "kmeans" of the run seed, and the per-step logic of
 // Trainer::RunMaddpgEpisode / RunKmeansEpisode split into CentralAct calls:
 //   Fed-MADDPG, request (episode, t): when a transition is pending and `rewards` (K x N, the raw

@@ -11,7 +11,7 @@
 #include "core/experiment/networks.h"
 #include "core/rl/rollout_buffer.h"
 #include "services/common/convert.h"
-#include "services/federation/domain_options.h"
+#include "core/experiment/trainer.h"
 
 namespace scfl::services {
 namespace {

@@ -26,7 +26,7 @@
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
-#include "services/federation/domain_options.h"
+#include "core/experiment/trainer.h"
 #include "services/learner/learner_service.h"
 
 namespace scfl::services {

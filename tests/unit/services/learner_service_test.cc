@@ -25,7 +25,7 @@
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
-#include "services/federation/domain_options.h"
+#include "core/experiment/trainer.h"
 
 namespace scfl::services {
 namespace {
