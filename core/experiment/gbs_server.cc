@@ -266,8 +266,15 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
   for (int j : *order) {
     s.client_grad_norms.push_back(updates[j].g.norm());
     if (!diagnostics.empty()) {
-      s.conflicting_pairs.push_back(diag_of[updates[j].client_id]->conflicting_pairs);
-      s.conflicts_resolved.push_back(diag_of[updates[j].client_id]->conflicts_resolved);
+      const LocalDiagnostics& d = *diag_of[updates[j].client_id];
+      s.conflicting_pairs.push_back(d.conflicting_pairs);
+      s.conflicts_resolved.push_back(d.conflicts_resolved);
+      s.entropies.push_back(d.entropy);
+      s.approx_kls.push_back(d.approx_kl);
+      s.clip_fractions.push_back(d.clip_fraction);
+      s.objective_grad_norms.emplace_back(
+          d.objective_grad_norms.data(),
+          d.objective_grad_norms.data() + d.objective_grad_norms.size());
     }
   }
   s.g_agg_norm = agg->g_agg.norm();

@@ -70,6 +70,11 @@ struct RoundSummary {
   std::vector<nn::Scalar> client_grad_norms;  // |g_i|
   std::vector<int> conflicting_pairs;         // from the learners' diagnostics (empty if not given)
   std::vector<int> conflicts_resolved;        // applications of eq. 18 per client (idem)
+  // The learners' minibatch diagnostics, per client (empty if not given, like conflicting_pairs):
+  std::vector<nn::Scalar> entropies;          // mean policy entropy, nats
+  std::vector<nn::Scalar> approx_kls;         // k3 estimate of KL(old || new), nats
+  std::vector<nn::Scalar> clip_fractions;     // share of samples with |ratio - 1| > eps, [0, 1]
+  std::vector<std::vector<nn::Scalar>> objective_grad_norms;  // |g_{i,k}| before Stage 1 (K, or 1)
   nn::Scalar g_agg_norm = 0;                  // |g_agg|, Stage 1+2 output
   nn::Scalar ewc_penalty = 0;                 // lambda/2 sum F (theta - theta*)^2 before the step
   nn::Scalar ewc_grad_norm = 0;               // |its gradient| (0 without EWC)

@@ -100,6 +100,12 @@ std::string RoundJsonLine(const std::string& method, uint64_t seed, int episode,
   j["anchor_dot_after"] = Numbers(s.anchor_dot_after);
   j["num_projections"] = s.num_projections;
   j["step_norm"] = Number(s.step_norm);
+  j["entropies"] = Numbers(s.entropies);
+  j["approx_kls"] = Numbers(s.approx_kls);
+  j["clip_fractions"] = Numbers(s.clip_fractions);
+  nlohmann::json norms = nlohmann::json::array();
+  for (const std::vector<nn::Scalar>& client : s.objective_grad_norms) norms.push_back(Numbers(client));
+  j["objective_grad_norms"] = std::move(norms);
   return j.dump();
 }
 

@@ -60,8 +60,9 @@ std::string EpisodeCsvLine(const EpisodeRow& row);
 // phase, then every field of `summary` under its own name (round, client_ids, weights, cosines,
 // client_grad_norms, conflicting_pairs, conflicts_resolved, g_agg_norm, ewc_penalty, ewc_grad_norm,
 // update_norm_before, update_norm_after, anchor_norms, anchor_dot_before, anchor_dot_after,
-// num_projections, step_norm). Doubles in the shortest form that reads back exactly; a non-finite
-// double is written as null (JSON has no NaN / Inf).
+// num_projections, step_norm, entropies, approx_kls, clip_fractions, objective_grad_norms; the last
+// an array of per-client arrays). Doubles in the shortest form that reads back exactly; a
+// non-finite double is written as null (JSON has no NaN / Inf).
 std::string RoundJsonLine(const std::string& method, uint64_t seed, int episode,
                           const std::string& phase, const RoundSummary& summary);
 

@@ -193,6 +193,13 @@ void ToProto(const experiment::RoundSummary& s, pb::RoundSummary* out) {
   CopyTo(s.anchor_dot_after, out->mutable_anchor_dot_after());
   out->set_num_projections(s.num_projections);
   out->set_step_norm(s.step_norm);
+  CopyTo(s.entropies, out->mutable_entropies());
+  CopyTo(s.approx_kls, out->mutable_approx_kls());
+  CopyTo(s.clip_fractions, out->mutable_clip_fractions());
+  out->clear_objective_grad_norms();
+  for (const std::vector<double>& norms : s.objective_grad_norms) {
+    CopyTo(norms, out->add_objective_grad_norms()->mutable_values());
+  }
 }
 
 experiment::RoundSummary FromProto(const pb::RoundSummary& s) {
@@ -214,6 +221,13 @@ experiment::RoundSummary FromProto(const pb::RoundSummary& s) {
   out.anchor_dot_after = CopyFrom(s.anchor_dot_after());
   out.num_projections = s.num_projections();
   out.step_norm = s.step_norm();
+  out.entropies = CopyFrom(s.entropies());
+  out.approx_kls = CopyFrom(s.approx_kls());
+  out.clip_fractions = CopyFrom(s.clip_fractions());
+  out.objective_grad_norms.reserve(s.objective_grad_norms_size());
+  for (const pb::RoundSummary::ObjectiveGradNorms& norms : s.objective_grad_norms()) {
+    out.objective_grad_norms.push_back(CopyFrom(norms.values()));
+  }
   return out;
 }
 

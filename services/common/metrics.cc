@@ -87,6 +87,9 @@ struct Metrics::Families {
                            "L2 norm of a client's uploaded gradient in the last round")),
         aggregate_grad_norm(G(r, "scfl_aggregate_grad_norm",
                               "L2 norm of the aggregated gradient after Stages 1 and 2, last round")),
+        policy_entropy(G(r, "scfl_policy_entropy_nats",
+                         "Mean over clients of the policy entropy on their last round's minibatch, "
+                         "nats")),
         anchor_memory(G(r, "scfl_anchor_memory_size",
                         "Anchor gradients in the Stage 3 memory after the last task end")),
         ewc_tasks(G(r, "scfl_ewc_tasks", "Tasks consolidated into the EWC penalty")),
@@ -118,6 +121,7 @@ struct Metrics::Families {
   Family<Gauge>& cosine_weight;
   Family<Gauge>& client_grad_norm;
   Family<Gauge>& aggregate_grad_norm;
+  Family<Gauge>& policy_entropy;
   Family<Gauge>& anchor_memory;
   Family<Gauge>& ewc_tasks;
   Family<Counter>& task_ends;
@@ -173,6 +177,11 @@ void Metrics::RecordRound(std::string_view method, const ::scfl::v1::RoundSummar
     if (i < round.client_grad_norms_size()) f.client_grad_norm.Add(lu).Set(round.client_grad_norms(i));
   }
   f.aggregate_grad_norm.Add(l).Set(round.g_agg_norm());
+  if (round.entropies_size() > 0) {  // a round without diagnostics leaves the last value
+    f.policy_entropy.Add(l).Set(
+        std::accumulate(round.entropies().begin(), round.entropies().end(), 0.0) /
+        round.entropies_size());
+  }
 }
 
 void Metrics::RecordTaskEnd(std::string_view method, int num_anchors, int ewc_tasks) {

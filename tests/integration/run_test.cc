@@ -43,6 +43,13 @@ TEST(RunTest, EmbeddedAndDistributedGiveTheSameEpisodes) {
   EXPECT_EQ(a, b);
   // The rounds log agrees too, and every episode federated at least one round.
   EXPECT_EQ(ReadFile(embedded + "/rounds.jsonl"), ReadFile(distributed + "/rounds.jsonl"));
+  // ... including the learners' diagnostics, which the distributed run carries through the protos.
+  const std::vector<std::string> rounds = Lines(ReadFile(embedded + "/rounds.jsonl"));
+  ASSERT_FALSE(rounds.empty());
+  EXPECT_TRUE(std::regex_search(rounds[0], std::regex("\"entropies\":\\[[0-9]")))
+      << rounds[0];
+  EXPECT_TRUE(std::regex_search(rounds[0], std::regex("\"objective_grad_norms\":\\[\\[[0-9]")))
+      << rounds[0];
   const std::vector<std::string> lines = Lines(a);
   for (size_t i = 1; i < lines.size(); ++i) {
     EXPECT_THAT(lines[i], ::testing::StartsWith("scfl,"));

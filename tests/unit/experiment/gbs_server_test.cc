@@ -209,6 +209,25 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
   EXPECT_NEAR(r.summary.weights[0] + r.summary.weights[1], 1.0, 1e-12);
   EXPECT_EQ(r.summary.cosines.size(), 2u);
   EXPECT_EQ(r.summary.conflicts_resolved.size(), 2u);
+  // The learners' diagnostics, per client in id order, are the ones given.
+  ASSERT_EQ(r.summary.entropies.size(), 2u);
+  ASSERT_EQ(r.summary.approx_kls.size(), 2u);
+  ASSERT_EQ(r.summary.clip_fractions.size(), 2u);
+  ASSERT_EQ(r.summary.objective_grad_norms.size(), 2u);
+  for (int i = 0; i < kN; ++i) {
+    const LocalDiagnostics& d = ups[i].diagnostics;
+    ASSERT_EQ(d.client_id, i);
+    EXPECT_EQ(r.summary.conflicting_pairs[i], d.conflicting_pairs) << i;
+    EXPECT_EQ(r.summary.conflicts_resolved[i], d.conflicts_resolved) << i;
+    EXPECT_EQ(r.summary.entropies[i], d.entropy) << i;
+    EXPECT_GT(r.summary.entropies[i], 0.0) << i;
+    EXPECT_EQ(r.summary.approx_kls[i], d.approx_kl) << i;
+    EXPECT_EQ(r.summary.clip_fractions[i], d.clip_fraction) << i;
+    EXPECT_EQ(r.summary.objective_grad_norms[i],
+              std::vector<nn::Scalar>(d.objective_grad_norms.begin(), d.objective_grad_norms.end()))
+        << i;
+    EXPECT_EQ(r.summary.objective_grad_norms[i].size(), static_cast<size_t>(kK)) << i;  // scfl: K
+  }
   EXPECT_TRUE(r.summary.anchor_dot_after.empty());  // no anchor yet
   // Adam's first step has |dtheta_j| = lr for every j with g_j != 0.
   EXPECT_LE((r.actor_params - before).cwiseAbs().maxCoeff(), 1e-4 * (1 + 1e-9));
@@ -243,6 +262,10 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
   EXPECT_GE(r3->summary.num_projections, 1);
   ExpectAnchorsRespected(r3->summary);
   EXPECT_TRUE(r3->summary.conflicts_resolved.empty());  // no diagnostics given
+  EXPECT_TRUE(r3->summary.entropies.empty());
+  EXPECT_TRUE(r3->summary.approx_kls.empty());
+  EXPECT_TRUE(r3->summary.clip_fractions.empty());
+  EXPECT_TRUE(r3->summary.objective_grad_norms.empty());
 }
 
 TEST(GbsServerTest, CriticFitLowersTheValueLoss) {
@@ -316,6 +339,34 @@ TEST(GbsServerTest, StageChoicesChangeBehaviour) {
   EXPECT_EQ(resolved_no_moo, 0);
   EXPECT_GT(pairs_no_moo, 0);  // there were conflicts to resolve
   EXPECT_GT(resolved_moo, 0);
+}
+
+TEST(GbsServerTest, RoundSummaryCarriesTheDiagnosticsInIdOrder) {
+  TinySystem sys("scfl");
+  const auto ups = TwoClients(sys.server_->actor_params().size());  // ids 1, 0
+  std::vector<LocalDiagnostics> diags(2);
+  for (int j = 0; j < 2; ++j) {
+    LocalDiagnostics& d = diags[j];
+    d.client_id = ups[j].client_id;
+    d.conflicting_pairs = 3 + j;
+    d.conflicts_resolved = 1 + j;
+    d.entropy = 1.5 + 0.25 * j;
+    d.approx_kl = 1e-3 * (j + 1);
+    d.clip_fraction = 0.125 * (j + 1);
+    d.objective_grad_norms = nn::Vector::Constant(j == 0 ? kK : 1, 0.5 + j);
+  }
+  auto r = sys.server_->ApplyRound(ups, diags);
+  ASSERT_TRUE(r.ok()) << r.status();
+  const RoundSummary& s = r->summary;
+  EXPECT_EQ(s.client_ids, (std::vector<int>{0, 1}));
+  // Client 0 is diags[1], client 1 is diags[0].
+  EXPECT_EQ(s.conflicting_pairs, (std::vector<int>{4, 3}));
+  EXPECT_EQ(s.conflicts_resolved, (std::vector<int>{2, 1}));
+  EXPECT_EQ(s.entropies, (std::vector<nn::Scalar>{1.75, 1.5}));
+  EXPECT_EQ(s.approx_kls, (std::vector<nn::Scalar>{2e-3, 1e-3}));
+  EXPECT_EQ(s.clip_fractions, (std::vector<nn::Scalar>{0.25, 0.125}));
+  EXPECT_EQ(s.objective_grad_norms,
+            (std::vector<std::vector<nn::Scalar>>{{1.5}, std::vector<nn::Scalar>(kK, 0.5)}));
 }
 
 TEST(GbsServerTest, MethodsWithoutStage3StoreNoAnchorAndEwcConsolidates) {

@@ -60,6 +60,10 @@ RoundSummary KnownSummary() {
   s.anchor_dot_after = {0.0};
   s.num_projections = 1;
   s.step_norm = 3e-4;
+  s.entropies = {1.875, 1.5, 0.1};
+  s.approx_kls = {1e-3, 2.5e-3, 0.0};
+  s.clip_fractions = {0.0, 0.125, 0.5};
+  s.objective_grad_norms = {{0.5, 1.0, 1.5, 2.0, 2.5}, {0.25}, {}};
   return s;
 }
 
@@ -122,7 +126,8 @@ TEST(ResultsTest, RoundJsonParsesBackWithTheRightValues) {
       "method", "seed", "episode", "phase", "round", "client_ids", "weights", "cosines",
       "client_grad_norms", "conflicting_pairs", "conflicts_resolved", "g_agg_norm", "ewc_penalty",
       "ewc_grad_norm", "update_norm_before", "update_norm_after", "anchor_norms",
-      "anchor_dot_before", "anchor_dot_after", "num_projections", "step_norm"};
+      "anchor_dot_before", "anchor_dot_after", "num_projections", "step_norm", "entropies",
+      "approx_kls", "clip_fractions", "objective_grad_norms"};
   std::sort(expected.begin(), expected.end());
   EXPECT_EQ(keys, expected);
   EXPECT_EQ(j["method"], "scfl");
@@ -146,6 +151,18 @@ TEST(ResultsTest, RoundJsonParsesBackWithTheRightValues) {
   EXPECT_EQ(j["anchor_dot_after"].get<std::vector<double>>(), (std::vector<double>{0.0}));
   EXPECT_EQ(j["num_projections"], 1);
   EXPECT_EQ(j["step_norm"].get<double>(), 3e-4);
+  EXPECT_EQ(j["entropies"].get<std::vector<double>>(), (std::vector<double>{1.875, 1.5, 0.1}));
+  EXPECT_EQ(j["approx_kls"].get<std::vector<double>>(), (std::vector<double>{1e-3, 2.5e-3, 0.0}));
+  EXPECT_EQ(j["clip_fractions"].get<std::vector<double>>(), (std::vector<double>{0.0, 0.125, 0.5}));
+  EXPECT_EQ(j["objective_grad_norms"].get<std::vector<std::vector<double>>>(),
+            (std::vector<std::vector<double>>{{0.5, 1.0, 1.5, 2.0, 2.5}, {0.25}, {}}));
+  // The diagnostics come last, after the existing keys, in the documented order.
+  EXPECT_NE(line.find(",\"step_norm\":0.0003,\"entropies\":[1.875,1.5,0.1],\"approx_kls\":["),
+            std::string::npos)
+      << line;
+  const std::string tail = "\"objective_grad_norms\":[[0.5,1.0,1.5,2.0,2.5],[0.25],[]]}";
+  ASSERT_GE(line.size(), tail.size());
+  EXPECT_EQ(line.substr(line.size() - tail.size()), tail);
   // Keys are written in the documented order.
   EXPECT_EQ(line.rfind("{\"method\":\"scfl\",\"seed\":7,\"episode\":12,\"phase\":\"suburban\",\"round\":17,", 0), 0u);
 }
@@ -154,9 +171,14 @@ TEST(ResultsTest, RoundJsonWritesNonFiniteValuesAsNull) {
   RoundSummary s = KnownSummary();
   s.g_agg_norm = std::numeric_limits<double>::quiet_NaN();
   s.cosines = {std::numeric_limits<double>::infinity()};
+  s.entropies = {std::numeric_limits<double>::quiet_NaN()};
+  s.objective_grad_norms = {{1.0, std::numeric_limits<double>::infinity()}};
   const nlohmann::json j = nlohmann::json::parse(RoundJsonLine("scfl", 1, 0, "urban", s));
   EXPECT_TRUE(j["g_agg_norm"].is_null());
   EXPECT_TRUE(j["cosines"][0].is_null());
+  EXPECT_TRUE(j["entropies"][0].is_null());
+  EXPECT_EQ(j["objective_grad_norms"][0][0].get<double>(), 1.0);
+  EXPECT_TRUE(j["objective_grad_norms"][0][1].is_null());
 }
 
 TEST(ResultsTest, RunFolderWritesEveryFile) {

@@ -182,6 +182,10 @@ TEST(ConvertRows, KpisEpisodeRoundAndDiagnosticsRoundTrip) {
   r.anchor_dot_after = {0.0};
   r.num_projections = 1;
   r.step_norm = 3.5e-4;
+  r.entropies = {1.9, 1.25};
+  r.approx_kls = {1e-3, 3e-3};
+  r.clip_fractions = {0.0, 0.375};
+  r.objective_grad_norms = {{0.1, 0.2, 0.3, 0.4, 0.5}, {0.75}};
   pb::RoundSummary pr;
   ToProto(r, &pr);
   const experiment::RoundSummary b = FromProto(pr);
@@ -202,6 +206,20 @@ TEST(ConvertRows, KpisEpisodeRoundAndDiagnosticsRoundTrip) {
   EXPECT_EQ(b.anchor_dot_after, r.anchor_dot_after);
   EXPECT_EQ(b.num_projections, 1);
   EXPECT_EQ(b.step_norm, 3.5e-4);
+  EXPECT_EQ(b.entropies, r.entropies);
+  EXPECT_EQ(b.approx_kls, r.approx_kls);
+  EXPECT_EQ(b.clip_fractions, r.clip_fractions);
+  EXPECT_EQ(b.objective_grad_norms, r.objective_grad_norms);
+  ASSERT_EQ(pr.objective_grad_norms_size(), 2);
+  EXPECT_EQ(pr.objective_grad_norms(1).values_size(), 1);
+  // A summary without diagnostics stays without them (no empty per-client entries appear).
+  experiment::RoundSummary bare;
+  bare.client_ids = {0};
+  pb::RoundSummary pbare;
+  ToProto(bare, &pbare);
+  const experiment::RoundSummary bare_back = FromProto(pbare);
+  EXPECT_TRUE(bare_back.entropies.empty());
+  EXPECT_TRUE(bare_back.objective_grad_norms.empty());
 
   experiment::LocalDiagnostics d;
   d.client_id = 3;
@@ -329,6 +347,7 @@ void RecordOneOfEverything(Metrics* m) {
     r.add_client_grad_norms(1.0 + i);
     r.add_conflicting_pairs(3);
     r.add_conflicts_resolved(2);
+    r.add_entropies(i == 0 ? 1.5 : 2.0);
   }
   r.set_num_projections(1);
   r.set_g_agg_norm(0.5);
@@ -351,7 +370,8 @@ TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
         "scfl_episode_energy_joules", "scfl_episodes_total", "scfl_run_steps_per_second",
         "scfl_federation_rounds_total", "scfl_stage1_conflicting_pairs_total",
         "scfl_stage1_conflicts_resolved_total", "scfl_stage3_projections_total",
-        "scfl_cosine_weight", "scfl_client_grad_norm", "scfl_anchor_memory_size", "scfl_ewc_tasks",
+        "scfl_cosine_weight", "scfl_client_grad_norm", "scfl_policy_entropy_nats",
+        "scfl_anchor_memory_size", "scfl_ewc_tasks",
         "scfl_task_ends_total", "scfl_env_steps_total", "scfl_env_step_duration_seconds",
         "scfl_rpc_duration_seconds", "scfl_rpc_errors_total"}) {
     EXPECT_THAT(text, HasSubstr(std::string("# HELP ") + family + " ")) << family;
@@ -388,6 +408,7 @@ TEST(Metrics, RecordedValuesAppearInTheExposition) {
   EXPECT_THAT(text, HasSubstr("scfl_stage3_projections_total{method=\"scfl\"} 2"));
   EXPECT_THAT(text, HasSubstr("scfl_cosine_weight{method=\"scfl\",uav=\"1\"} 0.75"));
   EXPECT_THAT(text, HasSubstr("scfl_client_grad_norm{method=\"scfl\",uav=\"0\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_policy_entropy_nats{method=\"scfl\"} 1.75"));
   EXPECT_THAT(text, HasSubstr("scfl_anchor_memory_size{method=\"scfl\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_ewc_tasks{method=\"scfl\"} 0"));
   EXPECT_THAT(text, HasSubstr("scfl_task_ends_total{method=\"scfl\"} 1"));
