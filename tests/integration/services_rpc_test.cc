@@ -280,6 +280,49 @@ TEST_F(ServicesRpcTest, FederationAndLearnerRefuseMalformedRequestsAndKeepServin
   EXPECT_EQ(ls.num_steps(), 1);  // the one valid transition, nothing from the refused calls
 }
 
+TEST_F(ServicesRpcTest, CentralPlannerRefusesMalformedStepsAndKeepsServing) {
+  std::string yaml = yaml_;
+  const size_t at = yaml.find("method: scfl");
+  ASSERT_NE(at, std::string::npos);
+  yaml.replace(at, 12, "method: fed_maddpg");
+  pb::ConfigureFederationRequest config;
+  config.mutable_config()->set_yaml(yaml);
+  pb::ConfigureFederationResponse fed;
+  ASSERT_TRUE(Call([&](auto* c) { return fed_stub_->Configure(c, config, &fed); }).ok());
+  pb::ConfigureEnvRequest env_config;
+  env_config.mutable_config()->set_yaml(yaml);
+  pb::ConfigureEnvResponse dims;
+  ASSERT_TRUE(Call([&](auto* c) { return env_stub_->Configure(c, env_config, &dims); }).ok());
+  pb::ResetResponse reset;
+  ASSERT_TRUE(Call([&](auto* c) { return env_stub_->Reset(c, pb::ResetRequest(), &reset); }).ok());
+
+  pb::CentralActRequest good;
+  good.set_t(0);
+  *good.mutable_observations() = reset.observations();
+  *good.mutable_state() = reset.state();
+  *good.mutable_uav_positions() = reset.uav_positions();
+  *good.mutable_user_positions() = reset.user_positions();
+  pb::CentralActRequest bad = good;
+  bad.mutable_observations()->mutable_data()->Set(1, kNaN);
+  EXPECT_INVALID(StreamOnce<pb::FederationService::Stub>(
+                     [&](grpc::ClientContext* c) { return fed_stub_->CentralAct(c); }, bad),
+                 "observations");
+  bad = good;
+  bad.mutable_state()->RemoveLast();
+  EXPECT_INVALID(StreamOnce<pb::FederationService::Stub>(
+                     [&](grpc::ClientContext* c) { return fed_stub_->CentralAct(c); }, bad),
+                 "state");
+  // Still serving: the good request gets N actions.
+  grpc::ClientContext c;
+  c.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(5));
+  auto stream = fed_stub_->CentralAct(&c);
+  pb::CentralActResponse actions;
+  ASSERT_TRUE(stream->Write(good) && stream->Read(&actions));
+  EXPECT_EQ(actions.actions_size(), dims.num_uavs());
+  stream->WritesDone();
+  EXPECT_TRUE(stream->Finish().ok());
+}
+
 // Runs promtool on an exposition; returns its output and sets *ok.
 std::string Promtool(const std::string& text, const std::string& dir, bool* ok) {
   WriteFile(dir + "/metrics.txt", text);
