@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -46,6 +47,31 @@ struct CriticFit {
 };
 
 }  // namespace
+
+nn::Vector ExplainedVariance(const nn::Matrix& returns, const nn::Matrix& values) {
+  nn::Vector out = nn::Vector::Zero(returns.rows());
+  const Eigen::Index s = returns.cols();
+  if (s == 0) return out;
+  // Population variance, two-pass (mean first).
+  auto var = [s](const nn::Vector& x) {
+    const nn::Scalar mean = x.sum() / static_cast<nn::Scalar>(s);
+    return (x.array() - mean).square().sum() / static_cast<nn::Scalar>(s);
+  };
+  for (Eigen::Index k = 0; k < returns.rows(); ++k) {
+    const nn::Vector r = returns.row(k).transpose();
+    const nn::Vector v = values.row(k).transpose();
+    // Var(returns) == 0 -> 0: all-equal returns, or a spread no larger than the rounding of
+    // returns computed as advantage + value (a constant reward with gamma = 0 gives returns
+    // (r - V) + V that differ in the last bits), which would otherwise divide by ~1e-34.
+    if (r.maxCoeff() == r.minCoeff()) continue;
+    const nn::Scalar var_r = var(r);
+    const nn::Scalar noise = 16 * std::numeric_limits<nn::Scalar>::epsilon() *
+                             std::max(r.cwiseAbs().maxCoeff(), v.cwiseAbs().maxCoeff());
+    if (!(var_r > noise * noise)) continue;
+    out[k] = 1 - var(r - v) / var_r;
+  }
+  return out;
+}
 
 absl::Status Validate(const GbsServerOptions& o) {
   if (o.num_agents <= 0) return Invalid("GbsServerOptions.num_agents: must be > 0");
@@ -158,6 +184,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   const int samples = n * t_count;
   nn::Matrix inputs(options_.state_dim + n, samples);  // the N T fitted samples
   nn::Matrix targets(k_count, samples);
+  nn::Matrix values_before(k_count, samples);  // V_phi(s_t) before the fit, for explained variance
   std::vector<bool> dones(t_count, false);
   dones.back() = done;
   rl::GaeOptions gae_options{.gamma = options_.gamma, .lambda = options_.gae_lambda};
@@ -171,7 +198,9 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     out.advantages.push_back(std::move(gae->advantages));
     inputs.middleCols(i * t_count, t_count) = x.leftCols(t_count);
     targets.middleCols(i * t_count, t_count) = gae->returns.transpose();
+    values_before.middleCols(i * t_count, t_count) = values.topRows(t_count).transpose();
   }
+  out.explained_variance = ExplainedVariance(targets, values_before);
 
   // Fit a copy of the critic; commit only when everything succeeded.
   nn::Mlp critic = critic_;

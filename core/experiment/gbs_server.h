@@ -59,7 +59,17 @@ struct AdvantageSummary {
   nn::Scalar value_loss_before = 0;    // vector value loss on the interval before the critic fit
   nn::Scalar value_loss_after = 0;     // ... and after it
   int critic_steps = 0;                // Adam steps taken on V_phi
+  // Per head k, the critic's explained variance before the fit over the interval's N T samples:
+  // 1 - Var(R_k - V_k) / Var(R_k) (R the GAE returns, V the values before the fit); 1 is a perfect
+  // critic, 0 one no better than the mean return, < 0 worse. 0 when Var(R_k) == 0. K entries.
+  nn::Vector explained_variance;
 };
+
+// Returns the explained variance per row of `returns` and `values` (both K x S, same shape,
+// finite): 1 - Var(returns_k - values_k) / Var(returns_k), population variances over the S
+// columns. 0 for a row with Var(returns_k) == 0: all entries equal, or a spread within rounding
+// (Var <= (16 eps max(|returns_k|, |values_k|))^2); 0 everywhere when S == 0.
+nn::Vector ExplainedVariance(const nn::Matrix& returns, const nn::Matrix& values);
 
 // One federated round, as rounds.jsonl logs it. Per-client fields are in ascending id order.
 struct RoundSummary {

@@ -228,6 +228,9 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
         << i;
     EXPECT_EQ(r.summary.objective_grad_norms[i].size(), static_cast<size_t>(kK)) << i;  // scfl: K
   }
+  // The critic's explained variance: one per head, at most 1.
+  ASSERT_EQ(adv->explained_variance.size(), kK);
+  for (int k = 0; k < kK; ++k) EXPECT_LE(adv->explained_variance[k], 1.0) << k;
   EXPECT_TRUE(r.summary.anchor_dot_after.empty());  // no anchor yet
   // Adam's first step has |dtheta_j| = lr for every j with g_j != 0.
   EXPECT_LE((r.actor_params - before).cwiseAbs().maxCoeff(), 1e-4 * (1 + 1e-9));
@@ -367,6 +370,73 @@ TEST(GbsServerTest, RoundSummaryCarriesTheDiagnosticsInIdOrder) {
   EXPECT_EQ(s.clip_fractions, (std::vector<nn::Scalar>{0.25, 0.125}));
   EXPECT_EQ(s.objective_grad_norms,
             (std::vector<std::vector<nn::Scalar>>{{1.5}, std::vector<nn::Scalar>(kK, 0.5)}));
+}
+
+TEST(GbsServerTest, ExplainedVarianceOnHandMadeRows) {
+  // K = 5 rows, S = 4 samples; every value is exact in binary.
+  nn::Matrix returns(5, 4), values(5, 4);
+  returns << 1, 2, 3, 4,   //
+      2, 2, 2, 2,          //
+      1, 2, 3, 4,          //
+      1, 2, 3, 4,          //
+      1, -1, 1, -1;
+  values << 6, 7, 8, 9,    // returns - 5: a constant residual, everything explained
+      0, 1, 5, -3,         // constant returns: Var == 0 -> 0, not a division by 0
+      0, 0, 0, 0,          // no better than the mean: residual = returns
+      -1, -2, -3, -4,      // residual 2 returns: 1 - 4 = -3
+      1, -1, -1, 1;        // residual (0, 0, 2, -2): Var 2 against Var(returns) 1
+  const nn::Vector ev = ExplainedVariance(returns, values);
+  ASSERT_EQ(ev.size(), 5);
+  EXPECT_EQ(ev[0], 1.0);
+  EXPECT_EQ(ev[1], 0.0);
+  EXPECT_EQ(ev[2], 0.0);
+  EXPECT_EQ(ev[3], -3.0);
+  EXPECT_EQ(ev[4], -1.0);
+  EXPECT_TRUE(ExplainedVariance(nn::Matrix(3, 0), nn::Matrix(3, 0)) == nn::Vector::Zero(3));
+}
+
+TEST(GbsServerTest, ComputeAdvantagesReportsTheCriticsExplainedVarianceBeforeTheFit) {
+  // gamma = 0: the GAE returns are the rewards themselves, so each head's rewards set its
+  // explained variance against the values V of the critic before the fit.
+  GbsServerOptions o;
+  o.num_agents = 2;
+  o.obs_dim = 3;
+  o.state_dim = 3;
+  o.num_objectives = kK;
+  o.actor_hidden = {8};
+  o.critic_hidden = {8};
+  o.gamma = 0;
+  o.critic_minibatch = 4;
+  o.seed = 9;
+  auto server = GbsServer::Create(o, *FindMethod("scfl"));
+  ASSERT_TRUE(server.ok()) << server.status();
+  constexpr int kT = 6;
+  Rng rng(17);
+  nn::Matrix states(o.state_dim, kT + 1);
+  for (Eigen::Index j = 0; j < states.size(); ++j) states.data()[j] = rng.Normal();
+  std::vector<nn::Matrix> rewards;
+  for (int i = 0; i < o.num_agents; ++i) {
+    nn::Matrix x = nn::Matrix::Zero(o.state_dim + o.num_agents, kT + 1);
+    x.topRows(o.state_dim) = states;
+    x.row(o.state_dim + i).setOnes();
+    const nn::Matrix v = server->critic().Forward(x).leftCols(kT).transpose();  // T x K
+    nn::Matrix r(kT, kK);
+    r.col(0) = v.col(0).array() + 1.0;  // the critic is off by a constant: EV 1
+    r.col(1).setConstant(0.5);          // constant returns: EV 0
+    r.col(2) = 2 * v.col(2);            // residual V against returns 2 V: EV 1 - 1/4
+    r.col(3) = -v.col(3);               // residual -2 V against -V: EV 1 - 4
+    r.col(4).setZero();                 // EV 0
+    rewards.push_back(r);
+  }
+  auto adv = server->ComputeAdvantages(states, rewards, false);
+  ASSERT_TRUE(adv.ok()) << adv.status();
+  ASSERT_EQ(adv->explained_variance.size(), kK);
+  EXPECT_NEAR(adv->explained_variance[0], 1.0, 1e-9);
+  EXPECT_EQ(adv->explained_variance[1], 0.0);
+  EXPECT_NEAR(adv->explained_variance[2], 0.75, 1e-9);
+  EXPECT_NEAR(adv->explained_variance[3], -3.0, 1e-9);
+  EXPECT_EQ(adv->explained_variance[4], 0.0);
+  EXPECT_GT(adv->critic_steps, 0);  // the fit ran after the values were taken
 }
 
 TEST(GbsServerTest, MethodsWithoutStage3StoreNoAnchorAndEwcConsolidates) {
