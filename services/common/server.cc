@@ -97,7 +97,9 @@ void SetDeadline(grpc::ClientContext* context, std::chrono::milliseconds timeout
 
 RunningServer::~RunningServer() { Shutdown(); }
 
-std::string RunningServer::address() const { return absl::StrCat(host_, ":", port_); }
+std::string RunningServer::address() const {
+  return unix_.empty() ? absl::StrCat(host_, ":", port_) : unix_;
+}
 
 void RunningServer::Shutdown(std::chrono::milliseconds grace) {
   if (shut_down_) return;
@@ -129,7 +131,15 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
     const ServeOptions& options, const std::vector<grpc::Service*>& services, Metrics* metrics) {
   std::unique_ptr<RunningServer> running(new RunningServer());
   int requested_port = 0;
-  if (absl::Status s = SplitHostPort(options.listen, &running->host_, &requested_port); !s.ok()) {
+  if (options.listen.rfind("unix:", 0) == 0) {
+    // A Unix domain socket (lower latency than loopback TCP); metrics stay on 127.0.0.1.
+    if (options.listen.size() <= 5) {
+      return absl::InvalidArgumentError("listen: expected unix:PATH, got \"unix:\"");
+    }
+    running->unix_ = options.listen;
+    running->host_ = "127.0.0.1";
+  } else if (absl::Status s = SplitHostPort(options.listen, &running->host_, &requested_port);
+             !s.ok()) {
     return s;
   }
   if (options.metrics_port < -1 || options.metrics_port > 65535) {
@@ -164,7 +174,7 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   builder.SetMaxReceiveMessageSize(-1);
   builder.SetMaxSendMessageSize(-1);
   running->server_ = builder.BuildAndStart();
-  if (running->server_ == nullptr || running->port_ == 0) {
+  if (running->server_ == nullptr || (running->unix_.empty() && running->port_ == 0)) {
     running->server_.reset();
     running->exposer_.reset();
     running->shut_down_ = true;

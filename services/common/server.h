@@ -27,7 +27,7 @@ void TuneProcess();
 
 struct ServeOptions {
   std::string name;          // "scfl-env", ... (logs)
-  std::string listen;        // host:port; port 0 picks a free one
+  std::string listen;        // host:port (port 0 picks a free one) or unix:PATH
   int metrics_port = -1;     // -1: no exposer; 0: a free port; else that port
 };
 
@@ -52,7 +52,7 @@ class RunningServer {
   int port() const { return port_; }                  // the gRPC port chosen
   int metrics_port() const { return metrics_port_; }  // -1 without an exposer
   std::string host() const { return host_; }          // the host part of ServeOptions.listen
-  std::string address() const;                        // host:port, for a client channel
+  std::string address() const;                        // host:port or unix:PATH, for a channel
   grpc::Server* server() { return server_.get(); }
   void Shutdown(std::chrono::milliseconds grace = std::chrono::seconds(5));
 
@@ -62,6 +62,7 @@ class RunningServer {
   RunningServer() = default;
 
   std::string host_;
+  std::string unix_;  // "unix:PATH" when listening on a Unix domain socket
   int port_ = 0;
   int metrics_port_ = -1;
   std::unique_ptr<grpc::Server> server_;

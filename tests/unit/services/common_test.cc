@@ -453,5 +453,22 @@ TEST(StartServer, PicksFreePortsAndShutsDown) {
   EXPECT_EQ((*none)->metrics_port(), -1);
 }
 
+TEST(StartServer, ListensOnAUnixSocket) {
+  Metrics m;
+  const std::string path = ::testing::TempDir() + "/scfl_common_test.sock";
+  std::remove(path.c_str());
+  absl::StatusOr<std::unique_ptr<RunningServer>> s =
+      StartServer({"t", "unix:" + path, -1}, {}, &m);
+  ASSERT_TRUE(s.ok()) << s.status();
+  EXPECT_EQ((*s)->address(), "unix:" + path);
+  // A client reaches it there.
+  std::shared_ptr<grpc::Channel> channel =
+      grpc::CreateChannel((*s)->address(), grpc::InsecureChannelCredentials());
+  EXPECT_TRUE(channel->WaitForConnected(std::chrono::system_clock::now() + std::chrono::seconds(5)));
+  (*s)->Shutdown();
+  EXPECT_EQ(StartServer({"t", "unix:", -1}, {}, &m).status().code(),
+            absl::StatusCode::kInvalidArgument);
+}
+
 }  // namespace
 }  // namespace scfl::services
