@@ -1,5 +1,7 @@
 # A short run of the paper's sizes (M = 100, 200 steps, Table II hyperparameters) with 25 episodes
-# per phase instead of 100: about 20 s embedded for scfl and fed_mappo on 2 cores.
+# per phase instead of 100: about 10 s embedded for scfl on an idle 2-core machine (29 s distributed).
+# Measured: 25 Urban episodes are too few for SCFL's reward to rise visibly against an untrained
+# policy on the same users (docs/model.md, "What G-MAPPO learns").
 # Everything not given is the paper's value (configs/paper.yaml, core/experiment/config.h).
 
 run:
