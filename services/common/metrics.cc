@@ -90,6 +90,13 @@ struct Metrics::Families {
         policy_entropy(G(r, "scfl_policy_entropy_nats",
                          "Mean over clients of the policy entropy on their last round's minibatch, "
                          "nats")),
+        critic_value_loss(G(r, "scfl_critic_value_loss",
+                            "Vector value loss of the GBS critic on the last interval, before or "
+                            "after its fit (label when)")),
+        critic_explained_variance(G(r, "scfl_critic_explained_variance",
+                                    "Explained variance of a critic head on the last interval before "
+                                    "its fit, 1 - Var(R - V)/Var(R); 1 is perfect, <= 0 no better "
+                                    "than a constant")),
         anchor_memory(G(r, "scfl_anchor_memory_size",
                         "Anchor gradients in the Stage 3 memory after the last task end")),
         ewc_tasks(G(r, "scfl_ewc_tasks", "Tasks consolidated into the EWC penalty")),
@@ -122,6 +129,8 @@ struct Metrics::Families {
   Family<Gauge>& client_grad_norm;
   Family<Gauge>& aggregate_grad_norm;
   Family<Gauge>& policy_entropy;
+  Family<Gauge>& critic_value_loss;
+  Family<Gauge>& critic_explained_variance;
   Family<Gauge>& anchor_memory;
   Family<Gauge>& ewc_tasks;
   Family<Counter>& task_ends;
@@ -181,6 +190,21 @@ void Metrics::RecordRound(std::string_view method, const ::scfl::v1::RoundSummar
     f.policy_entropy.Add(l).Set(
         std::accumulate(round.entropies().begin(), round.entropies().end(), 0.0) /
         round.entropies_size());
+  }
+}
+
+void Metrics::RecordCriticFit(std::string_view method, double value_loss_before,
+                              double value_loss_after,
+                              const std::vector<double>& explained_variance) {
+  static constexpr const char* kObjectives[] = {"ee", "fair", "load", "cov", "qos"};
+  Families& f = *families_;
+  const std::string m(method);
+  f.critic_value_loss.Add({{"method", m}, {"when", "before"}}).Set(value_loss_before);
+  f.critic_value_loss.Add({{"method", m}, {"when", "after"}}).Set(value_loss_after);
+  for (size_t k = 0; k < explained_variance.size(); ++k) {
+    const std::string objective = k < 5 ? kObjectives[k] : std::to_string(k);
+    f.critic_explained_variance.Add({{"method", m}, {"objective", objective}})
+        .Set(explained_variance[k]);
   }
 }
 

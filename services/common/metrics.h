@@ -8,6 +8,7 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -31,6 +32,10 @@ class Metrics {
   // Federation: one applied round (round counter; Stage 1 conflict counters from the diagnostics;
   // Stage 3 projection counter; per-UAV cosine weight gauges; gradient-norm gauges).
   void RecordRound(std::string_view method, const ::scfl::v1::RoundSummary& round);
+  // Federation: one critic fit (an interval's ComputeAdvantages): the vector value loss before and
+  // after the fit, and the explained variance of each head (K values, in objective order).
+  void RecordCriticFit(std::string_view method, double value_loss_before, double value_loss_after,
+                       const std::vector<double>& explained_variance);
   // Federation: anchors in memory, EWC tasks, after a task end (and a task-end counter).
   void RecordTaskEnd(std::string_view method, int num_anchors, int ewc_tasks);
   // Env: one step taken and its duration.

@@ -199,6 +199,12 @@ absl::Status FederationService::ComputeAdvantages(const pb::ComputeAdvantagesReq
   response->set_value_loss_before(adv->value_loss_before);
   response->set_value_loss_after(adv->value_loss_after);
   response->set_critic_steps(adv->critic_steps);
+  if (metrics_ != nullptr) {
+    metrics_->RecordCriticFit(
+        state_->method.name, adv->value_loss_before, adv->value_loss_after,
+        std::vector<double>(adv->explained_variance.data(),
+                            adv->explained_variance.data() + adv->explained_variance.size()));
+  }
   return absl::OkStatus();
 }
 

@@ -354,6 +354,7 @@ void RecordOneOfEverything(Metrics* m) {
   m->RecordRound("scfl", r);
   m->RecordRound("scfl", r);
   m->RecordTaskEnd("scfl", 1, 0);
+  m->RecordCriticFit("scfl", 400.0, 300.0, {0.5, -0.25, 0.0, 0.125, 1.0});
   m->RecordEnvStep(3e-5);
   m->RecordEnvStep(2e-3);
   m->RecordRpc("EnvService", "Step", 1e-4, absl::StatusCode::kOk);
@@ -371,6 +372,7 @@ TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
         "scfl_federation_rounds_total", "scfl_stage1_conflicting_pairs_total",
         "scfl_stage1_conflicts_resolved_total", "scfl_stage3_projections_total",
         "scfl_cosine_weight", "scfl_client_grad_norm", "scfl_policy_entropy_nats",
+        "scfl_critic_value_loss", "scfl_critic_explained_variance",
         "scfl_anchor_memory_size", "scfl_ewc_tasks",
         "scfl_task_ends_total", "scfl_env_steps_total", "scfl_env_step_duration_seconds",
         "scfl_rpc_duration_seconds", "scfl_rpc_errors_total"}) {
@@ -409,6 +411,12 @@ TEST(Metrics, RecordedValuesAppearInTheExposition) {
   EXPECT_THAT(text, HasSubstr("scfl_cosine_weight{method=\"scfl\",uav=\"1\"} 0.75"));
   EXPECT_THAT(text, HasSubstr("scfl_client_grad_norm{method=\"scfl\",uav=\"0\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_policy_entropy_nats{method=\"scfl\"} 1.75"));
+  EXPECT_THAT(text, HasSubstr("scfl_critic_value_loss{method=\"scfl\",when=\"before\"} 400"));
+  EXPECT_THAT(text, HasSubstr("scfl_critic_value_loss{method=\"scfl\",when=\"after\"} 300"));
+  EXPECT_THAT(text,
+              HasSubstr("scfl_critic_explained_variance{method=\"scfl\",objective=\"fair\"} -0.25"));
+  EXPECT_THAT(text,
+              HasSubstr("scfl_critic_explained_variance{method=\"scfl\",objective=\"qos\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_anchor_memory_size{method=\"scfl\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_ewc_tasks{method=\"scfl\"} 0"));
   EXPECT_THAT(text, HasSubstr("scfl_task_ends_total{method=\"scfl\"} 1"));
