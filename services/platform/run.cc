@@ -8,6 +8,7 @@
 #include <memory>
 #include <ostream>
 #include <sstream>
+#include <thread>
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
@@ -37,8 +38,16 @@ struct Distributed {
   std::unique_ptr<FederationClient> federation;
   std::vector<std::unique_ptr<LearnerClient>> learners;
 
-  // " (learner 2 was killed by signal 9 (Killed))" for every process that has ended.
+  // "; learner 2 (pid N) was killed by signal 9 (Killed)" for every process that has ended. Called
+  // after a failure: a killed peer's sockets close before it can be reaped, so this waits up to
+  // 1 s for some process to be seen dead.
   std::string Casualties() {
+    for (int i = 0; i < 50; ++i) {
+      bool any = false;
+      for (auto& p : processes) any = any || !p->ExitDescription().empty();
+      if (any || processes.empty()) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
     std::string out;
     for (auto& p : processes) {
       const std::string how = p->ExitDescription();

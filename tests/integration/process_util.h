@@ -37,9 +37,11 @@ inline void WriteFile(const std::string& path, const std::string& text) {
   std::ofstream(path, std::ios::binary) << text;
 }
 
-// A fresh empty folder under the test temp dir.
+// A fresh empty folder under the test temp dir, unique to this process (test binaries of two
+// checkouts may run at the same time on one machine).
 inline std::string TempDir(const std::string& name) {
-  const std::string dir = std::filesystem::path(::testing::TempDir()) / ("scfl_it_" + name);
+  const std::string dir = std::filesystem::path(::testing::TempDir()) /
+                          ("scfl_it_" + std::to_string(getpid()) + "_" + name);
   std::filesystem::remove_all(dir);
   std::filesystem::create_directories(dir);
   return dir;

@@ -366,6 +366,7 @@ TEST(LiveMetricsTest, ScrapedMetricsOfADistributedRunPassPromtool) {
   const std::string fed = HttpGet(fed_port, "/metrics");
   EXPECT_THAT(fed, HasSubstr("scfl_federation_rounds_total"));
   EXPECT_THAT(fed, HasSubstr("scfl_cosine_weight"));
+  EXPECT_THAT(fed, HasSubstr("scfl_critic_explained_variance{"));
   const std::string env = HttpGet(env_port, "/metrics");
   EXPECT_THAT(env, HasSubstr("scfl_env_steps_total"));
   EXPECT_THAT(env, HasSubstr("scfl_rpc_duration_seconds"));
