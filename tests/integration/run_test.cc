@@ -84,12 +84,16 @@ TEST(RunTest, EveryMethodCompletesSmokeEmbedded) {
   }
 }
 
-TEST(RunTest, CentralBaselinesMatchAcrossModes) {
-  for (const std::string m : {"fed_maddpg", "static_kmeans"}) {
+// Every method of the registry through the services as processes gives the embedded episodes.
+TEST(RunTest, EveryMethodMatchesAcrossModes) {
+  for (const std::string& m : experiment::MethodNames()) {
     SCOPED_TRACE(m);
-    const std::string a = RunSmoke("c_emb_" + m, m, "embedded");
-    const std::string b = RunSmoke("c_dist_" + m, m, "distributed");
-    EXPECT_EQ(ReadFile(a + "/episodes.csv"), ReadFile(b + "/episodes.csv"));
+    const std::string a = RunSmoke("x_emb_" + m, m, "embedded");
+    const std::string b = RunSmoke("x_dist_" + m, m, "distributed");
+    const std::string csv = ReadFile(a + "/episodes.csv");
+    EXPECT_GT(CsvRows(csv), 2);
+    EXPECT_EQ(csv, ReadFile(b + "/episodes.csv"));
+    EXPECT_EQ(ReadFile(a + "/rounds.jsonl"), ReadFile(b + "/rounds.jsonl"));
   }
 }
 
