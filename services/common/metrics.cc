@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "absl/strings/str_cat.h"
+#include "core/env/swarm_env.h"
 #include "absl/synchronization/mutex.h"
 #include "prometheus/counter.h"
 #include "prometheus/family.h"
@@ -196,13 +197,13 @@ void Metrics::RecordRound(std::string_view method, const ::scfl::v1::RoundSummar
 void Metrics::RecordCriticFit(std::string_view method, double value_loss_before,
                               double value_loss_after,
                               const std::vector<double>& explained_variance) {
-  static constexpr const char* kObjectives[] = {"ee", "fair", "load", "cov", "qos"};
   Families& f = *families_;
   const std::string m(method);
   f.critic_value_loss.Add({{"method", m}, {"when", "before"}}).Set(value_loss_before);
   f.critic_value_loss.Add({{"method", m}, {"when", "after"}}).Set(value_loss_after);
   for (size_t k = 0; k < explained_variance.size(); ++k) {
-    const std::string objective = k < 5 ? kObjectives[k] : std::to_string(k);
+    const std::string objective =
+        k < static_cast<size_t>(env::kNumObjectives) ? env::kObjectiveNames[k] : std::to_string(k);
     f.critic_explained_variance.Add({{"method", m}, {"objective", objective}})
         .Set(explained_variance[k]);
   }

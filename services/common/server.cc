@@ -111,20 +111,43 @@ void RunningServer::Shutdown(std::chrono::milliseconds grace) {
     server_->Shutdown(std::chrono::system_clock::now() + grace);
     server_->Wait();
   }
-  if (exposer_) {
-    // civetweb's listener polls with a 2 s timeout before it sees the stop request; a connection
-    // wakes it, so the exposer stops in milliseconds rather than seconds.
-    std::atomic<bool> stopped = false;
-    std::thread stopper([&] {
-      exposer_.reset();
-      stopped = true;
-    });
-    for (int i = 0; i < 400 && !stopped; ++i) {
-      Poke(host_, metrics_port_);
-      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  metrics_.reset();
+}
+
+absl::StatusOr<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const std::string& host,
+                                                                       int port, Metrics* metrics) {
+  const std::string bind = absl::StrCat(host, ":", port);
+  std::unique_ptr<MetricsEndpoint> endpoint(new MetricsEndpoint());
+  endpoint->host_ = host;
+  try {
+    auto exposer = std::make_shared<prometheus::Exposer>(bind, /*num_threads=*/2);
+    if (metrics != nullptr) exposer->RegisterCollectable(metrics->registry());
+    const std::vector<int> ports = exposer->GetListeningPorts();
+    if (ports.empty()) {
+      return absl::UnavailableError(absl::StrCat("metrics: no port bound on ", bind));
     }
-    stopper.join();
+    endpoint->port_ = ports.front();
+    endpoint->exposer_ = std::move(exposer);
+  } catch (const std::exception& e) {
+    return absl::UnavailableError(absl::StrCat("metrics: cannot listen on ", bind, ": ", e.what()));
   }
+  return endpoint;
+}
+
+MetricsEndpoint::~MetricsEndpoint() {
+  if (!exposer_) return;
+  // civetweb's listener polls with a 2 s timeout before it sees the stop request; a connection
+  // wakes it, so the exposer stops in milliseconds rather than seconds.
+  std::atomic<bool> stopped = false;
+  std::thread stopper([&] {
+    exposer_.reset();
+    stopped = true;
+  });
+  for (int i = 0; i < 400 && !stopped; ++i) {
+    Poke(host_, port_);
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  stopper.join();
 }
 
 absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
@@ -149,20 +172,11 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   }
 
   if (options.metrics_port >= 0) {
-    const std::string bind = absl::StrCat(running->host_, ":", options.metrics_port);
-    try {
-      auto exposer = std::make_shared<prometheus::Exposer>(bind, /*num_threads=*/2);
-      if (metrics != nullptr) exposer->RegisterCollectable(metrics->registry());
-      const std::vector<int> ports = exposer->GetListeningPorts();
-      if (ports.empty()) {
-        return absl::UnavailableError(absl::StrCat("metrics: no port bound on ", bind));
-      }
-      running->metrics_port_ = ports.front();
-      running->exposer_ = std::move(exposer);
-    } catch (const std::exception& e) {
-      return absl::UnavailableError(
-          absl::StrCat("metrics: cannot listen on ", bind, ": ", e.what()));
-    }
+    absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint =
+        MetricsEndpoint::Start(running->host_, options.metrics_port, metrics);
+    if (!endpoint.ok()) return endpoint.status();
+    running->metrics_port_ = (*endpoint)->port();
+    running->metrics_ = *std::move(endpoint);
   }
 
   grpc::EnableDefaultHealthCheckService(true);
@@ -176,7 +190,7 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   running->server_ = builder.BuildAndStart();
   if (running->server_ == nullptr || (running->unix_.empty() && running->port_ == 0)) {
     running->server_.reset();
-    running->exposer_.reset();
+    running->metrics_.reset();
     running->shut_down_ = true;
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
   }

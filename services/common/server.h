@@ -39,6 +39,28 @@ struct ServeOptions {
 int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Service*>& services,
                      Metrics* metrics);
 
+// A Prometheus /metrics endpoint serving a Metrics registry on host:port (port 0: a free one).
+// The destructor stops it in milliseconds (civetweb's listener otherwise notices the stop only
+// after its 2 s poll). Used by every service and by `scfl run`.
+class MetricsEndpoint {
+ public:
+  // Errors: Unavailable naming host:port when it cannot be bound.
+  static absl::StatusOr<std::unique_ptr<MetricsEndpoint>> Start(const std::string& host, int port,
+                                                                Metrics* metrics);
+  ~MetricsEndpoint();
+  MetricsEndpoint(const MetricsEndpoint&) = delete;
+  MetricsEndpoint& operator=(const MetricsEndpoint&) = delete;
+
+  int port() const { return port_; }  // the port bound
+
+ private:
+  MetricsEndpoint() = default;
+
+  std::string host_;
+  int port_ = -1;
+  std::shared_ptr<void> exposer_;  // prometheus::Exposer (kept out of this header)
+};
+
 // The serving half of ServeUntilSignal without the signal handling and the stdout line, for
 // tests and for hosts that own their lifetime: the same builder, health service, reflection and
 // exposer. Shutdown() (or the destructor) stops the gRPC server (in-flight calls get up to
@@ -66,7 +88,7 @@ class RunningServer {
   int port_ = 0;
   int metrics_port_ = -1;
   std::unique_ptr<grpc::Server> server_;
-  std::shared_ptr<void> exposer_;  // prometheus::Exposer (kept out of this header)
+  std::unique_ptr<MetricsEndpoint> metrics_;
   bool shut_down_ = false;
 };
 

@@ -15,7 +15,6 @@
 #include "core/experiment/config.h"
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
-#include "prometheus/exposer.h"
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
@@ -57,6 +56,17 @@ struct Distributed {
   }
 };
 
+// A channel to a service once it is reachable; DeadlineExceeded naming it after `wait`.
+absl::StatusOr<std::shared_ptr<grpc::Channel>> Connect(const std::string& name,
+                                                       const std::string& address,
+                                                       std::chrono::milliseconds wait) {
+  std::shared_ptr<grpc::Channel> channel = MakeChannel(address);
+  if (absl::Status s = WaitConnected(channel, name + " at " + address, wait); !s.ok()) return s;
+  return channel;
+}
+
+constexpr std::chrono::milliseconds kRemoteWait{30'000};
+
 // Connects the clients to services already running at the given addresses.
 absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, Distributed* d) {
   if (o.env_address.empty() || o.federation_address.empty()) {
@@ -67,25 +77,18 @@ absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, Distribut
                                                    " --learner-address (one per UAV), got ",
                                                    o.learner_addresses.size()));
   }
-  auto connect = [](const std::string& name, const std::string& address)
-      -> absl::StatusOr<std::shared_ptr<grpc::Channel>> {
-    std::shared_ptr<grpc::Channel> channel = MakeChannel(address);
-    if (absl::Status s = WaitConnected(channel, name + " at " + address,
-                                       std::chrono::milliseconds(30'000));
-        !s.ok()) {
-      return s;
-    }
-    return channel;
-  };
-  absl::StatusOr<std::shared_ptr<grpc::Channel>> env = connect("env", o.env_address);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> env =
+      Connect("env", o.env_address, kRemoteWait);
   if (!env.ok()) return env.status();
   d->env = std::make_unique<EnvClient>(*env, "env at " + o.env_address);
-  absl::StatusOr<std::shared_ptr<grpc::Channel>> fed = connect("federation", o.federation_address);
+  absl::StatusOr<std::shared_ptr<grpc::Channel>> fed =
+      Connect("federation", o.federation_address, kRemoteWait);
   if (!fed.ok()) return fed.status();
   d->federation = std::make_unique<FederationClient>(*fed, "federation at " + o.federation_address);
   for (int i = 0; i < num_learners; ++i) {
     const std::string name = absl::StrCat("learner ", i);
-    absl::StatusOr<std::shared_ptr<grpc::Channel>> l = connect(name, o.learner_addresses[i]);
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> l =
+        Connect(name, o.learner_addresses[i], kRemoteWait);
     if (!l.ok()) return l.status();
     d->learners.push_back(
         std::make_unique<LearnerClient>(*l, name + " at " + o.learner_addresses[i]));
@@ -107,17 +110,10 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Dist
   for (int i = 0; i < num_learners; ++i) {
     if (absl::Status s = start(absl::StrCat("learner ", i), "scfl-learner"); !s.ok()) return s;
   }
-  auto connect = [&](const ServiceProcess& p) -> absl::StatusOr<std::shared_ptr<grpc::Channel>> {
-    std::shared_ptr<grpc::Channel> channel = MakeChannel(p.address());
-    if (absl::Status s = WaitConnected(channel, p.name(), std::chrono::milliseconds(10'000));
-        !s.ok()) {
-      return s;
-    }
-    return channel;
-  };
   for (size_t k = 0; k < d->processes.size(); ++k) {
     const ServiceProcess& p = *d->processes[k];
-    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel = connect(p);
+    absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
+        Connect(p.name(), p.address(), std::chrono::milliseconds(10'000));
     if (!channel.ok()) return channel.status();
     const std::string name = absl::StrCat(p.name(), " at ", p.address());
     if (k == 0) {
@@ -190,19 +186,17 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
 
   // 2. Metrics.
   Metrics metrics;
-  std::unique_ptr<prometheus::Exposer> exposer;
+  std::unique_ptr<MetricsEndpoint> endpoint;
   if (options.metrics_port >= 0) {
-    try {
-      exposer = std::make_unique<prometheus::Exposer>(
-          absl::StrCat("127.0.0.1:", options.metrics_port));
-      exposer->RegisterCollectable(metrics.registry());
-    } catch (const std::exception& e) {
-      err << "scfl run: --metrics-port " << options.metrics_port << ": cannot listen: " << e.what()
+    absl::StatusOr<std::unique_ptr<MetricsEndpoint>> e =
+        MetricsEndpoint::Start("127.0.0.1", options.metrics_port, &metrics);
+    if (!e.ok()) {
+      err << "scfl run: --metrics-port " << options.metrics_port << ": " << e.status().message()
           << "\n";
       return 2;
     }
-    out << "metrics: http://127.0.0.1:" << exposer->GetListeningPorts().front() << "/metrics\n"
-        << std::flush;
+    endpoint = *std::move(e);
+    out << "metrics: http://127.0.0.1:" << endpoint->port() << "/metrics\n" << std::flush;
   }
 
   // 3. The services.
