@@ -4,6 +4,7 @@
 #include <vector>
 
 #include "core/experiment/method.h"
+#include "services/platform/launcher.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/integration/process_util.h"
@@ -95,6 +96,40 @@ TEST(RunTest, EveryMethodMatchesAcrossModes) {
     EXPECT_EQ(csv, ReadFile(b + "/episodes.csv"));
     EXPECT_EQ(ReadFile(a + "/rounds.jsonl"), ReadFile(b + "/rounds.jsonl"));
   }
+}
+
+// Remote mode: services started by someone else (as in deploy/docker-compose.yml), one of them on
+// a Unix socket, give the embedded episodes.
+TEST(RunTest, RemoteModeDrivesRunningServices) {
+  auto start = [](const std::string& name, const std::string& bin, const std::string& listen) {
+    absl::StatusOr<std::unique_ptr<services::ServiceProcess>> p =
+        services::ServiceProcess::Start(name, Bin(bin), {"--listen", listen});
+    EXPECT_TRUE(p.ok()) << p.status();
+    return p.ok() ? *std::move(p) : nullptr;
+  };
+  const std::string dir = TempDir("remote");
+  auto env = start("env", "scfl-env", "unix:" + dir + "/env.sock");
+  auto fed = start("federation", "scfl-federation", "127.0.0.1:0");
+  std::vector<std::unique_ptr<services::ServiceProcess>> learners;
+  std::vector<std::string> args = RunArgs(dir + "/run", "remote",
+                                          {"--env-address", env ? env->address() : "",
+                                           "--federation-address", fed ? fed->address() : ""});
+  for (int i = 0; i < 4; ++i) {
+    learners.push_back(start("learner", "scfl-learner", "127.0.0.1:0"));
+    ASSERT_TRUE(learners.back());
+    args.push_back("--learner-address");
+    args.push_back(learners.back()->address());
+  }
+  ASSERT_TRUE(env && fed);
+  std::string out, err;
+  ASSERT_EQ(RunToEnd(args, dir, &out, &err), 0) << out << err;
+  EXPECT_THAT(out, HasSubstr("remote mode"));
+  const std::string embedded = RunSmoke("remote_ref", "scfl", "embedded");
+  EXPECT_EQ(ReadFile(dir + "/run/episodes.csv"), ReadFile(embedded + "/episodes.csv"));
+  // Too few learners is refused, naming the option.
+  args.resize(args.size() - 2);  // drop the last --learner-address
+  EXPECT_EQ(RunToEnd(args, dir, &out, &err), 1);
+  EXPECT_THAT(err, HasSubstr("--learner-address"));
 }
 
 TEST(RunTest, BadConfigIsRefusedNamingTheKeyBeforeAnythingStarts) {
