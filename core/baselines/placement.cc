@@ -135,4 +135,70 @@ std::vector<int> StaticKMeansActions(const Matrix& positions, const Matrix& targ
   return actions;
 }
 
+absl::StatusOr<nn::Matrix> CentroidDeployment(const env::SwarmConfig& config,
+                                              const nn::Matrix& uav_positions,
+                                              const nn::Matrix& users, nn::Scalar altitude,
+                                              Rng& rng) {
+  const int n = config.num_uavs;
+  absl::StatusOr<nn::Matrix> targets = PlaceUavs(users, n, altitude, BoundsOf(config), rng);
+  if (!targets.ok()) return targets.status();
+  absl::StatusOr<std::vector<int>> match = MatchUavsToTargets(uav_positions, *targets);
+  if (!match.ok()) return match.status();
+  const double d = config.d_min_m;
+  nn::Matrix out(3, n);
+  auto safe = [&](const Eigen::Vector3d& p, int upto) {
+    for (int j = 0; j < upto; ++j) {
+      if ((p - out.col(j)).norm() < d) return false;
+    }
+    return true;
+  };
+  for (int i = 0; i < n; ++i) {
+    const Eigen::Vector3d base = targets->col((*match)[i]);
+    // Candidates in order: the centroid, then d_min up / down, then d_min steps along x.
+    std::vector<Eigen::Vector3d> candidates = {base, base + Eigen::Vector3d(0, 0, d),
+                                               base - Eigen::Vector3d(0, 0, d)};
+    for (int k = 1; k <= 2 * n; ++k) {
+      candidates.push_back(base + Eigen::Vector3d(k * d, 0, 0));
+      candidates.push_back(base - Eigen::Vector3d(k * d, 0, 0));
+    }
+    bool placed = false;
+    for (const Eigen::Vector3d& c : candidates) {
+      if (c.z() < config.h_min_m || c.z() > config.h_max_m || c.x() < config.area.x_min ||
+          c.x() > config.area.x_max || c.y() < config.area.y_min || c.y() > config.area.y_max ||
+          !safe(c, i)) {
+        continue;
+      }
+      out.col(i) = c;
+      placed = true;
+      break;
+    }
+    if (!placed) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "k-means placement: no position within d_min = %g m of UAV %d's centroid keeps C3", d,
+          i + 1));
+    }
+  }
+  return out;
+}
+
+absl::StatusOr<KmeansPlan> PlanKmeans(const env::SwarmConfig& config,
+                                      const nn::Matrix& uav_positions, const nn::Matrix& users,
+                                      nn::Scalar altitude, bool placed, Rng& rng) {
+  KmeansPlan plan;
+  if (placed) {
+    plan.targets = uav_positions;
+    plan.target_of_uav.resize(uav_positions.cols());
+    std::iota(plan.target_of_uav.begin(), plan.target_of_uav.end(), 0);
+    return plan;
+  }
+  absl::StatusOr<nn::Matrix> targets =
+      PlaceUavs(users, config.num_uavs, altitude, BoundsOf(config), rng);
+  if (!targets.ok()) return targets.status();
+  absl::StatusOr<std::vector<int>> match = MatchUavsToTargets(uav_positions, *targets);
+  if (!match.ok()) return match.status();
+  plan.targets = *std::move(targets);
+  plan.target_of_uav = *std::move(match);
+  return plan;
+}
+
 }  // namespace scfl::baselines

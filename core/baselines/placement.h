@@ -81,6 +81,34 @@ std::vector<int> StaticKMeansActions(const nn::Matrix& positions, const nn::Matr
                                      const std::vector<int>& target_of_uav,
                                      const MoveSteps& steps = {});
 
+// Returns the static K-means deployment (SPEC 8, `static_kmeans`: "deploying UAVs at user cluster
+// centroids"), 3 x N: the targets of PlaceUavs for the users at `altitude`, matched to the UAVs'
+// current positions by MatchUavsToTargets, column i for UAV i. Centroids always lie inside D and
+// C1 (clipped); if one comes closer than d_min (C3) to an earlier UAV's, it is moved by d_min in
+// altitude (up, else down, within C1), else along +x / -x, until C3 holds, so the result always
+// satisfies C1-C3 (SwarmEnv::SetUavPositions accepts it). Errors: those of PlaceUavs and
+// MatchUavsToTargets; FailedPrecondition if no C3-safe position was found (a swarm too dense for
+// the area).
+absl::StatusOr<nn::Matrix> CentroidDeployment(const env::SwarmConfig& config,
+                                              const nn::Matrix& uav_positions,
+                                              const nn::Matrix& users, nn::Scalar altitude,
+                                              Rng& rng);
+
+// What a K-means method does in one episode: every UAV flies to targets.col(target_of_uav[i]),
+// then hovers (StaticKMeansActions).
+struct KmeansPlan {
+  nn::Matrix targets;              // 3 x N
+  std::vector<int> target_of_uav;  // N, a permutation
+};
+
+// Returns the episode's plan from the UAVs' positions (3 x N) and the users' (2 x M) at its start:
+// when `placed` (the swarm was put at its centroids by CentroidDeployment, static_kmeans) the
+// targets are the UAVs' own positions, so they hover (no draw from rng); else the PlaceUavs
+// centroids at `altitude`, matched by MatchUavsToTargets (kmeans_flying). Errors: theirs.
+absl::StatusOr<KmeansPlan> PlanKmeans(const env::SwarmConfig& config,
+                                      const nn::Matrix& uav_positions, const nn::Matrix& users,
+                                      nn::Scalar altitude, bool placed, Rng& rng);
+
 }  // namespace scfl::baselines
 
 #endif  // SCFL_CORE_BASELINES_PLACEMENT_H_

@@ -35,6 +35,11 @@ MethodSpec Baseline(std::string name, std::string description, LearnerKind learn
   return m;
 }
 
+MethodSpec Placed(MethodSpec m) {
+  m.place_at_reset = true;
+  return m;
+}
+
 std::vector<MethodSpec> BuildRegistry() {
   using A = AdvantageMode;
   using L = LocalMode;
@@ -55,7 +60,11 @@ std::vector<MethodSpec> BuildRegistry() {
             L::kWeightedSum, G::kFedAvg, T::kNone),
       Baseline("fed_maddpg", "Fed-MADDPG: centralised Q, Gumbel-softmax actors, FedAvg",
                LearnerKind::kMaddpg),
-      Baseline("static_kmeans", "Static K-means: UAVs hover at the k-means++ centroids",
+      Placed(Baseline("static_kmeans",
+                      "Static K-means: UAVs placed at the k-means++ centroids at every reset, hover",
+                      LearnerKind::kStaticKmeans)),
+      Baseline("kmeans_flying",
+               "K-means flying: from the initial positions, fly to the k-means++ centroids, hover",
                LearnerKind::kStaticKmeans),
   };
 }

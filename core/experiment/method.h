@@ -11,7 +11,8 @@
 //   fed_mappo_ewc      MAPPO    scalarised  weighted sum      FedAvg       none        lambda 10
 //   fed_mappo          MAPPO    scalarised  weighted sum      FedAvg       none        -
 //   fed_maddpg         MADDPG   scalarised  -                 FedAvg       none        -
-//   static_kmeans      k-means  -           -                 -            none        -
+//   static_kmeans      k-means  -           -                 -            none        -   (placed)
+//   kmeans_flying      k-means  -           -                 -            none        -   (flies)
 #ifndef SCFL_CORE_EXPERIMENT_METHOD_H_
 #define SCFL_CORE_EXPERIMENT_METHOD_H_
 
@@ -28,7 +29,8 @@ namespace scfl::experiment {
 enum class LearnerKind {
   kMappo,         // G-MAPPO / Fed-MAPPO: UavLearner + GbsServer (on-policy, federated gradients)
   kMaddpg,        // Fed-MADDPG (core/baselines/maddpg.h)
-  kStaticKmeans,  // static k-means placement, no learning (core/baselines/placement.h)
+  kStaticKmeans,  // k-means centroids, no learning (core/baselines/placement.h); placed at every
+                  // reset or flown to, as MethodSpec::place_at_reset says
 };
 
 // What advantage the actor's PPO loss uses.
@@ -68,6 +70,9 @@ struct MethodSpec {
   nn::Scalar soft_beta = 1.0;   // kSoft only, in [0, 1]
   bool ewc = false;             // EWC consolidation at every task end and its penalty gradient
   nn::Scalar ewc_lambda = 0.0;  // lambda of lambda/2 sum F (theta - theta*)^2 when ewc
+  // The UAVs are placed at the k-means++ centroids of the users at every episode reset
+  // (static_kmeans, SPEC 8) instead of starting from SwarmConfig.initial_xy.
+  bool place_at_reset = false;
 };
 
 // Returns every registered method, in the order of the table above.

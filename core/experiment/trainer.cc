@@ -7,6 +7,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/baselines/placement.h"
+#include "core/experiment/evaluation.h"
 #include "core/rl/rollout_buffer.h"
 #include "core/rl/schedules.h"
 
@@ -141,7 +142,8 @@ absl::StatusOr<std::vector<EpisodeRow>> Trainer::Run() {
   const int total = options_.chain.total_episodes();
   for (int e = 0; e < total; ++e) {
     const env::PhaseSpec& phase = options_.chain.phases[options_.chain.PhaseOf(e)];
-    if (absl::Status s = env_.Reset(env::EpisodeSeed(options_.seed, e), phase); !s.ok()) {
+    if (absl::Status s = StartEpisode(options_, method_, env::EpisodeSeed(options_.seed, e), phase, env_);
+        !s.ok()) {
       return Context(s, "env reset");
     }
     EpisodeRow row;
@@ -306,18 +308,15 @@ absl::Status Trainer::RunMaddpgEpisode(int episode, EpisodeRow* row) {
 }
 
 absl::Status Trainer::RunKmeansEpisode(int episode, EpisodeRow* row) {
-  const nn::Matrix users = env_.users().positions();
-  absl::StatusOr<nn::Matrix> targets =
-      baselines::PlaceUavs(users, options_.env.num_uavs, options_.kmeans_altitude_m,
-                           baselines::BoundsOf(options_.env), kmeans_rng_);
-  if (!targets.ok()) return Context(targets.status(), "k-means placement");
-  absl::StatusOr<std::vector<int>> match =
-      baselines::MatchUavsToTargets(nn::Matrix(env_.uav_positions()), *targets);
-  if (!match.ok()) return Context(match.status(), "k-means matching");
+  absl::StatusOr<baselines::KmeansPlan> plan = baselines::PlanKmeans(
+      options_.env, nn::Matrix(env_.uav_positions()), nn::Matrix(env_.users().positions()),
+      options_.kmeans_altitude_m, method_.place_at_reset, kmeans_rng_);
+  if (!plan.ok()) return Context(plan.status(), "k-means placement");
   const baselines::MoveSteps steps = baselines::StepsOf(options_.env);
   for (int t = 0; t < options_.env.horizon; ++t) {
     const std::vector<int> actions =
-        baselines::StaticKMeansActions(nn::Matrix(env_.uav_positions()), *targets, *match, steps);
+        baselines::StaticKMeansActions(nn::Matrix(env_.uav_positions()), plan->targets,
+                                       plan->target_of_uav, steps);
     absl::StatusOr<const env::StepResult*> step = env_.Step(actions);
     if (!step.ok()) return Context(step.status(), "env step");
     AddStep(**step, row);

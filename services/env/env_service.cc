@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
+#include "core/experiment/evaluation.h"
 #include "core/env/task_chain.h"
 #include "core/experiment/scenario.h"
 #include "services/common/convert.h"
@@ -87,7 +88,13 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   }
   const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e)];
   // As core/experiment/trainer.cc: the episode's users from EpisodeSeed(run seed, episode).
-  if (absl::Status s = env_->Reset(env::EpisodeSeed(config_->trainer.seed, e), phase); !s.ok()) {
+  // StartEpisode also places static_kmeans at its centroids (SPEC 8).
+  absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config_->method);
+  if (!method.ok()) return method.status();
+  if (absl::Status s = experiment::StartEpisode(config_->trainer, *method,
+                                                env::EpisodeSeed(config_->trainer.seed, e), phase,
+                                                *env_);
+      !s.ok()) {
     return s;
   }
   if (pending_ != nullptr) {

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/experiment/evaluation.h"
 #include "core/align/ewc.h"
 #include "core/baselines/placement.h"
 #include "core/env/swarm_env.h"
@@ -16,7 +17,7 @@
 namespace scfl::services {
 namespace {
 
-constexpr std::string_view kMaddpgCheckpointTag = "scfl.services.FederationService.FedMaddpg.v1";
+constexpr std::string_view kMaddpgCheckpointTag = experiment::kFedMaddpgCheckpointTag;
 
 absl::Status Prefixed(const absl::Status& s, const std::string& prefix) {
   if (s.ok()) return s;
@@ -433,19 +434,18 @@ absl::Status FederationService::KmeansAct(State& s, const pb::CentralActRequest&
   absl::StatusOr<nn::Matrix> uav = FromProto(request.uav_positions(), "uav_positions", 3, n);
   if (!uav.ok()) return uav.status();
   if (request.t() == 0) {
-    // Trainer::RunKmeansEpisode at the reset: k-means++ targets of the users' (x, y), matched.
+    // Trainer::RunKmeansEpisode at the reset: baselines::PlanKmeans (static_kmeans was placed
+    // by the env at its reset and hovers; kmeans_flying flies to the centroids).
     absl::StatusOr<nn::Matrix> users = FromProto(request.user_positions(), "user_positions", 3);
     if (!users.ok()) return users.status();
     Rng rng = s.kmeans_rng;
-    absl::StatusOr<nn::Matrix> targets =
-        baselines::PlaceUavs(nn::Matrix(users->topRows(2)), n, o.kmeans_altitude_m,
-                             baselines::BoundsOf(o.env), rng);
-    if (!targets.ok()) return Prefixed(targets.status(), "user_positions: ");
-    absl::StatusOr<std::vector<int>> match = baselines::MatchUavsToTargets(*uav, *targets);
-    if (!match.ok()) return Prefixed(match.status(), "uav_positions: ");
+    absl::StatusOr<baselines::KmeansPlan> plan =
+        baselines::PlanKmeans(o.env, *uav, nn::Matrix(users->topRows(2)), o.kmeans_altitude_m,
+                              s.method.place_at_reset, rng);
+    if (!plan.ok()) return Prefixed(plan.status(), "user_positions: ");
     s.kmeans_rng = rng;
-    s.placement = Placement{.episode = request.episode(), .targets = std::move(*targets),
-                            .target_of_uav = std::move(*match)};
+    s.placement = Placement{.episode = request.episode(), .targets = std::move(plan->targets),
+                            .target_of_uav = std::move(plan->target_of_uav)};
   } else {
     if (!s.placement.has_value()) {
       return absl::FailedPreconditionError(absl::StrFormat(
