@@ -130,3 +130,7 @@ maddpg:
   batch_size: 64
   replay_capacity: 20000         # 100 episodes of 200 steps
   warmup: 1000
+
+evaluation:                      # SPEC 9 frozen-policy evaluation at every phase end: the current and
+  episodes: 10                   # the untrained policy on every phase, 10 episodes each, greedy
+  mode: greedy                   # (sampled: scfl eval --sampled)

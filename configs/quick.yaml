@@ -15,3 +15,7 @@ chain:
 
 maddpg:
   replay_capacity: 15000         # the whole run (75 episodes of 200 steps)
+
+evaluation:                      # SPEC 9: at every phase end, the current and the untrained policy
+  episodes: 10                   # act frozen on every phase (evaluations.csv)
+  mode: greedy

@@ -23,3 +23,6 @@ maddpg:
   batch_size: 16
   warmup: 16                     # updates from step 16 on (the chain has 120 steps)
   replay_capacity: 200
+
+evaluation:
+  episodes: 2                    # frozen evaluation at every phase end (paper: 10)

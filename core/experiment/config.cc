@@ -97,6 +97,7 @@ struct EnumName {
 constexpr EnumName<env::UserLayout> kLayouts[] = {{env::UserLayout::kUrban, "thomas"},
                                                   {env::UserLayout::kSuburban, "gmm"},
                                                   {env::UserLayout::kRural, "poisson"}};
+constexpr EnumName<bool> kEvaluationModes[] = {{false, "greedy"}, {true, "sampled"}};
 constexpr EnumName<nn::Activation> kActivations[] = {{nn::Activation::kTanh, "tanh"},
                                                      {nn::Activation::kRelu, "relu"}};
 
@@ -564,6 +565,10 @@ void VisitRunConfig(V& v, S& c) {
   VisitChain(v, c.trainer.chain.phases);
   v.Map("training", [&](auto& m) { VisitTraining(m, c.trainer); });
   v.Map("maddpg", [&](auto& m) { VisitMaddpg(m, c.trainer.maddpg); });
+  v.Map("evaluation", [&](auto& m) {
+    m.Int("episodes", c.evaluation.episodes, Between(0, 10000));
+    m.Enum("mode", c.evaluation.sampled, kEvaluationModes, "evaluation mode");
+  });
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -78,6 +78,11 @@
 //     batch_size: 64            >= 1
 //     replay_capacity: 20000    >= batch_size
 //     warmup: 1000              in [0, replay_capacity]
+//   evaluation:                 EvaluationConfig (SPEC 9): at the end of every phase the run's
+//                               current and untrained policies act frozen on every phase of the
+//                               chain; rows go to evaluations.csv
+//     episodes: 10              per (policy, phase), >= 0 (0 = off)
+//     mode: greedy              greedy (argmax) | sampled
 //
 // Strictness: an unknown or duplicated key at any level, a wrong type (a quoted string or a list
 // where a number is expected, a non-integer for an int, a list of the wrong length), an out-of-range
@@ -106,10 +111,18 @@ namespace scfl::experiment {
 // env::DefaultTaskChain() (Urban -> Suburban -> Rural, M = 100, 100 episodes each) and seed 1.
 TrainerOptions DefaultTrainerOptions();
 
+// The frozen-policy evaluation a run does at the end of every phase (SPEC 9,
+// core/experiment/evaluation.h): its current policy and its untrained one on every phase.
+struct EvaluationConfig {
+  int episodes = 10;     // evaluation episodes per (policy, phase); 0 = no evaluation
+  bool sampled = false;  // sample the actions (mode: sampled) instead of the argmax (greedy)
+};
+
 struct RunConfig {
   std::string method = "scfl";                       // a registry name (FindMethod)
   uint64_t seed = 1;                                 // run seed
   TrainerOptions trainer = DefaultTrainerOptions();  // trainer.seed == seed
+  EvaluationConfig evaluation;
 };
 
 // Converts YAML text (the layout above) into a RunConfig. An empty document gives RunConfig{}.

@@ -458,10 +458,15 @@ absl::Status GbsServer::Restore(std::string_view data) {
   }
   const int64_t expected[5] = {options_.num_agents, options_.obs_dim, options_.state_dim,
                                options_.num_actions, options_.num_objectives};
-  for (int64_t e : expected) {
+  constexpr const char* kShapeNames[5] = {"number of agents", "observation size", "state size",
+                                           "number of actions", "number of objectives"};
+  for (int k = 0; k < 5; ++k) {
     absl::StatusOr<int64_t> v = nn::ReadInt(&in);
     if (!v.ok()) return fail(v.status().message());
-    if (*v != e) return fail("the checkpoint's shapes differ from this server's options");
+    if (*v != expected[k]) {
+      return fail(absl::StrFormat("the checkpoint's %s is %d, this server's is %d", kShapeNames[k],
+                                  *v, expected[k]));
+    }
   }
   absl::StatusOr<int64_t> seed = nn::ReadInt(&in);
   if (!seed.ok()) return fail(seed.status().message());

@@ -75,6 +75,21 @@ std::string EpisodeCsvLine(const EpisodeRow& r) {
                       G17(r.total_reward), ",", G17(r.energy_j), ",", r.violations, ",", r.rounds);
 }
 
+std::string EvaluationsCsvHeader() {
+  return "method,seed,after_task,phase,policy,episode,num_users,throughput_mbps,jfi_rate,coverage,"
+         "min_qos_mbps,jfi_load,total_reward,energy_j,violations";
+}
+
+std::string EvaluationCsvLine(const EvaluationRow& e) {
+  const EpisodeRow& r = e.episode;
+  return absl::StrCat(CsvField(r.method), ",", r.seed, ",", CsvField(e.after_task), ",",
+                      CsvField(r.phase), ",", CsvField(e.policy), ",", r.episode, ",", r.num_users,
+                      ",", G17(r.kpis.throughput_mbps), ",", G17(r.kpis.jfi_rate), ",",
+                      G17(r.kpis.coverage), ",", G17(r.kpis.min_qos_mbps), ",",
+                      G17(r.kpis.jfi_load), ",", G17(r.total_reward), ",", G17(r.energy_j), ",",
+                      r.violations);
+}
+
 std::string RoundJsonLine(const std::string& method, uint64_t seed, int episode,
                           const std::string& phase, const RoundSummary& s) {
   // ordered_json keeps the documented key order in the file.
@@ -136,6 +151,11 @@ absl::StatusOr<RunFolder> RunFolder::Create(const std::string& dir, const RunCon
   if (!*f.episodes_) return IoError(f.episodes_path(), "write");
   f.rounds_ = std::make_unique<std::ofstream>(f.rounds_path(), std::ios::binary | std::ios::trunc);
   if (!*f.rounds_) return IoError(f.rounds_path(), "write");
+  f.evaluations_ =
+      std::make_unique<std::ofstream>(f.evaluations_path(), std::ios::binary | std::ios::trunc);
+  if (!*f.evaluations_) return IoError(f.evaluations_path(), "write");
+  *f.evaluations_ << EvaluationsCsvHeader() << '\n' << std::flush;
+  if (!*f.evaluations_) return IoError(f.evaluations_path(), "write");
   return f;
 }
 
@@ -149,6 +169,12 @@ absl::Status RunFolder::AppendRound(int episode, const std::string& phase,
                                     const RoundSummary& summary) {
   *rounds_ << RoundJsonLine(method_, seed_, episode, phase, summary) << '\n' << std::flush;
   if (!*rounds_) return IoError(rounds_path(), "append to");
+  return absl::OkStatus();
+}
+
+absl::Status RunFolder::AppendEvaluation(const EvaluationRow& row) {
+  *evaluations_ << EvaluationCsvLine(row) << '\n' << std::flush;
+  if (!*evaluations_) return IoError(evaluations_path(), "append to");
   return absl::OkStatus();
 }
 

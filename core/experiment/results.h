@@ -4,6 +4,8 @@
 //   DIR/config.yaml            ToYaml(config): every key with its effective value
 //   DIR/episodes.csv           EpisodesCsvHeader() then one EpisodeCsvLine per episode
 //   DIR/rounds.jsonl           one RoundJsonLine per federated round
+//   DIR/evaluations.csv        EvaluationsCsvHeader() then one line per frozen-policy evaluation
+//                              episode at the end of every phase (core/experiment/evaluation.h)
 //   DIR/checkpoints/<task>.ckpt  binary checkpoints (e.g. GbsServer::Save() at a task end)
 //
 // Doubles are written so that they read back bit-exactly (%.17g in the CSV, nlohmann_json's shortest
@@ -42,6 +44,13 @@ struct EpisodeRow {
   int rounds = 0;            // federated rounds applied during the episode
 };
 
+// One frozen-policy evaluation episode (one row of evaluations.csv, SPEC 9).
+struct EvaluationRow {
+  std::string after_task;  // the task after which the policy was saved
+  std::string policy;      // "trained" or "untrained"
+  EpisodeRow episode;      // method, seed, phase, episode = evaluation episode index, KPIs
+};
+
 // Adds one step's outcome to an episode's sums (KPIs, reward, energy, violations).
 void AddStep(const env::StepResult& step, EpisodeRow* row);
 // Turns the sums of `steps` steps into the row: the KPIs become their mean over the steps.
@@ -55,6 +64,13 @@ std::string EpisodesCsvHeader();
 // Returns the CSV line of `row` (no newline), doubles with %.17g. Method and phase names are written
 // as they are when they contain no ',', '"' or line break, else quoted as RFC 4180 says.
 std::string EpisodeCsvLine(const EpisodeRow& row);
+
+// Returns the evaluations.csv header line (no newline):
+// method,seed,after_task,phase,policy,episode,num_users,throughput_mbps,jfi_rate,coverage,
+// min_qos_mbps,jfi_load,total_reward,energy_j,violations
+std::string EvaluationsCsvHeader();
+// Returns the CSV line of `row` (no newline), written as EpisodeCsvLine writes its fields.
+std::string EvaluationCsvLine(const EvaluationRow& row);
 
 // Returns one rounds.jsonl line (no newline): a JSON object with the keys method, seed, episode,
 // phase, then every field of `summary` under its own name (round, client_ids, weights, cosines,
@@ -80,6 +96,8 @@ class RunFolder {
   absl::Status AppendEpisode(const EpisodeRow& row);
   // Appends RoundJsonLine(config method, config seed, episode, phase, summary) to rounds.jsonl.
   absl::Status AppendRound(int episode, const std::string& phase, const RoundSummary& summary);
+  // Appends EvaluationCsvLine(row) to evaluations.csv (started with its header by Create).
+  absl::Status AppendEvaluation(const EvaluationRow& row);
   // Writes `bytes` to DIR/checkpoints/<task>.ckpt (replacing it). Errors: a task name that is empty,
   // "." / "..", or contains '/' or '\\' (it must stay inside checkpoints/); the write failed.
   absl::Status WriteCheckpoint(const std::string& task, std::string_view bytes);
@@ -87,6 +105,7 @@ class RunFolder {
   const std::string& dir() const { return dir_; }
   std::string episodes_path() const { return dir_ + "/episodes.csv"; }
   std::string rounds_path() const { return dir_ + "/rounds.jsonl"; }
+  std::string evaluations_path() const { return dir_ + "/evaluations.csv"; }
   std::string config_path() const { return dir_ + "/config.yaml"; }
   std::string checkpoint_path(const std::string& task) const {
     return dir_ + "/checkpoints/" + task + ".ckpt";
@@ -101,6 +120,7 @@ class RunFolder {
   // unique_ptr keeps RunFolder movable into a StatusOr.
   std::unique_ptr<std::ofstream> episodes_;
   std::unique_ptr<std::ofstream> rounds_;
+  std::unique_ptr<std::ofstream> evaluations_;
 };
 
 }  // namespace scfl::experiment

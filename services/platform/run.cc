@@ -13,6 +13,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/experiment/config.h"
+#include "core/experiment/evaluation.h"
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
 #include "services/common/convert.h"
@@ -263,9 +264,36 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
                        const pb::RoundSummary& r) -> absl::Status {
     return folder->AppendRound(episode, phase, FromProto(r));
   };
+  // The run's starting point, so that `scfl eval --checkpoint initial` can check its untrained
+  // control (the same bytes the federation holds after Configure).
+  if (experiment::Learns(*method)) {
+    absl::StatusOr<std::string> initial =
+        experiment::InitialCheckpoint(config->trainer, *method);
+    absl::Status s = initial.ok() ? folder->WriteCheckpoint("initial", *initial) : initial.status();
+    if (!s.ok()) {
+      err << "scfl run: " << s.message() << "\n";
+      return 1;
+    }
+  }
+  // At every task end: the checkpoint, then the frozen evaluation of the current and the untrained
+  // policy on every phase (SPEC 9; core code, so the same in every mode).
   hooks.on_task_end = [&](const std::string& task, const std::string& ckpt) -> absl::Status {
-    if (ckpt.empty()) return absl::OkStatus();
-    return folder->WriteCheckpoint(task, ckpt);
+    if (!ckpt.empty()) {
+      if (absl::Status s = folder->WriteCheckpoint(task, ckpt); !s.ok()) return s;
+    }
+    if (config->evaluation.episodes == 0) return absl::OkStatus();
+    absl::StatusOr<std::vector<experiment::EvaluationRow>> rows = experiment::EvaluateAfterTask(
+        config->trainer, *method, task,
+        ckpt.empty() ? std::nullopt : std::optional<std::string>(ckpt),
+        config->evaluation.episodes, config->evaluation.sampled);
+    if (!rows.ok()) {
+      return absl::Status(rows.status().code(),
+                          absl::StrCat("evaluation after task ", task, ": ", rows.status().message()));
+    }
+    for (const experiment::EvaluationRow& r : *rows) {
+      if (absl::Status s = folder->AppendEvaluation(r); !s.ok()) return s;
+    }
+    return absl::OkStatus();
   };
   const absl::Status s = RunChain(*config, yaml, set, hooks, driver_options);
   progress.Finish();
@@ -279,7 +307,8 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
                          options.mode == RunMode::kEmbedded     ? "embedded"
                          : options.mode == RunMode::kRemote ? "remote"
                                                             : "distributed")
-      << "results: " << folder->dir() << " (config.yaml, episodes.csv, rounds.jsonl, checkpoints/)\n";
+      << "results: " << folder->dir()
+      << " (config.yaml, episodes.csv, rounds.jsonl, evaluations.csv, checkpoints/)\n";
   return 0;
 }
 

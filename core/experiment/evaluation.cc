@@ -1,0 +1,268 @@
+#include "core/experiment/evaluation.h"
+
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/align/gdpo.h"
+#include "core/baselines/maddpg.h"
+#include "core/baselines/placement.h"
+#include "core/experiment/gbs_server.h"
+#include "core/nn/categorical.h"
+#include "core/nn/serialize.h"
+
+namespace scfl::experiment {
+namespace {
+
+const std::string kTrained = "trained";
+const std::string kUntrained = "untrained";
+
+// The global actor of G-MAPPO, shared by every UAV on its own observation.
+class SharedActorPolicy final : public FrozenPolicy {
+ public:
+  SharedActorPolicy(nn::Mlp actor, bool sampled, const std::string& label)
+      : actor_(std::move(actor)), sampled_(sampled), label_(label) {}
+
+  absl::Status Begin(const env::SwarmEnv&, Rng action_rng) override {
+    rng_ = action_rng;
+    return absl::OkStatus();
+  }
+  absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
+    const nn::Matrix logits = actor_.Forward(env.last().observations);
+    actions->resize(logits.cols());
+    for (int i = 0; i < logits.cols(); ++i) {
+      (*actions)[i] = sampled_ ? nn::Sample(logits.col(i), rng_) : nn::Greedy(logits.col(i));
+    }
+    return absl::OkStatus();
+  }
+  const std::string& label() const override { return label_; }
+
+ private:
+  nn::Mlp actor_;
+  bool sampled_;
+  std::string label_;
+  Rng rng_;
+};
+
+// Fed-MADDPG's federated actor (greedy: no Gumbel noise; sampled: with it).
+class MaddpgPolicy final : public FrozenPolicy {
+ public:
+  MaddpgPolicy(baselines::FedMaddpg maddpg, bool sampled, const std::string& label)
+      : maddpg_(std::move(maddpg)), sampled_(sampled), label_(label) {}
+
+  absl::Status Begin(const env::SwarmEnv&, Rng action_rng) override {
+    rng_ = action_rng;
+    return absl::OkStatus();
+  }
+  absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
+    *actions = maddpg_.ActAll(env.last().observations, sampled_, rng_);
+    return absl::OkStatus();
+  }
+  const std::string& label() const override { return label_; }
+
+ private:
+  baselines::FedMaddpg maddpg_;
+  bool sampled_;
+  std::string label_;
+  Rng rng_;
+};
+
+// The K-means heuristic (baselines::PlanKmeans at the episode start, k-means++ seeded from the
+// episode's action stream), then fly there and hover; static_kmeans was placed and hovers.
+class KmeansPolicy final : public FrozenPolicy {
+ public:
+  KmeansPolicy(const TrainerOptions& options, const MethodSpec& method)
+      : options_(options), place_at_reset_(method.place_at_reset) {}
+
+  absl::Status Begin(const env::SwarmEnv& env, Rng action_rng) override {
+    absl::StatusOr<baselines::KmeansPlan> plan = baselines::PlanKmeans(
+        options_.env, nn::Matrix(env.uav_positions()), nn::Matrix(env.users().positions()),
+        options_.kmeans_altitude_m, place_at_reset_, action_rng);
+    if (!plan.ok()) return plan.status();
+    plan_ = *std::move(plan);
+    return absl::OkStatus();
+  }
+  absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
+    *actions = baselines::StaticKMeansActions(nn::Matrix(env.uav_positions()), plan_.targets,
+                                              plan_.target_of_uav, baselines::StepsOf(options_.env));
+    return absl::OkStatus();
+  }
+  const std::string& label() const override { return kTrained; }
+
+ private:
+  const TrainerOptions& options_;
+  bool place_at_reset_;
+  baselines::KmeansPlan plan_;
+};
+
+absl::Status Prefixed(const absl::Status& s, std::string_view prefix) {
+  return absl::Status(s.code(), absl::StrCat(std::string(prefix), s.message()));
+}
+
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMappo(const TrainerOptions& options,
+                                                        const MethodSpec& method,
+                                                        const PolicySource& source) {
+  absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);
+  if (!server.ok()) return server.status();
+  if (source.checkpoint.has_value()) {
+    if (absl::Status s = server->Restore(*source.checkpoint); !s.ok()) {
+      return Prefixed(s, "checkpoint: ");
+    }
+  }
+  return std::make_unique<SharedActorPolicy>(
+      server->actor(), source.sampled, source.checkpoint.has_value() ? kTrained : kUntrained);
+}
+
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMaddpg(const TrainerOptions& options,
+                                                         const PolicySource& source) {
+  Rng init = Rng::Stream(options.seed, "maddpg_init");
+  absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
+  if (!m.ok()) return m.status();
+  if (source.checkpoint.has_value()) {
+    std::string_view in = *source.checkpoint;
+    absl::StatusOr<std::string> tag = nn::ReadString(&in);
+    if (!tag.ok()) return Prefixed(tag.status(), "checkpoint: ");
+    if (*tag != kFedMaddpgCheckpointTag) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "checkpoint: a \"%s\" checkpoint, not a Fed-MADDPG federation's (\"%s\")", *tag,
+          kFedMaddpgCheckpointTag));
+    }
+    absl::StatusOr<std::string> learner = nn::ReadString(&in);
+    if (!learner.ok()) return Prefixed(learner.status(), "checkpoint: ");
+    if (absl::Status s = m->Restore(*learner); !s.ok()) return Prefixed(s, "checkpoint: ");
+  }
+  return std::make_unique<MaddpgPolicy>(*std::move(m), source.sampled,
+                                        source.checkpoint.has_value() ? kTrained : kUntrained);
+}
+
+}  // namespace
+
+uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode) {
+  return Rng::Stream(run_seed, "env/eval")
+      .Child(static_cast<uint64_t>(phase_index))
+      .Child(static_cast<uint64_t>(episode))
+      .Next();
+}
+
+bool Learns(const MethodSpec& method) { return method.learner != LearnerKind::kStaticKmeans; }
+
+absl::Status StartEpisode(const TrainerOptions& options, const MethodSpec& method,
+                          uint64_t episode_seed, const env::PhaseSpec& phase, env::SwarmEnv& env) {
+  if (absl::Status s = env.Reset(episode_seed, phase); !s.ok()) return s;
+  if (!method.place_at_reset) return absl::OkStatus();
+  Rng rng = Rng::Stream(episode_seed, "kmeans/placement");
+  absl::StatusOr<nn::Matrix> placed =
+      baselines::CentroidDeployment(options.env, nn::Matrix(env.uav_positions()),
+                                    nn::Matrix(env.users().positions()), options.kmeans_altitude_m,
+                                    rng);
+  if (!placed.ok()) return placed.status();
+  return env.SetUavPositions(*placed);
+}
+
+absl::StatusOr<std::string> InitialCheckpoint(const TrainerOptions& options,
+                                              const MethodSpec& method) {
+  if (method.learner == LearnerKind::kMappo) {
+    absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);
+    if (!server.ok()) return server.status();
+    return server->Save();
+  }
+  if (method.learner == LearnerKind::kMaddpg) {
+    Rng init = Rng::Stream(options.seed, "maddpg_init");
+    absl::StatusOr<baselines::FedMaddpg> m =
+        baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
+    if (!m.ok()) return m.status();
+    std::string out;
+    nn::AppendString(&out, kFedMaddpgCheckpointTag);
+    nn::AppendString(&out, m->Save());
+    align::RewardStats(env::kNumObjectives).AppendTo(&out);
+    return out;
+  }
+  return absl::FailedPreconditionError(
+      absl::StrCat("method ", method.name, " learns nothing: it has no checkpoint"));
+}
+
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const TrainerOptions& options,
+                                                         const MethodSpec& method,
+                                                         const PolicySource& source) {
+  switch (method.learner) {
+    case LearnerKind::kMappo: return LoadMappo(options, method, source);
+    case LearnerKind::kMaddpg: return LoadMaddpg(options, source);
+    case LearnerKind::kStaticKmeans: return std::make_unique<KmeansPolicy>(options, method);
+  }
+  return absl::InternalError("LoadPolicy: unknown learner kind");
+}
+
+absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const TrainerOptions& options,
+                                                          const MethodSpec& method,
+                                                          int phase_index, int episodes,
+                                                          const std::string& after_task,
+                                                          FrozenPolicy& policy) {
+  const int num_phases = static_cast<int>(options.chain.phases.size());
+  if (phase_index < 0 || phase_index >= num_phases) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("phase: index %d not in [0, %d)", phase_index, num_phases));
+  }
+  if (episodes < 0) {
+    return absl::InvalidArgumentError(absl::StrFormat("episodes: must be >= 0 (got %d)", episodes));
+  }
+  absl::StatusOr<env::SwarmEnv> env = env::SwarmEnv::Create(options.env);
+  if (!env.ok()) return env.status();
+  const env::PhaseSpec& phase = options.chain.phases[phase_index];
+  std::vector<EvaluationRow> rows;
+  std::vector<int> actions;
+  for (int e = 0; e < episodes; ++e) {
+    const uint64_t seed = EvaluationEpisodeSeed(options.seed, phase_index, e);
+    if (absl::Status s = StartEpisode(options, method, seed, phase, *env); !s.ok()) return s;
+    const Rng action_rng = Rng::Stream(options.seed, "eval/actions")
+                               .Child(static_cast<uint64_t>(phase_index))
+                               .Child(static_cast<uint64_t>(e));
+    if (absl::Status s = policy.Begin(*env, action_rng); !s.ok()) return s;
+    EvaluationRow row;
+    row.after_task = after_task;
+    row.policy = policy.label();
+    row.episode.method = method.name;
+    row.episode.seed = options.seed;
+    row.episode.phase = phase.name;
+    row.episode.episode = e;
+    row.episode.episode_in_phase = e;
+    row.episode.num_users = phase.users.num_users;
+    for (int t = 0; t < options.env.horizon; ++t) {
+      if (absl::Status s = policy.Act(*env, &actions); !s.ok()) return s;
+      absl::StatusOr<const env::StepResult*> step = env->Step(actions);
+      if (!step.ok()) return step.status();
+      AddStep(**step, &row.episode);
+      if ((*step)->done) break;
+    }
+    FinishEpisode(env->t(), &row.episode);
+    rows.push_back(std::move(row));
+  }
+  return rows;
+}
+
+absl::StatusOr<std::vector<EvaluationRow>> EvaluateAfterTask(
+    const TrainerOptions& options, const MethodSpec& method, const std::string& after_task,
+    const std::optional<std::string>& checkpoint, int episodes, bool sampled) {
+  std::vector<std::unique_ptr<FrozenPolicy>> policies;
+  absl::StatusOr<std::unique_ptr<FrozenPolicy>> trained =
+      LoadPolicy(options, method, PolicySource{.checkpoint = checkpoint, .sampled = sampled});
+  if (!trained.ok()) return trained.status();
+  policies.push_back(*std::move(trained));
+  if (Learns(method) && checkpoint.has_value()) {
+    absl::StatusOr<std::unique_ptr<FrozenPolicy>> untrained =
+        LoadPolicy(options, method, PolicySource{.checkpoint = std::nullopt, .sampled = sampled});
+    if (!untrained.ok()) return untrained.status();
+    policies.push_back(*std::move(untrained));
+  }
+  std::vector<EvaluationRow> rows;
+  for (int j = 0; j < static_cast<int>(options.chain.phases.size()); ++j) {
+    for (auto& policy : policies) {
+      absl::StatusOr<std::vector<EvaluationRow>> r =
+          EvaluatePolicy(options, method, j, episodes, after_task, *policy);
+      if (!r.ok()) return r.status();
+      for (EvaluationRow& row : *r) rows.push_back(std::move(row));
+    }
+  }
+  return rows;
+}
+
+}  // namespace scfl::experiment
