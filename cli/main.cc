@@ -5,6 +5,7 @@
 #include <CLI/CLI.hpp>
 
 #include "cli/demo.h"
+#include "cli/eval.h"
 #include "cli/evaluate.h"
 #include "services/platform/run.h"
 
@@ -24,6 +25,19 @@ int main(int argc, char** argv) {
   demo_cmd->add_option("--seed", demo.seed, "Run seed");
   demo_cmd->add_option("--users", demo.num_users, "Users per phase (M)")->check(CLI::Range(1, 100000));
   demo_cmd->add_option("--episodes", demo.episodes_per_phase, "Episodes per phase")->check(CLI::Range(1, 100000));
+
+  scfl::cli::EvalOptions eval;
+  auto* eval_cmd = app.add_subcommand(
+      "eval", "Evaluate a run's saved policy frozen, no learning (SPEC 9); CSV on stdout or --out");
+  eval_cmd->add_option("--run", eval.run_dir, "Run folder (written by scfl run)")->required();
+  eval_cmd->add_option("--checkpoint", eval.checkpoint,
+                       "Task whose end-of-task checkpoint to evaluate (default: the chain's last)");
+  eval_cmd->add_option("--phase", eval.phase, "Evaluate on this phase only (default: every phase)");
+  eval_cmd->add_option("--episodes", eval.episodes, "Evaluation episodes per phase")
+      ->check(CLI::Range(0, 10000));
+  eval_cmd->add_flag("--sampled", eval.sampled, "Sample actions from the policy (default: greedy argmax)");
+  eval_cmd->add_flag("--untrained", eval.untrained, "Evaluate the run's initial (untrained) policy");
+  eval_cmd->add_option("--out", eval.out_path, "Write the CSV to this file instead of stdout");
 
   scfl::services::PlatformOptions run;
   std::string mode = "embedded";
@@ -72,6 +86,7 @@ int main(int argc, char** argv) {
     run.progress = !no_progress;
     return scfl::services::RunPlatform(run, std::cout, std::cerr);
   }
+  if (*eval_cmd) return scfl::cli::RunEval(eval, std::cout, std::cerr);
   if (*demo_cmd) return scfl::cli::RunDemo(demo, std::cout, std::cerr);
   return 0;
 }
