@@ -10,7 +10,8 @@
 namespace scfl::align {
 namespace {
 
-constexpr std::string_view kRewardStatsTag = "scfl.align.RewardStats.v1";
+constexpr std::string_view kRewardStatsTag = "scfl.align.RewardStats.v1";          // int64 count
+constexpr std::string_view kWeightedRewardStatsTag = "scfl.align.RewardStats.v2";  // double count
 
 }  // namespace
 
@@ -18,10 +19,11 @@ RewardStats::RewardStats(int num_objectives)
     : mean_(Vector::Zero(std::max(0, num_objectives))),
       m2_(Vector::Zero(std::max(0, num_objectives))) {}
 
-absl::StatusOr<RewardStats> RewardStats::FromMoments(int64_t count, const Vector& mean,
+absl::StatusOr<RewardStats> RewardStats::FromMoments(Scalar count, const Vector& mean,
                                                      const Vector& m2) {
-  if (count < 0) {
-    return absl::InvalidArgumentError(absl::StrFormat("RewardStats: count = %d < 0", count));
+  if (!(count >= 0) || !std::isfinite(count)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("RewardStats: count = %g, must be finite and >= 0", count));
   }
   if (mean.size() == 0 || mean.size() != m2.size()) {
     return absl::InvalidArgumentError(
@@ -46,7 +48,7 @@ absl::StatusOr<RewardStats> RewardStats::FromMoments(int64_t count, const Vector
 
 Vector RewardStats::Std() const {
   if (count_ <= 1) return Vector::Zero(mean_.size());
-  return (m2_ / static_cast<Scalar>(count_)).cwiseSqrt();  // population std, nu_k
+  return (m2_ / count_).cwiseSqrt();  // population std, nu_k
 }
 
 absl::Status RewardStats::Update(const Matrix& batch) {
@@ -60,7 +62,7 @@ absl::Status RewardStats::Update(const Matrix& batch) {
     return absl::InvalidArgumentError("RewardStats::Update: batch has a NaN or Inf entry");
   }
   RewardStats b(num_objectives());
-  b.count_ = batch.rows();
+  b.count_ = static_cast<Scalar>(batch.rows());
   b.mean_ = batch.colwise().mean().transpose();
   b.m2_ = (batch.rowwise() - b.mean_.transpose()).colwise().squaredNorm().transpose();
   return Merge(b);
@@ -76,13 +78,24 @@ absl::Status RewardStats::Merge(const RewardStats& other) {
     *this = other;
     return absl::OkStatus();
   }
-  const Scalar na = static_cast<Scalar>(count_);
-  const Scalar nb = static_cast<Scalar>(other.count_);
+  const Scalar na = count_;
+  const Scalar nb = other.count_;
   const Scalar n = na + nb;
   const Vector delta = other.mean_ - mean_;
   mean_ += delta * (nb / n);
   m2_ += other.m2_ + delta.cwiseAbs2() * (na * nb / n);
   count_ += other.count_;
+  return absl::OkStatus();
+}
+
+absl::Status RewardStats::Decay(Scalar beta) {
+  if (!(beta > 0 && beta <= 1)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("RewardStats::Decay: beta = %g, must be in (0, 1]", beta));
+  }
+  if (beta == 1) return absl::OkStatus();
+  count_ *= beta;
+  m2_ *= beta;
   return absl::OkStatus();
 }
 
@@ -102,8 +115,13 @@ absl::StatusOr<Matrix> RewardStats::Normalize(const Matrix& raw) const {
 }
 
 void RewardStats::AppendTo(std::string* out) const {
-  nn::AppendString(out, kRewardStatsTag);
-  nn::AppendInt(out, count_);
+  if (whole_count()) {  // the v1 record, byte for byte as before fractional counts existed
+    nn::AppendString(out, kRewardStatsTag);
+    nn::AppendInt(out, static_cast<int64_t>(count_));
+  } else {
+    nn::AppendString(out, kWeightedRewardStatsTag);
+    nn::AppendScalar(out, count_);
+  }
   nn::AppendVector(out, mean_);
   nn::AppendVector(out, m2_);
 }
@@ -111,17 +129,28 @@ void RewardStats::AppendTo(std::string* out) const {
 absl::StatusOr<RewardStats> RewardStats::Parse(std::string_view* in) {
   absl::StatusOr<std::string> tag = nn::ReadString(in);
   if (!tag.ok()) return tag.status();
-  if (*tag != kRewardStatsTag) {
+  Scalar count = 0;
+  if (*tag == kRewardStatsTag) {
+    absl::StatusOr<int64_t> c = nn::ReadInt(in);
+    if (!c.ok()) return c.status();
+    if (*c < 0) {
+      return absl::InvalidArgumentError(absl::StrFormat("RewardStats::Parse: count = %d < 0", *c));
+    }
+    count = static_cast<Scalar>(*c);
+  } else if (*tag == kWeightedRewardStatsTag) {
+    absl::StatusOr<Scalar> c = nn::ReadScalar(in);
+    if (!c.ok()) return c.status();
+    count = *c;
+  } else {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "RewardStats::Parse: record tag \"%s\", expected \"%s\"", *tag, kRewardStatsTag));
+        "RewardStats::Parse: record tag \"%s\", expected \"%s\" or \"%s\"", *tag,
+        kRewardStatsTag, kWeightedRewardStatsTag));
   }
-  absl::StatusOr<int64_t> count = nn::ReadInt(in);
-  if (!count.ok()) return count.status();
   absl::StatusOr<Vector> mean = nn::ReadVector(in);
   if (!mean.ok()) return mean.status();
   absl::StatusOr<Vector> m2 = nn::ReadVector(in);
   if (!m2.ok()) return m2.status();
-  return FromMoments(*count, *mean, *m2);
+  return FromMoments(count, *mean, *m2);
 }
 
 absl::StatusOr<ConflictSummary> ResolveConflicts(const Matrix& g, Rng& rng,

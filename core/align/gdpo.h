@@ -8,6 +8,7 @@
 #ifndef SCFL_CORE_ALIGN_GDPO_H_
 #define SCFL_CORE_ALIGN_GDPO_H_
 
+#include <cmath>
 #include <cstdint>
 #include <string>
 #include <string_view>
@@ -27,20 +28,28 @@ using nn::Vector;
 inline constexpr Scalar kGdpoEpsilon = 1e-8;  // epsilon of eqs. 17 and 18 (SPEC section 8)
 
 // Running statistics of K reward objectives: count n, mean mu (K), and M2 = sum (r - mu)^2 (K).
+// The count is a sample WEIGHT: a whole number for statistics built from samples (Update, Merge of
+// whole counts: exact in a double up to 2^53, so the arithmetic is that of an integer count), and
+// fractional once Decay has down-weighted them (the GBS's exponentially weighted GDPO memory,
+// GbsServerOptions.gdpo_memory = kEma): then n = sum_s w_s, mu = sum_s w_s r_s / n and
+// M2 = sum_s w_s (r_s - mu)^2, and Merge / Std are the weighted forms of the same formulas.
 // A value type; not thread-safe for concurrent mutation.
 class RewardStats {
  public:
   // Empty statistics over K = `num_objectives` objectives (a negative value is taken as 0).
   explicit RewardStats(int num_objectives);
 
-  // Returns statistics with the given moments. Errors (InvalidArgument): count < 0, mean and m2 of
-  // different sizes or empty, a non-finite entry, a negative m2 entry, or count == 0 with a
-  // non-zero mean or m2. For restoring statistics received from another process.
-  static absl::StatusOr<RewardStats> FromMoments(int64_t count, const Vector& mean,
+  // Returns statistics with the given moments. Errors (InvalidArgument): count < 0 or not finite,
+  // mean and m2 of different sizes or empty, a non-finite entry, a negative m2 entry, or
+  // count == 0 with a non-zero mean or m2. For restoring statistics received from another process.
+  static absl::StatusOr<RewardStats> FromMoments(Scalar count, const Vector& mean,
                                                  const Vector& m2);
 
   int num_objectives() const { return static_cast<int>(mean_.size()); }
-  int64_t count() const { return count_; }
+  // Returns n, the sample weight (a whole number unless Decay was applied).
+  Scalar count() const { return count_; }
+  // Returns whether count() is a whole number (always, unless Decay was applied).
+  bool whole_count() const { return count_ == std::floor(count_); }
   // Returns mu (K); zeros when count() == 0.
   const Vector& Mean() const { return mean_; }
   // Returns M2 = sum over samples of (r - mu)^2 (K).
@@ -58,19 +67,27 @@ class RewardStats {
   // Errors: InvalidArgument when the objective counts differ (nothing is changed then).
   absl::Status Merge(const RewardStats& other);
 
+  // Down-weights every sample seen so far by `beta`: n <- beta n, M2 <- beta M2, mu unchanged (an
+  // exponentially weighted memory when applied before each merge: a sample merged `age` decays ago
+  // weighs beta^age). Decay(1) changes nothing. Errors: InvalidArgument when beta is not in (0, 1]
+  // (nothing is changed then).
+  absl::Status Decay(Scalar beta);
+
   // Returns the z-scored rewards (r - mu_k) / (nu_k + eps) (eq. 17), eps = kGdpoEpsilon, of a T x K
   // matrix of raw rewards. Errors: InvalidArgument when raw.cols() != K; FailedPrecondition when
   // count() == 0 (no statistics to normalise with).
   absl::StatusOr<Matrix> Normalize(const Matrix& raw) const;
 
-  // Appends the statistics to *out in the core/nn/serialize.h format (bit-exact round trip).
+  // Appends the statistics to *out in the core/nn/serialize.h format (bit-exact round trip): record
+  // "scfl.align.RewardStats.v1" (an int64 count) for a whole count, as always, and
+  // "scfl.align.RewardStats.v2" (the count as a double) for a fractional one.
   void AppendTo(std::string* out) const;
-  // Reads statistics written by AppendTo from the front of *in, consuming them. Errors:
+  // Reads statistics written by AppendTo (either record) from the front of *in, consuming them. Errors:
   // InvalidArgument on truncation, a wrong record tag or inconsistent moments.
   static absl::StatusOr<RewardStats> Parse(std::string_view* in);
 
  private:
-  int64_t count_ = 0;  // n
+  Scalar count_ = 0;  // n, the sample weight
   Vector mean_;        // mu
   Vector m2_;          // M2
 };

@@ -99,7 +99,8 @@ absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<doubl
 }
 
 void ToProto(const align::RewardStats& s, pb::RewardStats* out) {
-  out->set_count(s.count());
+  out->set_count(static_cast<int64_t>(std::floor(s.count())));
+  out->set_weight(s.whole_count() ? 0.0 : s.count());  // fractional: a decayed global memory
   ToProto(s.Mean(), out->mutable_mean());
   ToProto(s.M2(), out->mutable_m2());
 }
@@ -118,10 +119,22 @@ absl::StatusOr<align::RewardStats> FromProto(const pb::RewardStats& s, std::stri
                  absl::StrCat("must be >= 0 (got ", (*m2)[k], ")"));
     }
   }
-  if (s.count() == 0 && (!mean->isZero(0) || !m2->isZero(0))) {
+  double count = static_cast<double>(s.count());
+  if (s.weight() != 0) {
+    const std::string wkey = absl::StrCat(Sv(field), ".weight");
+    if (!std::isfinite(s.weight()) || !(s.weight() > 0)) {
+      return Bad(wkey, absl::StrCat("must be finite and > 0 when set (got ", s.weight(), ")"));
+    }
+    if (std::floor(s.weight()) != count) {
+      return Bad(wkey, absl::StrCat("is ", s.weight(), " but count is ", s.count(),
+                                    " (count must be floor(weight))"));
+    }
+    count = s.weight();
+  }
+  if (count == 0 && (!mean->isZero(0) || !m2->isZero(0))) {
     return Bad(field, "count 0 with a non-zero mean or m2");
   }
-  absl::StatusOr<align::RewardStats> out = align::RewardStats::FromMoments(s.count(), *mean, *m2);
+  absl::StatusOr<align::RewardStats> out = align::RewardStats::FromMoments(count, *mean, *m2);
   if (!out.ok()) return Bad(field, std::string(out.status().message()));
   return out;
 }

@@ -32,6 +32,8 @@ absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<doubl
                                      std::string_view field, int size = -1);
 
 // Reward statistics: K entries in mean and m2, count >= 0, finite, m2 >= 0, count 0 => all zero.
+// A fractional count (RewardStats::Decay) travels in `weight`, with `count` = its floor; FromProto
+// takes `weight` when non-zero (finite, > 0, floor(weight) == count) and `count` otherwise.
 void ToProto(const align::RewardStats& s, ::scfl::v1::RewardStats* out);
 absl::StatusOr<align::RewardStats> FromProto(const ::scfl::v1::RewardStats& s,
                                              std::string_view field, int num_objectives);

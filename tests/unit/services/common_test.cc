@@ -125,6 +125,38 @@ TEST(ConvertRewardStats, RoundTripAndRefusals) {
   ASSERT_TRUE(FromProto(p, "stats", 3).ok());
 }
 
+// A fractional count (the GBS's ema memory, RewardStats::Decay) travels in `weight`, bit for bit,
+// with `count` its floor; whole counts leave `weight` unset, as before the field existed.
+TEST(ConvertRewardStats, FractionalCountsTravelInWeight) {
+  align::RewardStats s(2);
+  nn::Matrix batch(3, 2);
+  batch << 1, 2, 3, 4, 5, 7;
+  ASSERT_TRUE(s.Update(batch).ok());
+  ASSERT_TRUE(s.Decay(0.9).ok());  // count 2.7
+  pb::RewardStats p;
+  ToProto(s, &p);
+  EXPECT_EQ(p.count(), 2);
+  EXPECT_EQ(p.weight(), 3 * 0.9);
+  absl::StatusOr<align::RewardStats> back = FromProto(p, "global", 2);
+  ASSERT_TRUE(back.ok()) << back.status();
+  EXPECT_EQ(back->count(), 3 * 0.9);
+  EXPECT_EQ(back->M2(), s.M2());
+  EXPECT_EQ(back->Std(), s.Std());
+  // Reusing the message for whole statistics clears the weight.
+  ToProto(align::RewardStats(2), &p);
+  EXPECT_EQ(p.weight(), 0.0);
+  EXPECT_EQ(p.count(), 0);
+  ToProto(s, &p);
+  pb::RewardStats bad = p;
+  bad.set_count(3);
+  EXPECT_REFUSED(FromProto(bad, "global", 2), "global.weight: is 2.7 but count is 3");
+  bad = p;
+  bad.set_weight(-1);
+  EXPECT_REFUSED(FromProto(bad, "global", 2), "global.weight: must be finite and > 0");
+  bad.set_weight(kInf);
+  EXPECT_REFUSED(FromProto(bad, "global", 2), "global.weight: must be finite and > 0");
+}
+
 TEST(ConvertRows, KpisEpisodeRoundAndDiagnosticsRoundTrip) {
   env::Kpis k{101.5, 0.75, 0.9, 0.125, 0.6};
   pb::Kpis pk;
