@@ -48,6 +48,15 @@ struct CriticFit {
 
 }  // namespace
 
+std::string_view ToString(GdpoMemory memory) {
+  switch (memory) {
+    case GdpoMemory::kRunning: return "running";
+    case GdpoMemory::kPerTask: return "per_task";
+    case GdpoMemory::kEma: return "ema";
+  }
+  return "?";
+}
+
 nn::Vector ExplainedVariance(const nn::Matrix& returns, const nn::Matrix& values) {
   nn::Vector out = nn::Vector::Zero(returns.rows());
   const Eigen::Index s = returns.cols();
@@ -94,6 +103,12 @@ absl::Status Validate(const GbsServerOptions& o) {
   if (o.critic_minibatch <= 0) return Invalid("GbsServerOptions.critic_minibatch: must be > 0");
   if (!(o.cosine_delta > 0 && o.cosine_delta <= 1))
     return Invalid("GbsServerOptions.cosine_delta: must be in (0, 1]");
+  if (o.gdpo_memory != GdpoMemory::kRunning && o.gdpo_memory != GdpoMemory::kPerTask &&
+      o.gdpo_memory != GdpoMemory::kEma) {
+    return Invalid("GbsServerOptions.gdpo_memory: unknown value");
+  }
+  if (!(o.gdpo_ema_decay > 0 && o.gdpo_ema_decay <= 1))
+    return Invalid("GbsServerOptions.gdpo_ema_decay: must be in (0, 1]");
   return absl::OkStatus();
 }
 
@@ -135,6 +150,9 @@ absl::StatusOr<GbsServer> GbsServer::Create(const GbsServerOptions& options,
 absl::StatusOr<align::RewardStats> GbsServer::MergeStats(
     const std::vector<align::RewardStats>& clients) {
   align::RewardStats merged = global_stats_;
+  if (options_.gdpo_memory == GdpoMemory::kEma) {
+    if (absl::Status s = merged.Decay(options_.gdpo_ema_decay); !s.ok()) return s;
+  }
   for (size_t j = 0; j < clients.size(); ++j) {
     if (clients[j].num_objectives() != options_.num_objectives) {
       return Invalid(absl::StrFormat("GbsServer::MergeStats: clients[%d] has %d objectives, not %d",
@@ -410,6 +428,9 @@ absl::StatusOr<TaskEndSummary> GbsServer::EndTask(std::string_view task,
   out.ewc_tasks = ewc.num_tasks();
   anchors_ = std::move(anchors);
   ewc_ = std::move(ewc);
+  if (options_.gdpo_memory == GdpoMemory::kPerTask) {
+    global_stats_ = align::RewardStats(options_.num_objectives);
+  }
   return out;
 }
 

@@ -33,6 +33,17 @@
 
 namespace scfl::experiment {
 
+// The memory of the global GDPO statistics (eq. 17) across intervals and tasks.
+enum class GdpoMemory {
+  kRunning,  // merged over the whole chain (the first build)
+  kPerTask,  // reset at every EndTask: each task is normalised by its own rewards
+  kEma,      // exponentially weighted: before each merge the old statistics are Decay()ed by
+             // gdpo_ema_decay, so an interval merged `age` merges ago weighs beta^age
+};
+
+// Returns "running", "per_task" or "ema" (the config's names).
+std::string_view ToString(GdpoMemory memory);
+
 struct GbsServerOptions {
   int num_agents = 4;                           // N UAVs (client ids 0..N-1)
   int obs_dim = 0;                              // |o_i| (actor input)
@@ -48,6 +59,8 @@ struct GbsServerOptions {
   int critic_epochs = 5;                        // passes over an interval's N T samples
   int critic_minibatch = 64;                    // samples per critic Adam step
   nn::Scalar cosine_delta = 0.01;               // delta of eq. 20
+  GdpoMemory gdpo_memory = GdpoMemory::kRunning;  // memory of the global GDPO statistics
+  nn::Scalar gdpo_ema_decay = 0.9;              // beta of kEma, in (0, 1] (unused otherwise)
   uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
 };
 
@@ -131,8 +144,10 @@ class GbsServer {
   const align::Ewc& ewc() const { return ewc_; }
   int64_t num_rounds() const { return num_rounds_; }
 
-  // Merges the learners' interval statistics (in the order given) into the running global GDPO
-  // statistics and returns them (to broadcast for eq. 17). Errors: an entry with K' != K.
+  // Merges the learners' interval statistics (in the order given) into the global GDPO statistics
+  // and returns them (to broadcast for eq. 17). With gdpo_memory kEma the global statistics are
+  // first Decay()ed by gdpo_ema_decay (their count becomes fractional). Errors: an entry with
+  // K' != K.
   absl::StatusOr<align::RewardStats> MergeStats(const std::vector<align::RewardStats>& clients);
 
   // Returns every agent's vector advantages for one interval and fits the critic on it.
@@ -158,7 +173,8 @@ class GbsServer {
   absl::StatusOr<RoundResult> ApplyRound(const std::vector<align::ClientUpdate>& updates,
                                          const std::vector<LocalDiagnostics>& diagnostics = {});
 
-  // Closes task `task`: when the method has Stage 3, stores the anchor = the mean g_agg of the
+  // Closes task `task`: with gdpo_memory kPerTask, empties the global GDPO statistics (the next
+  // task is normalised by its own rewards); when the method has Stage 3, stores the anchor = the mean g_agg of the
   // rounds of the most recent interval that had rounds; when it has EWC, consolidates the task at
   // the current theta with the Fisher merged from `fishers` (the learners' FisherContribution()).
   // Errors: InvalidArgument for an empty task name, Fishers of the wrong size, or an anchor the
