@@ -51,6 +51,23 @@ absl::Status Validate(const TrainerOptions& o) {
   if (!(o.cosine_delta > 0 && o.cosine_delta <= 1)) {
     return absl::InvalidArgumentError("TrainerOptions.cosine_delta: must be in (0, 1]");
   }
+  if (o.gdpo_memory != GdpoMemory::kRunning && o.gdpo_memory != GdpoMemory::kPerTask &&
+      o.gdpo_memory != GdpoMemory::kEma) {
+    return absl::InvalidArgumentError("TrainerOptions.gdpo_memory: unknown value");
+  }
+  if (!(o.gdpo_ema_decay > 0 && o.gdpo_ema_decay <= 1)) {
+    return absl::InvalidArgumentError("TrainerOptions.gdpo_ema_decay: must be in (0, 1]");
+  }
+  if (o.schedule_horizon != rl::ScheduleHorizon::kRun &&
+      o.schedule_horizon != rl::ScheduleHorizon::kTask) {
+    return absl::InvalidArgumentError("TrainerOptions.schedule_horizon: unknown value");
+  }
+  if (!(o.clip_floor >= 0 && o.clip_floor <= rl::kInitialClipEpsilon)) {
+    return absl::InvalidArgumentError("TrainerOptions.clip_floor: must be in [0, 0.2]");
+  }
+  if (!(o.entropy_floor >= 0) || !std::isfinite(o.entropy_floor)) {
+    return absl::InvalidArgumentError("TrainerOptions.entropy_floor: must be finite and >= 0");
+  }
   return absl::OkStatus();
 }
 
@@ -79,6 +96,8 @@ GbsServerOptions ServerOptionsOf(const TrainerOptions& o) {
   so.gamma = o.gamma;
   so.gae_lambda = o.gae_lambda;
   so.cosine_delta = o.cosine_delta;
+  so.gdpo_memory = o.gdpo_memory;
+  so.gdpo_ema_decay = o.gdpo_ema_decay;
   so.seed = o.seed;
   return so;
 }
@@ -90,6 +109,36 @@ baselines::FedMaddpgOptions MaddpgOptionsOf(const TrainerOptions& o) {
   mo.state_dim = env::StateSize(o.env);
   mo.num_actions = env::kNumActions;
   return mo;
+}
+
+rl::RoundSchedule ScheduleAt(const TrainerOptions& o, int episode, int64_t steps_done) {
+  const rl::ScheduleOptions so{
+      .horizon = o.schedule_horizon, .clip_floor = o.clip_floor, .entropy_floor = o.entropy_floor};
+  const int64_t horizon = o.env.horizon;
+  switch (o.schedule_horizon) {
+    case rl::ScheduleHorizon::kRun: {
+      const int64_t total_steps = static_cast<int64_t>(o.chain.total_episodes()) * horizon;
+      return rl::Anneal(so, static_cast<double>(steps_done) / total_steps, episode);
+    }
+    case rl::ScheduleHorizon::kTask: {
+      const int in_phase = o.chain.EpisodeInPhase(episode);
+      const int64_t phase_steps =
+          static_cast<int64_t>(o.chain.phases[o.chain.PhaseOf(episode)].episodes) * horizon;
+      const int64_t done_in_phase =
+          std::max<int64_t>(0, steps_done - static_cast<int64_t>(episode - in_phase) * horizon);
+      return rl::Anneal(so, static_cast<double>(done_in_phase) / phase_steps, in_phase);
+    }
+  }
+  return rl::Anneal(so, 0, episode);
+}
+
+UpdateOptions UpdateOptionsOf(const TrainerOptions& o, const rl::RoundSchedule& schedule) {
+  UpdateOptions uo;
+  uo.clip_epsilon = schedule.clip_epsilon;
+  uo.entropy_coef = schedule.entropy_coef;
+  uo.weights = WeightsOf(o.env);
+  uo.normalize_advantages = o.normalize_advantages;
+  return uo;
 }
 
 Trainer::Trainer(const TrainerOptions& options, const MethodSpec& method, env::SwarmEnv env)
@@ -225,12 +274,7 @@ absl::Status Trainer::Federate(const nn::Matrix& states, int episode, bool end_t
   absl::StatusOr<AdvantageSummary> adv = server.ComputeAdvantages(states, rewards, false);
   if (!adv.ok()) return Context(adv.status(), "advantages");
 
-  const int64_t total_steps =
-      static_cast<int64_t>(options_.chain.total_episodes()) * options_.env.horizon;
-  UpdateOptions uo;
-  uo.clip_epsilon = rl::ClipEpsilon(static_cast<double>(steps_done_) / total_steps);
-  uo.entropy_coef = rl::EntropyCoefficient(episode);
-  uo.weights = WeightsOf(options_.env);
+  const UpdateOptions uo = UpdateOptionsOf(options_, ScheduleAt(options_, episode, steps_done_));
   const int n = static_cast<int>(learners_.size());
   const int t_count = learners_[0].num_steps();
   for (int epoch = 0; epoch < options_.epochs; ++epoch) {

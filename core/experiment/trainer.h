@@ -7,9 +7,9 @@
 // rewards with the global statistics (eq. 17), the GBS fits the critic and returns the vector
 // advantages; then `epochs` passes, each over a fresh permutation of the interval cut into
 // minibatches of `minibatch`: every (epoch, minibatch) is one federated round (upload g_i, Stage 2,
-// Stage 3, update, broadcast). The clip range anneals linearly to 0 over the run and the entropy
-// weight is 0.05 x 0.99^episode. At the last episode of every phase the GBS closes the task
-// (anchor for Stage 3, Fisher for EWC). Episode ends are time limits: the critic bootstraps from
+// Stage 3, update, broadcast). The clip range anneals linearly to 0 and the entropy weight is
+// 0.05 x 0.99^episode, over the run or each task and with floors (ScheduleAt). At the last
+// episode of every phase the GBS closes the task (anchor for Stage 3, Fisher for EWC). Episode ends are time limits: the critic bootstraps from
 // the final state.
 // Fed-MADDPG (kMaddpg): one FedMaddpg update per step on the scalarised normalised team reward.
 // Static K-means (kStaticKmeans): k-means++ targets at every reset, then fly there and hover.
@@ -35,6 +35,7 @@
 #include "core/experiment/gbs_server.h"
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
+#include "core/rl/schedules.h"
 
 namespace scfl::experiment {
 
@@ -55,6 +56,14 @@ struct TrainerOptions {
   nn::Scalar gamma = GbsServerOptions{}.gamma;                // discount
   nn::Scalar gae_lambda = GbsServerOptions{}.gae_lambda;      // GAE trace decay
   nn::Scalar cosine_delta = GbsServerOptions{}.cosine_delta;  // delta of eq. 20
+  // The choices that change learning (SPEC 8; docs/training.md "Learning choices"). The defaults
+  // are the first build's behaviour.
+  bool normalize_advantages = true;             // per-minibatch, per-objective A normalisation
+  GdpoMemory gdpo_memory = GbsServerOptions{}.gdpo_memory;        // eq. 17 statistics' memory
+  nn::Scalar gdpo_ema_decay = GbsServerOptions{}.gdpo_ema_decay;  // beta of kEma, in (0, 1]
+  rl::ScheduleHorizon schedule_horizon = rl::ScheduleHorizon::kRun;  // clip / entropy horizon
+  nn::Scalar clip_floor = 0;                    // in [0, rl::kInitialClipEpsilon]
+  nn::Scalar entropy_floor = 0;                 // >= 0
   nn::Scalar kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
   baselines::FedMaddpgOptions maddpg;           // Fed-MADDPG; its sizes are set by the trainer
 };
@@ -68,6 +77,22 @@ absl::Status Validate(const TrainerOptions& options);
 UavLearnerOptions LearnerOptionsOf(const TrainerOptions& options);
 GbsServerOptions ServerOptionsOf(const TrainerOptions& options);
 baselines::FedMaddpgOptions MaddpgOptionsOf(const TrainerOptions& options);
+
+// The clip range and entropy weight of an interval's rounds, one definition for the Trainer and
+// the platform driver: `episode` is the chain episode of the interval and `steps_done` the env
+// steps taken over the chain so far, this interval's included (episodes take env.horizon steps).
+//   schedule_horizon kRun:  progress = steps_done / (chain episodes x horizon), entropy episode =
+//                           `episode` (the first build);
+//   schedule_horizon kTask: progress = steps done in the episode's phase / (its episodes x
+//                           horizon), entropy episode = the episode within its phase;
+// then clip = max(clip_floor, 0.2 (1 - progress)), c_ent = max(entropy_floor, 0.05 x 0.99^e)
+// (rl::Anneal). REQUIRES: 0 <= episode < chain.total_episodes().
+rl::RoundSchedule ScheduleAt(const TrainerOptions& options, int episode, int64_t steps_done);
+
+// The per-round options of a learner's ComputeUpdate with `schedule`, one definition for the
+// Trainer and the learner service: the schedule, the config's objective weights and
+// normalize_advantages.
+UpdateOptions UpdateOptionsOf(const TrainerOptions& options, const rl::RoundSchedule& schedule);
 
 class Trainer {
  public:
@@ -107,7 +132,7 @@ class Trainer {
   std::optional<baselines::FedMaddpg> maddpg_;
   align::RewardStats maddpg_stats_;
   Rng maddpg_rng_, kmeans_rng_;
-  int64_t steps_done_ = 0;  // over the chain, for the clip schedule
+  int64_t steps_done_ = 0;  // over the chain, for the clip schedule (ScheduleAt)
   std::function<void(int, const RoundSummary&)> round_observer_;
 };
 

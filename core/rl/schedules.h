@@ -1,5 +1,7 @@
 // Annealing schedules of G-MAPPO (SPEC section 8): the clip range shrinks linearly to 0 over the
-// run and the entropy weight decays geometrically per episode.
+// horizon (the run, or each task) and the entropy weight decays geometrically per episode, each
+// bounded below by a floor. experiment::ScheduleAt (core/experiment/trainer.h) turns a run's
+// options and position in the chain into the progress and episode these take.
 #ifndef SCFL_CORE_RL_SCHEDULES_H_
 #define SCFL_CORE_RL_SCHEDULES_H_
 
@@ -26,6 +28,33 @@ inline nn::Scalar ClipEpsilon(nn::Scalar progress, nn::Scalar initial = kInitial
 inline nn::Scalar EntropyCoefficient(int64_t episode, nn::Scalar initial = kInitialEntropyCoef,
                                      nn::Scalar decay = kEntropyDecayPerEpisode) {
   return initial * std::pow(decay, static_cast<nn::Scalar>(episode));
+}
+
+// Over what the schedules run (training.schedule_horizon).
+enum class ScheduleHorizon {
+  kRun,   // the whole chain: the clip reaches 0 at the chain's last step (the first build)
+  kTask,  // restarted at every task: progress and episode count within the current phase
+};
+
+// The schedules' shape: their horizon and floors.
+struct ScheduleOptions {
+  ScheduleHorizon horizon = ScheduleHorizon::kRun;
+  nn::Scalar clip_floor = 0;     // clip = max(clip_floor, annealed clip), in [0, 0.2]
+  nn::Scalar entropy_floor = 0;  // c_ent = max(entropy_floor, annealed c_ent), >= 0
+};
+
+// The hyperparameters of one interval's rounds.
+struct RoundSchedule {
+  nn::Scalar clip_epsilon = kInitialClipEpsilon;
+  nn::Scalar entropy_coef = kInitialEntropyCoef;
+};
+
+// Returns max(clip_floor, ClipEpsilon(progress)) and max(entropy_floor, EntropyCoefficient(episode)),
+// progress and episode measured over options.horizon by the caller. With zero floors this is
+// exactly ClipEpsilon(progress) and EntropyCoefficient(episode). REQUIRES: episode >= 0.
+inline RoundSchedule Anneal(const ScheduleOptions& options, nn::Scalar progress, int64_t episode) {
+  return RoundSchedule{std::max(options.clip_floor, ClipEpsilon(progress)),
+                       std::max(options.entropy_floor, EntropyCoefficient(episode))};
 }
 
 }  // namespace scfl::rl

@@ -77,7 +77,6 @@ absl::Status LearnerService::Configure(const pb::ConfigureLearnerRequest& reques
   const uint64_t id = static_cast<uint64_t>(request.uav_id());
   Agent agent{.config = *config,
               .learner = std::move(*learner),
-              .weights = nn::Vector(config->trainer.env.reward.weights),
               .act_rng = Rng::Stream(seed, "agent").Child(id),
               .stage1_rng = Rng::Stream(seed, "stage1").Child(id),
               .minibatch_rng = Rng::Stream(seed, "minibatch").Child(id),
@@ -222,9 +221,11 @@ absl::Status LearnerService::SetAdvantages(const pb::SetAdvantagesRequest& reque
   }
   Round round;
   round.advantages = std::move(*adv);
-  round.options.clip_epsilon = request.clip_epsilon();
-  round.options.entropy_coef = request.entropy_coef();
-  round.options.weights = a.weights;
+  // The Trainer's options (experiment::UpdateOptionsOf): the config's weights and
+  // training.normalize_advantages, with the schedule the driver sent.
+  round.options = experiment::UpdateOptionsOf(
+      a.config.trainer, rl::RoundSchedule{.clip_epsilon = request.clip_epsilon(),
+                                          .entropy_coef = request.entropy_coef()});
   round.minibatch = request.minibatch();
   round.num_batches = (t_count + round.minibatch - 1) / round.minibatch;
   response->set_num_batches(round.num_batches);

@@ -71,7 +71,8 @@ class LearnerService final : public LearnerApi {
   absl::Status NormaliseRewards(const pb::NormaliseRewardsRequest& request,
                                 pb::NormaliseRewardsResponse* response) override;
   // Stores the interval's T x K advantages and the round hyperparameters (the objective weights
-  // are the config's env.reward.weights); the next ComputeUpdate starts epoch 0. Returns
+  // are the config's env.reward.weights, advantage normalisation its
+  // training.normalize_advantages: experiment::UpdateOptionsOf); the next ComputeUpdate starts epoch 0. Returns
   // num_batches = ceil(T / minibatch). Errors: "advantages" not T x K or non-finite,
   // "clip_epsilon" outside [0, 1), "entropy_coef" non-finite, "minibatch" <= 0; FailedPrecondition
   // with no step stored.
@@ -113,7 +114,6 @@ class LearnerService final : public LearnerApi {
   struct Agent {
     experiment::RunConfig config;
     experiment::UavLearner learner;
-    nn::Vector weights;  // w, the config's objective weights
     Rng act_rng, stage1_rng, minibatch_rng;
     std::optional<Pending> pending;
     std::optional<Round> round;

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/experiment/method.h"
+#include "core/experiment/trainer.h"
 #include "core/rl/schedules.h"
 #include "services/platform/fan_out.h"
 
@@ -72,8 +73,7 @@ class Run {
   FanOut fan_out_;
   int episode_ = 0;
   pb::ConfigureEnvResponse dims_;
-  int64_t steps_done_ = 0;
-  int64_t total_steps_ = 0;
+  int64_t steps_done_ = 0;  // env steps over the chain, for the schedule (ScheduleAt)
 };
 
 absl::Status Run::Configure() {
@@ -84,7 +84,13 @@ absl::Status Run::Configure() {
   fed_request.mutable_config()->set_yaml(yaml_);
   pb::ConfigureFederationResponse fed;
   if (absl::Status s = s_.federation->Configure(fed_request, &fed); !s.ok()) return s;
-  total_steps_ = static_cast<int64_t>(dims_.total_episodes()) * dims_.horizon();
+  if (dims_.total_episodes() != config_.trainer.chain.total_episodes() ||
+      dims_.horizon() != config_.trainer.env.horizon) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "env: configured with ", dims_.total_episodes(), " episodes of ", dims_.horizon(),
+        " steps, the run config has ", config_.trainer.chain.total_episodes(), " of ",
+        config_.trainer.env.horizon));
+  }
   if (method_.learner != LearnerKind::kMappo) return absl::OkStatus();
   if (num_learners() != dims_.num_uavs()) {
     return absl::InvalidArgumentError(absl::StrCat("the run has ", num_learners(),
@@ -251,13 +257,14 @@ absl::Status Run::Federate(const std::vector<const google::protobuf::RepeatedFie
                                             adv.clients_size(), " clients for ", n));
   }
   std::vector<pb::SetAdvantagesResponse> batches(n);
-  const double clip = rl::ClipEpsilon(static_cast<double>(steps_done_) / total_steps_);
-  const double entropy = rl::EntropyCoefficient(reset.episode());
+  // The same schedule as the embedded Trainer (experiment::ScheduleAt).
+  const rl::RoundSchedule schedule =
+      experiment::ScheduleAt(config_.trainer, reset.episode(), steps_done_);
   if (absl::Status s = ForLearners([&](int i) {
         pb::SetAdvantagesRequest r;
         *r.mutable_advantages() = adv.clients(i).advantages();
-        r.set_clip_epsilon(clip);
-        r.set_entropy_coef(entropy);
+        r.set_clip_epsilon(schedule.clip_epsilon);
+        r.set_entropy_coef(schedule.entropy_coef);
         r.set_minibatch(config_.trainer.minibatch);
         return s_.learners[i]->SetAdvantages(r, &batches[i]);
       });
