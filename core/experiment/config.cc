@@ -99,6 +99,11 @@ constexpr EnumName<env::UserLayout> kLayouts[] = {{env::UserLayout::kUrban, "tho
                                                   {env::UserLayout::kRural, "poisson"}};
 constexpr EnumName<nn::Activation> kActivations[] = {{nn::Activation::kTanh, "tanh"},
                                                      {nn::Activation::kRelu, "relu"}};
+constexpr EnumName<GdpoMemory> kGdpoMemories[] = {{GdpoMemory::kRunning, "running"},
+                                                  {GdpoMemory::kPerTask, "per_task"},
+                                                  {GdpoMemory::kEma, "ema"}};
+constexpr EnumName<rl::ScheduleHorizon> kScheduleHorizons[] = {{rl::ScheduleHorizon::kRun, "run"},
+                                                               {rl::ScheduleHorizon::kTask, "task"}};
 
 // "a, b or c"
 std::string OrList(const std::vector<std::string>& names) {
@@ -197,6 +202,19 @@ class Reader {
   void Double(const char* key, double& v, Range r) {
     const YAML::Node n = Find(key);
     if (n.IsDefined()) ReadDouble(n, JoinKey(path_, key), v, r);
+  }
+  // true or false, unquoted (YAML 1.2 core schema; not yes / no / on / off).
+  void Bool(const char* key, bool& v) {
+    const YAML::Node n = Find(key);
+    if (!n.IsDefined()) return;
+    const std::string k = JoinKey(path_, key);
+    if (IsPlainScalar(n) && n.Scalar() == "true") {
+      v = true;
+    } else if (IsPlainScalar(n) && n.Scalar() == "false") {
+      v = false;
+    } else {
+      Fail(k, absl::StrCat("expected true or false, got ", Describe(n)));
+    }
   }
   void String(const char* key, std::string& v, const StringCheck& check) {
     const YAML::Node n = Find(key);
@@ -347,6 +365,9 @@ class Writer {
   void Double(const char* key, const double& v, Range) {
     out_ << YAML::Key << key << YAML::Value << FormatDouble(v);
   }
+  void Bool(const char* key, const bool& v) {
+    out_ << YAML::Key << key << YAML::Value << v;  // true / false
+  }
   void String(const char* key, const std::string& v, const StringCheck&) {
     out_ << YAML::Key << key << YAML::Value;
     if (PlainSafe(v)) {
@@ -495,6 +516,12 @@ void VisitTraining(V& v, S& t) {
   v.Double("gamma", t.gamma, kUnit);
   v.Double("gae_lambda", t.gae_lambda, kUnit);
   v.Double("cosine_delta", t.cosine_delta, kUnitOpenBelow);
+  v.Bool("normalize_advantages", t.normalize_advantages);
+  v.Enum("gdpo_memory", t.gdpo_memory, kGdpoMemories, "GDPO memory");
+  v.Double("gdpo_ema_decay", t.gdpo_ema_decay, kUnitOpenBelow);
+  v.Enum("schedule_horizon", t.schedule_horizon, kScheduleHorizons, "schedule horizon");
+  v.Double("clip_floor", t.clip_floor, Between(0.0, rl::kInitialClipEpsilon));
+  v.Double("entropy_floor", t.entropy_floor, kNonNegative);
   v.Double("kmeans_altitude_m", t.kmeans_altitude_m, kPositive);
 }
 

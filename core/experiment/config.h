@@ -63,6 +63,15 @@
 //     gamma: 0.99               in [0, 1]
 //     gae_lambda: 0.95          in [0, 1]
 //     cosine_delta: 0.01        delta of eq. 20, in (0, 1]
+//     normalize_advantages: true   per-minibatch, per-objective advantage normalisation (true |
+//                               false, unquoted)
+//     gdpo_memory: running      memory of the GBS's global GDPO statistics (eq. 17): running (the
+//                               whole chain) | per_task (reset at every task end) | ema
+//     gdpo_ema_decay: 0.9       beta of ema (old intervals weigh beta^age), in (0, 1]
+//     schedule_horizon: run     clip and entropy schedules over the run | restarted at every task
+//     clip_floor: 0             clip = max(clip_floor, annealed clip), in [0, 0.2]
+//     entropy_floor: 0          entropy weight = max(entropy_floor, annealed weight), >= 0
+//                               (these six: docs/training.md, "Learning choices")
 //     kmeans_altitude_m: 100    static K-means hover altitude, > 0 (clipped into C1 by the baseline)
 //   maddpg:                     baselines::FedMaddpgOptions (its sizes num_agents, obs_dim,
 //                               state_dim, num_actions are set by the trainer and not configurable)
@@ -81,7 +90,8 @@
 //
 // Strictness: an unknown or duplicated key at any level, a wrong type (a quoted string or a list
 // where a number is expected, a non-integer for an int, a list of the wrong length), an out-of-range
-// value or an unknown name (method, environment, layout, preset, activation) is InvalidArgument
+// value or an unknown name (method, environment, layout, preset, activation, gdpo_memory,
+// schedule_horizon) or a boolean other than true / false is InvalidArgument
 // whose message starts with the full dotted key, e.g. `training.epochs: must be > 0 (got -1)`,
 // `env.foo: unknown key`, `chain.1.environment: unknown environment "moon" (...)`. List entries are
 // keyed by their index (`chain.0.users.num_users`, `env.reward.weights.2`). A YAML syntax error

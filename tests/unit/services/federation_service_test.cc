@@ -138,7 +138,6 @@ class MappoHarness {
     const int n = o.env.num_uavs;
     env::SwarmEnv env(o.env);
     const int total = o.chain.total_episodes();
-    total_steps_ = static_cast<int64_t>(total) * o.env.horizon;
     for (int e = 0; e < total; ++e) {
       const env::PhaseSpec& phase = o.chain.phases[o.chain.PhaseOf(e)];
       const bool last_of_phase = o.chain.EpisodeInPhase(e) == phase.episodes - 1;
@@ -226,8 +225,10 @@ class MappoHarness {
       ASSERT_EQ(adv.clients(i).uav_id(), i);
       v1::SetAdvantagesRequest r;
       *r.mutable_advantages() = adv.clients(i).advantages();
-      r.set_clip_epsilon(rl::ClipEpsilon(static_cast<double>(steps_done_) / total_steps_));
-      r.set_entropy_coef(rl::EntropyCoefficient(episode));
+      // The driver's schedule (services/platform/driver.cc), shared with the Trainer.
+      const rl::RoundSchedule schedule = experiment::ScheduleAt(o, episode, steps_done_);
+      r.set_clip_epsilon(schedule.clip_epsilon);
+      r.set_entropy_coef(schedule.entropy_coef);
       r.set_minibatch(o.minibatch);
       v1::SetAdvantagesResponse resp;
       ASSERT_OK(learners_[i]->SetAdvantages(r, &resp));
@@ -298,7 +299,6 @@ class MappoHarness {
   FederationService fed_{nullptr};
   std::vector<std::unique_ptr<LearnerService>> learners_;
   int64_t steps_done_ = 0;
-  int64_t total_steps_ = 1;
   std::vector<v1::EndTaskResponse> end_tasks_;
 };
 
@@ -331,6 +331,37 @@ TEST(FederationServiceTest, MappoChainThroughTheServicesEqualsTheTrainerBitForBi
     EXPECT_TRUE(status.configured());
     EXPECT_EQ(status.method(), method);
     EXPECT_EQ(status.rounds(), 16);
+  }
+}
+
+// The learning choices (training.normalize_advantages, gdpo_memory, schedule_horizon, the floors)
+// are read by the services from the config exactly as by the Trainer: a non-default combination
+// still gives the Trainer's rows and GBS state bit for bit, and differs from the defaults.
+TEST(FederationServiceTest, NonDefaultLearningChoicesThroughTheServicesEqualTheTrainer) {
+  const std::string choices[] = {
+      "training:\n  normalize_advantages: false\n  gdpo_memory: per_task\n"
+      "  schedule_horizon: task\n  clip_floor: 0.05\n  entropy_floor: 0.049\n",
+      "training:\n  gdpo_memory: ema\n  gdpo_ema_decay: 0.6\n  schedule_horizon: task\n",
+  };
+  const TrainerResult defaults = RunTrainer(TinyYaml("scfl"));
+  for (const std::string& choice : choices) {
+    SCOPED_TRACE(choice);
+    const std::string yaml = absl::StrReplaceAll(TinyYaml("scfl"), {{"training:\n", choice}});
+    const TrainerResult expected = RunTrainer(yaml);
+    MappoHarness h(yaml);
+    h.Setup();
+    std::vector<EpisodeTotals> got;
+    h.Run(&got);
+    ASSERT_FALSE(testing::Test::HasFatalFailure());
+    ASSERT_EQ(got.size(), expected.rows.size());
+    for (size_t e = 0; e < got.size(); ++e) {
+      EXPECT_EQ(got[e].total_reward, expected.rows[e].total_reward) << "episode " << e;
+      EXPECT_EQ(got[e].rounds, expected.rows[e].rounds) << "episode " << e;
+    }
+    EXPECT_TRUE(h.Checkpoint() == expected.server_state);
+    // The choices changed learning (on this tiny chain the sampled actions, and so the rewards,
+    // barely react to a few rounds at lr 1e-4; the GBS state does).
+    EXPECT_FALSE(expected.server_state == defaults.server_state);
   }
 }
 
