@@ -58,6 +58,34 @@ TEST(RunTest, EmbeddedAndDistributedGiveTheSameEpisodes) {
   }
 }
 
+// The learning choices (docs/training.md) off their defaults, ema included (its fractional
+// statistics travel in RewardStats.weight): embedded and distributed still agree byte for byte,
+// checkpoints included.
+TEST(RunTest, NonDefaultLearningChoicesGiveTheSameBytesInBothModes) {
+  const std::vector<std::string> choices = {
+      "--set", "training.normalize_advantages=false", "--set", "training.gdpo_memory=ema",
+      "--set", "training.gdpo_ema_decay=0.7",         "--set", "training.schedule_horizon=task",
+      "--set", "training.clip_floor=0.05",            "--set", "training.entropy_floor=0.01"};
+  std::string runs[2];
+  const char* modes[2] = {"embedded", "distributed"};
+  for (int m = 0; m < 2; ++m) {
+    const std::string dir = TempDir(std::string("choices_") + modes[m]);
+    std::string out, err;
+    const int code = RunToEnd(RunArgs(dir + "/run", modes[m], choices), dir, &out, &err);
+    ASSERT_EQ(code, 0) << "stdout:\n" << out << "stderr:\n" << err;
+    runs[m] = dir + "/run";
+  }
+  EXPECT_THAT(ReadFile(runs[0] + "/config.yaml"), HasSubstr("gdpo_memory: ema"));
+  const std::string csv = ReadFile(runs[0] + "/episodes.csv");
+  ASSERT_GT(CsvRows(csv), 2);
+  EXPECT_EQ(csv, ReadFile(runs[1] + "/episodes.csv"));
+  EXPECT_EQ(ReadFile(runs[0] + "/rounds.jsonl"), ReadFile(runs[1] + "/rounds.jsonl"));
+  for (const char* task : {"urban", "suburban", "rural"}) {
+    const std::string ckpt = std::string("/checkpoints/") + task + ".ckpt";
+    EXPECT_TRUE(ReadFile(runs[0] + ckpt) == ReadFile(runs[1] + ckpt)) << task;
+  }
+}
+
 TEST(RunTest, RunFolderHoldsConfigEpisodesRoundsAndCheckpoints) {
   const std::string run = RunSmoke("folder", "scfl", "embedded");
   const std::string csv = ReadFile(run + "/episodes.csv");
