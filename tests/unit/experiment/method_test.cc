@@ -12,11 +12,14 @@ namespace {
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
-TEST(MethodRegistryTest, NamesExactlyTheEightMethods) {
+TEST(MethodRegistryTest, NamesThePapersEightMethodsAndKmeansFlying) {
   EXPECT_THAT(MethodNames(),
               ElementsAre("scfl", "scfl_no_temporal", "scfl_no_local_moo", "scfl_no_spatial",
-                          "fed_mappo_ewc", "fed_mappo", "fed_maddpg", "static_kmeans"));
-  EXPECT_EQ(Methods().size(), 8u);
+                          "fed_mappo_ewc", "fed_mappo", "fed_maddpg", "static_kmeans",
+                          "kmeans_flying"));
+  EXPECT_EQ(Methods().size(), 9u);
+  // Only static_kmeans is placed at its centroids (SPEC 8); kmeans_flying flies there.
+  for (const MethodSpec& m : Methods()) EXPECT_EQ(m.place_at_reset, m.name == "static_kmeans") << m.name;
 }
 
 TEST(MethodRegistryTest, FindReturnsTheEntryOfThatName) {
@@ -58,6 +61,8 @@ TEST(MethodRegistryTest, EachMethodMapsToItsDocumentedStages) {
       {"fed_mappo", K::kMappo, A::kScalarised, L::kWeightedSum, G::kFedAvg, T::kNone, false, 0},
       {"fed_maddpg", K::kMaddpg, A::kScalarised, L::kWeightedSum, G::kFedAvg, T::kNone, false, 0},
       {"static_kmeans", K::kStaticKmeans, A::kScalarised, L::kWeightedSum, G::kFedAvg, T::kNone,
+       false, 0},
+      {"kmeans_flying", K::kStaticKmeans, A::kScalarised, L::kWeightedSum, G::kFedAvg, T::kNone,
        false, 0},
   };
   for (const Expected& e : table) {

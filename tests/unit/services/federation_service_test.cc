@@ -20,6 +20,7 @@
 #include "core/baselines/placement.h"
 #include "core/env/swarm_env.h"
 #include "core/experiment/config.h"
+#include "core/experiment/evaluation.h"
 #include "core/experiment/trainer.h"
 #include "core/rl/schedules.h"
 #include "grpcpp/grpcpp.h"
@@ -733,7 +734,10 @@ void RunCentral(FederationService& fed, const experiment::RunConfig& config,
   const experiment::TrainerOptions& o = config.trainer;
   env::SwarmEnv env(o.env);
   for (int e = 0; e < o.chain.total_episodes(); ++e) {
-    ASSERT_OK(env.Reset(env::EpisodeSeed(o.seed, e), o.chain.phases[o.chain.PhaseOf(e)]));
+    // As every run starts an episode (static_kmeans is placed at its centroids).
+    ASSERT_OK(experiment::StartEpisode(o, *experiment::FindMethod(config.method),
+                                       env::EpisodeSeed(o.seed, e), o.chain.phases[o.chain.PhaseOf(e)],
+                                       env));
     EpisodeTotals totals;
     const env::StepResult* last = nullptr;
     for (int t = 0; t < o.env.horizon; ++t) {
@@ -777,7 +781,7 @@ void RunCentral(FederationService& fed, const experiment::RunConfig& config,
 }
 
 TEST(FederationServiceTest, CentralActReproducesTheTrainersBaselines) {
-  for (const char* method : {"fed_maddpg", "static_kmeans"}) {
+  for (const char* method : {"fed_maddpg", "static_kmeans", "kmeans_flying"}) {
     SCOPED_TRACE(method);
     const std::string yaml = TinyYaml(method);
     const experiment::RunConfig config = ConfigOf(yaml);
@@ -813,6 +817,8 @@ TEST(FederationServiceTest, CentralActReproducesTheTrainersBaselines) {
       v1::FederationStatus status;
       ASSERT_OK(fed.GetStatus({}, &status));
       EXPECT_EQ(status.maddpg_updates(), got[0].rounds + got[1].rounds);
+    } else if (std::string(method) == "static_kmeans") {
+      direct.assign(o.env.num_uavs, baselines::kHover);  // placed at its centroids: it hovers
     } else {
       Rng rng = Rng::Stream(o.seed, "kmeans");
       absl::StatusOr<nn::Matrix> targets = baselines::PlaceUavs(
