@@ -33,6 +33,18 @@ Eigen::ArrayXd AtanNonNegative(const Eigen::ArrayBase<Derived>& x_in) {
   return y0 + (xr + xr * z * p / q + bits);
 }
 
+// Writes log(1 + x) for finite x >= 0 into *out, element-wise and vectorised (Eigen 3.4 vectorises
+// log but neither log1p nor select for double): with u = 1 + x as rounded, log1p(x) =
+// log(u) x / (u - 1), within a few ulp of the exact value (Goldberg's trick), and x itself where
+// u == 1. *one_plus is scratch (u). No allocation once *one_plus and *out have x's size. Tests
+// compare with std::log1p.
+inline void Log1pNonNegative(const Eigen::ArrayXd& x, Eigen::ArrayXd* one_plus, Eigen::ArrayXd* out) {
+  *one_plus = 1.0 + x;
+  *out = one_plus->log() * (x / (*one_plus - 1.0));
+  for (Eigen::Index i = 0; i < x.size(); ++i)
+    if ((*one_plus)[i] == 1.0) (*out)[i] = x[i];
+}
+
 }  // namespace scfl::env
 
 #endif  // SCFL_CORE_ENV_VECTOR_MATH_H_
