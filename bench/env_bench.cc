@@ -1,5 +1,8 @@
 // EnvStep/M: one full environment step (moves, mobility, association, SINR, rates, KPIs, rewards,
-// observations and the global state) with N = 4 UAVs and M users, random actions.
+// observations and the global state) with N = 4 UAVs and M users, random actions, under the default
+// reward scheme (local). EnvStepTeam/M and EnvStepDifference/M: the same under the team and
+// difference schemes of SPEC 6 (difference adds the N counterfactual networks without each UAV);
+// EnvStepGlobalGrid/M: the difference scheme with the GBS's 4 x 4 user map in the observation.
 #include <benchmark/benchmark.h>
 
 #include "core/common/random.h"
@@ -8,10 +11,12 @@
 
 namespace {
 
-void EnvStep(benchmark::State& state) {
+void RunSteps(benchmark::State& state, scfl::env::RewardScheme scheme, int global_grid) {
   const int m = static_cast<int>(state.range(0));
   scfl::env::SwarmConfig config;
   config.horizon = 1 << 30;  // never ends inside the benchmark
+  config.reward.scheme = scheme;
+  config.obs_global_grid = global_grid;
   scfl::env::SwarmEnv env(config);
   if (!env.Reset(1, scfl::env::UrbanPhase(m, 1)).ok()) state.SkipWithError("reset failed");
   scfl::Rng rng(7);
@@ -23,6 +28,18 @@ void EnvStep(benchmark::State& state) {
   }
   state.SetItemsProcessed(state.iterations());
 }
+
+void EnvStep(benchmark::State& state) { RunSteps(state, scfl::env::RewardScheme::kLocal, 0); }
+void EnvStepTeam(benchmark::State& state) { RunSteps(state, scfl::env::RewardScheme::kTeam, 0); }
+void EnvStepDifference(benchmark::State& state) {
+  RunSteps(state, scfl::env::RewardScheme::kDifference, 0);
+}
+void EnvStepGlobalGrid(benchmark::State& state) {
+  RunSteps(state, scfl::env::RewardScheme::kDifference, 4);
+}
 BENCHMARK(EnvStep)->Arg(40)->Arg(60)->Arg(80)->Arg(100)->Arg(120)->Arg(140);
+BENCHMARK(EnvStepTeam)->Arg(40)->Arg(100)->Arg(140);
+BENCHMARK(EnvStepDifference)->Arg(40)->Arg(60)->Arg(80)->Arg(100)->Arg(120)->Arg(140);
+BENCHMARK(EnvStepGlobalGrid)->Arg(100)->Arg(140);
 
 }  // namespace

@@ -47,6 +47,12 @@ absl::Status Validate(const SwarmConfig& c) {
   if (c.obs_grid < 1 || c.obs_grid > 15) return bad("obs_grid", "must be in [1, 15]");
   if (!(c.obs_cell_m > 0)) return bad("obs_cell_m", "must be > 0");
   if (c.state_grid < 1 || c.state_grid > 64) return bad("state_grid", "must be in [1, 64]");
+  if (c.obs_global_grid < 0 || c.obs_global_grid > 16) return bad("obs_global_grid", "must be in [0, 16]");
+  if (c.reward.scheme != RewardScheme::kLocal && c.reward.scheme != RewardScheme::kTeam &&
+      c.reward.scheme != RewardScheme::kDifference)
+    return bad("reward.scheme", "must be local, team or difference");
+  if (!(c.reward.penalty_boundary >= 0) || !(c.reward.penalty_collision >= 0))
+    return bad("reward.penalty_*", "must be >= 0");
   for (int i = 0; i < c.reward.weights.size(); ++i)
     if (!Finite(c.reward.weights[i])) return bad("reward.weights", "must be finite");
   for (int i = 0; i < c.num_uavs; ++i) {
@@ -72,7 +78,8 @@ absl::Status Validate(const PhaseSpec& phase) {
 }
 
 int ObservationSize(const SwarmConfig& c) {
-  return 6 + 3 * (c.num_uavs - 1) + 2 * c.obs_grid * c.obs_grid + 2;
+  return 6 + 3 * (c.num_uavs - 1) + 2 * c.obs_grid * c.obs_grid + 2 +
+         2 * c.obs_global_grid * c.obs_global_grid;
 }
 
 int StateSize(const SwarmConfig& c) { return 6 * c.num_uavs + c.state_grid * c.state_grid; }
@@ -98,6 +105,10 @@ SwarmEnv::SwarmEnv(const SwarmConfig& config)
   neighbour_order_.resize(std::max(0, n - 1));
   cell_share_.resize(config_.obs_grid * config_.obs_grid);
   cell_se_.resize(config_.obs_grid * config_.obs_grid);
+  global_count_.resize(config_.obs_global_grid * config_.obs_global_grid);
+  global_below_.resize(config_.obs_global_grid * config_.obs_global_grid);
+  power_w_.setZero(n);
+  local_coverage_.setZero(n);
 }
 
 absl::StatusOr<SwarmEnv> SwarmEnv::Create(const SwarmConfig& config) {
@@ -149,6 +160,25 @@ absl::Status SwarmEnv::SetUavPositions(const Eigen::Matrix3Xd& p) {
   return absl::OkStatus();
 }
 
+absl::Status SwarmEnv::SetUsers(const Eigen::Matrix2Xd& p, const Eigen::VectorXd& shadowing_db) {
+  if (!started_) return absl::FailedPreconditionError("SetUsers before reset");
+  if (shadowing_db.size() != p.cols())
+    return absl::InvalidArgumentError(absl::StrCat("shadowing_db: expected ", p.cols(), " values (one per user), got ",
+                                                   shadowing_db.size()));
+  for (int u = 0; u < p.cols(); ++u) {
+    if (!p.col(u).allFinite() || p(0, u) < config_.area.x_min || p(0, u) > config_.area.x_max ||
+        p(1, u) < config_.area.y_min || p(1, u) > config_.area.y_max)
+      return absl::InvalidArgumentError(absl::StrCat("positions: user ", u, " is not inside the area"));
+    if (!std::isfinite(shadowing_db[u]))
+      return absl::InvalidArgumentError(absl::StrCat("shadowing_db: user ", u, " is not finite"));
+  }
+  users_.Place(p);
+  shadowing_gain_.resize(p.cols());
+  for (int u = 0; u < p.cols(); ++u) shadowing_gain_[u] = NetworkModel::ShadowingGain(shadowing_db[u]);
+  Observe();
+  return absl::OkStatus();
+}
+
 void SwarmEnv::MoveUavs(const std::vector<int>& actions) {
   const int n = config_.num_uavs;
   const double dmin2 = config_.d_min_m * config_.d_min_m;
@@ -195,45 +225,39 @@ absl::StatusOr<const StepResult*> SwarmEnv::Step(const std::vector<int>& actions
   return &result_;
 }
 
+int SwarmEnv::GridCell(const Eigen::Vector2d& q, int cells) const {
+  const double span_x = config_.area.x_max - config_.area.x_min;
+  const double span_y = config_.area.y_max - config_.area.y_min;
+  int cx = static_cast<int>((q.x() - config_.area.x_min) / span_x * cells);
+  int cy = static_cast<int>((q.y() - config_.area.y_min) / span_y * cells);
+  cx = std::clamp(cx, 0, cells - 1);  // the far border belongs to the last cell
+  cy = std::clamp(cy, 0, cells - 1);
+  return cy * cells + cx;
+}
+
 void SwarmEnv::Observe() {
   const int n = config_.num_uavs;
   const int m = users_.size();
   network_.Evaluate(uavs_, users_.positions(), shadowing_gain_, &snapshot_);
   result_.kpis = network_.ComputeKpis(snapshot_);
 
+  // Raw reward vectors (SPEC 6, core/env/rewards.h).
   const auto& ch = config_.channel;
-  const double r_th = ch.rate_threshold_bps;
   const double p_tx_w = DbmToMw(ch.uav_tx_dbm) / 1000.0;
+  for (int i = 0; i < n; ++i) {
+    const double speed = velocity_.col(i).head<2>().norm();
+    power_w_[i] = PropulsionPowerW(speed, config_.propulsion) + p_tx_w;
+    result_.energy_j[i] = power_w_[i] * config_.dt_s;
+  }
+  reward_model_.Compute(config_.reward, ch, snapshot_, result_.kpis, power_w_, boundary_hits_,
+                        collision_hits_, &result_.rewards, &local_coverage_);
   const auto& w = config_.reward.weights;
   int boundary = 0, collision = 0;
   result_.total_reward = 0.0;
   for (int i = 0; i < n; ++i) {
-    const int k = i + 1;
-    double sum = 0.0, sum_sq = 0.0, min_rate = std::numeric_limits<double>::infinity();
-    int served = 0, covered = 0;
-    for (int u = 0; u < m; ++u) {
-      if (snapshot_.serving[u] != k) continue;
-      const double r = snapshot_.rate_bps[u];
-      sum += r;
-      sum_sq += r * r;
-      min_rate = std::min(min_rate, r);
-      ++served;
-      covered += r >= r_th;
-    }
-    const double speed = velocity_.col(i).head<2>().norm();
-    const double power_w = PropulsionPowerW(speed, config_.propulsion) + p_tx_w;
-    result_.energy_j[i] = power_w * config_.dt_s;
-    auto r = result_.rewards.col(i);
-    r[0] = sum / 1e6 / power_w;                                          // r_EE, Mbit/J
-    r[1] = (served > 0 && sum_sq > 0.0) ? sum * sum / (served * sum_sq) : 0.0;  // r_Fair
-    r[2] = result_.kpis.jfi_load;                                        // r_Load
-    r[3] = served > 0 ? static_cast<double>(covered) / served : 0.0;      // r_Cov
-    r[4] = served > 0 ? -std::max(0.0, r_th - min_rate) / r_th : -1.0;   // r_QoS
-    r[3] -= config_.reward.penalty_boundary * boundary_hits_[i];
-    r[4] -= config_.reward.penalty_collision * collision_hits_[i];
     boundary += boundary_hits_[i];
     collision += collision_hits_[i];
-    result_.total_reward += w.dot(r);
+    result_.total_reward += w.dot(result_.rewards.col(i));
   }
   result_.violations_boundary = boundary;
   result_.violations_collision = collision;
@@ -251,6 +275,22 @@ void SwarmEnv::Observe() {
         velocity_(2, i) * config_.dt_s / config_.move_vertical_m;
     return k;
   };
+  // The global map over D (SPEC 8, obs.global_grid): users per cell and those below R_th.
+  const int gg = config_.obs_global_grid;
+  if (gg > 0) {
+    std::fill(global_count_.begin(), global_count_.end(), 0.0);
+    std::fill(global_below_.begin(), global_below_.end(), 0.0);
+    const double r_th = ch.rate_threshold_bps;
+    for (int u = 0; u < m; ++u) {
+      const int c = GridCell(users_.positions().col(u), gg);
+      global_count_[c] += 1.0;
+      global_below_[c] += snapshot_.rate_bps[u] < r_th ? 1.0 : 0.0;
+    }
+    for (int c = 0; c < gg * gg; ++c) {  // counts -> shares
+      global_below_[c] = global_count_[c] > 0 ? global_below_[c] / global_count_[c] : 0.0;
+      global_count_[c] = m > 0 ? global_count_[c] / m : 0.0;
+    }
+  }
   const int g = config_.obs_grid;
   const double cell = config_.obs_cell_m;
   const double half = 0.5 * g * cell;
@@ -290,7 +330,12 @@ void SwarmEnv::Observe() {
       o[idx++] = cell_share_[c] > 0 ? cell_se_[c] / cell_share_[c] / 10.0 : 0.0;
     }
     o[idx++] = m > 0 ? static_cast<double>(snapshot_.loads[i + 1]) / m : 0.0;
-    o[idx++] = result_.rewards(3, i) + config_.reward.penalty_boundary * boundary_hits_[i];
+    o[idx++] = local_coverage_[i];  // the local r_Cov before penalties, in every reward scheme
+    // The GBS's map of D (obs_global_grid > 0), the same for every UAV.
+    for (int c = 0; c < gg * gg; ++c) {
+      o[idx++] = global_count_[c];
+      o[idx++] = global_below_[c];
+    }
   }
 
   // Global state s(t).
@@ -303,13 +348,7 @@ void SwarmEnv::Observe() {
   const int sg = config_.state_grid;
   auto grid = s.segment(idx, sg * sg);
   grid.setZero();
-  for (int u = 0; u < m; ++u) {
-    int cx = static_cast<int>((users_.positions()(0, u) - config_.area.x_min) / span_x * sg);
-    int cy = static_cast<int>((users_.positions()(1, u) - config_.area.y_min) / span_y * sg);
-    cx = std::clamp(cx, 0, sg - 1);
-    cy = std::clamp(cy, 0, sg - 1);
-    grid[cy * sg + cx] += 1.0;
-  }
+  for (int u = 0; u < m; ++u) grid[GridCell(users_.positions().col(u), sg)] += 1.0;
   if (m > 0) grid /= m;
 }
 

@@ -12,22 +12,30 @@
 //   3. the network is evaluated (association, SINR, rates, KPIs) at the new positions;
 //   4. per-UAV raw reward vectors, observations and the global state are formed.
 //
-// Rewards (SPEC 6; five components, in this order):
-//   r_EE   = served bits of UAV i per joule of (P_fly(V_i) + P_tx), in Mbit/J;
-//   r_Fair = JFI of the rates of the users UAV i serves (0 when it serves none);
-//   r_Load = J_load (shared by all UAVs);
-//   r_Cov  = share of UAV i's users at or above R_th (0 when it serves none)
-//            - penalty_boundary x (C1/C2 violations of UAV i this step);
-//   r_QoS  = -max(0, R_th - min rate of UAV i's users) / R_th (-1 when it serves none)
-//            - penalty_collision x (C3 violations of UAV i this step).
-// Total system reward of a step = sum_i w . r_i.
+// Rewards (SPEC 6; five components r_EE, r_Fair, r_Load, r_Cov, r_QoS; core/env/rewards.h gives
+// the formulas): RewardParams::scheme selects
+//   local      (default) each UAV's own users: r_Fair = JFI of their rates, r_Cov = their covered
+//              share, r_QoS = -max(0, R_th - their min rate) / R_th;
+//   team       the network KPIs shared by all: J_rate, P_cov, -max(0, R_th - R_min) / R_th;
+//   difference what UAV i adds to them: X - X_{-i}, X_{-i} being the KPI with UAV i removed;
+// r_EE (Mbit/J of UAV i) and r_Load (J_load) are the same in every scheme. Every scheme subtracts
+// penalty_boundary x (C1/C2 violations of UAV i) from r_Cov and penalty_collision x (C3 violations
+// of UAV i) from r_QoS. Total system reward of a step = sum_i w . r_i.
 //
-// Observation o_i (fixed size 6 + 3(N-1) + 2 G^2 + 2, all roughly in [-1, 1]):
+// Observation o_i (fixed size 6 + 3(N-1) + 2 G^2 + 2 + 2 G_g^2, all roughly in [-1, 1]):
 //   own position (x/X, y/Y, (h-H_min)/(H_max-H_min)), own velocity (vx/dh, vy/dh, vh/dv) with dh, dv
 //   the move sizes; the other UAVs' relative positions (dx/X, dy/Y, dh/(H_max-H_min)), nearest first;
 //   a G x G grid of cells of size c centred on the UAV: per cell the share of all users in it and the
 //   mean spectral efficiency log2(1 + SINR) / 10 those users would get from UAV i (the channel
-//   conditions in its footprint); then the UAV's load share M_i / M and its r_Cov.
+//   conditions in its footprint); then the UAV's load share M_i / M and its coverage share (the
+//   share of its users at or above R_th, 0 when it serves none: the local r_Cov before penalties,
+//   whatever the reward scheme);
+//   then, when obs_global_grid = G_g > 0 (SPEC 8's option obs.global_grid), the map the GBS
+//   broadcasts: a G_g x G_g grid over the whole area D (cells row-major, y then x, as the state
+//   grid; users on the far border in the last cell), per cell the share of all M users inside it
+//   (count / M) and the share of the cell's users whose rate is below R_th (0 for an empty cell),
+//   interleaved per cell. The env forms it from the network it evaluates, which is what the GBS
+//   would broadcast (it knows every association and rate); the same values go to every UAV.
 // Global state s(t) (size 6N + S^2): all UAV positions and velocities, normalised as above, and the
 //   user occupancy over an S x S grid of D (counts / M).
 #ifndef SCFL_CORE_ENV_SWARM_ENV_H_
@@ -45,13 +53,13 @@
 #include "core/env/channel.h"
 #include "core/env/energy.h"
 #include "core/env/network.h"
+#include "core/env/rewards.h"
 #include "core/env/users.h"
 
 namespace scfl::env {
 
-inline constexpr int kNumObjectives = 5;  // r_EE, r_Fair, r_Load, r_Cov, r_QoS
-inline constexpr int kNumActions = 7;     // hover, +x, -x, +y, -y, +h, -h
-inline constexpr const char* kObjectiveNames[kNumObjectives] = {"ee", "fair", "load", "cov", "qos"};
+inline constexpr int kNumActions = 7;  // hover, +x, -x, +y, -y, +h, -h
+// kNumObjectives, kObjectiveNames, RewardScheme and RewardParams: core/env/rewards.h.
 
 // One phase of the task chain: a user process, a channel environment, a number of episodes.
 struct PhaseSpec {
@@ -59,12 +67,6 @@ struct PhaseSpec {
   UserProcessOptions users;              // layout, M, cluster parameters, mobility
   std::string environment = "urban";     // Al-Hourani environment of the UAV links
   int episodes = 100;
-};
-
-struct RewardParams {
-  Eigen::Matrix<double, kNumObjectives, 1> weights{0.2, 0.3, 0.8, 1.2, 0.8};  // w
-  double penalty_boundary = 0.1;   // per C1/C2 violation, subtracted from r_Cov
-  double penalty_collision = 0.5;  // per C3 violation, subtracted from r_QoS
 };
 
 struct SwarmConfig {
@@ -85,6 +87,7 @@ struct SwarmConfig {
   int obs_grid = 3;          // G
   double obs_cell_m = 250.0; // c
   int state_grid = 8;        // S
+  int obs_global_grid = 0;   // G_g, SPEC 8's obs.global_grid: 0 = off, else in [1, 16]
 };
 
 // Checks a config (ranges, sizes, C1-C3 of the initial positions); names the bad field.
@@ -136,9 +139,25 @@ class SwarmEnv {
   // break C1-C3; nothing changes then.
   absl::Status SetUavPositions(const Eigen::Matrix3Xd& positions);
 
+  // Replaces the users of the current episode by a fixed layout (tests, hand-built deployments):
+  // positions 2 x M inside D, shadowing_db the GBS shadowing draw chi_sh of each user (M values, dB).
+  // The users become background users at rest (they then move by eq. 9 with vbar = 0); the network,
+  // rewards and observations are re-evaluated. Returns FailedPrecondition before Reset and
+  // InvalidArgument for bad input (nothing changes then).
+  absl::Status SetUsers(const Eigen::Matrix2Xd& positions, const Eigen::VectorXd& shadowing_db);
+
+  // The linear GBS shadowing factor of each user (NetworkModel::ShadowingGain of its draw).
+  const Eigen::VectorXd& shadowing_gain() const { return shadowing_gain_; }
+  // The network model of the current phase (its channel environment).
+  const NetworkModel& network() const { return network_; }
+  // The reward model of the last step; its counterfactuals under the difference scheme.
+  const RewardModel& reward_model() const { return reward_model_; }
+
  private:
   void MoveUavs(const std::vector<int>& actions);
   void Observe();
+  // The cell of an S x S (or G_g x G_g) grid over D that holds point q: row-major, y then x.
+  int GridCell(const Eigen::Vector2d& q, int cells) const;
 
   SwarmConfig config_;
   int obs_dim_ = 0, state_dim_ = 0;
@@ -154,6 +173,10 @@ class SwarmEnv {
   StepResult result_;
   std::vector<int> neighbour_order_;
   std::vector<double> cell_share_, cell_se_;
+  std::vector<double> global_count_, global_below_;  // G_g^2 cells: user share, share below R_th
+  Eigen::VectorXd power_w_;         // N: P_fly(V_i) + P_tx of this step
+  Eigen::VectorXd local_coverage_;  // N: the local r_Cov before penalties (the observation's last entry)
+  RewardModel reward_model_;
   int t_ = 0;
   bool started_ = false;
 };

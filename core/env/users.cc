@@ -187,6 +187,12 @@ void UserPopulation::Reset(const UserProcessOptions& options, const Area& area, 
   }
 }
 
+void UserPopulation::Place(const Eigen::Matrix2Xd& positions) {
+  positions_ = positions;
+  velocities_.setZero(2, positions.cols());
+  cluster_.assign(positions.cols(), -1);
+}
+
 void UserPopulation::Step(double dt, Rng& rng) {
   // 1. Reference points drift and bounce inside their shrunk box (RPGM group motion).
   const double rx_lo = area_.x_min + ref_margin_x_, rx_hi = area_.x_max - ref_margin_x_;

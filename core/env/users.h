@@ -95,6 +95,11 @@ class UserPopulation {
   // REQUIRES: dt >= 0 and finite.
   void Step(double dt, Rng& rng);
 
+  // Replaces the users by a fixed layout (tests, hand-built deployments) after a Reset: positions
+  // 2 x M inside the area; every user becomes a background user (vbar = 0) at rest. The options,
+  // area and reference points stay. Allocates when M changes. REQUIRES: Reset was called.
+  void Place(const Eigen::Matrix2Xd& positions);
+
   // User positions q_u, 2 x M, metres; always inside D.
   const Eigen::Matrix2Xd& positions() const { return positions_; }
   // User velocities v_u, 2 x M, m/s.
