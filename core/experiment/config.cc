@@ -97,6 +97,9 @@ struct EnumName {
 constexpr EnumName<env::UserLayout> kLayouts[] = {{env::UserLayout::kUrban, "thomas"},
                                                   {env::UserLayout::kSuburban, "gmm"},
                                                   {env::UserLayout::kRural, "poisson"}};
+constexpr EnumName<env::RewardScheme> kRewardSchemes[] = {{env::RewardScheme::kLocal, "local"},
+                                                          {env::RewardScheme::kTeam, "team"},
+                                                          {env::RewardScheme::kDifference, "difference"}};
 constexpr EnumName<nn::Activation> kActivations[] = {{nn::Activation::kTanh, "tanh"},
                                                      {nn::Activation::kRelu, "relu"}};
 
@@ -432,6 +435,7 @@ void VisitPropulsion(V& v, S& p) {
 
 template <class V, class S>
 void VisitReward(V& v, S& r) {
+  v.Enum("scheme", r.scheme, kRewardSchemes, "reward scheme");
   v.template Vector<env::kNumObjectives>("weights", r.weights, kAny);
   v.Double("penalty_boundary", r.penalty_boundary, kNonNegative);
   v.Double("penalty_collision", r.penalty_collision, kNonNegative);
@@ -457,6 +461,7 @@ void VisitSwarm(V& v, S& c) {
   v.Int("obs_grid", c.obs_grid, Between(1, 15));
   v.Double("obs_cell_m", c.obs_cell_m, kPositive);
   v.Int("state_grid", c.state_grid, Between(1, 64));
+  v.Int("obs_global_grid", c.obs_global_grid, Between(0, 16));
 }
 
 template <class V, class S>

@@ -26,11 +26,16 @@
 //               gbs_d_ref_m: 1, shadowing_sigma_db: 8, rate_threshold_bps: 1e6}
 //     propulsion: {p0_w: 79.856, pi_w: 88.628, u_tip_mps: 120, v0_mps: 4.03, d0: 0.6, rho: 1.225,
 //                  s: 0.05, area_m2: 0.503}
-//     reward: {weights: [0.2, 0.3, 0.8, 1.2, 0.8], penalty_boundary: 0.1, penalty_collision: 0.5}
+//     reward: {scheme: local, weights: [0.2, 0.3, 0.8, 1.2, 0.8], penalty_boundary: 0.1,
+//              penalty_collision: 0.5}
+//                               scheme: SPEC 6's reward.scheme, local | team | difference
+//                               (env::RewardScheme; core/env/rewards.h has the formulas);
 //                               weights: exactly 5 (ee, fair, load, cov, qos); penalties >= 0
 //     obs_grid: 3               G, in [1, 15]
 //     obs_cell_m: 250           c, > 0
 //     state_grid: 8             S, in [1, 64]
+//     obs_global_grid: 0        G_g, SPEC 8's obs.global_grid: the GBS's G_g x G_g user map over D
+//                               appended to every observation (2 G_g^2 entries); 0 = off, in [0, 16]
 //   chain:                      env::TaskChain, the phases in order (default: Urban -> Suburban ->
 //                               Rural, M = 100, 100 episodes each)
 //     - preset: urban           optional: urban | suburban | rural starts the entry from
@@ -81,14 +86,15 @@
 //
 // Strictness: an unknown or duplicated key at any level, a wrong type (a quoted string or a list
 // where a number is expected, a non-integer for an int, a list of the wrong length), an out-of-range
-// value or an unknown name (method, environment, layout, preset, activation) is InvalidArgument
-// whose message starts with the full dotted key, e.g. `training.epochs: must be > 0 (got -1)`,
-// `env.foo: unknown key`, `chain.1.environment: unknown environment "moon" (...)`. List entries are
-// keyed by their index (`chain.0.users.num_users`, `env.reward.weights.2`). A YAML syntax error
-// names the line and column. After conversion the domain validators (env::Validate(SwarmConfig),
-// env::Validate(TaskChain), experiment::Validate(TrainerOptions), baselines::Validate of the
-// Fed-MADDPG options) run too; their errors are returned prefixed with the section (`env.`,
-// `chain: `, `training: `, `maddpg: `). Nothing is returned partially.
+// value or an unknown name (method, environment, layout, preset, activation, reward scheme) is
+// InvalidArgument whose message starts with the full dotted key, e.g. `training.epochs: must be > 0
+// (got -1)`, `env.foo: unknown key`, `chain.1.environment: unknown environment "moon" (...)`,
+// `env.reward.scheme: unknown reward scheme "best" (expected local, team or difference)`. List
+// entries are keyed by their index (`chain.0.users.num_users`, `env.reward.weights.2`). A YAML
+// syntax error names the line and column. After conversion the domain validators
+// (env::Validate(SwarmConfig), env::Validate(TaskChain), experiment::Validate(TrainerOptions),
+// baselines::Validate of the Fed-MADDPG options) run too; their errors are returned prefixed with
+// the section (`env.`, `chain: `, `training: `, `maddpg: `). Nothing is returned partially.
 #ifndef SCFL_CORE_EXPERIMENT_CONFIG_H_
 #define SCFL_CORE_EXPERIMENT_CONFIG_H_
 

@@ -97,6 +97,23 @@ chain:
   EXPECT_EQ(p[2].environment, env::PhaseSpec{}.environment);
 }
 
+TEST(ConfigTest, RewardSchemeAndGlobalGridAreParsed) {
+  const RunConfig d = ParseOrDie("");
+  EXPECT_EQ(d.trainer.env.reward.scheme, env::RewardScheme::kLocal);  // defaults
+  EXPECT_EQ(d.trainer.env.obs_global_grid, 0);
+  const RunConfig c = ParseOrDie("env: {reward: {scheme: difference}, obs_global_grid: 4}");
+  EXPECT_EQ(c.trainer.env.reward.scheme, env::RewardScheme::kDifference);
+  EXPECT_EQ(c.trainer.env.reward.penalty_boundary, 0.1);  // the other reward keys keep their defaults
+  EXPECT_EQ(c.trainer.env.obs_global_grid, 4);
+  EXPECT_EQ(env::ObservationSize(c.trainer.env), 35 + 32);
+  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: team}}").trainer.env.reward.scheme, env::RewardScheme::kTeam);
+  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: local}}").trainer.env.reward.scheme, env::RewardScheme::kLocal);
+  const RunConfig o = ParseOrDie("", {"env.reward.scheme=team", "env.obs_global_grid=16"});
+  EXPECT_EQ(o.trainer.env.reward.scheme, env::RewardScheme::kTeam);
+  EXPECT_EQ(o.trainer.env.obs_global_grid, 16);
+  EXPECT_EQ(ParseOrDie("env: {obs_global_grid: 0}").trainer.env.obs_global_grid, 0);
+}
+
 TEST(ConfigTest, SeedIsCopiedIntoTheTrainerAndTakesAll64Bits) {
   const RunConfig c = ParseOrDie("run: {seed: 18446744073709551615, method: fed_maddpg}");
   EXPECT_EQ(c.seed, 18446744073709551615ull);
@@ -191,6 +208,20 @@ TEST(ConfigTest, UnknownNamesAreRefused) {
             "chain.0.preset: unknown preset \"lunar\" (expected urban, suburban or rural)");
   EXPECT_EQ(ErrorOf("maddpg: {activation: sigmoid}"),
             "maddpg.activation: unknown activation \"sigmoid\" (expected tanh or relu)");
+  EXPECT_EQ(ErrorOf("env: {reward: {scheme: global}}"),
+            "env.reward.scheme: unknown reward scheme \"global\" (expected local, team or difference)");
+  EXPECT_EQ(ErrorOf("", {"env.reward.scheme=Team"}),
+            "env.reward.scheme: unknown reward scheme \"Team\" (expected local, team or difference)");
+  EXPECT_THAT(ErrorOf("env: {reward: {scheme: [team]}}"),
+              StartsWith("env.reward.scheme: expected a reward scheme name, got a list"));
+  EXPECT_EQ(ErrorOf("env: {reward: {sceme: team}}"), "env.reward.sceme: unknown key");
+}
+
+TEST(ConfigTest, GlobalGridOutOfRangeIsRefused) {
+  EXPECT_EQ(ErrorOf("env: {obs_global_grid: 17}"), "env.obs_global_grid: must be in [0, 16] (got 17)");
+  EXPECT_EQ(ErrorOf("env: {obs_global_grid: -1}"), "env.obs_global_grid: must be in [0, 16] (got -1)");
+  EXPECT_THAT(ErrorOf("env: {obs_global_grid: 2.5}"), StartsWith("env.obs_global_grid: expected an integer"));
+  EXPECT_THAT(ErrorOf("env: {obs_global_grid: \"4\"}"), StartsWith("env.obs_global_grid: expected an integer"));
 }
 
 TEST(ConfigTest, SyntaxErrorsNameTheLine) {
@@ -283,6 +314,8 @@ TEST(ConfigTest, ToYamlRoundTripsExactly) {
   c.trainer.actor_hidden = {};
   c.trainer.critic_hidden = {7, 9, 11};
   c.trainer.maddpg.activation = nn::Activation::kRelu;
+  c.trainer.env.reward.scheme = env::RewardScheme::kDifference;
+  c.trainer.env.obs_global_grid = 5;
   c.trainer.chain.phases = {env::RuralPhase(33, 4), env::UrbanPhase(120, 0)};
   c.trainer.chain.phases[0].name = "rural: 2, \"odd\" name";
   c.trainer.chain.phases[1].name = "true";
@@ -298,6 +331,15 @@ TEST(ConfigTest, ToYamlRoundTripsExactly) {
   EXPECT_TRUE(SameBits(back.trainer.actor_lr, c.trainer.actor_lr));
   EXPECT_TRUE(back.trainer.actor_hidden.empty());
   EXPECT_EQ(back.trainer.critic_hidden, (std::vector<int>{7, 9, 11}));
+  EXPECT_EQ(back.trainer.env.reward.scheme, env::RewardScheme::kDifference);
+  EXPECT_EQ(back.trainer.env.obs_global_grid, 5);
+  EXPECT_THAT(yaml, HasSubstr("scheme: difference"));
+  EXPECT_THAT(yaml, HasSubstr("obs_global_grid: 5"));
+  for (env::RewardScheme scheme : {env::RewardScheme::kLocal, env::RewardScheme::kTeam}) {
+    RunConfig r;
+    r.trainer.env.reward.scheme = scheme;
+    EXPECT_EQ(ParseOrDie(ToYaml(r)).trainer.env.reward.scheme, scheme);
+  }
   EXPECT_EQ(back.trainer.maddpg.activation, nn::Activation::kRelu);
   ASSERT_EQ(back.trainer.chain.phases.size(), 2u);
   EXPECT_EQ(back.trainer.chain.phases[0].name, "rural: 2, \"odd\" name");
