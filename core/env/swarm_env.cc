@@ -120,9 +120,10 @@ absl::Status SwarmEnv::Reset(uint64_t seed, const PhaseSpec& phase) {
   if (auto s = Validate(phase); !s.ok()) return s;
   phase_ = phase;
   network_ = NetworkModel(MakeNetworkParams(config_, *LosEnvironmentByName(phase.environment)));
-  user_rng_ = Rng::Stream(seed, "env/users");
+  const uint64_t user_seed = phase.users_seed != 0 ? phase.users_seed : seed;  // fixed layout
+  user_rng_ = Rng::Stream(user_seed, "env/users");
   users_.Reset(phase.users, config_.area, user_rng_);
-  Rng shadow_rng = Rng::Stream(seed, "env/shadowing");
+  Rng shadow_rng = Rng::Stream(user_seed, "env/shadowing");
   const int m = users_.size();
   shadowing_gain_.resize(m);
   for (int u = 0; u < m; ++u) {

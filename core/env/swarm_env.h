@@ -67,6 +67,10 @@ struct PhaseSpec {
   UserProcessOptions users;              // layout, M, cluster parameters, mobility
   std::string environment = "urban";     // Al-Hourani environment of the UAV links
   int episodes = 100;
+  // 0: every episode draws new users from its own seed (the paper). Otherwise a fixed layout: every
+  // episode of the phase (training and evaluation alike) draws its users, shadowing and mobility
+  // from this seed, so the phase is one scenario played again and again (small learning tasks).
+  uint64_t users_seed = 0;
 };
 
 struct SwarmConfig {

@@ -44,6 +44,8 @@
 //       name: urban             label in results, unique and non-empty
 //       environment: urban      Al-Hourani: suburban | urban | dense_urban | highrise
 //       episodes: 100           >= 0
+//       users_seed: 0           0 = new users every episode; else a fixed layout: every episode
+//                               of the phase uses the users of this seed
 //       users:                  env::UserProcessOptions
 //         layout: thomas        thomas (urban, eq. 6) | gmm (suburban, eq. 7) | poisson (rural, eq. 8)
 //         num_users: 100        M, >= 1

@@ -6,6 +6,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "core/baselines/placement.h"
+#include "core/experiment/config.h"
 #include "core/experiment/gbs_server.h"
 #include "core/experiment/trainer.h"
 #include "gmock/gmock.h"
@@ -232,6 +233,52 @@ TEST(KmeansBaselinesTest, KmeansFlyingReachesItsCentroids) {
           << "episode " << e << " UAV " << i;
     }
   }
+}
+
+TEST(FixedLayoutTest, UsersSeedGivesEveryEpisodeTheSameUsers) {
+  TrainerOptions o = SmallOptions(11);
+  env::SwarmEnv env(o.env);
+  env::PhaseSpec phase = o.chain.phases[0];
+  ASSERT_TRUE(env.Reset(env::EpisodeSeed(o.seed, 0), phase).ok());
+  const Eigen::Matrix2Xd a = env.users().positions();
+  ASSERT_TRUE(env.Reset(env::EpisodeSeed(o.seed, 1), phase).ok());
+  EXPECT_FALSE(a.isApprox(env.users().positions()));  // the paper: new users every episode
+  phase.users_seed = 5;
+  ASSERT_TRUE(env.Reset(env::EpisodeSeed(o.seed, 0), phase).ok());
+  const Eigen::Matrix2Xd b = env.users().positions();
+  ASSERT_TRUE(env.Step(std::vector<int>(o.env.num_uavs, 0)).ok());
+  const Eigen::Matrix2Xd b1 = env.users().positions();
+  ASSERT_TRUE(env.Reset(EvaluationEpisodeSeed(o.seed, 0, 3), phase).ok());
+  EXPECT_EQ(b, env.users().positions());  // same layout in training and evaluation episodes
+  ASSERT_TRUE(env.Step(std::vector<int>(o.env.num_uavs, 0)).ok());
+  EXPECT_EQ(b1, env.users().positions());  // and the same mobility
+  // The config key round-trips.
+  absl::StatusOr<RunConfig> c =
+      ParseRunConfig("chain: [{preset: urban, episodes: 3, users_seed: 9}]");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->trainer.chain.phases[0].users_seed, 9u);
+  absl::StatusOr<RunConfig> back = ParseRunConfig(ToYaml(*c));
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->trainer.chain.phases[0].users_seed, 9u);
+  EXPECT_FALSE(ParseRunConfig("chain: [{preset: urban, users_seed: -1}]").ok());
+}
+
+TEST(EvaluationConfigTest, KeysParseRoundTripAndRefuseBadValues) {
+  absl::StatusOr<RunConfig> c = ParseRunConfig("evaluation: {episodes: 3, mode: sampled}");
+  ASSERT_TRUE(c.ok()) << c.status();
+  EXPECT_EQ(c->evaluation.episodes, 3);
+  EXPECT_TRUE(c->evaluation.sampled);
+  absl::StatusOr<RunConfig> back = ParseRunConfig(ToYaml(*c));
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->evaluation.episodes, 3);
+  EXPECT_TRUE(back->evaluation.sampled);
+  EXPECT_EQ(ParseRunConfig("").value().evaluation.episodes, 10);
+  auto bad = ParseRunConfig("evaluation: {mode: best}");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(std::string(bad.status().message()), HasSubstr("evaluation.mode"));
+  bad = ParseRunConfig("evaluation: {episodes: -2}");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_THAT(std::string(bad.status().message()), HasSubstr("evaluation.episodes"));
 }
 
 }  // namespace
