@@ -119,23 +119,48 @@ absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMaddpg(const TrainerOptions& o
   absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
   if (!m.ok()) return m.status();
   if (source.checkpoint.has_value()) {
-    std::string_view in = *source.checkpoint;
-    absl::StatusOr<std::string> tag = nn::ReadString(&in);
-    if (!tag.ok()) return Prefixed(tag.status(), "checkpoint: ");
-    if (*tag != kFedMaddpgCheckpointTag) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "checkpoint: a \"%s\" checkpoint, not a Fed-MADDPG federation's (\"%s\")", *tag,
-          kFedMaddpgCheckpointTag));
-    }
-    absl::StatusOr<std::string> learner = nn::ReadString(&in);
-    if (!learner.ok()) return Prefixed(learner.status(), "checkpoint: ");
-    if (absl::Status s = m->Restore(*learner); !s.ok()) return Prefixed(s, "checkpoint: ");
+    absl::StatusOr<FedMaddpgCheckpoint> ckpt = ParseFedMaddpgCheckpoint(*source.checkpoint);
+    if (!ckpt.ok()) return Prefixed(ckpt.status(), "checkpoint: ");
+    if (absl::Status s = m->Restore(ckpt->learner); !s.ok()) return Prefixed(s, "checkpoint: ");
   }
   return std::make_unique<MaddpgPolicy>(*std::move(m), source.sampled,
                                         source.checkpoint.has_value() ? kTrained : kUntrained);
 }
 
 }  // namespace
+
+std::string SerializeFedMaddpgCheckpoint(const std::string& learner,
+                                        const align::RewardStats& stats) {
+  std::string out;
+  nn::AppendString(&out, kFedMaddpgCheckpointTag);
+  nn::AppendString(&out, learner);
+  stats.AppendTo(&out);
+  return out;
+}
+
+absl::StatusOr<FedMaddpgCheckpoint> ParseFedMaddpgCheckpoint(std::string_view bytes) {
+  std::string_view in = bytes;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return tag.status();
+  if (*tag != kFedMaddpgCheckpointTag) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "a \"%s\" checkpoint, not a Fed-MADDPG federation's (\"%s\")", *tag,
+        kFedMaddpgCheckpointTag));
+  }
+  absl::StatusOr<std::string> learner = nn::ReadString(&in);
+  if (!learner.ok()) return learner.status();
+  absl::StatusOr<align::RewardStats> stats = align::RewardStats::Parse(&in);
+  if (!stats.ok()) return stats.status();
+  if (stats->num_objectives() != env::kNumObjectives) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "reward statistics of %d objectives, not %d", stats->num_objectives(), env::kNumObjectives));
+  }
+  if (!in.empty()) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%d trailing bytes after the checkpoint", in.size()));
+  }
+  return FedMaddpgCheckpoint{.learner = *std::move(learner), .stats = *std::move(stats)};
+}
 
 uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode) {
   return Rng::Stream(run_seed, "env/eval")
@@ -171,11 +196,7 @@ absl::StatusOr<std::string> InitialCheckpoint(const TrainerOptions& options,
     absl::StatusOr<baselines::FedMaddpg> m =
         baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
     if (!m.ok()) return m.status();
-    std::string out;
-    nn::AppendString(&out, kFedMaddpgCheckpointTag);
-    nn::AppendString(&out, m->Save());
-    align::RewardStats(env::kNumObjectives).AppendTo(&out);
-    return out;
+    return SerializeFedMaddpgCheckpoint(m->Save(), align::RewardStats(env::kNumObjectives));
   }
   return absl::FailedPreconditionError(
       absl::StrCat("method ", method.name, " learns nothing: it has no checkpoint"));

@@ -29,6 +29,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/align/gdpo.h"
 #include "core/common/random.h"
 #include "core/env/swarm_env.h"
 #include "core/experiment/method.h"
@@ -41,6 +42,16 @@ namespace scfl::experiment {
 // statistics); a G-MAPPO federation checkpoint is GbsServer::Save().
 inline constexpr std::string_view kFedMaddpgCheckpointTag =
     "scfl.services.FederationService.FedMaddpg.v1";
+
+// A Fed-MADDPG federation checkpoint: the tag, FedMaddpg::Save(), the reward statistics.
+struct FedMaddpgCheckpoint {
+  std::string learner;       // FedMaddpg::Save()
+  align::RewardStats stats;  // the scalarised reward's normalisation statistics (K objectives)
+};
+std::string SerializeFedMaddpgCheckpoint(const std::string& learner, const align::RewardStats& stats);
+// Errors (InvalidArgument, naming what is wrong): another tag, a truncated record, statistics of
+// another number of objectives than env::kNumObjectives, trailing bytes.
+absl::StatusOr<FedMaddpgCheckpoint> ParseFedMaddpgCheckpoint(std::string_view bytes);
 
 // The seed of evaluation episode `episode` of phase `phase_index` (0-based) of a run.
 uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode);

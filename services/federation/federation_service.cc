@@ -17,7 +17,6 @@
 namespace scfl::services {
 namespace {
 
-constexpr std::string_view kMaddpgCheckpointTag = experiment::kFedMaddpgCheckpointTag;
 
 absl::Status Prefixed(const absl::Status& s, const std::string& prefix) {
   if (s.ok()) return s;
@@ -483,11 +482,7 @@ absl::Status FederationService::Checkpoint(const pb::CheckpointRequest& request,
           "Checkpoint: the transition of episode %d t %d is pending (send its rewards first)",
           s.pending->episode, s.pending->t));
     }
-    std::string out;
-    nn::AppendString(&out, kMaddpgCheckpointTag);
-    nn::AppendString(&out, s.maddpg->Save());
-    s.maddpg_stats.AppendTo(&out);
-    response->set_state(std::move(out));
+    response->set_state(experiment::SerializeFedMaddpgCheckpoint(s.maddpg->Save(), s.maddpg_stats));
     response->set_round(s.maddpg->num_updates());
     return absl::OkStatus();
   }
@@ -509,29 +504,11 @@ absl::Status FederationService::Restore(const pb::RestoreRequest& request,
     return absl::OkStatus();
   }
   if (s.maddpg.has_value()) {
-    std::string_view in = request.state();
-    absl::StatusOr<std::string> tag = nn::ReadString(&in);
-    if (!tag.ok()) return Prefixed(tag.status(), "state: ");
-    if (*tag != kMaddpgCheckpointTag) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "state: a \"%s\" checkpoint, not a Fed-MADDPG federation's (\"%s\")", *tag,
-          kMaddpgCheckpointTag));
-    }
-    absl::StatusOr<std::string> learner = nn::ReadString(&in);
-    if (!learner.ok()) return Prefixed(learner.status(), "state: ");
-    absl::StatusOr<align::RewardStats> stats = align::RewardStats::Parse(&in);
-    if (!stats.ok()) return Prefixed(stats.status(), "state: ");
-    if (stats->num_objectives() != env::kNumObjectives) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "state: reward statistics of %d objectives, not %d", stats->num_objectives(),
-          env::kNumObjectives));
-    }
-    if (!in.empty()) {
-      return absl::InvalidArgumentError(
-          absl::StrFormat("state: %d trailing bytes after the checkpoint", in.size()));
-    }
-    if (absl::Status r = s.maddpg->Restore(*learner); !r.ok()) return Prefixed(r, "state: ");
-    s.maddpg_stats = std::move(*stats);
+    absl::StatusOr<experiment::FedMaddpgCheckpoint> ckpt =
+        experiment::ParseFedMaddpgCheckpoint(request.state());
+    if (!ckpt.ok()) return Prefixed(ckpt.status(), "state: ");
+    if (absl::Status r = s.maddpg->Restore(ckpt->learner); !r.ok()) return Prefixed(r, "state: ");
+    s.maddpg_stats = std::move(ckpt->stats);
     s.pending.reset();
     s.feedback_step.reset();
     response->set_round(s.maddpg->num_updates());
