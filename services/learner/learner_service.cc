@@ -251,7 +251,7 @@ absl::Status LearnerService::ComputeUpdate(const pb::ComputeUpdateRequest& reque
       return absl::InvalidArgumentError(
           absl::StrFormat("batch: %d; epoch %d starts at batch 0", batch, epoch));
     }
-  } else if (epoch == round.epoch) {
+  } else if (round.epoch >= 0 && epoch == round.epoch) {  // the current epoch (one has started)
     if (batch < 0 || batch >= round.num_batches) {
       return absl::InvalidArgumentError(
           absl::StrFormat("batch: %d outside [0, %d)", batch, round.num_batches));

@@ -381,6 +381,9 @@ TEST_F(LearnerFixture, BadRoundRequestsAreRefusedNamingTheField) {
   v1::ComputeUpdateRequest cu;
   cu.set_epoch(1);
   expect(service_.ComputeUpdate(cu, &u), code, "epoch: 1; expected 0");
+  // Epoch -1 before any epoch is not "the current epoch" (it crashed the learner: no batches yet).
+  cu.set_epoch(-1);
+  expect(service_.ComputeUpdate(cu, &u), code, "epoch: -1; expected 0");
   cu.set_epoch(0);
   cu.set_batch(1);
   expect(service_.ComputeUpdate(cu, &u), code, "batch: 1; epoch 0 starts at batch 0");
