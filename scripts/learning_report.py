@@ -159,13 +159,57 @@ def report_label(label, means, out):
                     out.write(f"| {method} | {name} | {len(seeds)} | " + " | ".join(cells) + " |\n")
 
 
+def paired_diff(means, mode, method, phase, kpi, other):
+    """(mean, half width, n) of trained(method) - other over the seeds that have both; other is
+    ("untrained", mode) for the own control or (kmeans method, "greedy")."""
+    d = []
+    for (m_, meth, s, pol, ph), v in means.items():
+        if m_ != mode or meth != method or pol != "trained" or ph != phase:
+            continue
+        b = (other[1], other[0], s, "trained", phase) if other[0] in NO_CONTROL else (mode, method, s, "untrained", phase)
+        if b in means:
+            d.append(v[kpi] - means[b][kpi])
+    m, h = interval(d)
+    return m, h, len(d)
+
+
+def summary(out_dir, method, out):
+    """One line per candidate and phase: the method's paired differences on P_cov and J_load."""
+    out.write(f"\n| candidate | phase | P_cov | − untrained (greedy) | − untrained (sampled) | "
+              f"J_load | − untrained (greedy) | − untrained (sampled) | P_cov − kmeans_flying |\n")
+    out.write("|---|---|---|---|---|---|---|---|---|\n")
+    for label in sorted(os.listdir(out_dir)):
+        d = os.path.join(out_dir, label)
+        if not os.path.isdir(d):
+            continue
+        means = collect(d)
+        phases = [p for p in ["urban", "suburban", "rural"] if any(k[4] == p and k[1] == method for k in means)]
+        for phase in phases:
+            cells = []
+            for kpi in ("coverage", "jfi_load"):
+                vals = [v[kpi] for k, v in means.items()
+                        if k[0] == "greedy" and k[1] == method and k[3] == "trained" and k[4] == phase]
+                m, h = interval(vals)
+                cells.append(fmt_mean(m, h))
+                for mode in ("greedy", "sampled"):
+                    m, h, n = paired_diff(means, mode, method, phase, kpi, ("untrained", mode))
+                    cells.append((fmt(m, h) + mark(m, h)) if n else "-")
+            m, h, n = paired_diff(means, "greedy", method, phase, "coverage", ("kmeans_flying", "greedy"))
+            cells.append((fmt(m, h) + mark(m, h)) if n else "-")
+            out.write(f"| {label} | {phase} | " + " | ".join(cells) + " |\n")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out_dir")
+    ap.add_argument("--summary", metavar="METHOD", help="only the compact table of METHOD per candidate")
     ap.add_argument("--title", default="Learning report")
     ap.add_argument("--command", default="")
     a = ap.parse_args()
     out = sys.stdout
+    if a.summary:
+        summary(a.out_dir, a.summary, out)
+        return
     out.write(f"### {a.title}\n")
     if a.command:
         out.write(f"\nCommand: `{a.command}`\n")
