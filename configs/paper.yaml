@@ -44,12 +44,15 @@ env:
     s: 0.05                      # Table II "Solidity (s_rotor) / Disc Area (A)": 0.05
     area_m2: 0.503               #   ... / 0.503 m^2
   reward:
+    scheme: difference           # SPEC 6: local | team | difference; the default, chosen by the
+                                 # SPEC 9 protocol (docs/learning.md)
     weights: [0.2, 0.3, 0.8, 1.2, 0.8]   # Table II "Multi-Objective Weights (w)" (ee, fair, load, cov, qos)
     penalty_boundary: 0.1        # SPEC 6 (docs/model.md)
     penalty_collision: 0.5       # SPEC 6 (docs/model.md)
   obs_grid: 3                    # SPEC 8 (pin)
   obs_cell_m: 250                # SPEC 8 (pin)
   state_grid: 8                  # SPEC 8 (pin: 8 x 8 occupancy grid)
+  obs_global_grid: 0             # SPEC 8 option obs.global_grid (off: the default by measurement)
 
 # Urban -> Suburban -> Rural (Section VI; SPEC 8 "Task chain"), M = 100 in every phase (Fig. 4).
 # Table II "Episodes per Phase": 100. Table II "Mobility Model": hybrid RPGM & Gauss-Markov with
@@ -115,6 +118,13 @@ training:
   gae_lambda: 0.95
   cosine_delta: 0.01             # SPEC 8, delta of eq. 20
   kmeans_altitude_m: 100         # SPEC 8, static K-means hover altitude
+  # SPEC 8's learning choices (docs/training.md), at the first build's behaviour:
+  normalize_advantages: true     # per-minibatch advantage normalisation
+  gdpo_memory: running           # GDPO statistics over the whole chain (running | per_task | ema)
+  gdpo_ema_decay: 0.9            # (ema only)
+  schedule_horizon: run          # clip 0.2 -> 0 linearly and entropy 0.05 x 0.99^episode over the run
+  clip_floor: 0
+  entropy_floor: 0
 
 # Fed-MADDPG baseline (SPEC 8); learning rates, hidden sizes and discount as Table II.
 maddpg:

@@ -48,7 +48,9 @@ enum class RewardScheme { kLocal, kTeam, kDifference };
 const char* RewardSchemeName(RewardScheme scheme);
 
 struct RewardParams {
-  RewardScheme scheme = RewardScheme::kLocal;
+  // The default is the scheme that learned best under SPEC 9's protocol (docs/learning.md:
+  // difference beat local and team, paired, on 5 seeds); local and team stay selectable.
+  RewardScheme scheme = RewardScheme::kDifference;
   Eigen::Matrix<double, kNumObjectives, 1> weights{0.2, 0.3, 0.8, 1.2, 0.8};  // w
   double penalty_boundary = 0.1;   // per C1/C2 violation, subtracted from r_Cov
   double penalty_collision = 0.5;  // per C3 violation, subtracted from r_QoS

@@ -91,7 +91,9 @@ struct SwarmConfig {
   int obs_grid = 3;          // G
   double obs_cell_m = 250.0; // c
   int state_grid = 8;        // S
-  int obs_global_grid = 0;   // G_g, SPEC 8's obs.global_grid: 0 = off, else in [1, 16]
+  // G_g, SPEC 8's obs.global_grid: 0 = off (the default by measurement: with the difference
+  // scheme a 4 x 4 map did not help, docs/learning.md), else in [1, 16].
+  int obs_global_grid = 0;
 };
 
 // Checks a config (ranges, sizes, C1-C3 of the initial positions); names the bad field.

@@ -98,7 +98,9 @@ TEST(SwarmEnv, MoveCancelledByC3IsCountedAndPenalised) {
 }
 
 TEST(SwarmEnv, RewardsAreConsistentWithTheNetwork) {
-  SwarmEnv env = MakeEnv();
+  SwarmConfig local;
+  local.reward.scheme = RewardScheme::kLocal;  // the per-UAV definitions checked below
+  SwarmEnv env = MakeEnv(local);
   ASSERT_TRUE(env.Reset(3, SuburbanPhase(100, 1)).ok());
   auto r = env.Step({1, 3, 0, 5});
   ASSERT_TRUE(r.ok());

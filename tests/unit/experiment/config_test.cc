@@ -99,14 +99,14 @@ chain:
 
 TEST(ConfigTest, RewardSchemeAndGlobalGridAreParsed) {
   const RunConfig d = ParseOrDie("");
-  EXPECT_EQ(d.trainer.env.reward.scheme, env::RewardScheme::kLocal);  // defaults
+  EXPECT_EQ(d.trainer.env.reward.scheme, env::RewardScheme::kDifference);  // defaults
   EXPECT_EQ(d.trainer.env.obs_global_grid, 0);
-  const RunConfig c = ParseOrDie("env: {reward: {scheme: difference}, obs_global_grid: 4}");
-  EXPECT_EQ(c.trainer.env.reward.scheme, env::RewardScheme::kDifference);
+  const RunConfig c = ParseOrDie("env: {reward: {scheme: team}, obs_global_grid: 4}");
+  EXPECT_EQ(c.trainer.env.reward.scheme, env::RewardScheme::kTeam);
   EXPECT_EQ(c.trainer.env.reward.penalty_boundary, 0.1);  // the other reward keys keep their defaults
   EXPECT_EQ(c.trainer.env.obs_global_grid, 4);
   EXPECT_EQ(env::ObservationSize(c.trainer.env), 35 + 32);
-  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: team}}").trainer.env.reward.scheme, env::RewardScheme::kTeam);
+  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: difference}}").trainer.env.reward.scheme, env::RewardScheme::kDifference);
   EXPECT_EQ(ParseOrDie("env: {reward: {scheme: local}}").trainer.env.reward.scheme, env::RewardScheme::kLocal);
   const RunConfig o = ParseOrDie("", {"env.reward.scheme=team", "env.obs_global_grid=16"});
   EXPECT_EQ(o.trainer.env.reward.scheme, env::RewardScheme::kTeam);

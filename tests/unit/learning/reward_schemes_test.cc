@@ -332,7 +332,8 @@ TEST(RewardSchemes, SchemeNames) {
   EXPECT_STREQ(RewardSchemeName(RewardScheme::kLocal), "local");
   EXPECT_STREQ(RewardSchemeName(RewardScheme::kTeam), "team");
   EXPECT_STREQ(RewardSchemeName(RewardScheme::kDifference), "difference");
-  EXPECT_EQ(RewardParams{}.scheme, RewardScheme::kLocal);
+  // The default is the scheme chosen by the SPEC 9 protocol (docs/learning.md).
+  EXPECT_EQ(RewardParams{}.scheme, RewardScheme::kDifference);
 }
 
 }  // namespace
