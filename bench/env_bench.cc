@@ -1,8 +1,9 @@
 // EnvStep/M: one full environment step (moves, mobility, association, SINR, rates, KPIs, rewards,
 // observations and the global state) with N = 4 UAVs and M users, random actions, under the default
-// reward scheme (local). EnvStepTeam/M and EnvStepDifference/M: the same under the team and
-// difference schemes of SPEC 6 (difference adds the N counterfactual networks without each UAV);
-// EnvStepGlobalGrid/M: the difference scheme with the GBS's 4 x 4 user map in the observation.
+// reward scheme (difference: the N counterfactual networks without each UAV; the issue that chose
+// it asks for EnvStep/140 >= 50,000 steps/s). EnvStepLocal/M and EnvStepTeam/M: the same under the
+// local and team schemes of SPEC 6; EnvStepGlobalGrid/M: the default with the GBS's 4 x 4 user map
+// in the observation.
 #include <benchmark/benchmark.h>
 
 #include "core/common/random.h"
@@ -11,7 +12,7 @@
 
 namespace {
 
-void RunSteps(benchmark::State& state, scfl::env::RewardScheme scheme, int global_grid) {
+void RunSteps(benchmark::State& state, scfl::env::RewardScheme scheme, int global_grid = 0) {
   const int m = static_cast<int>(state.range(0));
   scfl::env::SwarmConfig config;
   config.horizon = 1 << 30;  // never ends inside the benchmark
@@ -29,17 +30,15 @@ void RunSteps(benchmark::State& state, scfl::env::RewardScheme scheme, int globa
   state.SetItemsProcessed(state.iterations());
 }
 
-void EnvStep(benchmark::State& state) { RunSteps(state, scfl::env::RewardScheme::kLocal, 0); }
-void EnvStepTeam(benchmark::State& state) { RunSteps(state, scfl::env::RewardScheme::kTeam, 0); }
-void EnvStepDifference(benchmark::State& state) {
-  RunSteps(state, scfl::env::RewardScheme::kDifference, 0);
-}
+void EnvStep(benchmark::State& state) { RunSteps(state, scfl::env::RewardParams{}.scheme); }
+void EnvStepLocal(benchmark::State& state) { RunSteps(state, scfl::env::RewardScheme::kLocal); }
+void EnvStepTeam(benchmark::State& state) { RunSteps(state, scfl::env::RewardScheme::kTeam); }
 void EnvStepGlobalGrid(benchmark::State& state) {
-  RunSteps(state, scfl::env::RewardScheme::kDifference, 4);
+  RunSteps(state, scfl::env::RewardParams{}.scheme, 4);
 }
 BENCHMARK(EnvStep)->Arg(40)->Arg(60)->Arg(80)->Arg(100)->Arg(120)->Arg(140);
+BENCHMARK(EnvStepLocal)->Arg(40)->Arg(100)->Arg(140);
 BENCHMARK(EnvStepTeam)->Arg(40)->Arg(100)->Arg(140);
-BENCHMARK(EnvStepDifference)->Arg(40)->Arg(60)->Arg(80)->Arg(100)->Arg(120)->Arg(140);
 BENCHMARK(EnvStepGlobalGrid)->Arg(100)->Arg(140);
 
 }  // namespace
