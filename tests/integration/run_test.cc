@@ -3,6 +3,7 @@
 #include <string>
 #include <vector>
 
+#include "core/experiment/evaluation.h"
 #include "core/experiment/method.h"
 #include "services/platform/launcher.h"
 #include "gmock/gmock.h"
@@ -97,7 +98,27 @@ TEST(RunTest, RunFolderHoldsConfigEpisodesRoundsAndCheckpoints) {
   ASSERT_FALSE(rounds.empty());
   EXPECT_THAT(rounds[0], HasSubstr("\"cosines\""));
   EXPECT_THAT(rounds[0], HasSubstr("\"anchor_dot_before\""));
-  // One checkpoint per task of the chain.
+  EXPECT_THAT(Lines(ReadFile(run + "/evaluations.csv"))[0],
+              ::testing::StartsWith("method,seed,after_task,phase,policy,episode,num_users,"
+                                    "throughput_mbps,jfi_rate,coverage,min_qos_mbps,jfi_load,"
+                                    "total_reward,energy_j,violations"));
+  // scfl eval of the final checkpoint on its own reproduces the run's own rows after "rural".
+  std::string out, err;
+  const int code = RunToEnd({SCFL_BIN_DIR "/scfl", "eval", "--run", run, "--episodes", "2"}, run,
+                            &out, &err);
+  ASSERT_EQ(code, 0) << err;
+  std::vector<std::string> run_rows;
+  for (const std::string& line : Lines(ReadFile(run + "/evaluations.csv"))) {
+    if (line.rfind("scfl,1,rural,", 0) == 0 && line.find(",trained,") != std::string::npos) {
+      run_rows.push_back(line);
+    }
+  }
+  std::vector<std::string> eval_rows = Lines(out);
+  eval_rows.erase(eval_rows.begin());
+  EXPECT_EQ(run_rows.size(), 6u);  // 3 phases x 2 episodes (smoke.yaml)
+  EXPECT_EQ(eval_rows, run_rows);
+  // One checkpoint per task of the chain, and the initial one.
+  EXPECT_TRUE(std::filesystem::exists(run + "/checkpoints/initial.ckpt"));
   for (const char* task : {"urban", "suburban", "rural"}) {
     EXPECT_TRUE(std::filesystem::exists(run + "/checkpoints/" + task + ".ckpt")) << task;
   }
@@ -123,6 +144,11 @@ TEST(RunTest, EveryMethodMatchesAcrossModes) {
     EXPECT_GT(CsvRows(csv), 2);
     EXPECT_EQ(csv, ReadFile(b + "/episodes.csv"));
     EXPECT_EQ(ReadFile(a + "/rounds.jsonl"), ReadFile(b + "/rounds.jsonl"));
+    // The end-of-phase frozen evaluations (SPEC 9): 3 phases x 3 phases x 2 episodes per policy,
+    // trained and untrained for learning methods.
+    const std::string evals = ReadFile(a + "/evaluations.csv");
+    EXPECT_EQ(evals, ReadFile(b + "/evaluations.csv"));
+    EXPECT_EQ(CsvRows(evals), experiment::Learns(*experiment::FindMethod(m)) ? 36 : 18);
   }
 }
 
