@@ -17,16 +17,29 @@ namespace {
 const std::string kTrained = "trained";
 const std::string kUntrained = "untrained";
 
-// The global actor of G-MAPPO, shared by every UAV on its own observation.
-class SharedActorPolicy final : public FrozenPolicy {
+// A learned policy: greedy or sampled with the episode's action stream, labelled by its source.
+class LearnedPolicy : public FrozenPolicy {
  public:
-  SharedActorPolicy(nn::Mlp actor, bool sampled, const std::string& label)
-      : actor_(std::move(actor)), sampled_(sampled), label_(label) {}
-
+  LearnedPolicy(bool sampled, const std::string& label) : sampled_(sampled), label_(label) {}
   absl::Status Begin(const env::SwarmEnv&, Rng action_rng) override {
     rng_ = action_rng;
     return absl::OkStatus();
   }
+  const std::string& label() const override { return label_; }
+
+ protected:
+  bool sampled_;
+  Rng rng_;
+
+ private:
+  std::string label_;
+};
+
+// The global actor of G-MAPPO, shared by every UAV on its own observation.
+class SharedActorPolicy final : public LearnedPolicy {
+ public:
+  SharedActorPolicy(nn::Mlp actor, bool sampled, const std::string& label)
+      : LearnedPolicy(sampled, label), actor_(std::move(actor)) {}
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
     const nn::Matrix logits = actor_.Forward(env.last().observations);
     actions->resize(logits.cols());
@@ -35,36 +48,23 @@ class SharedActorPolicy final : public FrozenPolicy {
     }
     return absl::OkStatus();
   }
-  const std::string& label() const override { return label_; }
 
  private:
   nn::Mlp actor_;
-  bool sampled_;
-  std::string label_;
-  Rng rng_;
 };
 
 // Fed-MADDPG's federated actor (greedy: no Gumbel noise; sampled: with it).
-class MaddpgPolicy final : public FrozenPolicy {
+class MaddpgPolicy final : public LearnedPolicy {
  public:
   MaddpgPolicy(baselines::FedMaddpg maddpg, bool sampled, const std::string& label)
-      : maddpg_(std::move(maddpg)), sampled_(sampled), label_(label) {}
-
-  absl::Status Begin(const env::SwarmEnv&, Rng action_rng) override {
-    rng_ = action_rng;
-    return absl::OkStatus();
-  }
+      : LearnedPolicy(sampled, label), maddpg_(std::move(maddpg)) {}
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
     *actions = maddpg_.ActAll(env.last().observations, sampled_, rng_);
     return absl::OkStatus();
   }
-  const std::string& label() const override { return label_; }
 
  private:
   baselines::FedMaddpg maddpg_;
-  bool sampled_;
-  std::string label_;
-  Rng rng_;
 };
 
 // The K-means heuristic (baselines::PlanKmeans at the episode start, k-means++ seeded from the
