@@ -523,6 +523,7 @@ void VisitTraining(V& v, S& t) {
   v.Double("gamma", t.gamma, kUnit);
   v.Double("gae_lambda", t.gae_lambda, kUnit);
   v.Double("cosine_delta", t.cosine_delta, kUnitOpenBelow);
+  v.Double("soft_beta", t.soft_beta, kUnit);
   v.Bool("normalize_advantages", t.normalize_advantages);
   v.Enum("gdpo_memory", t.gdpo_memory, kGdpoMemories, "GDPO memory");
   v.Double("gdpo_ema_decay", t.gdpo_ema_decay, kUnitOpenBelow);

@@ -70,6 +70,7 @@
 //     gamma: 0.99               in [0, 1]
 //     gae_lambda: 0.95          in [0, 1]
 //     cosine_delta: 0.01        delta of eq. 20, in (0, 1]
+//     soft_beta: 0.5            Stage 3 soft projection strength (scfl_soft), in [0, 1]
 //     normalize_advantages: true   per-minibatch, per-objective advantage normalisation (true |
 //                               false, unquoted)
 //     gdpo_memory: running      memory of the GBS's global GDPO statistics (eq. 17): running (the

@@ -25,7 +25,7 @@ absl::Status Invalid(const std::string& message) {
   return absl::InvalidArgumentError(message);
 }
 
-align::ProjectionOptions ProjectionOf(const MethodSpec& method) {
+align::ProjectionOptions ProjectionOf(const MethodSpec& method, const GbsServerOptions& options) {
   align::ProjectionOptions p;
   switch (method.temporal) {
     case TemporalMode::kNone:
@@ -33,7 +33,7 @@ align::ProjectionOptions ProjectionOf(const MethodSpec& method) {
     case TemporalMode::kExact: p.mode = align::ProjectionMode::kExact; break;
     case TemporalMode::kSoft:
       p.mode = align::ProjectionMode::kSoft;
-      p.beta = method.soft_beta;
+      p.beta = options.soft_beta;
       break;
   }
   return p;
@@ -132,8 +132,8 @@ absl::StatusOr<GbsServer> GbsServer::Create(const GbsServerOptions& options,
         "GbsServer: method '%s' has learner kind '%s'; GbsServer is the G-MAPPO server",
         method.name, ToString(method.learner)));
   }
-  if (!(method.soft_beta >= 0 && method.soft_beta <= 1)) {
-    return Invalid("GbsServer: method.soft_beta must be in [0, 1]");
+  if (!(options.soft_beta >= 0 && options.soft_beta <= 1)) {
+    return Invalid("GbsServerOptions.soft_beta: must be in [0, 1]");
   }
   if (method.ewc && !(method.ewc_lambda >= 0 && std::isfinite(method.ewc_lambda))) {
     return Invalid("GbsServer: method.ewc_lambda must be finite and >= 0");
@@ -349,7 +349,7 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
   if (method_.temporal != TemporalMode::kNone && !anchors_.empty()) {
     const nn::Vector u = -dtheta / lr;
     absl::StatusOr<align::ProjectionSummary> proj =
-        align::ProjectUpdate(anchors_, u, ProjectionOf(method_));
+        align::ProjectUpdate(anchors_, u, ProjectionOf(method_, options_));
     if (!proj.ok()) return proj.status();
     dtheta = -lr * proj->u;
     s.update_norm_after = proj->u.norm();

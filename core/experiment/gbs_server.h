@@ -59,6 +59,8 @@ struct GbsServerOptions {
   int critic_epochs = 5;                        // passes over an interval's N T samples
   int critic_minibatch = 64;                    // samples per critic Adam step
   nn::Scalar cosine_delta = 0.01;               // delta of eq. 20
+  nn::Scalar soft_beta = 0.5;                   // Stage 3 soft projection strength, [0, 1]
+                                                // (TemporalMode::kSoft only)
   GdpoMemory gdpo_memory = GdpoMemory::kRunning;  // memory of the global GDPO statistics
   nn::Scalar gdpo_ema_decay = 0.9;              // beta of kEma, in (0, 1] (unused otherwise)
   uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
@@ -130,7 +132,7 @@ class GbsServer {
  public:
   // Returns a server with the actor and critic initialised from the streams "actor" and "critic"
   // of options.seed, zero Adam moments, empty statistics, no anchors. Errors (InvalidArgument):
-  // bad options, a method whose learner kind is not kMappo, soft_beta outside [0, 1].
+  // bad options (soft_beta outside [0, 1] among them), a method whose learner kind is not kMappo.
   static absl::StatusOr<GbsServer> Create(const GbsServerOptions& options, const MethodSpec& method);
 
   const GbsServerOptions& options() const { return options_; }

@@ -8,6 +8,8 @@
 //   scfl_no_temporal   MAPPO    vector      pairwise proj.    cosine       none        -
 //   scfl_no_local_moo  MAPPO    vector      weighted sum      cosine       sequential  -
 //   scfl_no_spatial    MAPPO    vector      pairwise proj.    FedAvg       sequential  -
+//   scfl_exact         MAPPO    vector      pairwise proj.    cosine       exact (QP)  -
+//   scfl_soft          MAPPO    vector      pairwise proj.    cosine       soft        -
 //   fed_mappo_ewc      MAPPO    scalarised  weighted sum      FedAvg       none        lambda 10
 //   fed_mappo          MAPPO    scalarised  weighted sum      FedAvg       none        -
 //   fed_maddpg         MADDPG   scalarised  -                 FedAvg       none        -
@@ -56,7 +58,7 @@ enum class TemporalMode {
   kNone,        // no anchors, no projection
   kSequential,  // the paper's scheme: anchors one after the other
   kExact,       // the multi-anchor QP (GEM)
-  kSoft,        // partial projection by soft_beta
+  kSoft,        // partial projection, strength GbsServerOptions::soft_beta (training.soft_beta)
 };
 
 struct MethodSpec {
@@ -67,7 +69,6 @@ struct MethodSpec {
   LocalMode local = LocalMode::kPairwiseProjection;
   AggregationMode aggregation = AggregationMode::kCosine;
   TemporalMode temporal = TemporalMode::kSequential;
-  nn::Scalar soft_beta = 1.0;   // kSoft only, in [0, 1]
   bool ewc = false;             // EWC consolidation at every task end and its penalty gradient
   nn::Scalar ewc_lambda = 0.0;  // lambda of lambda/2 sum F (theta - theta*)^2 when ewc
   // The UAVs are placed at the k-means++ centroids of the users at every episode reset

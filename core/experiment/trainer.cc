@@ -97,6 +97,7 @@ GbsServerOptions ServerOptionsOf(const TrainerOptions& o) {
   so.gamma = o.gamma;
   so.gae_lambda = o.gae_lambda;
   so.cosine_delta = o.cosine_delta;
+  so.soft_beta = o.soft_beta;
   so.gdpo_memory = o.gdpo_memory;
   so.gdpo_ema_decay = o.gdpo_ema_decay;
   so.seed = o.seed;

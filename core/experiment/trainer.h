@@ -56,6 +56,7 @@ struct TrainerOptions {
   nn::Scalar gamma = GbsServerOptions{}.gamma;                // discount
   nn::Scalar gae_lambda = GbsServerOptions{}.gae_lambda;      // GAE trace decay
   nn::Scalar cosine_delta = GbsServerOptions{}.cosine_delta;  // delta of eq. 20
+  nn::Scalar soft_beta = GbsServerOptions{}.soft_beta;        // Stage 3 soft strength (scfl_soft)
   // The choices that change learning (SPEC 8; docs/training.md "Learning choices"). The defaults
   // are the first build's behaviour.
   bool normalize_advantages = true;             // per-minibatch, per-objective A normalisation

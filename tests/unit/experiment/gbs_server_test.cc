@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "gmock/gmock.h"
+#include "absl/strings/str_cat.h"
 #include "gtest/gtest.h"
 #include "core/align/cosine_aggregation.h"
 #include "core/env/swarm_env.h"
@@ -342,6 +343,43 @@ TEST(GbsServerTest, StageChoicesChangeBehaviour) {
   EXPECT_EQ(resolved_no_moo, 0);
   EXPECT_GT(pairs_no_moo, 0);  // there were conflicts to resolve
   EXPECT_GT(resolved_moo, 0);
+}
+
+// Stage 3 beyond the paper: scfl_soft takes a fraction soft_beta of the projection (one anchor:
+// a . u_after = (1 - beta) a . u_before), scfl_exact satisfies the constraint like the paper's
+// sequential scheme (a . u_after = 0 for an opposing update).
+TEST(GbsServerTest, SoftAndExactStage3FollowTheirStrength) {
+  struct Case {
+    const char* method;
+    double beta;
+    double kept;  // expected a . u_after / a . u_before
+  };
+  for (const Case c : {Case{"scfl_soft", 0.0, 1.0}, Case{"scfl_soft", 0.5, 0.5},
+                       Case{"scfl_soft", 1.0, 0.0}, Case{"scfl_exact", 0.5, 0.0}}) {
+    SCOPED_TRACE(absl::StrCat(c.method, " beta ", c.beta));
+    TinySystem sys(c.method, 3);
+    GbsServerOptions o = sys.server_options_;
+    o.soft_beta = c.beta;
+    auto server = GbsServer::Create(o, *FindMethod(c.method));
+    ASSERT_TRUE(server.ok()) << server.status();
+    ASSERT_TRUE(server->ApplyRound(TwoClients(server->actor_params().size())).ok());
+    ASSERT_TRUE(server->EndTask("urban").ok());
+    const nn::Vector a = server->anchors().AsMatrix().col(0);
+    std::vector<align::ClientUpdate> against(kN);
+    for (int i = 0; i < kN; ++i) {
+      against[i].client_id = i;
+      against[i].g = -a + 0.1 * (i + 1) * nn::Vector::Ones(a.size()) * (a.norm() / std::sqrt(a.size()));
+    }
+    auto r = server->ApplyRound(against);
+    ASSERT_TRUE(r.ok()) << r.status();
+    ASSERT_EQ(r->summary.anchor_dot_before.size(), 1u);
+    const double before = r->summary.anchor_dot_before[0];
+    ASSERT_LT(before, 0.0);  // the round opposes the anchor
+    EXPECT_NEAR(r->summary.anchor_dot_after[0], c.kept * before, 1e-6 * std::abs(before));
+  }
+  GbsServerOptions bad = TinySystem("scfl_soft").server_options_;
+  bad.soft_beta = 1.5;
+  EXPECT_FALSE(GbsServer::Create(bad, *FindMethod("scfl_soft")).ok());
 }
 
 TEST(GbsServerTest, RoundSummaryCarriesTheDiagnosticsInIdOrder) {

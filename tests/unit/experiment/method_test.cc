@@ -12,12 +12,12 @@ namespace {
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
-TEST(MethodRegistryTest, NamesThePapersEightMethodsAndKmeansFlying) {
+TEST(MethodRegistryTest, NamesThePapersEightMethodsAndTheExtensions) {
   EXPECT_THAT(MethodNames(),
               ElementsAre("scfl", "scfl_no_temporal", "scfl_no_local_moo", "scfl_no_spatial",
-                          "fed_mappo_ewc", "fed_mappo", "fed_maddpg", "static_kmeans",
-                          "kmeans_flying"));
-  EXPECT_EQ(Methods().size(), 9u);
+                          "scfl_exact", "scfl_soft", "fed_mappo_ewc", "fed_mappo", "fed_maddpg",
+                          "static_kmeans", "kmeans_flying"));
+  EXPECT_EQ(Methods().size(), 11u);
   // Only static_kmeans is placed at its centroids (SPEC 8); kmeans_flying flies there.
   for (const MethodSpec& m : Methods()) EXPECT_EQ(m.place_at_reset, m.name == "static_kmeans") << m.name;
 }
@@ -56,6 +56,9 @@ TEST(MethodRegistryTest, EachMethodMapsToItsDocumentedStages) {
        false, 0},
       {"scfl_no_spatial", K::kMappo, A::kVector, L::kPairwiseProjection, G::kFedAvg,
        T::kSequential, false, 0},
+      {"scfl_exact", K::kMappo, A::kVector, L::kPairwiseProjection, G::kCosine, T::kExact, false,
+       0},
+      {"scfl_soft", K::kMappo, A::kVector, L::kPairwiseProjection, G::kCosine, T::kSoft, false, 0},
       {"fed_mappo_ewc", K::kMappo, A::kScalarised, L::kWeightedSum, G::kFedAvg, T::kNone, true,
        10.0},
       {"fed_mappo", K::kMappo, A::kScalarised, L::kWeightedSum, G::kFedAvg, T::kNone, false, 0},
