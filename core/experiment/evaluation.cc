@@ -72,25 +72,28 @@ class MaddpgPolicy final : public LearnedPolicy {
 class KmeansPolicy final : public FrozenPolicy {
  public:
   KmeansPolicy(const TrainerOptions& options, const MethodSpec& method)
-      : options_(options), place_at_reset_(method.place_at_reset) {}
+      : env_(options.env),
+        altitude_m_(options.kmeans_altitude_m),
+        place_at_reset_(method.place_at_reset) {}
 
   absl::Status Begin(const env::SwarmEnv& env, Rng action_rng) override {
     absl::StatusOr<baselines::KmeansPlan> plan = baselines::PlanKmeans(
-        options_.env, nn::Matrix(env.uav_positions()), nn::Matrix(env.users().positions()),
-        options_.kmeans_altitude_m, place_at_reset_, action_rng);
+        env_, nn::Matrix(env.uav_positions()), nn::Matrix(env.users().positions()), altitude_m_,
+        place_at_reset_, action_rng);
     if (!plan.ok()) return plan.status();
     plan_ = *std::move(plan);
     return absl::OkStatus();
   }
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
     *actions = baselines::StaticKMeansActions(nn::Matrix(env.uav_positions()), plan_.targets,
-                                              plan_.target_of_uav, baselines::StepsOf(options_.env));
+                                              plan_.target_of_uav, baselines::StepsOf(env_));
     return absl::OkStatus();
   }
   const std::string& label() const override { return kTrained; }
 
  private:
-  const TrainerOptions& options_;
+  env::SwarmConfig env_;  // a copy: the policy may outlive the options it was loaded from
+  nn::Scalar altitude_m_;
   bool place_at_reset_;
   baselines::KmeansPlan plan_;
 };

@@ -62,32 +62,40 @@ void FinishEpisode(int steps, EpisodeRow* row) {
   if (steps > 0) row->kpis /= static_cast<double>(steps);
 }
 
+namespace {
+
+// The KPI columns both CSVs share (num_users through violations), header and values.
+constexpr char kKpiColumns[] =
+    "num_users,throughput_mbps,jfi_rate,coverage,min_qos_mbps,jfi_load,total_reward,energy_j,"
+    "violations";
+
+std::string KpiFields(const EpisodeRow& r) {
+  return absl::StrCat(r.num_users, ",", G17(r.kpis.throughput_mbps), ",", G17(r.kpis.jfi_rate), ",",
+                      G17(r.kpis.coverage), ",", G17(r.kpis.min_qos_mbps), ",",
+                      G17(r.kpis.jfi_load), ",", G17(r.total_reward), ",", G17(r.energy_j), ",",
+                      r.violations);
+}
+
+}  // namespace
+
 std::string EpisodesCsvHeader() {
-  return "method,seed,phase,episode,episode_in_phase,num_users,throughput_mbps,jfi_rate,coverage,"
-         "min_qos_mbps,jfi_load,total_reward,energy_j,violations,rounds";
+  return absl::StrCat("method,seed,phase,episode,episode_in_phase,", kKpiColumns, ",rounds");
 }
 
 std::string EpisodeCsvLine(const EpisodeRow& r) {
   return absl::StrCat(CsvField(r.method), ",", r.seed, ",", CsvField(r.phase), ",", r.episode, ",",
-                      r.episode_in_phase, ",", r.num_users, ",", G17(r.kpis.throughput_mbps), ",",
-                      G17(r.kpis.jfi_rate), ",", G17(r.kpis.coverage), ",",
-                      G17(r.kpis.min_qos_mbps), ",", G17(r.kpis.jfi_load), ",",
-                      G17(r.total_reward), ",", G17(r.energy_j), ",", r.violations, ",", r.rounds);
+                      r.episode_in_phase, ",", KpiFields(r), ",", r.rounds);
 }
 
 std::string EvaluationsCsvHeader() {
-  return "method,seed,after_task,phase,policy,episode,num_users,throughput_mbps,jfi_rate,coverage,"
-         "min_qos_mbps,jfi_load,total_reward,energy_j,violations";
+  return absl::StrCat("method,seed,after_task,phase,policy,episode,", kKpiColumns);
 }
 
 std::string EvaluationCsvLine(const EvaluationRow& e) {
   const EpisodeRow& r = e.episode;
   return absl::StrCat(CsvField(r.method), ",", r.seed, ",", CsvField(e.after_task), ",",
-                      CsvField(r.phase), ",", CsvField(e.policy), ",", r.episode, ",", r.num_users,
-                      ",", G17(r.kpis.throughput_mbps), ",", G17(r.kpis.jfi_rate), ",",
-                      G17(r.kpis.coverage), ",", G17(r.kpis.min_qos_mbps), ",",
-                      G17(r.kpis.jfi_load), ",", G17(r.total_reward), ",", G17(r.energy_j), ",",
-                      r.violations);
+                      CsvField(r.phase), ",", CsvField(e.policy), ",", r.episode, ",",
+                      KpiFields(r));
 }
 
 std::string RoundJsonLine(const std::string& method, uint64_t seed, int episode,
