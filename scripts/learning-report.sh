@@ -49,7 +49,8 @@ one_run() {  # method seed
     "${set_args[@]}" > "$run.log" 2>&1 || { echo "FAILED: $m seed $s (see $run.log)" >&2; return 1; }
   if [[ $m != static_kmeans && $m != kmeans_flying ]]; then
     local phases
-    phases=$(python3 -c 'import sys, yaml; print(" ".join(p["name"] for p in yaml.safe_load(open(sys.argv[1]))["chain"]))' "$run/config.yaml")
+    # The chain's phases, in order, from the run's own evaluations (column 4).
+    phases=$(tail -n +2 "$run/evaluations.csv" | cut -d, -f4 | awk '!seen[$0]++')
     for p in $phases; do
       "$scfl" eval --run "$run" --checkpoint "$p" --phase "$p" --sampled --out "$run/sampled-$p.csv"
       "$scfl" eval --run "$run" --untrained --phase "$p" --sampled --out "$run/sampled-untrained-$p.csv"
