@@ -23,6 +23,14 @@ scfl_unit_tests(experiment experiment)
 scfl_unit_tests(cli cli)
 # Outcome tests of learning (reward schemes, a small task that must learn, frozen evaluation).
 scfl_unit_tests(learning learning)
+# The learning report's statistics (scripts/learning_report.py) on hand-made evaluations.
+find_package(Python3 COMPONENTS Interpreter)
+if(Python3_Interpreter_FOUND)
+  add_test(NAME LearningReport.PairedIntervalsMatchHandValues
+           COMMAND ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/scripts/learning_report_test.py
+                   ${PROJECT_SOURCE_DIR})
+  set_tests_properties(LearningReport.PairedIntervalsMatchHandValues PROPERTIES LABELS learning)
+endif()
 if(TARGET cli_tests)
   add_dependencies(cli_tests scfl)  # the binary test runs build/bin/scfl
 endif()
