@@ -40,7 +40,7 @@ file(GLOB service_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/s
 if(service_test_srcs AND TARGET scfl_federation_service AND TARGET scfl_env_service
    AND TARGET scfl_learner_service)
   add_executable(services_tests ${service_test_srcs})
-  target_link_libraries(services_tests PRIVATE scfl_env_service scfl_learner_service
+  target_link_libraries(services_tests PRIVATE scfl_platform scfl_env_service scfl_learner_service
                         scfl_federation_service GTest::gtest_main GTest::gmock)
   target_compile_definitions(services_tests PRIVATE
     SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SCFL_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")

@@ -595,10 +595,10 @@ void VisitRunConfig(V& v, S& c) {
     m.String("method", c.method, KnownMethod);
     m.Uint64("seed", c.seed);
   });
-  v.Map("env", [&](auto& m) { VisitSwarm(m, c.trainer.env); });
-  VisitChain(v, c.trainer.chain.phases);
-  v.Map("training", [&](auto& m) { VisitTraining(m, c.trainer); });
-  v.Map("maddpg", [&](auto& m) { VisitMaddpg(m, c.trainer.maddpg); });
+  v.Map("env", [&](auto& m) { VisitSwarm(m, c.run.env); });
+  VisitChain(v, c.run.chain.phases);
+  v.Map("training", [&](auto& m) { VisitTraining(m, c.run); });
+  v.Map("maddpg", [&](auto& m) { VisitMaddpg(m, c.run.maddpg); });
   v.Map("evaluation", [&](auto& m) {
     m.Int("episodes", c.evaluation.episodes, Between(0, 10000));
     m.Enum("mode", c.evaluation.sampled, kEvaluationModes, "evaluation mode");
@@ -609,7 +609,7 @@ void VisitRunConfig(V& v, S& c) {
 
 // The checks that involve more than one field, with the dotted key of the field that is wrong.
 absl::Status CheckCrossFields(const RunConfig& c) {
-  const env::SwarmConfig& e = c.trainer.env;
+  const env::SwarmConfig& e = c.run.env;
   const auto num = [](double x) { return FormatDouble(x); };
   if (!(e.area.x_max > e.area.x_min)) {
     return Bad("env.area.x_max", absl::StrCat("must be > env.area.x_min (", num(e.area.x_min),
@@ -647,7 +647,7 @@ absl::Status CheckCrossFields(const RunConfig& c) {
       }
     }
   }
-  const std::vector<env::PhaseSpec>& phases = c.trainer.chain.phases;
+  const std::vector<env::PhaseSpec>& phases = c.run.chain.phases;
   for (size_t i = 0; i < phases.size(); ++i) {
     for (size_t j = 0; j < i; ++j) {
       if (phases[i].name == phases[j].name) {
@@ -656,7 +656,7 @@ absl::Status CheckCrossFields(const RunConfig& c) {
       }
     }
   }
-  const baselines::FedMaddpgOptions& m = c.trainer.maddpg;
+  const baselines::FedMaddpgOptions& m = c.run.maddpg;
   if (m.replay_capacity < m.batch_size) {
     return Bad("maddpg.replay_capacity", absl::StrCat("must be >= maddpg.batch_size (", m.batch_size,
                                                       ") (got ", m.replay_capacity, ")"));
@@ -675,13 +675,13 @@ absl::Status Prefixed(const absl::Status& s, absl::string_view prefix) {
 
 // The domain validators of the components, as a last line of defence behind the converter's checks.
 absl::Status CheckDomain(const RunConfig& c) {
-  if (absl::Status s = env::Validate(c.trainer.env); !s.ok()) return Prefixed(s, "env.");
-  if (absl::Status s = env::Validate(c.trainer.chain); !s.ok()) return Prefixed(s, "chain: ");
-  if (absl::Status s = Validate(c.trainer); !s.ok()) return Prefixed(s, "training: ");
-  baselines::FedMaddpgOptions m = c.trainer.maddpg;  // with plausible sizes, as the trainer sets them
-  m.obs_dim = env::ObservationSize(c.trainer.env);
-  m.state_dim = env::StateSize(c.trainer.env);
-  m.num_agents = c.trainer.env.num_uavs;
+  if (absl::Status s = env::Validate(c.run.env); !s.ok()) return Prefixed(s, "env.");
+  if (absl::Status s = env::Validate(c.run.chain); !s.ok()) return Prefixed(s, "chain: ");
+  if (absl::Status s = Validate(c.run); !s.ok()) return s;
+  baselines::FedMaddpgOptions m = c.run.maddpg;  // with plausible sizes, as the trainer sets them
+  m.obs_dim = env::ObservationSize(c.run.env);
+  m.state_dim = env::StateSize(c.run.env);
+  m.num_agents = c.run.env.num_uavs;
   m.num_actions = env::kNumActions;
   if (absl::Status s = baselines::Validate(m); !s.ok()) return Prefixed(s, "maddpg: ");
   return absl::OkStatus();
@@ -699,7 +699,7 @@ absl::StatusOr<RunConfig> Convert(const YAML::Node& root) {
     return absl::InvalidArgumentError(absl::StrCat("YAML error: ", e.what()));
   }
   if (!status.ok()) return status;
-  c.trainer.seed = c.seed;
+  c.run.seed = c.seed;
   if (absl::Status s = CheckCrossFields(c); !s.ok()) return s;
   if (absl::Status s = CheckDomain(c); !s.ok()) return s;
   return c;
@@ -844,8 +844,8 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
 
 }  // namespace
 
-TrainerOptions DefaultTrainerOptions() {
-  TrainerOptions o;
+RunOptions DefaultRunOptions() {
+  RunOptions o;
   o.chain = env::DefaultTaskChain();
   o.seed = 1;
   return o;

@@ -7,7 +7,7 @@
 //
 //   run:                        RunConfig
 //     method: scfl              a registry name (FindMethod: scfl, fed_mappo, fed_maddpg, ...)
-//     seed: 1                   run seed (unsigned 64-bit); also TrainerOptions.seed
+//     seed: 1                   run seed (unsigned 64-bit); also RunOptions.seed
 //   env:                        env::SwarmConfig
 //     area: {x_min: 0, x_max: 2000, y_min: 0, y_max: 2000}        D, metres
 //     num_uavs: 4               N, in [1, 64]
@@ -57,7 +57,7 @@
 //         alpha_m: 0.8          Gauss-Markov memory (eq. 9), in [0, 1]
 //         sigma_z_mps: 1        GM noise per axis, >= 0
 //         reference_speed_mps: 0.5   drift of the cluster reference points, >= 0
-//   training:                   TrainerOptions
+//   training:                   RunOptions
 //     interval: 50              aggregation interval, steps, > 0
 //     epochs: 10                PPO epochs per interval, > 0
 //     minibatch: 64             samples per minibatch (= per federated round), > 0
@@ -110,7 +110,7 @@
 // `env.reward.scheme: unknown reward scheme "best" (expected local, team or difference)`. List
 // entries are keyed by their index (`chain.0.users.num_users`, `env.reward.weights.2`). A YAML
 // syntax error names the line and column. After conversion the domain validators
-// (env::Validate(SwarmConfig), env::Validate(TaskChain), experiment::Validate(TrainerOptions),
+// (env::Validate(SwarmConfig), env::Validate(TaskChain), experiment::Validate(RunOptions),
 // baselines::Validate of the Fed-MADDPG options) run too; their errors are returned prefixed with
 // the section (`env.`, `chain: `, `training: `, `maddpg: `). Nothing is returned partially.
 #ifndef SCFL_CORE_EXPERIMENT_CONFIG_H_
@@ -122,13 +122,13 @@
 #include <vector>
 
 #include "absl/status/statusor.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/run_options.h"
 
 namespace scfl::experiment {
 
-// Returns the TrainerOptions a config without keys gives: the struct defaults, with the SPEC chain
+// Returns the RunOptions a config without keys gives: the struct defaults, with the SPEC chain
 // env::DefaultTaskChain() (Urban -> Suburban -> Rural, M = 100, 100 episodes each) and seed 1.
-TrainerOptions DefaultTrainerOptions();
+RunOptions DefaultRunOptions();
 
 // The frozen-policy evaluation a run does at the end of every phase (SPEC 9,
 // core/experiment/evaluation.h): its current policy and its untrained one on every phase.
@@ -140,7 +140,7 @@ struct EvaluationConfig {
 struct RunConfig {
   std::string method = "scfl";                       // a registry name (FindMethod)
   uint64_t seed = 1;                                 // run seed
-  TrainerOptions trainer = DefaultTrainerOptions();  // trainer.seed == seed
+  RunOptions run = DefaultRunOptions();  // run.seed == seed
   EvaluationConfig evaluation;
 };
 

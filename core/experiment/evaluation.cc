@@ -7,6 +7,7 @@
 #include "core/align/gdpo.h"
 #include "core/baselines/maddpg.h"
 #include "core/baselines/placement.h"
+#include "core/baselines/planners.h"
 #include "core/experiment/gbs_server.h"
 #include "core/nn/categorical.h"
 #include "core/nn/serialize.h"
@@ -71,7 +72,7 @@ class MaddpgPolicy final : public LearnedPolicy {
 // episode's action stream), then fly there and hover; static_kmeans was placed and hovers.
 class KmeansPolicy final : public FrozenPolicy {
  public:
-  KmeansPolicy(const TrainerOptions& options, const MethodSpec& method)
+  KmeansPolicy(const RunOptions& options, const MethodSpec& method)
       : env_(options.env),
         altitude_m_(options.kmeans_altitude_m),
         place_at_reset_(method.place_at_reset) {}
@@ -102,7 +103,7 @@ absl::Status Prefixed(const absl::Status& s, std::string_view prefix) {
   return absl::Status(s.code(), absl::StrCat(std::string(prefix), s.message()));
 }
 
-absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMappo(const TrainerOptions& options,
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMappo(const RunOptions& options,
                                                         const MethodSpec& method,
                                                         const PolicySource& source) {
   absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);
@@ -116,13 +117,14 @@ absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMappo(const TrainerOptions& op
       server->actor(), source.sampled, source.checkpoint.has_value() ? kTrained : kUntrained);
 }
 
-absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMaddpg(const TrainerOptions& options,
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMaddpg(const RunOptions& options,
                                                          const PolicySource& source) {
   Rng init = Rng::Stream(options.seed, "maddpg_init");
   absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
   if (!m.ok()) return m.status();
   if (source.checkpoint.has_value()) {
-    absl::StatusOr<FedMaddpgCheckpoint> ckpt = ParseFedMaddpgCheckpoint(*source.checkpoint);
+    absl::StatusOr<baselines::FedMaddpgCheckpoint> ckpt =
+        baselines::ParseFedMaddpgCheckpoint(*source.checkpoint);
     if (!ckpt.ok()) return Prefixed(ckpt.status(), "checkpoint: ");
     if (absl::Status s = m->Restore(ckpt->learner); !s.ok()) return Prefixed(s, "checkpoint: ");
   }
@@ -131,39 +133,6 @@ absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMaddpg(const TrainerOptions& o
 }
 
 }  // namespace
-
-std::string SerializeFedMaddpgCheckpoint(const std::string& learner,
-                                        const align::RewardStats& stats) {
-  std::string out;
-  nn::AppendString(&out, kFedMaddpgCheckpointTag);
-  nn::AppendString(&out, learner);
-  stats.AppendTo(&out);
-  return out;
-}
-
-absl::StatusOr<FedMaddpgCheckpoint> ParseFedMaddpgCheckpoint(std::string_view bytes) {
-  std::string_view in = bytes;
-  absl::StatusOr<std::string> tag = nn::ReadString(&in);
-  if (!tag.ok()) return tag.status();
-  if (*tag != kFedMaddpgCheckpointTag) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "a \"%s\" checkpoint, not a Fed-MADDPG federation's (\"%s\")", *tag,
-        kFedMaddpgCheckpointTag));
-  }
-  absl::StatusOr<std::string> learner = nn::ReadString(&in);
-  if (!learner.ok()) return learner.status();
-  absl::StatusOr<align::RewardStats> stats = align::RewardStats::Parse(&in);
-  if (!stats.ok()) return stats.status();
-  if (stats->num_objectives() != env::kNumObjectives) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "reward statistics of %d objectives, not %d", stats->num_objectives(), env::kNumObjectives));
-  }
-  if (!in.empty()) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("%d trailing bytes after the checkpoint", in.size()));
-  }
-  return FedMaddpgCheckpoint{.learner = *std::move(learner), .stats = *std::move(stats)};
-}
 
 uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode) {
   return Rng::Stream(run_seed, "env/eval")
@@ -174,7 +143,7 @@ uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode) 
 
 bool Learns(const MethodSpec& method) { return method.learner != LearnerKind::kStaticKmeans; }
 
-absl::Status StartEpisode(const TrainerOptions& options, const MethodSpec& method,
+absl::Status StartEpisode(const RunOptions& options, const MethodSpec& method,
                           uint64_t episode_seed, const env::PhaseSpec& phase, env::SwarmEnv& env) {
   if (absl::Status s = env.Reset(episode_seed, phase); !s.ok()) return s;
   if (!method.place_at_reset) return absl::OkStatus();
@@ -187,7 +156,7 @@ absl::Status StartEpisode(const TrainerOptions& options, const MethodSpec& metho
   return env.SetUavPositions(*placed);
 }
 
-absl::StatusOr<std::string> InitialCheckpoint(const TrainerOptions& options,
+absl::StatusOr<std::string> InitialCheckpoint(const RunOptions& options,
                                               const MethodSpec& method) {
   if (method.learner == LearnerKind::kMappo) {
     absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);
@@ -199,13 +168,13 @@ absl::StatusOr<std::string> InitialCheckpoint(const TrainerOptions& options,
     absl::StatusOr<baselines::FedMaddpg> m =
         baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
     if (!m.ok()) return m.status();
-    return SerializeFedMaddpgCheckpoint(m->Save(), align::RewardStats(env::kNumObjectives));
+    return baselines::SerializeFedMaddpgCheckpoint(m->Save(), align::RewardStats(env::kNumObjectives));
   }
   return absl::FailedPreconditionError(
       absl::StrCat("method ", method.name, " learns nothing: it has no checkpoint"));
 }
 
-absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const TrainerOptions& options,
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const RunOptions& options,
                                                          const MethodSpec& method,
                                                          const PolicySource& source) {
   switch (method.learner) {
@@ -216,7 +185,7 @@ absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const TrainerOptions& o
   return absl::InternalError("LoadPolicy: unknown learner kind");
 }
 
-absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const TrainerOptions& options,
+absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const RunOptions& options,
                                                           const MethodSpec& method,
                                                           int phase_index, int episodes,
                                                           const std::string& after_task,
@@ -264,7 +233,7 @@ absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const TrainerOptions& 
 }
 
 absl::StatusOr<std::vector<EvaluationRow>> EvaluateAfterTask(
-    const TrainerOptions& options, const MethodSpec& method, const std::string& after_task,
+    const RunOptions& options, const MethodSpec& method, const std::string& after_task,
     const std::optional<std::string>& checkpoint, int episodes, bool sampled) {
   std::vector<std::unique_ptr<FrozenPolicy>> policies;
   absl::StatusOr<std::unique_ptr<FrozenPolicy>> trained =

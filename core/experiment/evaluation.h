@@ -34,24 +34,9 @@
 #include "core/env/swarm_env.h"
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/run_options.h"
 
 namespace scfl::experiment {
-
-// The tag that opens a Fed-MADDPG federation checkpoint (then FedMaddpg::Save(), then the reward
-// statistics); a G-MAPPO federation checkpoint is GbsServer::Save().
-inline constexpr std::string_view kFedMaddpgCheckpointTag =
-    "scfl.services.FederationService.FedMaddpg.v1";
-
-// A Fed-MADDPG federation checkpoint: the tag, FedMaddpg::Save(), the reward statistics.
-struct FedMaddpgCheckpoint {
-  std::string learner;       // FedMaddpg::Save()
-  align::RewardStats stats;  // the scalarised reward's normalisation statistics (K objectives)
-};
-std::string SerializeFedMaddpgCheckpoint(const std::string& learner, const align::RewardStats& stats);
-// Errors (InvalidArgument, naming what is wrong): another tag, a truncated record, statistics of
-// another number of objectives than env::kNumObjectives, trailing bytes.
-absl::StatusOr<FedMaddpgCheckpoint> ParseFedMaddpgCheckpoint(std::string_view bytes);
 
 // The seed of evaluation episode `episode` of phase `phase_index` (0-based) of a run.
 uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode);
@@ -59,7 +44,7 @@ uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode);
 // Starts an episode of `phase` from `episode_seed` the way every run does: env.Reset, then, for a
 // method that places its UAVs (MethodSpec::place_at_reset, static_kmeans), the k-means++ centroid
 // placement of baselines::PlaceAtCentroids with the stream "kmeans/placement" of the episode seed.
-absl::Status StartEpisode(const TrainerOptions& options, const MethodSpec& method,
+absl::Status StartEpisode(const RunOptions& options, const MethodSpec& method,
                           uint64_t episode_seed, const env::PhaseSpec& phase, env::SwarmEnv& env);
 
 // A frozen joint policy: N actions from the env's current observations and positions.
@@ -84,14 +69,14 @@ struct PolicySource {
 // Returns the policy of `method` on `options` from `source`. Errors (InvalidArgument): a
 // checkpoint that does not parse or does not fit the options (a different observation size is
 // refused naming both sizes); for K-means methods the checkpoint is ignored.
-absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const TrainerOptions& options,
+absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const RunOptions& options,
                                                          const MethodSpec& method,
                                                          const PolicySource& source);
 
 // Evaluates `policy` on `episodes` evaluation episodes of phase `phase_index` of options.chain
 // (nothing learns; the env's own streams only). Errors: a bad phase index or episodes < 0, and any
 // env / policy error.
-absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const TrainerOptions& options,
+absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const RunOptions& options,
                                                           const MethodSpec& method,
                                                           int phase_index, int episodes,
                                                           const std::string& after_task,
@@ -101,7 +86,7 @@ absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const TrainerOptions& 
 // `after_task`, the policy of `checkpoint` (and, for learning methods, the untrained policy) on
 // every phase of the chain, `episodes` each. Rows in the order: phases in chain order, trained
 // then untrained within a phase.
-absl::StatusOr<std::vector<EvaluationRow>> EvaluateAfterTask(const TrainerOptions& options,
+absl::StatusOr<std::vector<EvaluationRow>> EvaluateAfterTask(const RunOptions& options,
                                                              const MethodSpec& method,
                                                              const std::string& after_task,
                                                              const std::optional<std::string>& checkpoint,
@@ -111,7 +96,7 @@ absl::StatusOr<std::vector<EvaluationRow>> EvaluateAfterTask(const TrainerOption
 // service would checkpoint right after Configure): GbsServer::Save() of a fresh server, or the
 // Fed-MADDPG federation's format with a fresh FedMaddpg. LoadPolicy of it gives the untrained
 // policy. Errors: bad options; FailedPrecondition for a method that learns nothing.
-absl::StatusOr<std::string> InitialCheckpoint(const TrainerOptions& options,
+absl::StatusOr<std::string> InitialCheckpoint(const RunOptions& options,
                                               const MethodSpec& method);
 
 // Whether the method learns anything (G-MAPPO or Fed-MADDPG): it then has an untrained control.

@@ -1,6 +1,6 @@
 // Annealing schedules of G-MAPPO (SPEC section 8): the clip range shrinks linearly to 0 over the
 // horizon (the run, or each task) and the entropy weight decays geometrically per episode, each
-// bounded below by a floor. experiment::ScheduleAt (core/experiment/trainer.h) turns a run's
+// bounded below by a floor. experiment::ScheduleAt (core/experiment/run_options.h) turns a run's
 // options and position in the chain into the progress and episode these take.
 #ifndef SCFL_CORE_RL_SCHEDULES_H_
 #define SCFL_CORE_RL_SCHEDULES_H_

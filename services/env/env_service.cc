@@ -41,7 +41,7 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
   if (!config.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("config: ", config.status().message()));
   }
-  absl::StatusOr<env::SwarmEnv> env = env::SwarmEnv::Create(config->trainer.env);
+  absl::StatusOr<env::SwarmEnv> env = env::SwarmEnv::Create(config->run.env);
   if (!env.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("config: env: ", env.status().message()));
   }
@@ -57,8 +57,8 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
   episode_ = -1;
   row_ = experiment::EpisodeRow{};
 
-  const env::SwarmConfig& sc = config_->trainer.env;
-  const env::TaskChain& chain = config_->trainer.chain;
+  const env::SwarmConfig& sc = config_->run.env;
+  const env::TaskChain& chain = config_->run.chain;
   response->Clear();
   response->set_num_uavs(sc.num_uavs);
   response->set_obs_dim(env_->obs_dim());
@@ -80,7 +80,7 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
 absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetResponse* response) {
   absl::MutexLock lock(&mu_);
   if (!config_) return absl::FailedPreconditionError("Reset: not configured (call Configure first)");
-  const env::TaskChain& chain = config_->trainer.chain;
+  const env::TaskChain& chain = config_->run.chain;
   const int e = request.episode();
   if (e < 0 || e >= chain.total_episodes()) {
     return absl::InvalidArgumentError(absl::StrCat("episode: ", e, " not in [0, ",
@@ -91,8 +91,8 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   // StartEpisode also places static_kmeans at its centroids (SPEC 8).
   absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config_->method);
   if (!method.ok()) return method.status();
-  if (absl::Status s = experiment::StartEpisode(config_->trainer, *method,
-                                                env::EpisodeSeed(config_->trainer.seed, e), phase,
+  if (absl::Status s = experiment::StartEpisode(config_->run, *method,
+                                                env::EpisodeSeed(config_->run.seed, e), phase,
                                                 *env_);
       !s.ok()) {
     return s;
@@ -105,7 +105,7 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   episode_ = e;
   row_ = experiment::EpisodeRow{};
   row_.method = config_->method;
-  row_.seed = config_->trainer.seed;
+  row_.seed = config_->run.seed;
   row_.phase = phase.name;
   row_.episode = e;
   row_.episode_in_phase = chain.EpisodeInPhase(e);
@@ -159,7 +159,7 @@ absl::Status EnvService::TakeStep(PendingStep* pending) {
 absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* response) {
   absl::MutexLock lock(&mu_);
   if (!reset_) return absl::FailedPreconditionError("Step: no episode started (call Reset first)");
-  const int horizon = config_->trainer.env.horizon;
+  const int horizon = config_->run.env.horizon;
   if (env_->t() >= horizon) {
     return absl::FailedPreconditionError(absl::StrCat(
         "Step: episode ", episode_, " ended at t=", env_->t(), " (call Reset for the next one)"));

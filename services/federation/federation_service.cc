@@ -6,13 +6,12 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
-#include "core/experiment/evaluation.h"
 #include "core/align/ewc.h"
-#include "core/baselines/placement.h"
 #include "core/env/swarm_env.h"
 #include "core/nn/serialize.h"
 #include "services/common/convert.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/run_options.h"
+#include "core/experiment/strategy.h"
 
 namespace scfl::services {
 namespace {
@@ -86,7 +85,7 @@ absl::Status FederationService::Configure(const pb::ConfigureFederationRequest& 
   if (!config.ok()) return Prefixed(config.status(), "config: ");
   absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config->method);
   if (!method.ok()) return Prefixed(method.status(), "config: run.method: ");
-  const experiment::TrainerOptions& o = config->trainer;
+  const experiment::RunOptions& o = config->run;
 
   State s;
   s.config = *config;
@@ -94,28 +93,18 @@ absl::Status FederationService::Configure(const pb::ConfigureFederationRequest& 
   s.num_agents = o.env.num_uavs;
   s.obs_dim = env::ObservationSize(o.env);
   s.state_dim = env::StateSize(o.env);
-  s.maddpg_stats = align::RewardStats(env::kNumObjectives);
-  s.maddpg_rng = Rng::Stream(o.seed, "maddpg");
-  s.kmeans_rng = Rng::Stream(o.seed, "kmeans");
   int64_t num_params = 0;
-  switch (method->learner) {
-    case experiment::LearnerKind::kMappo: {
-      absl::StatusOr<experiment::GbsServer> server =
-          experiment::GbsServer::Create(ServerOptionsOf(o), *method);
-      if (!server.ok()) return Prefixed(server.status(), "config: ");
-      num_params = server->actor().num_params();
-      s.server.emplace(std::move(*server));
-      break;
-    }
-    case experiment::LearnerKind::kMaddpg: {
-      Rng init = Rng::Stream(o.seed, "maddpg_init");
-      absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(o), init);
-      if (!m.ok()) return Prefixed(m.status(), "config: ");
-      s.maddpg.emplace(std::move(*m));
-      break;
-    }
-    case experiment::LearnerKind::kStaticKmeans:
-      break;
+  if (experiment::UsesAgents(*method)) {
+    absl::StatusOr<experiment::GbsServer> server =
+        experiment::GbsServer::Create(experiment::ServerOptionsOf(o), *method);
+    if (!server.ok()) return Prefixed(server.status(), "config: ");
+    num_params = server->actor().num_params();
+    s.server.emplace(std::move(*server));
+  } else {
+    absl::StatusOr<std::unique_ptr<baselines::CentralPlanner>> planner =
+        experiment::MakePlanner(o, *method);
+    if (!planner.ok()) return Prefixed(planner.status(), "config: ");
+    s.planner = *std::move(planner);
   }
   response->set_method(method->name);
   response->set_num_agents(s.num_agents);
@@ -309,159 +298,55 @@ absl::Status FederationService::CentralAct(const pb::CentralActRequest& request,
                                            pb::CentralActResponse* response) {
   response->Clear();  // a stream's caller may reuse its response
   absl::MutexLock lock(&mu_);
-  absl::StatusOr<State*> s = Configured();
-  if (!s.ok()) return s.status();
-  if (request.episode() < 0) {
-    return absl::InvalidArgumentError(
-        absl::StrFormat("episode: %d, must be >= 0", request.episode()));
+  absl::StatusOr<State*> st = Configured();
+  if (!st.ok()) return st.status();
+  State& s = **st;
+  if (s.planner == nullptr) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "method %s is a G-MAPPO method: its UAVs act in their LearnerService, not in CentralAct",
+        s.method.name));
   }
-  if (request.t() < 0) {
-    return absl::InvalidArgumentError(absl::StrFormat("t: %d, must be >= 0", request.t()));
-  }
-  switch ((*s)->method.learner) {
-    case experiment::LearnerKind::kMaddpg: return MaddpgAct(**s, request, response);
-    case experiment::LearnerKind::kStaticKmeans: return KmeansAct(**s, request, response);
-    case experiment::LearnerKind::kMappo: break;
-  }
-  return absl::FailedPreconditionError(absl::StrFormat(
-      "method %s is a G-MAPPO method: its UAVs act in their LearnerService, not in CentralAct",
-      (*s)->method.name));
-}
-
-absl::Status FederationService::MaddpgAct(State& s, const pb::CentralActRequest& request,
-                                          pb::CentralActResponse* response) {
+  // Convert what is given (shapes checked here, the rest by the planner).
   const int n = s.num_agents;
-  const int episode = request.episode();
-  const int t = request.t();
-  // Validate everything first.
-  absl::StatusOr<nn::Matrix> obs = FromProto(request.observations(), "observations", s.obs_dim, n);
-  if (!obs.ok()) return obs.status();
-  absl::StatusOr<nn::Vector> state = FromProto(request.state(), "state", s.state_dim);
-  if (!state.ok()) return state.status();
-  const bool has_rewards = Given(request.rewards());
-  nn::Matrix raw;  // N x K, the layout of the Trainer's statistics
-  if (has_rewards) {
-    absl::StatusOr<nn::Matrix> r = FromProto(request.rewards(), "rewards", env::kNumObjectives, n);
-    if (!r.ok()) return r.status();
-    raw = r->transpose();
+  std::optional<nn::Matrix> obs, uav, users, rewards;
+  std::optional<nn::Vector> state;
+  if (Given(request.observations())) {
+    absl::StatusOr<nn::Matrix> m = FromProto(request.observations(), "observations", s.obs_dim, n);
+    if (!m.ok()) return m.status();
+    obs = *std::move(m);
   }
-  if (s.pending.has_value()) {
-    const Transition& p = *s.pending;
-    if (!has_rewards) {
-      return absl::FailedPreconditionError(absl::StrFormat(
-          "rewards: missing; the transition of episode %d t %d waits for them", p.episode, p.t));
-    }
-    if (episode != p.episode || t != p.t + 1) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "t: episode %d t %d, but the pending transition is episode %d t %d (expected t %d)",
-          episode, t, p.episode, p.t, p.t + 1));
-    }
-  } else {
-    if (has_rewards) {
-      return absl::FailedPreconditionError("rewards: no transition is pending");
-    }
-    if (request.feedback_only()) {
-      return absl::FailedPreconditionError("feedback_only: no transition is pending");
-    }
-    const bool resumes = s.feedback_step.has_value() &&
-                         *s.feedback_step == std::make_pair(episode, t);
-    if (t != 0 && !resumes) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "t: %d with no transition pending; a step without rewards starts an episode (t = 0)", t));
-    }
+  if (request.state_size() > 0) {
+    absl::StatusOr<nn::Vector> v = FromProto(request.state(), "state", s.state_dim);
+    if (!v.ok()) return v.status();
+    state = *std::move(v);
   }
-
-  baselines::FedMaddpg& m = *s.maddpg;
-  bool updated = false;
-  if (s.pending.has_value()) {
-    // Trainer::RunMaddpgEpisode: the scalarised normalised team reward (eq. 17 with the running
-    // statistics), then Store and Update.
-    align::RewardStats stats = s.maddpg_stats;
-    if (absl::Status st = stats.Update(raw); !st.ok()) return Prefixed(st, "rewards: ");
-    absl::StatusOr<nn::Matrix> z = stats.Normalize(raw);
-    if (!z.ok()) return Prefixed(z.status(), "rewards: ");
-    const nn::Vector w(s.config.trainer.env.reward.weights);
-    baselines::MaddpgTransition tr;
-    tr.state = std::move(s.pending->state);
-    tr.obs = std::move(s.pending->obs);
-    tr.actions = std::move(s.pending->actions);
-    tr.reward = (*z * w).mean();
-    tr.next_state = *state;
-    tr.next_obs = *obs;
-    tr.done = false;  // time limit
-    if (absl::Status st = m.Store(tr); !st.ok()) {
-      s.pending->state = std::move(tr.state);
-      s.pending->obs = std::move(tr.obs);
-      s.pending->actions = std::move(tr.actions);
-      return st;
-    }
-    s.maddpg_stats = std::move(stats);
-    s.pending.reset();
-    absl::StatusOr<baselines::MaddpgDiagnostics> d = m.Update(s.maddpg_rng);
-    if (!d.ok()) return d.status();
-    updated = d->updated;
+  if (Given(request.uav_positions())) {
+    absl::StatusOr<nn::Matrix> m = FromProto(request.uav_positions(), "uav_positions", 3, n);
+    if (!m.ok()) return m.status();
+    uav = *std::move(m);
   }
-  if (request.feedback_only()) {
-    s.feedback_step = std::make_pair(episode, t);
-  } else {
-    std::vector<int> actions = m.ActAll(*obs, true, s.maddpg_rng);
-    for (int a : actions) response->add_actions(a);
-    s.pending = Transition{.episode = episode, .t = t, .state = std::move(*state),
-                           .obs = std::move(*obs), .actions = std::move(actions)};
-    s.feedback_step.reset();
+  if (Given(request.user_positions())) {
+    absl::StatusOr<nn::Matrix> m = FromProto(request.user_positions(), "user_positions", 3);
+    if (!m.ok()) return m.status();
+    users = nn::Matrix(m->topRows(2));
   }
-  response->set_updated(updated);
-  return absl::OkStatus();
-}
-
-absl::Status FederationService::KmeansAct(State& s, const pb::CentralActRequest& request,
-                                          pb::CentralActResponse* response) {
-  const int n = s.num_agents;
-  const experiment::TrainerOptions& o = s.config.trainer;
-  if (Given(request.rewards())) {  // checked, not used: K-means does not learn
-    absl::StatusOr<nn::Matrix> r = FromProto(request.rewards(), "rewards", env::kNumObjectives, n);
-    if (!r.ok()) return r.status();
+  if (Given(request.rewards())) {
+    absl::StatusOr<nn::Matrix> m = FromProto(request.rewards(), "rewards", env::kNumObjectives, n);
+    if (!m.ok()) return m.status();
+    rewards = *std::move(m);
   }
-  if (request.feedback_only()) {
-    if (Given(request.uav_positions())) {
-      absl::StatusOr<nn::Matrix> uav = FromProto(request.uav_positions(), "uav_positions", 3, n);
-      if (!uav.ok()) return uav.status();
-    }
-    response->set_updated(false);
-    return absl::OkStatus();
-  }
-  absl::StatusOr<nn::Matrix> uav = FromProto(request.uav_positions(), "uav_positions", 3, n);
-  if (!uav.ok()) return uav.status();
-  if (request.t() == 0) {
-    // Trainer::RunKmeansEpisode at the reset: baselines::PlanKmeans (static_kmeans was placed
-    // by the env at its reset and hovers; kmeans_flying flies to the centroids).
-    absl::StatusOr<nn::Matrix> users = FromProto(request.user_positions(), "user_positions", 3);
-    if (!users.ok()) return users.status();
-    Rng rng = s.kmeans_rng;
-    absl::StatusOr<baselines::KmeansPlan> plan =
-        baselines::PlanKmeans(o.env, *uav, nn::Matrix(users->topRows(2)), o.kmeans_altitude_m,
-                              s.method.place_at_reset, rng);
-    if (!plan.ok()) return Prefixed(plan.status(), "user_positions: ");
-    s.kmeans_rng = rng;
-    s.placement = Placement{.episode = request.episode(), .targets = std::move(plan->targets),
-                            .target_of_uav = std::move(plan->target_of_uav)};
-  } else {
-    if (!s.placement.has_value()) {
-      return absl::FailedPreconditionError(absl::StrFormat(
-          "t: %d, but no K-means placement yet (send t = 0 with user_positions first)",
-          request.t()));
-    }
-    if (request.episode() != s.placement->episode) {
-      return absl::InvalidArgumentError(absl::StrFormat(
-          "episode: %d at t %d, but the K-means targets are those of episode %d (t = 0 places "
-          "an episode's targets)",
-          request.episode(), request.t(), s.placement->episode));
-    }
-  }
-  const std::vector<int> actions = baselines::StaticKMeansActions(
-      *uav, s.placement->targets, s.placement->target_of_uav, baselines::StepsOf(o.env));
-  for (int a : actions) response->add_actions(a);
-  response->set_updated(false);
+  const baselines::SwarmView view{.episode = request.episode(),
+                                  .t = request.t(),
+                                  .observations = obs ? &*obs : nullptr,
+                                  .state = state ? &*state : nullptr,
+                                  .uav_positions = uav ? &*uav : nullptr,
+                                  .user_positions = users ? &*users : nullptr,
+                                  .rewards = rewards ? &*rewards : nullptr};
+  absl::StatusOr<baselines::PlannerStep> step =
+      request.feedback_only() ? s.planner->Finish(view) : s.planner->Act(view);
+  if (!step.ok()) return step.status();
+  for (int a : step->actions) response->add_actions(a);
+  response->set_updated(step->updated);
   return absl::OkStatus();
 }
 
@@ -476,18 +361,15 @@ absl::Status FederationService::Checkpoint(const pb::CheckpointRequest& request,
     response->set_round(s.server->num_rounds());
     return absl::OkStatus();
   }
-  if (s.maddpg.has_value()) {
-    if (s.pending.has_value()) {
-      return absl::FailedPreconditionError(absl::StrFormat(
-          "Checkpoint: the transition of episode %d t %d is pending (send its rewards first)",
-          s.pending->episode, s.pending->t));
-    }
-    response->set_state(experiment::SerializeFedMaddpgCheckpoint(s.maddpg->Save(), s.maddpg_stats));
-    response->set_round(s.maddpg->num_updates());
-    return absl::OkStatus();
+  if (!s.planner->learns()) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "method %s learns nothing: it has no state to checkpoint", s.method.name));
   }
-  return absl::FailedPreconditionError(absl::StrFormat(
-      "method %s learns nothing: it has no state to checkpoint", s.method.name));
+  absl::StatusOr<std::string> saved = s.planner->Save();
+  if (!saved.ok()) return saved.status();
+  response->set_state(*std::move(saved));
+  response->set_round(s.planner->num_updates());
+  return absl::OkStatus();
 }
 
 absl::Status FederationService::Restore(const pb::RestoreRequest& request,
@@ -503,19 +385,13 @@ absl::Status FederationService::Restore(const pb::RestoreRequest& request,
     response->set_round(s.server->num_rounds());
     return absl::OkStatus();
   }
-  if (s.maddpg.has_value()) {
-    absl::StatusOr<experiment::FedMaddpgCheckpoint> ckpt =
-        experiment::ParseFedMaddpgCheckpoint(request.state());
-    if (!ckpt.ok()) return Prefixed(ckpt.status(), "state: ");
-    if (absl::Status r = s.maddpg->Restore(ckpt->learner); !r.ok()) return Prefixed(r, "state: ");
-    s.maddpg_stats = std::move(ckpt->stats);
-    s.pending.reset();
-    s.feedback_step.reset();
-    response->set_round(s.maddpg->num_updates());
-    return absl::OkStatus();
+  if (!s.planner->learns()) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "method %s learns nothing: it has no state to restore", s.method.name));
   }
-  return absl::FailedPreconditionError(absl::StrFormat(
-      "method %s learns nothing: it has no state to restore", s.method.name));
+  if (absl::Status r = s.planner->Restore(request.state()); !r.ok()) return Prefixed(r, "state: ");
+  response->set_round(s.planner->num_updates());
+  return absl::OkStatus();
 }
 
 absl::Status FederationService::GetStatus(const pb::GetFederationStatusRequest& request,
@@ -531,7 +407,7 @@ absl::Status FederationService::GetStatus(const pb::GetFederationStatusRequest& 
     response->set_num_anchors(s.server->anchors().size());
     response->set_ewc_tasks(s.server->ewc().num_tasks());
   }
-  if (s.maddpg.has_value()) response->set_maddpg_updates(s.maddpg->num_updates());
+  if (s.planner != nullptr) response->set_maddpg_updates(s.planner->num_updates());
   return absl::OkStatus();
 }
 

@@ -1,19 +1,9 @@
-// The FederationService (protos/scfl/v1/federation.proto): the macro GBS, an adapter over
-// experiment::GbsServer for the G-MAPPO methods and, for the central-planner baselines, over
-// baselines::FedMaddpg (Fed-MADDPG) or the static K-means placement (ARCHITECTURE principles 2 and
-// 3: it validates, orders and converts; the algorithms are core's). It reproduces the embedded
-// Trainer exactly: the options of Trainer::Create (experiment::ServerOptionsOf & co., core/experiment/trainer.h), the
-// streams "maddpg_init" / "maddpg" / "kmeans" of the run seed, and the per-step logic of
-// Trainer::RunMaddpgEpisode / RunKmeansEpisode split into CentralAct calls:
-//   Fed-MADDPG, request (episode, t): when a transition is pending and `rewards` (K x N, the raw
-//     rewards of step t - 1) are given, it is completed with next_state = state, next_obs =
-//     observations and the scalarised team reward mean_i w . z_i (z: eq. 17 with the running
-//     statistics, updated with these rewards first), stored, and one FedMaddpg::Update taken
-//     (`updated`); then, unless feedback_only, ActAll(observations, explore) picks the N actions
-//     and (state, observations, actions) become the pending transition.
-//   Static K-means: at t = 0 the targets are PlaceUavs(user_positions x/y rows, N, the config's
-//     kmeans_altitude_m, BoundsOf(env), "kmeans" stream) matched to uav_positions; every step
-//     returns StaticKMeansActions(uav_positions, ...). Rewards are checked for shape and ignored.
+// The FederationService (protos/scfl/v1/federation.proto): the macro GBS over the network. It
+// hosts the core objects a run's loop binds to (core/experiment/ports.h): experiment::GbsServer
+// for the G-MAPPO methods and, for the baselines, the central planner of the method's registry
+// entry (experiment::MakePlanner: baselines::FedMaddpgPlanner or KmeansPlanner, behind CentralAct:
+// one call per step, feedback_only for the outcome of an episode's last step). The service only
+// validates and converts the messages, locks and forwards (ARCHITECTURE principles 2 and 3).
 //
 // Sizes: N = env.num_uavs, K = 5 objectives, P = |theta|. Client lists are validated whole (ids
 // distinct and in [0, N); the calls that need every UAV say so) and processed in ascending id
@@ -35,7 +25,7 @@
 #include "absl/status/statusor.h"
 #include "absl/synchronization/mutex.h"
 #include "core/align/gdpo.h"
-#include "core/baselines/maddpg.h"
+#include "core/baselines/planners.h"
 #include "core/common/random.h"
 #include "core/experiment/config.h"
 #include "core/experiment/gbs_server.h"
@@ -99,37 +89,16 @@ class FederationService final : public FederationApi {
                          pb::FederationStatus* response) override;
 
  private:
-  struct Transition {  // a Fed-MADDPG step waiting for its rewards
-    int episode = 0;
-    int t = 0;
-    nn::Vector state;
-    nn::Matrix obs;
-    std::vector<int> actions;
-  };
-  struct Placement {  // the K-means targets of one episode
-    int episode = 0;
-    nn::Matrix targets;  // 3 x N
-    std::vector<int> target_of_uav;
-  };
   struct State {
     experiment::RunConfig config;
     experiment::MethodSpec method;
     int num_agents = 0, obs_dim = 0, state_dim = 0;
-    std::optional<experiment::GbsServer> server;    // kMappo
-    std::optional<baselines::FedMaddpg> maddpg;     // kMaddpg
-    align::RewardStats maddpg_stats{0};             // kMaddpg: the raw-reward statistics
-    Rng maddpg_rng, kmeans_rng;
-    std::optional<Transition> pending;              // kMaddpg
-    std::optional<std::pair<int, int>> feedback_step;  // kMaddpg: (episode, t) of a feedback_only
-    std::optional<Placement> placement;             // kStaticKmeans
+    std::optional<experiment::GbsServer> server;          // G-MAPPO methods
+    std::unique_ptr<baselines::CentralPlanner> planner;   // the baselines (MakePlanner)
   };
 
   absl::StatusOr<State*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   absl::StatusOr<experiment::GbsServer*> Server() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  absl::Status MaddpgAct(State& s, const pb::CentralActRequest& request,
-                         pb::CentralActResponse* response) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
-  absl::Status KmeansAct(State& s, const pb::CentralActRequest& request,
-                         pb::CentralActResponse* response) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   Metrics* metrics_;
   absl::Mutex mu_;

@@ -1,23 +1,18 @@
-// The LearnerService (protos/scfl/v1/learner.proto): one UAV agent of G-MAPPO, an adapter over one
-// experiment::UavLearner (ARCHITECTURE principles 2 and 3: it validates, orders and converts; the
-// algorithm is the learner's). It reproduces the embedded Trainer exactly: the learner options of
-// Trainer::Create and the random streams of UAV i, Rng::Stream(seed, NAME).Child(i) with NAME
-//   "agent"      the actions (Act),
-//   "stage1"     the Stage 1 projection order (ComputeUpdate),
-//   "minibatch"  the permutation of each epoch (rl::MinibatchIndices),
-// so the per-learner order of draws of Trainer::Federate is kept whatever the transport.
+// The LearnerService (protos/scfl/v1/learner.proto): one UAV agent of G-MAPPO over the network,
+// an adapter over one experiment::UavAgent (core/experiment/agent.h), which holds the learner,
+// its random streams and the interval's session state. The service only validates and converts
+// the messages, locks, and forwards (ARCHITECTURE principles 2 and 3), so a learner process takes
+// exactly the steps of the embedded run's agent.
 //
-// Protocol, per aggregation interval:
-//   Act(observation) -> action pending; Act(feedback [, next observation]) stores the pending
-//   (o, a, log pi) with its raw reward, ... ; GetRewardStats; NormaliseRewards(global);
-//   SetAdvantages(T x K, clip, entropy, minibatch) -> num_batches; ComputeUpdate(epoch, batch) for
-//   epoch 0..E-1 and batch 0..num_batches-1 in order, each followed by SetActor(new global actor);
-//   [GetFisher]; EndInterval.
+// Protocol, per aggregation interval (UavAgent's): Act(observation) -> action pending;
+// Act(feedback [, next observation]) stores the pending (o, a, log pi) with its raw reward, ... ;
+// GetRewardStats; NormaliseRewards(global); SetAdvantages(T x K, clip, entropy, minibatch) ->
+// num_batches; ComputeUpdate(epoch, batch [, the previous round's actor]) for epoch 0..E-1 and
+// batch 0..num_batches-1 in order; [GetFisher [, actor]]; EndInterval [, the last round's actor].
+// SetActor replaces the actor on its own.
 //
-// Errors: FailedPrecondition before Configure or out of order (feedback with no action pending, an
-// observation while an action waits for its feedback, feedback while the interval's advantages are
-// set, SetAdvantages with no step, ComputeUpdate before SetAdvantages); InvalidArgument naming the
-// field for a bad request. A refused call changes nothing (random streams included).
+// Errors: FailedPrecondition before Configure or out of order; InvalidArgument naming the field
+// for a bad request. A refused call changes nothing (random streams included).
 // Thread safety: every method locks one mutex.
 #ifndef SCFL_SERVICES_LEARNER_LEARNER_SERVICE_H_
 #define SCFL_SERVICES_LEARNER_LEARNER_SERVICE_H_
@@ -33,6 +28,7 @@
 #include "core/common/random.h"
 #include "core/experiment/config.h"
 #include "core/experiment/method.h"
+#include "core/experiment/agent.h"
 #include "core/experiment/uav_learner.h"
 #include "core/nn/types.h"
 #include "scfl/v1/learner.grpc.pb.h"
@@ -99,33 +95,11 @@ class LearnerService final : public LearnerApi {
                          pb::LearnerStatus* response) override;
 
  private:
-  struct Pending {  // the last action, waiting for its raw reward
-    nn::Vector obs;
-    experiment::Action action;
-  };
-  struct Round {  // the interval's advantages and the current epoch
-    nn::Matrix advantages;  // T x K
-    experiment::UpdateOptions options;
-    int minibatch = 0;
-    int num_batches = 0;
-    int epoch = -1;  // -1: no ComputeUpdate yet
-    std::vector<std::vector<int>> batches;  // the current epoch's minibatches
-  };
-  struct Agent {
-    experiment::RunConfig config;
-    experiment::UavLearner learner;
-    Rng act_rng, stage1_rng, minibatch_rng;
-    std::optional<Pending> pending;
-    std::optional<Round> round;
-    int64_t actions = 0;
-    int64_t updates = 0;
-  };
-
-  absl::StatusOr<Agent*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::StatusOr<experiment::UavAgent*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   Metrics* metrics_;
   absl::Mutex mu_;
-  std::optional<Agent> agent_ ABSL_GUARDED_BY(mu_);
+  std::optional<experiment::UavAgent> agent_ ABSL_GUARDED_BY(mu_);
 };
 
 // The gRPC adapter: forwards every call to `api`, maps the status (ToGrpc) and records each call

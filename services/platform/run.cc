@@ -19,11 +19,11 @@
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
-#include "services/env/env_service.h"
-#include "services/federation/federation_service.h"
-#include "services/learner/learner_service.h"
+#include "core/experiment/embedded.h"
+#include "core/experiment/loop.h"
+#include "core/experiment/strategy.h"
 #include "services/platform/clients.h"
-#include "services/platform/driver.h"
+#include "services/platform/remote_ports.h"
 #include "services/platform/launcher.h"
 
 namespace scfl::services {
@@ -128,6 +128,25 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Dist
   return absl::OkStatus();
 }
 
+// The embedded env port with the step latency recorded (Metrics::RecordEnvStep), as the env
+// service records it in the other modes.
+class TimedEnv final : public experiment::EnvPort {
+ public:
+  TimedEnv(experiment::EnvPort* env, Metrics* metrics) : env_(env), metrics_(metrics) {}
+  absl::Status Reset(int episode) override { return env_->Reset(episode); }
+  absl::Status Step(int t, const std::vector<int>& actions) override {
+    const Clock::time_point start = Clock::now();
+    absl::Status s = env_->Step(t, actions);
+    if (s.ok()) metrics_->RecordEnvStep(std::chrono::duration<double>(Clock::now() - start).count());
+    return s;
+  }
+  const experiment::EnvView& view() const override { return env_->view(); }
+
+ private:
+  experiment::EnvPort* env_;
+  Metrics* metrics_;
+};
+
 // The progress line: phase, episode, KPIs, steps/s; rewritten in place on a terminal.
 class Progress {
  public:
@@ -200,75 +219,100 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     out << "metrics: http://127.0.0.1:" << endpoint->port() << "/metrics\n" << std::flush;
   }
 
-  // 3. The services.
-  const int n = config->trainer.env.num_uavs;
-  const bool mappo = method->learner == experiment::LearnerKind::kMappo;
-  ServiceSet set;
-  std::unique_ptr<EnvService> env;
-  std::unique_ptr<FederationService> federation;
-  std::vector<std::unique_ptr<LearnerService>> learners;
+  // 3. The ports of the loop: the core objects (embedded) or the services' clients.
+  const int n = config->run.env.num_uavs;
+  const bool agents = experiment::UsesAgents(*method);
   Distributed distributed;
-  DriverOptions driver_options;
+  std::unique_ptr<experiment::EmbeddedRun> embedded;
+  std::unique_ptr<RemotePorts> remote;
+  std::unique_ptr<TimedEnv> timed_env;
+  experiment::LoopPorts ports;
   if (options.mode == RunMode::kEmbedded) {
-    env = std::make_unique<EnvService>(&metrics);
-    federation = std::make_unique<FederationService>(&metrics);
-    set.env = env.get();
-    set.federation = federation.get();
-    for (int i = 0; mappo && i < n; ++i) {
-      learners.push_back(std::make_unique<LearnerService>(&metrics));
-      set.learners.push_back(learners.back().get());
+    absl::StatusOr<std::unique_ptr<experiment::EmbeddedRun>> e =
+        experiment::EmbeddedRun::Create(config->run, *method);
+    if (!e.ok()) {
+      err << "scfl run: " << e.status().message() << "\n";
+      return 1;
     }
+    embedded = *std::move(e);
+    ports = embedded->ports();
+    // The env step latency, as the env service records it in the other modes.
+    timed_env = std::make_unique<TimedEnv>(ports.env, &metrics);
+    ports.env = timed_env.get();
   } else {
     const std::string bin_dir = options.bin_dir.empty() ? ExecutableDir() : options.bin_dir;
     const absl::Status s = options.mode == RunMode::kRemote
-                               ? ConnectRemote(options, mappo ? n : 0, &distributed)
-                               : StartDistributed(bin_dir, mappo ? n : 0, &distributed);
+                               ? ConnectRemote(options, agents ? n : 0, &distributed)
+                               : StartDistributed(bin_dir, agents ? n : 0, &distributed);
     if (!s.ok()) {
       err << "scfl run: starting the services: " << s.message() << distributed.Casualties()
           << "\n";
       return 1;
     }
-    set.env = distributed.env.get();
-    set.federation = distributed.federation.get();
-    for (auto& l : distributed.learners) set.learners.push_back(l.get());
     for (const auto& p : distributed.processes) {
       out << p->name() << ": " << p->address() << " (pid " << p->pid() << ", metrics on "
           << p->metrics_port() << ")\n";
     }
     out << std::flush;
+    ServiceSet set;
+    set.env = distributed.env.get();
+    set.federation = distributed.federation.get();
+    for (auto& l : distributed.learners) set.learners.push_back(l.get());
+    absl::StatusOr<std::unique_ptr<RemotePorts>> r = RemotePorts::Configure(*config, yaml, set);
+    if (!r.ok()) {
+      err << "scfl run: configuring the services: " << r.status().message()
+          << distributed.Casualties() << "\n";
+      return 1;
+    }
+    remote = *std::move(r);
+    ports = remote->ports();
   }
 
-  // 4. Drive the chain, writing the run folder as it goes.
-  const int total = config->trainer.chain.total_episodes();
+  // 4. Run the loop, writing the run folder as it goes.
+  const int total = config->run.chain.total_episodes();
   Progress progress(err, options.progress, total);
   int64_t steps = 0;
   const Clock::time_point start = Clock::now();
   Clock::time_point episode_start = start;
   int64_t episode_steps = 0;
-  DriverHooks hooks;
+  experiment::LoopHooks hooks;
   hooks.on_step = [&](int, int) {
     ++steps;
     ++episode_steps;
   };
-  hooks.on_episode = [&](const pb::EpisodeSummary& e) -> absl::Status {
+  hooks.on_episode = [&](const experiment::EpisodeRow& row) -> absl::Status {
     const Clock::time_point now = Clock::now();
     const double secs = std::chrono::duration<double>(now - episode_start).count();
     const double rate = secs > 0 ? static_cast<double>(episode_steps) / secs : 0.0;
+    pb::EpisodeSummary e;
+    ToProto(row, static_cast<int>(episode_steps), &e);
     episode_start = now;
     episode_steps = 0;
     metrics.RecordEpisode(e, rate);
     progress.Episode(e, rate);
-    return folder->AppendEpisode(FromProto(e));
+    return folder->AppendEpisode(row);
   };
   hooks.on_round = [&](int episode, const std::string& phase,
-                       const pb::RoundSummary& r) -> absl::Status {
-    return folder->AppendRound(episode, phase, FromProto(r));
+                       const experiment::RoundSummary& r) -> absl::Status {
+    if (embedded != nullptr) {  // the federation process records its own rounds
+      pb::RoundSummary summary;
+      ToProto(r, &summary);
+      metrics.RecordRound(config->method, summary);
+    }
+    return folder->AppendRound(episode, phase, r);
   };
+  if (embedded != nullptr) {
+    hooks.on_advantages = [&](const experiment::AdvantageSummary& a) {
+      metrics.RecordCriticFit(
+          config->method, a.value_loss_before, a.value_loss_after,
+          std::vector<double>(a.explained_variance.data(),
+                              a.explained_variance.data() + a.explained_variance.size()));
+    };
+  }
   // The run's starting point, so that `scfl eval --checkpoint initial` can check its untrained
   // control (the same bytes the federation holds after Configure).
   if (experiment::Learns(*method)) {
-    absl::StatusOr<std::string> initial =
-        experiment::InitialCheckpoint(config->trainer, *method);
+    absl::StatusOr<std::string> initial = experiment::InitialCheckpoint(config->run, *method);
     absl::Status s = initial.ok() ? folder->WriteCheckpoint("initial", *initial) : initial.status();
     if (!s.ok()) {
       err << "scfl run: " << s.message() << "\n";
@@ -277,13 +321,17 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   }
   // At every task end: the checkpoint, then the frozen evaluation of the current and the untrained
   // policy on every phase (SPEC 9; core code, so the same in every mode).
-  hooks.on_task_end = [&](const std::string& task, const std::string& ckpt) -> absl::Status {
+  hooks.on_task_end = [&](const std::string& task, const experiment::TaskEndSummary* end,
+                          const std::string& ckpt) -> absl::Status {
+    if (embedded != nullptr && end != nullptr) {
+      metrics.RecordTaskEnd(config->method, end->num_anchors, end->ewc_tasks);
+    }
     if (!ckpt.empty()) {
       if (absl::Status s = folder->WriteCheckpoint(task, ckpt); !s.ok()) return s;
     }
     if (config->evaluation.episodes == 0) return absl::OkStatus();
     absl::StatusOr<std::vector<experiment::EvaluationRow>> rows = experiment::EvaluateAfterTask(
-        config->trainer, *method, task,
+        config->run, *method, task,
         ckpt.empty() ? std::nullopt : std::optional<std::string>(ckpt),
         config->evaluation.episodes, config->evaluation.sampled);
     if (!rows.ok()) {
@@ -295,7 +343,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     }
     return absl::OkStatus();
   };
-  const absl::Status s = RunChain(*config, yaml, set, hooks, driver_options);
+  const absl::Status s = experiment::RunLoop(config->run, *method, ports, hooks);
   progress.Finish();
   const double secs = std::chrono::duration<double>(Clock::now() - start).count();
   if (!s.ok()) {

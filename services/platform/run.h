@@ -1,6 +1,6 @@
 // `scfl run`: loads and checks the config (before anything starts), creates the run folder, hosts
 // or launches the services, exposes the metrics, shows progress and drives the chain
-// (services/platform/driver.h).
+// (core/experiment/loop.h) on the ports of the mode.
 //   embedded (default): the three service classes in this process, called directly;
 //   distributed: scfl-env, scfl-federation and N scfl-learner processes on loopback ports (free
 //   ports chosen by the services), driven over gRPC;

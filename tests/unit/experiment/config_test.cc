@@ -1,5 +1,7 @@
 #include "core/experiment/config.h"
 
+#include "core/experiment/embedded.h"
+
 #include <cmath>
 #include <cstring>
 #include <string>
@@ -42,14 +44,14 @@ TEST(ConfigTest, EmptyDocumentGivesTheDefaults) {
   const RunConfig c = ParseOrDie("");
   EXPECT_EQ(c.method, "scfl");
   EXPECT_EQ(c.seed, 1u);
-  EXPECT_EQ(c.trainer.seed, 1u);
-  ASSERT_EQ(c.trainer.chain.phases.size(), 3u);
-  EXPECT_EQ(c.trainer.chain.phases[0].name, "urban");
-  EXPECT_EQ(c.trainer.chain.phases[1].name, "suburban");
-  EXPECT_EQ(c.trainer.chain.phases[2].name, "rural");
-  EXPECT_EQ(c.trainer.chain.phases[2].users.layout, env::UserLayout::kRural);
-  EXPECT_EQ(c.trainer.chain.phases[2].environment, "suburban");
-  EXPECT_EQ(c.trainer.epochs, 10);
+  EXPECT_EQ(c.run.seed, 1u);
+  ASSERT_EQ(c.run.chain.phases.size(), 3u);
+  EXPECT_EQ(c.run.chain.phases[0].name, "urban");
+  EXPECT_EQ(c.run.chain.phases[1].name, "suburban");
+  EXPECT_EQ(c.run.chain.phases[2].name, "rural");
+  EXPECT_EQ(c.run.chain.phases[2].users.layout, env::UserLayout::kRural);
+  EXPECT_EQ(c.run.chain.phases[2].environment, "suburban");
+  EXPECT_EQ(c.run.epochs, 10);
   EXPECT_EQ(ToYaml(c), ToYaml(RunConfig{}));
   EXPECT_EQ(ToYaml(ParseOrDie("# only a comment\n")), ToYaml(RunConfig{}));
 }
@@ -60,16 +62,16 @@ training: {epochs: 3}
 env:
   channel: {bandwidth_hz: 10e6}
 )");
-  EXPECT_EQ(c.trainer.epochs, 3);
-  EXPECT_EQ(c.trainer.interval, 50);
-  EXPECT_EQ(c.trainer.minibatch, 64);
-  EXPECT_EQ(c.trainer.env.channel.bandwidth_hz, 10e6);
-  EXPECT_EQ(c.trainer.env.channel.carrier_hz, 2e9);
-  EXPECT_EQ(c.trainer.env.horizon, 200);
-  EXPECT_EQ(c.trainer.actor_lr, 1e-4);
-  EXPECT_EQ(c.trainer.maddpg.warmup, 1000);
+  EXPECT_EQ(c.run.epochs, 3);
+  EXPECT_EQ(c.run.interval, 50);
+  EXPECT_EQ(c.run.minibatch, 64);
+  EXPECT_EQ(c.run.env.channel.bandwidth_hz, 10e6);
+  EXPECT_EQ(c.run.env.channel.carrier_hz, 2e9);
+  EXPECT_EQ(c.run.env.horizon, 200);
+  EXPECT_EQ(c.run.actor_lr, 1e-4);
+  EXPECT_EQ(c.run.maddpg.warmup, 1000);
   // An empty section ("training:" with nothing under it) is an empty map.
-  EXPECT_EQ(ParseOrDie("training:\n").trainer.epochs, 10);
+  EXPECT_EQ(ParseOrDie("training:\n").run.epochs, 10);
 }
 
 TEST(ConfigTest, PresetsFillAChainEntryAndEveryFieldOverridesThem) {
@@ -79,7 +81,7 @@ chain:
   - {preset: urban, name: city, environment: dense_urban, users: {num_hotspots: 6}}
   - {name: custom, users: {layout: gmm}}
 )");
-  const auto& p = c.trainer.chain.phases;
+  const auto& p = c.run.chain.phases;
   ASSERT_EQ(p.size(), 3u);
   EXPECT_EQ(p[0].name, "rural");
   EXPECT_EQ(p[0].environment, "suburban");
@@ -99,25 +101,25 @@ chain:
 
 TEST(ConfigTest, RewardSchemeAndGlobalGridAreParsed) {
   const RunConfig d = ParseOrDie("");
-  EXPECT_EQ(d.trainer.env.reward.scheme, env::RewardScheme::kDifference);  // defaults
-  EXPECT_EQ(d.trainer.env.obs_global_grid, 0);
+  EXPECT_EQ(d.run.env.reward.scheme, env::RewardScheme::kDifference);  // defaults
+  EXPECT_EQ(d.run.env.obs_global_grid, 0);
   const RunConfig c = ParseOrDie("env: {reward: {scheme: team}, obs_global_grid: 4}");
-  EXPECT_EQ(c.trainer.env.reward.scheme, env::RewardScheme::kTeam);
-  EXPECT_EQ(c.trainer.env.reward.penalty_boundary, 0.1);  // the other reward keys keep their defaults
-  EXPECT_EQ(c.trainer.env.obs_global_grid, 4);
-  EXPECT_EQ(env::ObservationSize(c.trainer.env), 35 + 32);
-  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: difference}}").trainer.env.reward.scheme, env::RewardScheme::kDifference);
-  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: local}}").trainer.env.reward.scheme, env::RewardScheme::kLocal);
+  EXPECT_EQ(c.run.env.reward.scheme, env::RewardScheme::kTeam);
+  EXPECT_EQ(c.run.env.reward.penalty_boundary, 0.1);  // the other reward keys keep their defaults
+  EXPECT_EQ(c.run.env.obs_global_grid, 4);
+  EXPECT_EQ(env::ObservationSize(c.run.env), 35 + 32);
+  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: difference}}").run.env.reward.scheme, env::RewardScheme::kDifference);
+  EXPECT_EQ(ParseOrDie("env: {reward: {scheme: local}}").run.env.reward.scheme, env::RewardScheme::kLocal);
   const RunConfig o = ParseOrDie("", {"env.reward.scheme=team", "env.obs_global_grid=16"});
-  EXPECT_EQ(o.trainer.env.reward.scheme, env::RewardScheme::kTeam);
-  EXPECT_EQ(o.trainer.env.obs_global_grid, 16);
-  EXPECT_EQ(ParseOrDie("env: {obs_global_grid: 0}").trainer.env.obs_global_grid, 0);
+  EXPECT_EQ(o.run.env.reward.scheme, env::RewardScheme::kTeam);
+  EXPECT_EQ(o.run.env.obs_global_grid, 16);
+  EXPECT_EQ(ParseOrDie("env: {obs_global_grid: 0}").run.env.obs_global_grid, 0);
 }
 
-TEST(ConfigTest, SeedIsCopiedIntoTheTrainerAndTakesAll64Bits) {
+TEST(ConfigTest, SeedIsCopiedIntoTheRunOptionsAndTakesAll64Bits) {
   const RunConfig c = ParseOrDie("run: {seed: 18446744073709551615, method: fed_maddpg}");
   EXPECT_EQ(c.seed, 18446744073709551615ull);
-  EXPECT_EQ(c.trainer.seed, c.seed);
+  EXPECT_EQ(c.run.seed, c.seed);
   EXPECT_EQ(c.method, "fed_maddpg");
 }
 
@@ -240,35 +242,35 @@ TEST(ConfigTest, OverridesTakeEffect) {
                                  {"training.epochs=5", "run.method=fed_mappo", "chain.0.episodes=3",
                                   "env.reward.weights=[1, 0.3, 0.8, 1.2, 0.5]", "run.seed=9",
                                   "chain.2.users.num_users=140", "env.channel.noise_figure_db=7"});
-  EXPECT_EQ(c.trainer.epochs, 5);
+  EXPECT_EQ(c.run.epochs, 5);
   EXPECT_EQ(c.method, "fed_mappo");
   EXPECT_EQ(c.seed, 9u);
-  EXPECT_EQ(c.trainer.seed, 9u);
+  EXPECT_EQ(c.run.seed, 9u);
   // The document has no chain: the override edits the default chain.
-  ASSERT_EQ(c.trainer.chain.phases.size(), 3u);
-  EXPECT_EQ(c.trainer.chain.phases[0].episodes, 3);
-  EXPECT_EQ(c.trainer.chain.phases[1].episodes, 100);
-  EXPECT_EQ(c.trainer.chain.phases[2].users.num_users, 140);
-  EXPECT_EQ(c.trainer.chain.phases[2].name, "rural");
-  EXPECT_EQ(c.trainer.env.reward.weights[0], 1.0);
-  EXPECT_EQ(c.trainer.env.reward.weights[4], 0.5);
-  EXPECT_EQ(c.trainer.env.channel.noise_figure_db, 7.0);
+  ASSERT_EQ(c.run.chain.phases.size(), 3u);
+  EXPECT_EQ(c.run.chain.phases[0].episodes, 3);
+  EXPECT_EQ(c.run.chain.phases[1].episodes, 100);
+  EXPECT_EQ(c.run.chain.phases[2].users.num_users, 140);
+  EXPECT_EQ(c.run.chain.phases[2].name, "rural");
+  EXPECT_EQ(c.run.env.reward.weights[0], 1.0);
+  EXPECT_EQ(c.run.env.reward.weights[4], 0.5);
+  EXPECT_EQ(c.run.env.channel.noise_figure_db, 7.0);
 }
 
 TEST(ConfigTest, OverridesEditTheDocumentsOwnChainAndCanAppend) {
   const std::string doc = "chain:\n  - {preset: rural, episodes: 2}\n";
   const RunConfig c = ParseOrDie(doc, {"chain.0.users.num_users=40", "chain.1={preset: urban}",
                                        "chain.1.episodes=4", "env.reward.weights.2=0.9"});
-  ASSERT_EQ(c.trainer.chain.phases.size(), 2u);
-  EXPECT_EQ(c.trainer.chain.phases[0].users.layout, env::UserLayout::kRural);  // preset kept
-  EXPECT_EQ(c.trainer.chain.phases[0].users.num_users, 40);
-  EXPECT_EQ(c.trainer.chain.phases[0].episodes, 2);
-  EXPECT_EQ(c.trainer.chain.phases[1].name, "urban");
-  EXPECT_EQ(c.trainer.chain.phases[1].episodes, 4);
-  EXPECT_EQ(c.trainer.env.reward.weights[2], 0.9);
-  EXPECT_EQ(c.trainer.env.reward.weights[3], 1.2);
+  ASSERT_EQ(c.run.chain.phases.size(), 2u);
+  EXPECT_EQ(c.run.chain.phases[0].users.layout, env::UserLayout::kRural);  // preset kept
+  EXPECT_EQ(c.run.chain.phases[0].users.num_users, 40);
+  EXPECT_EQ(c.run.chain.phases[0].episodes, 2);
+  EXPECT_EQ(c.run.chain.phases[1].name, "urban");
+  EXPECT_EQ(c.run.chain.phases[1].episodes, 4);
+  EXPECT_EQ(c.run.env.reward.weights[2], 0.9);
+  EXPECT_EQ(c.run.env.reward.weights[3], 1.2);
   // A later override wins; whitespace around the key is ignored.
-  EXPECT_EQ(ParseOrDie("", {"training.epochs=4", " training.epochs =6"}).trainer.epochs, 6);
+  EXPECT_EQ(ParseOrDie("", {"training.epochs=4", " training.epochs =6"}).run.epochs, 6);
 }
 
 TEST(ConfigTest, BadOverridesAreRefusedAndNamed) {
@@ -305,47 +307,47 @@ TEST(ConfigTest, ToYamlRoundTripsExactly) {
   RunConfig c;
   c.method = "fed_mappo_ewc";
   c.seed = 12345678901234ull;
-  c.trainer.seed = c.seed;
-  c.trainer.env.channel.noise_figure_db = 0.1 + 0.2;  // 0.30000000000000004
-  c.trainer.env.reward.weights[1] = 1.0 / 3.0;
-  c.trainer.env.propulsion.rho = 1e-300;
-  c.trainer.env.gbs_position.z() = -0.0;
-  c.trainer.actor_lr = 3.0e-5 * 1.1;
-  c.trainer.actor_hidden = {};
-  c.trainer.critic_hidden = {7, 9, 11};
-  c.trainer.maddpg.activation = nn::Activation::kRelu;
-  c.trainer.env.reward.scheme = env::RewardScheme::kDifference;
-  c.trainer.env.obs_global_grid = 5;
-  c.trainer.chain.phases = {env::RuralPhase(33, 4), env::UrbanPhase(120, 0)};
-  c.trainer.chain.phases[0].name = "rural: 2, \"odd\" name";
-  c.trainer.chain.phases[1].name = "true";
-  c.trainer.chain.phases[1].users.alpha_m = 0.7000000000000001;
+  c.run.seed = c.seed;
+  c.run.env.channel.noise_figure_db = 0.1 + 0.2;  // 0.30000000000000004
+  c.run.env.reward.weights[1] = 1.0 / 3.0;
+  c.run.env.propulsion.rho = 1e-300;
+  c.run.env.gbs_position.z() = -0.0;
+  c.run.actor_lr = 3.0e-5 * 1.1;
+  c.run.actor_hidden = {};
+  c.run.critic_hidden = {7, 9, 11};
+  c.run.maddpg.activation = nn::Activation::kRelu;
+  c.run.env.reward.scheme = env::RewardScheme::kDifference;
+  c.run.env.obs_global_grid = 5;
+  c.run.chain.phases = {env::RuralPhase(33, 4), env::UrbanPhase(120, 0)};
+  c.run.chain.phases[0].name = "rural: 2, \"odd\" name";
+  c.run.chain.phases[1].name = "true";
+  c.run.chain.phases[1].users.alpha_m = 0.7000000000000001;
   const std::string yaml = ToYaml(c);
   const RunConfig back = ParseOrDie(yaml);
   EXPECT_EQ(ToYaml(back), yaml);  // ToYaml writes every configurable field
   EXPECT_EQ(back.method, c.method);
   EXPECT_EQ(back.seed, c.seed);
-  EXPECT_TRUE(SameBits(back.trainer.env.channel.noise_figure_db, 0.1 + 0.2));
-  EXPECT_TRUE(SameBits(back.trainer.env.reward.weights[1], 1.0 / 3.0));
-  EXPECT_TRUE(SameBits(back.trainer.env.propulsion.rho, 1e-300));
-  EXPECT_TRUE(SameBits(back.trainer.actor_lr, c.trainer.actor_lr));
-  EXPECT_TRUE(back.trainer.actor_hidden.empty());
-  EXPECT_EQ(back.trainer.critic_hidden, (std::vector<int>{7, 9, 11}));
-  EXPECT_EQ(back.trainer.env.reward.scheme, env::RewardScheme::kDifference);
-  EXPECT_EQ(back.trainer.env.obs_global_grid, 5);
+  EXPECT_TRUE(SameBits(back.run.env.channel.noise_figure_db, 0.1 + 0.2));
+  EXPECT_TRUE(SameBits(back.run.env.reward.weights[1], 1.0 / 3.0));
+  EXPECT_TRUE(SameBits(back.run.env.propulsion.rho, 1e-300));
+  EXPECT_TRUE(SameBits(back.run.actor_lr, c.run.actor_lr));
+  EXPECT_TRUE(back.run.actor_hidden.empty());
+  EXPECT_EQ(back.run.critic_hidden, (std::vector<int>{7, 9, 11}));
+  EXPECT_EQ(back.run.env.reward.scheme, env::RewardScheme::kDifference);
+  EXPECT_EQ(back.run.env.obs_global_grid, 5);
   EXPECT_THAT(yaml, HasSubstr("scheme: difference"));
   EXPECT_THAT(yaml, HasSubstr("obs_global_grid: 5"));
   for (env::RewardScheme scheme : {env::RewardScheme::kLocal, env::RewardScheme::kTeam}) {
     RunConfig r;
-    r.trainer.env.reward.scheme = scheme;
-    EXPECT_EQ(ParseOrDie(ToYaml(r)).trainer.env.reward.scheme, scheme);
+    r.run.env.reward.scheme = scheme;
+    EXPECT_EQ(ParseOrDie(ToYaml(r)).run.env.reward.scheme, scheme);
   }
-  EXPECT_EQ(back.trainer.maddpg.activation, nn::Activation::kRelu);
-  ASSERT_EQ(back.trainer.chain.phases.size(), 2u);
-  EXPECT_EQ(back.trainer.chain.phases[0].name, "rural: 2, \"odd\" name");
-  EXPECT_EQ(back.trainer.chain.phases[1].name, "true");
-  EXPECT_EQ(back.trainer.chain.phases[1].episodes, 0);
-  EXPECT_TRUE(SameBits(back.trainer.chain.phases[1].users.alpha_m, 0.7000000000000001));
+  EXPECT_EQ(back.run.maddpg.activation, nn::Activation::kRelu);
+  ASSERT_EQ(back.run.chain.phases.size(), 2u);
+  EXPECT_EQ(back.run.chain.phases[0].name, "rural: 2, \"odd\" name");
+  EXPECT_EQ(back.run.chain.phases[1].name, "true");
+  EXPECT_EQ(back.run.chain.phases[1].episodes, 0);
+  EXPECT_TRUE(SameBits(back.run.chain.phases[1].users.alpha_m, 0.7000000000000001));
   // Every key is written, defaults included, readable by a human.
   EXPECT_THAT(yaml, HasSubstr("kmeans_altitude_m: 100"));
   EXPECT_THAT(yaml, HasSubstr("actor_lr: 0.0001\n"));  // the maddpg default, shortest form
@@ -361,7 +363,7 @@ TEST(ConfigTest, ToYamlRoundTripsExactly) {
 TEST(ConfigTest, PaperConfigHoldsTheTableIIValues) {
   absl::StatusOr<RunConfig> c = LoadRunConfig(ConfigPath("paper.yaml"));
   ASSERT_TRUE(c.ok()) << c.status();
-  const TrainerOptions& t = c->trainer;
+  const RunOptions& t = c->run;
   EXPECT_EQ(c->method, "scfl");
   EXPECT_EQ(c->seed, 1u);
   // Table II, spatiotemporal environment settings.
@@ -425,13 +427,13 @@ TEST(ConfigTest, ShippedConfigsLoadAndRoundTrip) {
   }
   absl::StatusOr<RunConfig> smoke = LoadRunConfig(ConfigPath("smoke.yaml"));
   ASSERT_TRUE(smoke.ok());
-  EXPECT_EQ(smoke->trainer.env.horizon, 20);
-  EXPECT_EQ(smoke->trainer.chain.phases.size(), 3u);
-  EXPECT_EQ(smoke->trainer.chain.phases[1].users.layout, env::UserLayout::kSuburban);
+  EXPECT_EQ(smoke->run.env.horizon, 20);
+  EXPECT_EQ(smoke->run.chain.phases.size(), 3u);
+  EXPECT_EQ(smoke->run.chain.phases[1].users.layout, env::UserLayout::kSuburban);
   absl::StatusOr<RunConfig> quick = LoadRunConfig(ConfigPath("quick.yaml"), {"run.method=fed_mappo"});
   ASSERT_TRUE(quick.ok());
   EXPECT_EQ(quick->method, "fed_mappo");
-  EXPECT_EQ(quick->trainer.env.horizon, 200);
+  EXPECT_EQ(quick->run.env.horizon, 200);
 }
 
 TEST(ConfigTest, LoadNamesTheFile) {
@@ -452,20 +454,21 @@ TEST(ConfigTest, TrainingHyperparametersReachTheGbsServer) {
                                       "training.gamma=0.9", "training.gae_lambda=0.8",
                                       "training.cosine_delta=0.05", "env.horizon=5",
                                       "chain=[{preset: urban, episodes: 1, users: {num_users: 8}}]"});
-  absl::StatusOr<Trainer> t = Trainer::Create(c.trainer, *FindMethod("scfl"));
+  absl::StatusOr<std::unique_ptr<EmbeddedRun>> t = EmbeddedRun::Create(c.run, *FindMethod("scfl"));
   ASSERT_TRUE(t.ok()) << t.status();
-  ASSERT_NE(t->server(), nullptr);
-  EXPECT_EQ(t->server()->options().actor_lr, 3e-4);
-  EXPECT_EQ(t->server()->options().critic_lr, 2e-3);
-  EXPECT_EQ(t->server()->options().gamma, 0.9);
-  EXPECT_EQ(t->server()->options().gae_lambda, 0.8);
-  EXPECT_EQ(t->server()->options().cosine_delta, 0.05);
-  EXPECT_EQ(t->server()->options().seed, 1u);
-  // TrainerOptions' own validator refuses them too (for callers that build options in code).
-  TrainerOptions o = c.trainer;
+  const GbsServer* server = (*t)->server();
+  ASSERT_NE(server, nullptr);
+  EXPECT_EQ(server->options().actor_lr, 3e-4);
+  EXPECT_EQ(server->options().critic_lr, 2e-3);
+  EXPECT_EQ(server->options().gamma, 0.9);
+  EXPECT_EQ(server->options().gae_lambda, 0.8);
+  EXPECT_EQ(server->options().cosine_delta, 0.05);
+  EXPECT_EQ(server->options().seed, 1u);
+  // RunOptions' own validator refuses them too (for callers that build options in code).
+  RunOptions o = c.run;
   o.gae_lambda = 1.5;
   EXPECT_THAT(std::string(Validate(o).message()), HasSubstr("gae_lambda"));
-  o = c.trainer;
+  o = c.run;
   o.actor_lr = 0;
   EXPECT_THAT(std::string(Validate(o).message()), HasSubstr("actor_lr"));
 }
@@ -477,9 +480,7 @@ TEST(ConfigTest, EveryMethodCompletesTheSmokeConfig) {
   ASSERT_TRUE(c.ok()) << c.status();
   for (const std::string& name : MethodNames()) {
     SCOPED_TRACE(name);
-    absl::StatusOr<Trainer> t = Trainer::Create(c->trainer, *FindMethod(name));
-    ASSERT_TRUE(t.ok()) << t.status();
-    absl::StatusOr<std::vector<EpisodeRow>> rows = t->Run();
+    absl::StatusOr<std::vector<EpisodeRow>> rows = RunEmbedded(c->run, *FindMethod(name));
     ASSERT_TRUE(rows.ok()) << rows.status();
     ASSERT_EQ(rows->size(), 6u);
     int rounds = 0;

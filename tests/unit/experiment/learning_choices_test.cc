@@ -1,7 +1,7 @@
 // The choices that change learning (SPEC 8; docs/training.md "Learning choices"): the training.*
 // keys normalize_advantages, gdpo_memory, gdpo_ema_decay, schedule_horizon, clip_floor and
 // entropy_floor parse strictly, name the key in every error and round-trip through ToYaml; they
-// reach the GbsServer, the UpdateOptions and the schedule (ScheduleAt) the Trainer and the driver
+// reach the GbsServer, the UpdateOptions and the schedule (ScheduleAt) every mode's loop
 // share; the schedule and the GDPO memories match hand computations; normalize_advantages false
 // gives the un-normalised surrogate gradient.
 #include <cmath>
@@ -14,7 +14,8 @@
 #include "core/experiment/config.h"
 #include "core/experiment/gbs_server.h"
 #include "core/experiment/method.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/embedded.h"
+#include "core/experiment/run_options.h"
 #include "core/experiment/uav_learner.h"
 #include "core/rl/ppo.h"
 #include "core/rl/schedules.h"
@@ -44,7 +45,7 @@ RunConfig ParseOrDie(const std::string& yaml, const std::vector<std::string>& ov
 // Config
 
 TEST(LearningChoicesConfigTest, DefaultsAreTheFirstBuildsBehaviour) {
-  const TrainerOptions o = ParseOrDie("").trainer;
+  const RunOptions o = ParseOrDie("").run;
   EXPECT_TRUE(o.normalize_advantages);
   EXPECT_EQ(o.gdpo_memory, GdpoMemory::kRunning);
   EXPECT_EQ(o.gdpo_ema_decay, 0.9);
@@ -70,7 +71,7 @@ training:
   clip_floor: 0.05
   entropy_floor: 0.001
 )");
-  const TrainerOptions& o = c.trainer;
+  const RunOptions& o = c.run;
   EXPECT_FALSE(o.normalize_advantages);
   EXPECT_EQ(o.gdpo_memory, GdpoMemory::kEma);
   EXPECT_EQ(o.gdpo_ema_decay, 0.7000000000000001);
@@ -83,17 +84,17 @@ training:
   EXPECT_THAT(yaml, HasSubstr("schedule_horizon: task\n"));
   const RunConfig back = ParseOrDie(yaml);
   EXPECT_EQ(ToYaml(back), yaml);
-  EXPECT_FALSE(back.trainer.normalize_advantages);
-  EXPECT_EQ(back.trainer.gdpo_memory, GdpoMemory::kEma);
-  EXPECT_EQ(back.trainer.gdpo_ema_decay, 0.7000000000000001);
-  EXPECT_EQ(back.trainer.schedule_horizon, rl::ScheduleHorizon::kTask);
-  EXPECT_EQ(back.trainer.clip_floor, 0.05);
-  EXPECT_EQ(back.trainer.entropy_floor, 0.001);
+  EXPECT_FALSE(back.run.normalize_advantages);
+  EXPECT_EQ(back.run.gdpo_memory, GdpoMemory::kEma);
+  EXPECT_EQ(back.run.gdpo_ema_decay, 0.7000000000000001);
+  EXPECT_EQ(back.run.schedule_horizon, rl::ScheduleHorizon::kTask);
+  EXPECT_EQ(back.run.clip_floor, 0.05);
+  EXPECT_EQ(back.run.entropy_floor, 0.001);
   // per_task and the boundaries of the ranges are accepted; overrides work like the file.
-  const TrainerOptions p = ParseOrDie("", {"training.gdpo_memory=per_task",
+  const RunOptions p = ParseOrDie("", {"training.gdpo_memory=per_task",
                                            "training.gdpo_ema_decay=1", "training.clip_floor=0.2",
                                            "training.normalize_advantages=true"})
-                               .trainer;
+                               .run;
   EXPECT_EQ(p.gdpo_memory, GdpoMemory::kPerTask);
   EXPECT_EQ(p.gdpo_ema_decay, 1.0);
   EXPECT_EQ(p.clip_floor, 0.2);
@@ -137,13 +138,13 @@ TEST(LearningChoicesConfigTest, BadValuesNameTheKey) {
 }
 
 TEST(LearningChoicesConfigTest, TheValidatorsRefuseThemToo) {
-  TrainerOptions o = ParseOrDie("").trainer;
+  RunOptions o = ParseOrDie("").run;
   o.gdpo_ema_decay = 0;
   EXPECT_THAT(std::string(Validate(o).message()), HasSubstr("gdpo_ema_decay"));
-  o = ParseOrDie("").trainer;
+  o = ParseOrDie("").run;
   o.clip_floor = 0.25;
   EXPECT_THAT(std::string(Validate(o).message()), HasSubstr("clip_floor"));
-  o = ParseOrDie("").trainer;
+  o = ParseOrDie("").run;
   o.entropy_floor = NAN;
   EXPECT_THAT(std::string(Validate(o).message()), HasSubstr("entropy_floor"));
   GbsServerOptions so;
@@ -153,42 +154,43 @@ TEST(LearningChoicesConfigTest, TheValidatorsRefuseThemToo) {
 }
 
 // The memory choice and the critic's epochs / minibatch reach the server every mode builds
-// (ServerOptionsOf: the Trainer, the FederationService and InitialGlobalActor all use it).
+// (ServerOptionsOf: the embedded run, the FederationService and InitialGlobalActor all use it).
 TEST(LearningChoicesConfigTest, ChoicesReachTheGbsServerAndTheUpdateOptions) {
   const RunConfig c = ParseOrDie("", {"training.gdpo_memory=ema", "training.gdpo_ema_decay=0.5",
                                       "training.critic_epochs=3", "training.critic_minibatch=17",
                                       "training.normalize_advantages=false", "env.horizon=5",
                                       "chain=[{preset: urban, episodes: 1, users: {num_users: 8}}]"});
-  absl::StatusOr<Trainer> t = Trainer::Create(c.trainer, *FindMethod("scfl"));
+  absl::StatusOr<std::unique_ptr<EmbeddedRun>> t = EmbeddedRun::Create(c.run, *FindMethod("scfl"));
   ASSERT_TRUE(t.ok()) << t.status();
-  ASSERT_NE(t->server(), nullptr);
-  EXPECT_EQ(t->server()->options().gdpo_memory, GdpoMemory::kEma);
-  EXPECT_EQ(t->server()->options().gdpo_ema_decay, 0.5);
-  EXPECT_EQ(t->server()->options().critic_epochs, 3);
-  EXPECT_EQ(t->server()->options().critic_minibatch, 17);
+  const GbsServer* server = (*t)->server();
+  ASSERT_NE(server, nullptr);
+  EXPECT_EQ(server->options().gdpo_memory, GdpoMemory::kEma);
+  EXPECT_EQ(server->options().gdpo_ema_decay, 0.5);
+  EXPECT_EQ(server->options().critic_epochs, 3);
+  EXPECT_EQ(server->options().critic_minibatch, 17);
   const UpdateOptions uo =
-      UpdateOptionsOf(c.trainer, rl::RoundSchedule{.clip_epsilon = 0.1, .entropy_coef = 0.02});
+      UpdateOptionsOf(c.run, rl::RoundSchedule{.clip_epsilon = 0.1, .entropy_coef = 0.02});
   EXPECT_FALSE(uo.normalize_advantages);
   EXPECT_EQ(uo.clip_epsilon, 0.1);
   EXPECT_EQ(uo.entropy_coef, 0.02);
-  EXPECT_EQ(uo.weights, nn::Vector(c.trainer.env.reward.weights));
-  EXPECT_TRUE(UpdateOptionsOf(ParseOrDie("").trainer, {}).normalize_advantages);
+  EXPECT_EQ(uo.weights, nn::Vector(c.run.env.reward.weights));
+  EXPECT_TRUE(UpdateOptionsOf(ParseOrDie("").run, {}).normalize_advantages);
 }
 
 // ---------------------------------------------------------------------------------------------
 // The schedule
 
 // A chain of 3 phases of 2, 4 and 1 episodes, horizon 10: 70 steps.
-TrainerOptions ScheduleChain() {
-  TrainerOptions o = ParseOrDie("", {"env.horizon=10",
+RunOptions ScheduleChain() {
+  RunOptions o = ParseOrDie("", {"env.horizon=10",
                                      "chain=[{preset: urban, episodes: 2}, {preset: suburban, "
                                      "episodes: 4}, {preset: rural, episodes: 1}]"})
-                         .trainer;
+                         .run;
   return o;
 }
 
 TEST(ScheduleAtTest, RunHorizonIsTheFirstBuildsSchedule) {
-  const TrainerOptions o = ScheduleChain();
+  const RunOptions o = ScheduleChain();
   // Episode 3 (phase 1, second episode), 35 of 70 steps done.
   rl::RoundSchedule s = ScheduleAt(o, 3, 35);
   EXPECT_EQ(s.clip_epsilon, rl::ClipEpsilon(35.0 / 70.0));  // bit for bit the old expression
@@ -206,7 +208,7 @@ TEST(ScheduleAtTest, RunHorizonIsTheFirstBuildsSchedule) {
 }
 
 TEST(ScheduleAtTest, TaskHorizonRestartsAtEveryPhase) {
-  TrainerOptions o = ScheduleChain();
+  RunOptions o = ScheduleChain();
   o.schedule_horizon = rl::ScheduleHorizon::kTask;
   // Episode 3 = phase 1 (episodes 2..5, steps 20..60), its second episode; 35 steps over the
   // chain = 15 of the phase's 40: clip 0.2 (1 - 15/40) = 0.125, entropy 0.05 x 0.99^1.
@@ -233,7 +235,7 @@ TEST(ScheduleAtTest, TaskHorizonRestartsAtEveryPhase) {
 }
 
 TEST(ScheduleAtTest, FloorsBoundBothSchedulesFromBelow) {
-  TrainerOptions o = ScheduleChain();
+  RunOptions o = ScheduleChain();
   o.clip_floor = 0.05;
   o.entropy_floor = 0.04;
   // Above the floors nothing changes: 35/70 -> 0.1; 0.05 x 0.99^3 = 0.0485... > 0.04.

@@ -186,8 +186,8 @@ TEST(ResultsTest, RunFolderWritesEveryFile) {
   RunConfig config;
   config.method = "fed_mappo";
   config.seed = 5;
-  config.trainer.seed = 5;
-  config.trainer.epochs = 3;
+  config.run.seed = 5;
+  config.run.epochs = 3;
   absl::StatusOr<RunFolder> f = RunFolder::Create(dir, config);
   ASSERT_TRUE(f.ok()) << f.status();
   EXPECT_EQ(f->dir(), dir);
@@ -197,7 +197,7 @@ TEST(ResultsTest, RunFolderWritesEveryFile) {
   absl::StatusOr<RunConfig> back = LoadRunConfig(dir + "/config.yaml");
   ASSERT_TRUE(back.ok()) << back.status();
   EXPECT_EQ(ToYaml(*back), ToYaml(config));
-  EXPECT_EQ(back->trainer.epochs, 3);
+  EXPECT_EQ(back->run.epochs, 3);
 
   // The header is there before the first row (a live run can be tailed).
   EXPECT_EQ(ReadAll(dir + "/episodes.csv"), EpisodesCsvHeader() + "\n");

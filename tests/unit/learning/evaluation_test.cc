@@ -8,7 +8,8 @@
 #include "core/baselines/placement.h"
 #include "core/experiment/config.h"
 #include "core/experiment/gbs_server.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/embedded.h"
+#include "core/experiment/run_options.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
@@ -17,8 +18,8 @@ namespace {
 
 using ::testing::HasSubstr;
 
-TrainerOptions SmallOptions(uint64_t seed) {
-  TrainerOptions o;
+RunOptions SmallOptions(uint64_t seed) {
+  RunOptions o;
   o.env.num_uavs = 3;
   o.env.initial_xy = {{500, 500}, {1500, 500}, {1000, 1500}};
   o.env.horizon = 30;
@@ -39,7 +40,7 @@ TrainerOptions SmallOptions(uint64_t seed) {
   return o;
 }
 
-std::vector<EvaluationRow> Evaluate(const TrainerOptions& o, const std::string& method,
+std::vector<EvaluationRow> Evaluate(const RunOptions& o, const std::string& method,
                                     const PolicySource& source, int phase, int episodes) {
   const MethodSpec m = *FindMethod(method);
   absl::StatusOr<std::unique_ptr<FrozenPolicy>> policy = LoadPolicy(o, m, source);
@@ -58,7 +59,7 @@ std::vector<std::string> Lines(const std::vector<EvaluationRow>& rows) {
 }
 
 TEST(EvaluationTest, GreedyEvaluationIsDeterministicAndSampledDiffers) {
-  const TrainerOptions o = SmallOptions(3);
+  const RunOptions o = SmallOptions(3);
   const auto a = Evaluate(o, "scfl", {}, 0, 3);
   const auto b = Evaluate(o, "scfl", {}, 0, 3);
   ASSERT_EQ(a.size(), 3u);
@@ -77,7 +78,7 @@ TEST(EvaluationTest, GreedyEvaluationIsDeterministicAndSampledDiffers) {
 TEST(EvaluationTest, UntrainedPolicyEqualsTheRunsInitialCheckpoint) {
   for (const char* method : {"scfl", "fed_maddpg"}) {
     SCOPED_TRACE(method);
-    const TrainerOptions o = SmallOptions(4);
+    const RunOptions o = SmallOptions(4);
     absl::StatusOr<std::string> initial = InitialCheckpoint(o, *FindMethod(method));
     ASSERT_TRUE(initial.ok()) << initial.status();
     for (bool sampled : {false, true}) {
@@ -97,12 +98,12 @@ TEST(EvaluationTest, UntrainedPolicyEqualsTheRunsInitialCheckpoint) {
 }
 
 TEST(EvaluationTest, TrainedCheckpointActsDifferentlyFromUntrained) {
-  TrainerOptions o = SmallOptions(5);
+  RunOptions o = SmallOptions(5);
   o.actor_lr = 3e-3;
-  absl::StatusOr<Trainer> t = Trainer::Create(o, *FindMethod("scfl"));
+  absl::StatusOr<std::unique_ptr<EmbeddedRun>> t = EmbeddedRun::Create(o, *FindMethod("scfl"));
   ASSERT_TRUE(t.ok()) << t.status();
-  ASSERT_TRUE(t->Run().ok());
-  const std::string trained = t->server()->Save();
+  ASSERT_TRUE((*t)->Run({}).ok());
+  const std::string trained = (*t)->server()->Save();
   const auto a = Evaluate(o, "scfl", {.checkpoint = trained, .sampled = false}, 0, 4);
   const auto b = Evaluate(o, "scfl", {}, 0, 4);
   ASSERT_EQ(a.size(), 4u);
@@ -113,8 +114,8 @@ TEST(EvaluationTest, TrainedCheckpointActsDifferentlyFromUntrained) {
 }
 
 TEST(EvaluationTest, CheckpointWithAnotherObservationSizeIsRefusedNamingBothSizes) {
-  TrainerOptions small = SmallOptions(6);
-  TrainerOptions wide = small;
+  RunOptions small = SmallOptions(6);
+  RunOptions wide = small;
   wide.env.obs_grid = 5;
   const int small_obs = env::ObservationSize(small.env);
   const int wide_obs = env::ObservationSize(wide.env);
@@ -135,7 +136,7 @@ TEST(EvaluationTest, CheckpointWithAnotherObservationSizeIsRefusedNamingBothSize
 }
 
 TEST(EvaluationTest, EvaluationUsersAreNotTrainingUsers) {
-  const TrainerOptions o = SmallOptions(7);
+  const RunOptions o = SmallOptions(7);
   env::SwarmEnv env(o.env);
   std::vector<Eigen::Matrix2Xd> training;
   for (int e = 0; e < 4; ++e) {
@@ -151,7 +152,7 @@ TEST(EvaluationTest, EvaluationUsersAreNotTrainingUsers) {
 }
 
 TEST(EvaluationTest, EvaluateAfterTaskGivesTheMatrixRows) {
-  const TrainerOptions o = SmallOptions(8);
+  const RunOptions o = SmallOptions(8);
   absl::StatusOr<std::string> ckpt = InitialCheckpoint(o, *FindMethod("scfl"));
   ASSERT_TRUE(ckpt.ok());
   auto rows = EvaluateAfterTask(o, *FindMethod("scfl"), "urban", *ckpt, 2, false);
@@ -170,7 +171,7 @@ TEST(EvaluationTest, EvaluateAfterTaskGivesTheMatrixRows) {
 }
 
 TEST(KmeansBaselinesTest, StaticKmeansStartsEveryEpisodeAtItsCentroids) {
-  const TrainerOptions o = SmallOptions(9);
+  const RunOptions o = SmallOptions(9);
   const MethodSpec placed = *FindMethod("static_kmeans");
   ASSERT_TRUE(placed.place_at_reset);
   env::SwarmEnv env(o.env);
@@ -198,16 +199,14 @@ TEST(KmeansBaselinesTest, StaticKmeansStartsEveryEpisodeAtItsCentroids) {
       EXPECT_LT(nearest, 300.0) << "UAV " << i;
     }
   }
-  // Through the Trainer: placed UAVs hover (no move, hence no violation).
-  absl::StatusOr<Trainer> t = Trainer::Create(o, placed);
-  ASSERT_TRUE(t.ok());
-  auto rows = t->Run();
+  // Through the loop: placed UAVs hover (no move, hence no violation).
+  auto rows = RunEmbedded(o, placed);
   ASSERT_TRUE(rows.ok()) << rows.status();
   for (const auto& r : *rows) EXPECT_EQ(r.violations, 0);
 }
 
 TEST(KmeansBaselinesTest, KmeansFlyingReachesItsCentroids) {
-  TrainerOptions o = SmallOptions(10);
+  RunOptions o = SmallOptions(10);
   o.env.horizon = 200;
   const MethodSpec flying = *FindMethod("kmeans_flying");
   ASSERT_FALSE(flying.place_at_reset);
@@ -236,7 +235,7 @@ TEST(KmeansBaselinesTest, KmeansFlyingReachesItsCentroids) {
 }
 
 TEST(FixedLayoutTest, UsersSeedGivesEveryEpisodeTheSameUsers) {
-  TrainerOptions o = SmallOptions(11);
+  RunOptions o = SmallOptions(11);
   env::SwarmEnv env(o.env);
   env::PhaseSpec phase = o.chain.phases[0];
   ASSERT_TRUE(env.Reset(env::EpisodeSeed(o.seed, 0), phase).ok());
@@ -256,10 +255,10 @@ TEST(FixedLayoutTest, UsersSeedGivesEveryEpisodeTheSameUsers) {
   absl::StatusOr<RunConfig> c =
       ParseRunConfig("chain: [{preset: urban, episodes: 3, users_seed: 9}]");
   ASSERT_TRUE(c.ok()) << c.status();
-  EXPECT_EQ(c->trainer.chain.phases[0].users_seed, 9u);
+  EXPECT_EQ(c->run.chain.phases[0].users_seed, 9u);
   absl::StatusOr<RunConfig> back = ParseRunConfig(ToYaml(*c));
   ASSERT_TRUE(back.ok());
-  EXPECT_EQ(back->trainer.chain.phases[0].users_seed, 9u);
+  EXPECT_EQ(back->run.chain.phases[0].users_seed, 9u);
   EXPECT_FALSE(ParseRunConfig("chain: [{preset: urban, users_seed: -1}]").ok());
 }
 

@@ -12,14 +12,15 @@
 #include <vector>
 
 #include "core/experiment/evaluation.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/embedded.h"
+#include "core/experiment/run_options.h"
 #include "gtest/gtest.h"
 
 namespace scfl::experiment {
 namespace {
 
-TrainerOptions HotspotTask(uint64_t users_seed) {
-  TrainerOptions o;
+RunOptions HotspotTask(uint64_t users_seed) {
+  RunOptions o;
   o.env.num_uavs = 2;
   o.env.initial_xy = {{300, 300}, {1700, 300}};
   o.env.horizon = 80;
@@ -54,11 +55,11 @@ TEST(SmallLearningTaskTest, TrainedPolicyCoversTheHotspotBetterThanItsUntrainedA
   const std::vector<uint64_t> layouts = {1, 2, 4};
   for (uint64_t layout : layouts) {
     SCOPED_TRACE(layout);
-    const TrainerOptions o = HotspotTask(layout);
-    absl::StatusOr<Trainer> trainer = Trainer::Create(o, scfl);
-    ASSERT_TRUE(trainer.ok()) << trainer.status();
-    ASSERT_TRUE(trainer->Run().ok());
-    const std::string trained = trainer->server()->Save();
+    const RunOptions o = HotspotTask(layout);
+    absl::StatusOr<std::unique_ptr<EmbeddedRun>> run = EmbeddedRun::Create(o, scfl);
+    ASSERT_TRUE(run.ok()) << run.status();
+    ASSERT_TRUE((*run)->Run({}).ok());
+    const std::string trained = (*run)->server()->Save();
     for (int sampled = 0; sampled < 2; ++sampled) {
       SCOPED_TRACE(sampled ? "sampled" : "greedy");
       auto after = LoadPolicy(o, scfl, {.checkpoint = trained, .sampled = sampled == 1});

@@ -119,32 +119,32 @@ class EnvServiceTest : public ::testing::Test {
 TEST_F(EnvServiceTest, ConfigureReportsTheDimensionsAndTheChain) {
   absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml_);
   ASSERT_TRUE(c.ok());
-  const env::SwarmConfig& sc = c->trainer.env;
+  const env::SwarmConfig& sc = c->run.env;
   EXPECT_EQ(dims_.num_uavs(), sc.num_uavs);
   EXPECT_EQ(dims_.obs_dim(), env::ObservationSize(sc));
   EXPECT_EQ(dims_.state_dim(), env::StateSize(sc));
   EXPECT_EQ(dims_.num_actions(), 7);
   EXPECT_EQ(dims_.num_objectives(), 5);
   EXPECT_EQ(dims_.horizon(), sc.horizon);
-  EXPECT_EQ(dims_.total_episodes(), c->trainer.chain.total_episodes());
-  ASSERT_EQ(dims_.phases_size(), static_cast<int>(c->trainer.chain.phases.size()));
+  EXPECT_EQ(dims_.total_episodes(), c->run.chain.total_episodes());
+  ASSERT_EQ(dims_.phases_size(), static_cast<int>(c->run.chain.phases.size()));
   for (int p = 0; p < dims_.phases_size(); ++p) {
-    EXPECT_EQ(dims_.phases(p).name(), c->trainer.chain.phases[p].name);
-    EXPECT_EQ(dims_.phases(p).episodes(), c->trainer.chain.phases[p].episodes);
-    EXPECT_EQ(dims_.phases(p).num_users(), c->trainer.chain.phases[p].users.num_users);
-    EXPECT_EQ(dims_.phases(p).environment(), c->trainer.chain.phases[p].environment);
+    EXPECT_EQ(dims_.phases(p).name(), c->run.chain.phases[p].name);
+    EXPECT_EQ(dims_.phases(p).episodes(), c->run.chain.phases[p].episodes);
+    EXPECT_EQ(dims_.phases(p).num_users(), c->run.chain.phases[p].users.num_users);
+    EXPECT_EQ(dims_.phases(p).environment(), c->run.chain.phases[p].environment);
   }
 }
 
 TEST_F(EnvServiceTest, AWholeEpisodeMatchesTheCoreEnvBitForBit) {
   absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml_);
   ASSERT_TRUE(c.ok());
-  const env::TaskChain& chain = c->trainer.chain;
+  const env::TaskChain& chain = c->run.chain;
   // The last episode of the second phase: a phase other than the first, last_of_phase.
   const int episode = chain.phases[0].episodes + chain.phases[1].episodes - 1;
   const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(episode)];
-  env::SwarmEnv core(c->trainer.env);
-  ASSERT_TRUE(core.Reset(env::EpisodeSeed(c->trainer.seed, episode), phase).ok());
+  env::SwarmEnv core(c->run.env);
+  ASSERT_TRUE(core.Reset(env::EpisodeSeed(c->run.seed, episode), phase).ok());
 
   pb::ResetResponse reset;
   ASSERT_TRUE(Reset(episode, &reset).ok());
@@ -186,7 +186,7 @@ TEST_F(EnvServiceTest, AWholeEpisodeMatchesTheCoreEnvBitForBit) {
     EXPECT_EQ(r.violations_boundary(), e.violations_boundary);
     EXPECT_EQ(r.violations_collision(), e.violations_collision);
     EXPECT_EQ(r.done(), e.done);
-    // Trainer::Accumulate.
+    // experiment::AddStep.
     kpis += e.kpis;
     reward += e.total_reward;
     energy += e.energy_j.sum();
@@ -199,7 +199,7 @@ TEST_F(EnvServiceTest, AWholeEpisodeMatchesTheCoreEnvBitForBit) {
     ASSERT_TRUE(r.has_episode());
     const pb::EpisodeSummary& row = r.episode();
     EXPECT_EQ(row.method(), c->method);
-    EXPECT_EQ(row.seed(), c->trainer.seed);
+    EXPECT_EQ(row.seed(), c->run.seed);
     EXPECT_EQ(row.phase(), phase.name);
     EXPECT_EQ(row.episode(), episode);
     EXPECT_EQ(row.episode_in_phase(), chain.EpisodeInPhase(episode));

@@ -1,7 +1,8 @@
 // The FederationService class (with N LearnerServices and a core SwarmEnv) and its gRPC adapter:
-// a tiny chain driven through the services gives the embedded Trainer's GBS state and episode
-// rewards bit for bit (scfl, fed_mappo_ewc); CentralAct reproduces the Trainer's Fed-MADDPG and
-// static K-means episodes and the direct FedMaddpg / placement calls; every bad request is
+// the training loop run through the service classes (the gRPC binding of its ports over the
+// in-process services) gives the embedded run's GBS state and episode rows bit for bit (scfl,
+// fed_mappo_ewc); CentralAct reproduces the embedded Fed-MADDPG and K-means episodes and the
+// direct FedMaddpg / placement calls; every bad request is
 // InvalidArgument naming the field with the checkpoint unchanged; out-of-order calls are
 // FailedPrecondition; Checkpoint / Restore round-trips; the adapter serves over loopback.
 #include "services/federation/federation_service.h"
@@ -20,15 +21,19 @@
 #include "core/baselines/placement.h"
 #include "core/env/swarm_env.h"
 #include "core/experiment/config.h"
+#include "core/experiment/embedded.h"
 #include "core/experiment/evaluation.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/loop.h"
+#include "core/experiment/run_options.h"
+#include "core/experiment/strategy.h"
 #include "core/rl/schedules.h"
 #include "grpcpp/grpcpp.h"
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
-#include "core/experiment/trainer.h"
+#include "services/env/env_service.h"
 #include "services/learner/learner_service.h"
+#include "services/platform/remote_ports.h"
 
 namespace scfl::services {
 namespace {
@@ -70,22 +75,26 @@ experiment::RunConfig ConfigOf(const std::string& yaml) {
   return *c;
 }
 
-// The Trainer's episode rows and, for G-MAPPO, its GBS state after the chain.
-struct TrainerResult {
+// The embedded run's episode rows and, for G-MAPPO, its GBS state after the chain.
+struct EmbeddedResult {
   std::vector<experiment::EpisodeRow> rows;
   std::string server_state;
 };
 
-TrainerResult RunTrainer(const std::string& yaml) {
+EmbeddedResult RunEmbedded(const std::string& yaml) {
   const experiment::RunConfig c = ConfigOf(yaml);
-  absl::StatusOr<experiment::Trainer> t =
-      experiment::Trainer::Create(c.trainer, *experiment::FindMethod(c.method));
-  EXPECT_TRUE(t.ok()) << t.status();
-  absl::StatusOr<std::vector<experiment::EpisodeRow>> rows = t->Run();
-  EXPECT_TRUE(rows.ok()) << rows.status();
-  TrainerResult r;
-  r.rows = *rows;
-  if (t->server() != nullptr) r.server_state = t->server()->Save();
+  absl::StatusOr<std::unique_ptr<experiment::EmbeddedRun>> run =
+      experiment::EmbeddedRun::Create(c.run, *experiment::FindMethod(c.method));
+  EXPECT_TRUE(run.ok()) << run.status();
+  EmbeddedResult r;
+  experiment::LoopHooks hooks;
+  hooks.on_episode = [&](const experiment::EpisodeRow& row) {
+    r.rows.push_back(row);
+    return absl::OkStatus();
+  };
+  const absl::Status s = (*run)->Run(hooks);
+  EXPECT_TRUE(s.ok()) << s;
+  if ((*run)->server() != nullptr) r.server_state = (*run)->server()->Save();
   return r;
 }
 
@@ -99,189 +108,62 @@ void Column(const nn::Matrix& m, int i, google::protobuf::RepeatedField<double>*
   ToProto(nn::Vector(m.col(i)), out);
 }
 
-// What the services-driven run gives per episode.
-struct EpisodeTotals {
-  double total_reward = 0;
-  int rounds = 0;
+// The env port with the actions of every step recorded.
+class RecordingEnv final : public experiment::EnvPort {
+ public:
+  explicit RecordingEnv(experiment::EnvPort* env) : env_(env) {}
+  absl::Status Reset(int episode) override { return env_->Reset(episode); }
+  absl::Status Step(int t, const std::vector<int>& actions) override {
+    actions_.push_back(actions);
+    return env_->Step(t, actions);
+  }
+  const experiment::EnvView& view() const override { return env_->view(); }
+  const std::vector<std::vector<int>>& actions() const { return actions_; }
+
+ private:
+  experiment::EnvPort* env_;
+  std::vector<std::vector<int>> actions_;
 };
 
-// A minimal driver of the G-MAPPO methods over the service classes, in the order of
-// Trainer::RunMappoEpisode / Federate (the platform's driver does the same over the interfaces).
-class MappoHarness {
+// A run through the service classes in this process: an EnvService, the FederationService and N
+// LearnerServices behind the gRPC binding of the loop's ports (RemotePorts), so that every call
+// of the loop goes through the services' validation and conversions.
+class ServicesRun {
  public:
-  explicit MappoHarness(const std::string& yaml) : yaml_(yaml), config_(ConfigOf(yaml)) {}
+  explicit ServicesRun(const std::string& yaml) : yaml_(yaml), config_(ConfigOf(yaml)) {}
 
+  // Configures every service (RemotePorts::Configure: env, federation, Join + learners).
   void Setup() {
-    v1::ConfigureFederationRequest fr;
-    fr.mutable_config()->set_yaml(yaml_);
-    v1::ConfigureFederationResponse fresp;
-    ASSERT_OK(fed_.Configure(fr, &fresp));
-    const int n = config_.trainer.env.num_uavs;
-    for (int i = 0; i < n; ++i) {
-      v1::JoinRequest join;
-      join.set_uav_id(i);
-      v1::JoinResponse joined;
-      ASSERT_OK(fed_.Join(join, &joined));
+    const bool agents = experiment::UsesAgents(*experiment::FindMethod(config_.method));
+    ServiceSet set{.env = &env_, .federation = &fed_};
+    for (int i = 0; agents && i < config_.run.env.num_uavs; ++i) {
       learners_.push_back(std::make_unique<LearnerService>(nullptr));
-      v1::ConfigureLearnerRequest lr;
-      lr.mutable_config()->set_yaml(yaml_);
-      lr.set_uav_id(i);
-      *lr.mutable_actor_params() = joined.actor_params();
-      v1::ConfigureLearnerResponse lresp;
-      ASSERT_OK(learners_[i]->Configure(lr, &lresp));
-      EXPECT_EQ(lresp.num_params(), fresp.num_params());
+      set.learners.push_back(learners_.back().get());
     }
+    absl::StatusOr<std::unique_ptr<RemotePorts>> ports =
+        RemotePorts::Configure(config_, yaml_, set);
+    ASSERT_TRUE(ports.ok()) << ports.status();
+    ports_ = *std::move(ports);
   }
 
-  // Runs the whole chain; one EpisodeTotals per episode.
-  void Run(std::vector<EpisodeTotals>* out) {
-    const experiment::TrainerOptions& o = config_.trainer;
-    const int n = o.env.num_uavs;
-    env::SwarmEnv env(o.env);
-    const int total = o.chain.total_episodes();
-    for (int e = 0; e < total; ++e) {
-      const env::PhaseSpec& phase = o.chain.phases[o.chain.PhaseOf(e)];
-      const bool last_of_phase = o.chain.EpisodeInPhase(e) == phase.episodes - 1;
-      ASSERT_OK(env.Reset(env::EpisodeSeed(o.seed, e), phase));
-      EpisodeTotals totals;
-      std::vector<nn::Vector> states = {env.last().state};
-      const env::StepResult* last = nullptr;
-      for (int t = 0; t < o.env.horizon; ++t) {
-        const nn::Matrix obs = env.last().observations;
-        std::vector<int> actions(n);
-        for (int i = 0; i < n; ++i) {
-          v1::ActRequest r;
-          if (last != nullptr) {
-            Column(last->rewards, i, r.mutable_feedback()->mutable_raw_reward());
-            r.mutable_feedback()->set_done(last->done);
-          }
-          Column(obs, i, r.mutable_observation());
-          v1::ActResponse a;
-          ASSERT_OK(learners_[i]->Act(r, &a));
-          ASSERT_TRUE(a.acted());
-          actions[i] = a.action();
-        }
-        absl::StatusOr<const env::StepResult*> step = env.Step(actions);
-        ASSERT_TRUE(step.ok()) << step.status();
-        last = *step;
-        totals.total_reward += last->total_reward;
-        states.push_back(last->state);
-        ++steps_done_;
-        const bool episode_end = last->done || t + 1 == o.env.horizon;
-        v1::GetLearnerStatusRequest sr;
-        v1::LearnerStatus status;
-        ASSERT_OK(learners_[0]->GetStatus(sr, &status));
-        if (status.num_steps() + 1 == o.interval || episode_end) {
-          for (int i = 0; i < n; ++i) {  // the last step's feedback, no new action
-            v1::ActRequest r;
-            Column(last->rewards, i, r.mutable_feedback()->mutable_raw_reward());
-            r.mutable_feedback()->set_done(last->done);
-            v1::ActResponse a;
-            ASSERT_OK(learners_[i]->Act(r, &a));
-            EXPECT_FALSE(a.acted());
-          }
-          last = nullptr;
-          nn::Matrix s(env.state_dim(), static_cast<Eigen::Index>(states.size()));
-          for (size_t c = 0; c < states.size(); ++c) s.col(c) = states[c];
-          Federate(s, e, episode_end && last_of_phase, phase.name, &totals);
-          if (testing::Test::HasFatalFailure()) return;
-          states = {env.last().state};
-        }
-        if (env.last().done) break;
-      }
-      out->push_back(totals);
-    }
-  }
-
-  void Federate(const nn::Matrix& states, int episode, bool end_task, const std::string& task,
-                EpisodeTotals* totals) {
-    const experiment::TrainerOptions& o = config_.trainer;
-    const int n = o.env.num_uavs;
-    v1::MergeRewardStatsRequest merge;
-    for (int i = n - 1; i >= 0; --i) {  // arrival order must not matter
-      v1::GetRewardStatsResponse local;
-      ASSERT_OK(learners_[i]->GetRewardStats({}, &local));
-      v1::ClientRewardStats* c = merge.add_clients();
-      c->set_uav_id(local.uav_id());
-      *c->mutable_stats() = local.stats();
-    }
-    v1::MergeRewardStatsResponse global;
-    ASSERT_OK(fed_.MergeRewardStats(merge, &global));
-    v1::ComputeAdvantagesRequest adv_request;
-    ToProto(states, adv_request.mutable_states());
-    for (int i = 0; i < n; ++i) {
-      v1::NormaliseRewardsRequest nr;
-      *nr.mutable_global() = global.global();
-      v1::NormaliseRewardsResponse z;
-      ASSERT_OK(learners_[i]->NormaliseRewards(nr, &z));
-      v1::ClientRewards* c = adv_request.add_clients();
-      c->set_uav_id(i);
-      *c->mutable_rewards() = z.rewards();
-    }
-    v1::ComputeAdvantagesResponse adv;
-    ASSERT_OK(fed_.ComputeAdvantages(adv_request, &adv));
-    ASSERT_EQ(adv.clients_size(), n);
-    int num_batches = 0;
-    for (int i = 0; i < n; ++i) {
-      ASSERT_EQ(adv.clients(i).uav_id(), i);
-      v1::SetAdvantagesRequest r;
-      *r.mutable_advantages() = adv.clients(i).advantages();
-      // The driver's schedule (services/platform/driver.cc), shared with the Trainer.
-      const rl::RoundSchedule schedule = experiment::ScheduleAt(o, episode, steps_done_);
-      r.set_clip_epsilon(schedule.clip_epsilon);
-      r.set_entropy_coef(schedule.entropy_coef);
-      r.set_minibatch(o.minibatch);
-      v1::SetAdvantagesResponse resp;
-      ASSERT_OK(learners_[i]->SetAdvantages(r, &resp));
-      num_batches = resp.num_batches();
-    }
-    for (int epoch = 0; epoch < o.epochs; ++epoch) {
-      for (int b = 0; b < num_batches; ++b) {
-        v1::SubmitGradientsRequest submit;
-        for (int i = 0; i < n; ++i) {
-          v1::ComputeUpdateRequest r;
-          r.set_epoch(epoch);
-          r.set_batch(b);
-          v1::ComputeUpdateResponse u;
-          ASSERT_OK(learners_[i]->ComputeUpdate(r, &u));
-          v1::ClientGradient* c = submit.add_clients();
-          c->set_uav_id(u.uav_id());
-          *c->mutable_gradient() = u.gradient();
-          c->set_num_samples(u.num_samples());
-          *c->mutable_diagnostics() = u.diagnostics();
-        }
-        v1::SubmitGradientsResponse round;
-        ASSERT_OK(fed_.SubmitGradients(submit, &round));
-        v1::SetActorRequest broadcast;
-        *broadcast.mutable_actor_params() = round.actor_params();
-        for (int i = 0; i < n; ++i) {
-          v1::SetActorResponse r;
-          ASSERT_OK(learners_[i]->SetActor(broadcast, &r));
-        }
-        ++totals->rounds;
-      }
-    }
-    if (end_task) {
-      v1::EndTaskRequest r;
-      r.set_task(task);
-      if (experiment::FindMethod(config_.method)->ewc) {
-        for (int i = 0; i < n; ++i) {
-          v1::GetFisherResponse f;
-          ASSERT_OK(learners_[i]->GetFisher({}, &f));
-          v1::ClientFisher* c = r.add_fishers();
-          c->set_uav_id(f.uav_id());
-          *c->mutable_sum_sq() = f.sum_sq();
-          c->set_count(f.count());
-        }
-      }
-      v1::EndTaskResponse end;
-      ASSERT_OK(fed_.EndTask(r, &end));
-      end_tasks_.push_back(end);
-    }
-    for (int i = 0; i < n; ++i) {
-      v1::EndIntervalResponse r;
-      ASSERT_OK(learners_[i]->EndInterval({}, &r));
-    }
+  // Runs the whole chain through the loop.
+  void Run() {
+    experiment::LoopPorts ports = ports_->ports();
+    RecordingEnv env(ports.env);
+    ports.env = &env;
+    experiment::LoopHooks hooks;
+    hooks.on_episode = [&](const experiment::EpisodeRow& row) {
+      rows_.push_back(row);
+      return absl::OkStatus();
+    };
+    hooks.on_task_end = [&](const std::string&, const experiment::TaskEndSummary* end,
+                            const std::string&) {
+      if (end != nullptr) end_tasks_.push_back(*end);
+      return absl::OkStatus();
+    };
+    const experiment::MethodSpec method = *experiment::FindMethod(config_.method);
+    ASSERT_OK(experiment::RunLoop(config_.run, method, ports, hooks));
+    actions_ = env.actions();
   }
 
   std::string Checkpoint() {
@@ -292,41 +174,46 @@ class MappoHarness {
 
   FederationService& fed() { return fed_; }
   LearnerService& learner(int i) { return *learners_[i]; }
-  const std::vector<v1::EndTaskResponse>& end_tasks() const { return end_tasks_; }
+  const std::vector<experiment::EpisodeRow>& rows() const { return rows_; }
+  const std::vector<experiment::TaskEndSummary>& end_tasks() const { return end_tasks_; }
+  const std::vector<std::vector<int>>& actions() const { return actions_; }
 
  private:
   std::string yaml_;
   experiment::RunConfig config_;
+  EnvService env_{nullptr};
   FederationService fed_{nullptr};
   std::vector<std::unique_ptr<LearnerService>> learners_;
-  int64_t steps_done_ = 0;
-  std::vector<v1::EndTaskResponse> end_tasks_;
+  std::unique_ptr<RemotePorts> ports_;
+  std::vector<experiment::EpisodeRow> rows_;
+  std::vector<experiment::TaskEndSummary> end_tasks_;
+  std::vector<std::vector<int>> actions_;
 };
 
-TEST(FederationServiceTest, MappoChainThroughTheServicesEqualsTheTrainerBitForBit) {
+TEST(FederationServiceTest, MappoChainThroughTheServicesEqualsTheEmbeddedRunBitForBit) {
   for (const char* method : {"scfl", "fed_mappo_ewc"}) {
     SCOPED_TRACE(method);
     const std::string yaml = TinyYaml(method);
-    const TrainerResult expected = RunTrainer(yaml);
-    MappoHarness h(yaml);
+    const EmbeddedResult expected = RunEmbedded(yaml);
+    ServicesRun h(yaml);
     h.Setup();
-    std::vector<EpisodeTotals> got;
-    h.Run(&got);
+    h.Run();
     ASSERT_FALSE(testing::Test::HasFatalFailure());
+    const std::vector<experiment::EpisodeRow>& got = h.rows();
     ASSERT_EQ(got.size(), expected.rows.size());
     for (size_t e = 0; e < got.size(); ++e) {
-      EXPECT_EQ(got[e].total_reward, expected.rows[e].total_reward) << "episode " << e;
-      EXPECT_EQ(got[e].rounds, expected.rows[e].rounds) << "episode " << e;
+      EXPECT_EQ(experiment::EpisodeCsvLine(got[e]), experiment::EpisodeCsvLine(expected.rows[e]))
+          << "episode " << e;
       EXPECT_EQ(got[e].rounds, 8);  // 2 intervals x 2 epochs x 2 minibatches
     }
     // The whole GBS: actor, critic, both Adam states, statistics, anchors, EWC, counters.
     EXPECT_TRUE(h.Checkpoint() == expected.server_state);
     ASSERT_EQ(h.end_tasks().size(), 2u);
     const bool ewc = std::string(method) == "fed_mappo_ewc";
-    EXPECT_EQ(h.end_tasks()[1].anchor_stored(), !ewc);
-    EXPECT_EQ(h.end_tasks()[1].num_anchors(), ewc ? 0 : 2);
-    EXPECT_EQ(h.end_tasks()[1].ewc_tasks(), ewc ? 2 : 0);
-    EXPECT_EQ(h.end_tasks()[1].fisher_samples(), ewc ? 2 * 10 : 0);  // 2 UAVs x the last interval
+    EXPECT_EQ(h.end_tasks()[1].anchor_stored, !ewc);
+    EXPECT_EQ(h.end_tasks()[1].num_anchors, ewc ? 0 : 2);
+    EXPECT_EQ(h.end_tasks()[1].ewc_tasks, ewc ? 2 : 0);
+    EXPECT_EQ(h.end_tasks()[1].fisher_samples, ewc ? 2 * 10 : 0);  // 2 UAVs x the last interval
     v1::FederationStatus status;
     ASSERT_OK(h.fed().GetStatus({}, &status));
     EXPECT_TRUE(status.configured());
@@ -336,28 +223,28 @@ TEST(FederationServiceTest, MappoChainThroughTheServicesEqualsTheTrainerBitForBi
 }
 
 // The learning choices (training.normalize_advantages, gdpo_memory, schedule_horizon, the floors)
-// are read by the services from the config exactly as by the Trainer: a non-default combination
-// still gives the Trainer's rows and GBS state bit for bit, and differs from the defaults.
-TEST(FederationServiceTest, NonDefaultLearningChoicesThroughTheServicesEqualTheTrainer) {
+// are read by the services from the config exactly as by the embedded run: a non-default
+// combination still gives its rows and GBS state bit for bit, and differs from the defaults.
+TEST(FederationServiceTest, NonDefaultLearningChoicesThroughTheServicesEqualTheEmbeddedRun) {
   const std::string choices[] = {
       "training:\n  normalize_advantages: false\n  gdpo_memory: per_task\n"
       "  schedule_horizon: task\n  clip_floor: 0.05\n  entropy_floor: 0.049\n",
       "training:\n  gdpo_memory: ema\n  gdpo_ema_decay: 0.6\n  schedule_horizon: task\n",
   };
-  const TrainerResult defaults = RunTrainer(TinyYaml("scfl"));
+  const EmbeddedResult defaults = RunEmbedded(TinyYaml("scfl"));
   for (const std::string& choice : choices) {
     SCOPED_TRACE(choice);
     const std::string yaml = absl::StrReplaceAll(TinyYaml("scfl"), {{"training:\n", choice}});
-    const TrainerResult expected = RunTrainer(yaml);
-    MappoHarness h(yaml);
+    const EmbeddedResult expected = RunEmbedded(yaml);
+    ServicesRun h(yaml);
     h.Setup();
-    std::vector<EpisodeTotals> got;
-    h.Run(&got);
+    h.Run();
     ASSERT_FALSE(testing::Test::HasFatalFailure());
+    const std::vector<experiment::EpisodeRow>& got = h.rows();
     ASSERT_EQ(got.size(), expected.rows.size());
     for (size_t e = 0; e < got.size(); ++e) {
-      EXPECT_EQ(got[e].total_reward, expected.rows[e].total_reward) << "episode " << e;
-      EXPECT_EQ(got[e].rounds, expected.rows[e].rounds) << "episode " << e;
+      EXPECT_EQ(experiment::EpisodeCsvLine(got[e]), experiment::EpisodeCsvLine(expected.rows[e]))
+          << "episode " << e;
     }
     EXPECT_TRUE(h.Checkpoint() == expected.server_state);
     // The choices changed learning (on this tiny chain the sampled actions, and so the rewards,
@@ -400,12 +287,12 @@ class ConfiguredFederation : public testing::Test {
   void Init(const std::string& yaml) {
     yaml_ = yaml;
     merge_.Clear();
-    h_ = std::make_unique<MappoHarness>(yaml_);
+    h_ = std::make_unique<ServicesRun>(yaml_);
     h_->Setup();
     ASSERT_FALSE(HasFatalFailure());
     config_ = ConfigOf(yaml_);
-    env::SwarmEnv env(config_.trainer.env);
-    ASSERT_OK(env.Reset(env::EpisodeSeed(config_.seed, 0), config_.trainer.chain.phases[0]));
+    env::SwarmEnv env(config_.run.env);
+    ASSERT_OK(env.Reset(env::EpisodeSeed(config_.seed, 0), config_.run.chain.phases[0]));
     states_ = nn::Matrix(env.state_dim(), 4);
     states_.col(0) = env.last().state;
     for (int t = 0; t < 3; ++t) {
@@ -487,7 +374,7 @@ class ConfiguredFederation : public testing::Test {
 
   std::string yaml_;
   experiment::RunConfig config_;
-  std::unique_ptr<MappoHarness> h_;
+  std::unique_ptr<ServicesRun> h_;
   nn::Matrix states_;
   v1::MergeRewardStatsRequest merge_;
 };
@@ -727,83 +614,29 @@ TEST_F(ConfiguredFederation, CheckpointRestoreRoundTripsAndRefusesGarbage) {
 
 // --- The central planners -----------------------------------------------------------------------
 
-// Drives a baseline's chain through CentralAct as the platform's driver does; one EpisodeTotals
-// per episode, and the first request's actions.
-void RunCentral(FederationService& fed, const experiment::RunConfig& config,
-                std::vector<EpisodeTotals>* out, std::vector<int>* first_actions) {
-  const experiment::TrainerOptions& o = config.trainer;
-  env::SwarmEnv env(o.env);
-  for (int e = 0; e < o.chain.total_episodes(); ++e) {
-    // As every run starts an episode (static_kmeans is placed at its centroids).
-    ASSERT_OK(experiment::StartEpisode(o, *experiment::FindMethod(config.method),
-                                       env::EpisodeSeed(o.seed, e), o.chain.phases[o.chain.PhaseOf(e)],
-                                       env));
-    EpisodeTotals totals;
-    const env::StepResult* last = nullptr;
-    for (int t = 0; t < o.env.horizon; ++t) {
-      v1::CentralActRequest r;
-      r.set_episode(e);
-      r.set_t(t);
-      ToProto(env.last().observations, r.mutable_observations());
-      ToProto(env.last().state, r.mutable_state());
-      ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
-      if (last != nullptr) ToProto(last->rewards, r.mutable_rewards());
-      if (t == 0) {
-        nn::Matrix users = nn::Matrix::Zero(3, env.users().size());
-        users.topRows(2) = env.users().positions();
-        ToProto(users, r.mutable_user_positions());
-      }
-      v1::CentralActResponse a;
-      ASSERT_OK(fed.CentralAct(r, &a));
-      totals.rounds += a.updated();
-      const std::vector<int> actions(a.actions().begin(), a.actions().end());
-      if (first_actions->empty()) *first_actions = actions;
-      absl::StatusOr<const env::StepResult*> step = env.Step(actions);
-      ASSERT_TRUE(step.ok()) << step.status();
-      last = *step;
-      totals.total_reward += last->total_reward;
-      if (last->done) break;
-    }
-    v1::CentralActRequest r;
-    r.set_episode(e);
-    r.set_t(o.env.horizon);
-    r.set_feedback_only(true);
-    ToProto(last->rewards, r.mutable_rewards());
-    ToProto(last->observations, r.mutable_observations());
-    ToProto(last->state, r.mutable_state());
-    ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
-    v1::CentralActResponse a;
-    ASSERT_OK(fed.CentralAct(r, &a));
-    EXPECT_EQ(a.actions_size(), 0);
-    totals.rounds += a.updated();
-    out->push_back(totals);
-  }
-}
-
-TEST(FederationServiceTest, CentralActReproducesTheTrainersBaselines) {
+// The loop run through the services drives a baseline's chain through CentralAct.
+TEST(FederationServiceTest, CentralActReproducesTheEmbeddedBaselines) {
   for (const char* method : {"fed_maddpg", "static_kmeans", "kmeans_flying"}) {
     SCOPED_TRACE(method);
     const std::string yaml = TinyYaml(method);
     const experiment::RunConfig config = ConfigOf(yaml);
-    const TrainerResult expected = RunTrainer(yaml);
-    FederationService fed(nullptr);
-    v1::ConfigureFederationRequest cr;
-    cr.mutable_config()->set_yaml(yaml);
-    v1::ConfigureFederationResponse configured;
-    ASSERT_OK(fed.Configure(cr, &configured));
-    EXPECT_EQ(configured.num_params(), 0);
-    std::vector<EpisodeTotals> got;
-    std::vector<int> first;
-    RunCentral(fed, config, &got, &first);
+    const EmbeddedResult expected = RunEmbedded(yaml);
+    ServicesRun h(yaml);
+    h.Setup();
+    h.Run();
     ASSERT_FALSE(testing::Test::HasFatalFailure());
+    FederationService& fed = h.fed();
+    const std::vector<experiment::EpisodeRow>& got = h.rows();
     ASSERT_EQ(got.size(), expected.rows.size());
     for (size_t e = 0; e < got.size(); ++e) {
-      EXPECT_EQ(got[e].total_reward, expected.rows[e].total_reward) << "episode " << e;
-      EXPECT_EQ(got[e].rounds, expected.rows[e].rounds) << "episode " << e;
+      EXPECT_EQ(experiment::EpisodeCsvLine(got[e]), experiment::EpisodeCsvLine(expected.rows[e]))
+          << "episode " << e;
     }
+    ASSERT_FALSE(h.actions().empty());
+    const std::vector<int>& first = h.actions()[0];
 
-    // The first step's actions equal the direct calls of the baseline with the Trainer's streams.
-    const experiment::TrainerOptions& o = config.trainer;
+    // The first step's actions equal the direct calls of the baseline with the run's streams.
+    const experiment::RunOptions& o = config.run;
     env::SwarmEnv env(o.env);
     ASSERT_OK(env.Reset(env::EpisodeSeed(o.seed, 0), o.chain.phases[0]));
     std::vector<int> direct;
@@ -838,7 +671,7 @@ TEST(FederationServiceTest, CentralActReproducesTheTrainersBaselines) {
 struct MaddpgFixture {
   experiment::RunConfig config = ConfigOf(TinyYaml("fed_maddpg"));
   FederationService fed{nullptr};
-  env::SwarmEnv env{config.trainer.env};
+  env::SwarmEnv env{config.run.env};
 
   v1::CentralActRequest Request(int t, bool with_rewards) {
     v1::CentralActRequest r;
@@ -854,7 +687,7 @@ struct MaddpgFixture {
     cr.mutable_config()->set_yaml(TinyYaml("fed_maddpg"));
     v1::ConfigureFederationResponse configured;
     ASSERT_OK(fed.Configure(cr, &configured));
-    ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.trainer.chain.phases[0]));
+    ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.run.chain.phases[0]));
     for (int t = 0; t < steps; ++t) {
       v1::CentralActResponse a;
       ASSERT_OK(fed.CentralAct(Request(t, t > 0), &a));
@@ -962,8 +795,8 @@ TEST(FederationServiceTest, KmeansRefusalsAndBaselinesHaveNoGbsCalls) {
   cr.mutable_config()->set_yaml(TinyYaml("static_kmeans"));
   v1::ConfigureFederationResponse configured;
   ASSERT_OK(fed.Configure(cr, &configured));
-  env::SwarmEnv env(config.trainer.env);
-  ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.trainer.chain.phases[0]));
+  env::SwarmEnv env(config.run.env);
+  ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.run.chain.phases[0]));
   v1::CentralActRequest r;
   r.set_t(3);
   ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
@@ -1038,8 +871,8 @@ TEST(FederationGrpcServiceTest, ServesOverLoopbackAndKeepsServingAfterABadReques
   }
   {  // the CentralAct stream: answers, then an error ends it with that status
     const experiment::RunConfig config = ConfigOf(TinyYaml("static_kmeans"));
-    env::SwarmEnv env(config.trainer.env);
-    ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.trainer.chain.phases[0]));
+    env::SwarmEnv env(config.run.env);
+    ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.run.chain.phases[0]));
     grpc::ClientContext context;
     SetDeadline(&context, std::chrono::seconds(10));
     auto stream = stub->CentralAct(&context);

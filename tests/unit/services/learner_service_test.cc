@@ -1,6 +1,6 @@
 // The LearnerService class and its gRPC adapter: the same actions, statistics, normalised rewards,
 // gradients (epoch by epoch, minibatch by minibatch) and Fisher as a hand-driven UavLearner with
-// the Trainer's streams, bit for bit; every bad request InvalidArgument naming the field and
+// the run's streams (UavAgent), bit for bit; every bad request InvalidArgument naming the field and
 // changing nothing (the next good call still matches the reference); out-of-order calls
 // FailedPrecondition; the Act stream over loopback.
 #include "services/learner/learner_service.h"
@@ -25,7 +25,7 @@
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
-#include "core/experiment/trainer.h"
+#include "core/experiment/run_options.h"
 
 namespace scfl::services {
 namespace {
@@ -70,7 +70,7 @@ void ExpectBitEqual(const v1::Matrix& p, const nn::Matrix& m, const std::string&
 }
 
 // A LearnerService for UAV `id` next to the reference: a UavLearner built the same way, driven by
-// hand with the Trainer's streams of UAV `id`.
+// hand with the run's streams (UavAgent) of UAV `id`.
 class LearnerFixture : public testing::Test {
  protected:
   static constexpr int kId = 1;
@@ -84,18 +84,18 @@ class LearnerFixture : public testing::Test {
     v1::ConfigureLearnerRequest r = ConfigureRequest();
     v1::ConfigureLearnerResponse resp;
     ASSERT_OK(service_.Configure(r, &resp));
-    EXPECT_EQ(resp.obs_dim(), env::ObservationSize(config_.trainer.env));
+    EXPECT_EQ(resp.obs_dim(), env::ObservationSize(config_.run.env));
     EXPECT_EQ(resp.num_params(), actor_.size());
     absl::StatusOr<experiment::UavLearner> ref = experiment::UavLearner::Create(
-        kId, LearnerOptionsOf(config_.trainer), *experiment::FindMethod("scfl"), actor_);
+        kId, LearnerOptionsOf(config_.run), *experiment::FindMethod("scfl"), actor_);
     ASSERT_TRUE(ref.ok());
     ref_.emplace(std::move(*ref));
-    const uint64_t seed = config_.trainer.seed;
+    const uint64_t seed = config_.run.seed;
     act_rng_ = Rng::Stream(seed, "agent").Child(kId);
     stage1_rng_ = Rng::Stream(seed, "stage1").Child(kId);
     minibatch_rng_ = Rng::Stream(seed, "minibatch").Child(kId);
-    env_.emplace(config_.trainer.env);
-    ASSERT_OK(env_->Reset(env::EpisodeSeed(seed, 0), config_.trainer.chain.phases[0]));
+    env_.emplace(config_.run.env);
+    ASSERT_OK(env_->Reset(env::EpisodeSeed(seed, 0), config_.run.chain.phases[0]));
   }
 
   v1::ConfigureLearnerRequest ConfigureRequest() {
@@ -160,7 +160,7 @@ class LearnerFixture : public testing::Test {
     experiment::UpdateOptions o;
     o.clip_epsilon = 0.15;
     o.entropy_coef = 0.04;
-    o.weights = nn::Vector(config_.trainer.env.reward.weights);
+    o.weights = nn::Vector(config_.run.env.reward.weights);
     return o;
   }
   static nn::Matrix RandomAdvantages(int t, uint64_t seed) {
@@ -468,7 +468,7 @@ TEST_F(LearnerFixture, ConfigureRefusesBadRequestsAndKeepsTheAgent) {
   ToProto(Obs(), act.mutable_observation());
   v1::ActResponse a;
   ASSERT_OK(service_.Act(act, &a));
-  Rng fresh = Rng::Stream(config_.trainer.seed, "agent").Child(kId);
+  Rng fresh = Rng::Stream(config_.run.seed, "agent").Child(kId);
   EXPECT_EQ(a.action(), ref_->Act(Obs(), false, fresh)->action);
 }
 

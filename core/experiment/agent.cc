@@ -1,0 +1,187 @@
+#include "core/experiment/agent.h"
+
+#include <cmath>
+#include <utility>
+
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
+#include "core/experiment/run_options.h"
+#include "core/rl/rollout_buffer.h"
+
+namespace scfl::experiment {
+
+UavAgent::UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages,
+                   uint64_t seed)
+    : learner_(std::move(learner)),
+      weights_(std::move(weights)),
+      normalize_advantages_(normalize_advantages),
+      act_rng_(Rng::Stream(seed, "agent").Child(static_cast<uint64_t>(learner_.id()))),
+      stage1_rng_(Rng::Stream(seed, "stage1").Child(static_cast<uint64_t>(learner_.id()))),
+      minibatch_rng_(Rng::Stream(seed, "minibatch").Child(static_cast<uint64_t>(learner_.id()))) {}
+
+absl::StatusOr<UavAgent> UavAgent::Create(int id, const RunOptions& options,
+                                          const MethodSpec& method,
+                                          const nn::Vector& actor_params) {
+  const int n = options.env.num_uavs;
+  if (id < 0 || id >= n) {
+    return absl::InvalidArgumentError(absl::StrFormat("uav_id: %d outside [0, %d)", id, n));
+  }
+  absl::StatusOr<UavLearner> learner =
+      UavLearner::Create(id, LearnerOptionsOf(options), method, actor_params);
+  if (!learner.ok()) return learner.status();
+  return UavAgent(std::move(*learner), nn::Vector(options.env.reward.weights),
+                  options.normalize_advantages, options.seed);
+}
+
+absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_reward, bool done,
+                                                     const nn::Vector* obs, bool greedy) {
+  // Validate the whole call before applying any of it.
+  if (raw_reward == nullptr && obs == nullptr) {
+    if (done) return absl::InvalidArgumentError("feedback.raw_reward: empty, but done is set");
+    return absl::InvalidArgumentError(
+        "observation: empty, and no feedback.raw_reward either (nothing to do)");
+  }
+  if (raw_reward != nullptr) {
+    if (!pending_.has_value()) {
+      return absl::FailedPreconditionError("feedback: no action is pending (act first)");
+    }
+    if (round_.has_value()) {
+      return absl::FailedPreconditionError(
+          "feedback: the interval's advantages are set; call EndInterval before storing steps");
+    }
+  }
+  if (obs != nullptr && pending_.has_value() && raw_reward == nullptr) {
+    return absl::FailedPreconditionError(
+        "observation: the previous action is still pending; send its feedback first");
+  }
+  // Act on a copy of the stream, then store and commit.
+  Rng rng = act_rng_;
+  std::optional<Action> action;
+  if (obs != nullptr) {
+    absl::StatusOr<Action> a = learner_.Act(*obs, greedy, rng);
+    if (!a.ok()) return a.status();
+    action = *a;
+  }
+  if (raw_reward != nullptr) {
+    if (absl::Status s = learner_.Store(pending_->obs, pending_->action.action,
+                                        pending_->action.log_prob, *raw_reward, done);
+        !s.ok()) {
+      return s;
+    }
+    pending_.reset();
+  }
+  if (action.has_value()) {
+    act_rng_ = rng;
+    pending_ = Pending{*obs, *action};
+    ++actions_;
+  }
+  return action;
+}
+
+absl::StatusOr<nn::Matrix> UavAgent::NormalisedRewards(const align::RewardStats& global) const {
+  if (global.count() == 0) {
+    return absl::InvalidArgumentError("global: empty statistics (count 0)");
+  }
+  if (learner_.num_steps() == 0) {
+    return absl::FailedPreconditionError("NormaliseRewards: no step stored in the interval");
+  }
+  return learner_.NormalisedRewards(global);  // eq. 17
+}
+
+absl::StatusOr<int> UavAgent::SetAdvantages(const nn::Matrix& advantages,
+                                            const rl::RoundSchedule& schedule, int minibatch) {
+  const int t_count = learner_.num_steps();
+  if (t_count == 0) {
+    return absl::FailedPreconditionError("SetAdvantages: no step stored in the interval");
+  }
+  const int k = learner_.options().num_objectives;
+  if (advantages.rows() != t_count || advantages.cols() != k) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("advantages: %d x %d, expected %d x %d (T x K)", advantages.rows(),
+                        advantages.cols(), t_count, k));
+  }
+  if (!advantages.allFinite()) return absl::InvalidArgumentError("advantages: not finite");
+  if (!(schedule.clip_epsilon >= 0.0 && schedule.clip_epsilon < 1.0)) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("clip_epsilon: %g outside [0, 1)", schedule.clip_epsilon));
+  }
+  if (!std::isfinite(schedule.entropy_coef)) {
+    return absl::InvalidArgumentError("entropy_coef: not finite");
+  }
+  if (minibatch <= 0) {
+    return absl::InvalidArgumentError(absl::StrFormat("minibatch: %d, must be > 0", minibatch));
+  }
+  Round round;
+  round.advantages = advantages;
+  round.options.clip_epsilon = schedule.clip_epsilon;
+  round.options.entropy_coef = schedule.entropy_coef;
+  round.options.weights = weights_;
+  round.options.normalize_advantages = normalize_advantages_;
+  round.minibatch = minibatch;
+  round.num_batches = (t_count + minibatch - 1) / minibatch;
+  const int num_batches = round.num_batches;
+  round_ = std::move(round);
+  return num_batches;
+}
+
+absl::StatusOr<LearnerUpdate> UavAgent::ComputeUpdate(int epoch, int batch,
+                                                      const nn::Vector* actor) {
+  if (!round_.has_value()) {
+    return absl::FailedPreconditionError("ComputeUpdate: no advantages (call SetAdvantages first)");
+  }
+  Round& round = *round_;
+  const bool new_epoch = epoch == round.epoch + 1;
+  if (new_epoch) {
+    if (batch != 0) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("batch: %d; epoch %d starts at batch 0", batch, epoch));
+    }
+  } else if (round.epoch >= 0 && epoch == round.epoch) {  // the current epoch (one has started)
+    if (batch < 0 || batch >= round.num_batches) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("batch: %d outside [0, %d)", batch, round.num_batches));
+    }
+  } else {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "epoch: %d; expected %d (a new epoch, from batch 0)%s", epoch, round.epoch + 1,
+        round.epoch >= 0 ? absl::StrFormat(" or %d (the current one)", round.epoch) : ""));
+  }
+  // The previous round's broadcast first: a valid actor is applied on its own, even if the update
+  // below then fails (SetActor changes nothing on a bad actor).
+  if (actor != nullptr) {
+    if (absl::Status s = learner_.SetActor(*actor); !s.ok()) return s;
+  }
+  // Draw on copies of the streams; commit them with the result.
+  Rng minibatch_rng = minibatch_rng_;
+  std::vector<std::vector<int>> batches;
+  if (new_epoch) batches = rl::MinibatchIndices(num_steps(), round.minibatch, minibatch_rng);
+  const std::vector<std::vector<int>>& used = new_epoch ? batches : round.batches;
+  Rng stage1_rng = stage1_rng_;
+  absl::StatusOr<LearnerUpdate> update =
+      learner_.ComputeUpdate(round.advantages, used[batch], round.options, stage1_rng);
+  if (!update.ok()) return update.status();
+  if (new_epoch) {
+    minibatch_rng_ = minibatch_rng;
+    round.batches = std::move(batches);
+    round.epoch = epoch;
+  }
+  stage1_rng_ = stage1_rng;
+  ++updates_;
+  return update;
+}
+
+absl::Status UavAgent::SetActor(const nn::Vector& actor) { return learner_.SetActor(actor); }
+
+absl::StatusOr<align::DiagonalFisher> UavAgent::FisherContribution() const {
+  if (learner_.num_steps() == 0) {
+    return absl::FailedPreconditionError("GetFisher: no step stored in the interval");
+  }
+  return learner_.FisherContribution();
+}
+
+void UavAgent::EndInterval() {
+  learner_.ClearInterval();
+  round_.reset();
+}
+
+}  // namespace scfl::experiment

@@ -1,0 +1,71 @@
+// The embedded binding of the loop's ports (core/experiment/ports.h): the core objects of one run
+// in this process, called directly (no proto, no serialisation, no config re-parse) — the
+// embedded default of `scfl run`, and what tests and tools use to train in-process.
+//   env     env::SwarmEnv, started with StartEpisode (core/experiment/evaluation.h);
+//   agents  N UavAgent (core/experiment/agent.h), called in UAV order;
+//   server  GbsServer;
+//   planner the method's central planner (MakePlanner, core/experiment/strategy.h).
+#ifndef SCFL_CORE_EXPERIMENT_EMBEDDED_H_
+#define SCFL_CORE_EXPERIMENT_EMBEDDED_H_
+
+#include <memory>
+#include <optional>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/baselines/planners.h"
+#include "core/env/swarm_env.h"
+#include "core/experiment/agent.h"
+#include "core/experiment/gbs_server.h"
+#include "core/experiment/loop.h"
+#include "core/experiment/method.h"
+#include "core/experiment/ports.h"
+#include "core/experiment/results.h"
+#include "core/experiment/run_options.h"
+
+namespace scfl::experiment {
+
+class EmbeddedRun {
+ public:
+  // The run's objects, built as every mode builds them (seeded by options.seed). Errors:
+  // InvalidArgument for bad options.
+  static absl::StatusOr<std::unique_ptr<EmbeddedRun>> Create(const RunOptions& options,
+                                                            const MethodSpec& method);
+  ~EmbeddedRun();
+
+  // Runs the whole chain (RunLoop) once.
+  absl::Status Run(const LoopHooks& hooks);
+
+  const LoopPorts& ports() const { return ports_; }
+  const RunOptions& options() const { return options_; }
+  const MethodSpec& method() const { return method_; }
+  // The GBS of a G-MAPPO method, nullptr otherwise.
+  const GbsServer* server() const;
+  // The planner of a baseline, nullptr otherwise.
+  const baselines::CentralPlanner* planner() const { return planner_.get(); }
+
+ private:
+  class Env;
+  class Agents;
+  class Server;
+  EmbeddedRun(const RunOptions& options, const MethodSpec& method);
+
+  RunOptions options_;
+  MethodSpec method_;
+  std::unique_ptr<Env> env_;
+  std::unique_ptr<Agents> agents_;
+  std::unique_ptr<Server> server_;
+  std::unique_ptr<baselines::CentralPlanner> planner_;
+  LoopPorts ports_;
+};
+
+// Trains `method` on options.chain embedded and returns one row per episode (hooks.on_episode,
+// if set, is called too).
+absl::StatusOr<std::vector<EpisodeRow>> RunEmbedded(const RunOptions& options,
+                                                    const MethodSpec& method,
+                                                    LoopHooks hooks = {});
+
+}  // namespace scfl::experiment
+
+#endif  // SCFL_CORE_EXPERIMENT_EMBEDDED_H_

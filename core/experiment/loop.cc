@@ -1,0 +1,239 @@
+// Algorithm 1's lines are cited as "l. N", numbered from "for task T" (l. 1): l. 2 episodes,
+// l. 3-7 trajectory sampling, l. 8-9 reward normalisation, l. 10-12 critic and GAE, l. 13-16
+// Stage 1 and upload, l. 17-19 Stage 2, l. 20-23 Stage 3, l. 24 update and broadcast, l. 25 the
+// anchor of the task.
+#include "core/experiment/loop.h"
+
+#include <optional>
+#include <utility>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
+
+namespace scfl::experiment {
+namespace {
+
+absl::Status Context(const absl::Status& s, const std::string& what) {
+  if (s.ok()) return s;
+  return absl::Status(s.code(), absl::StrCat(what, ": ", s.message()));
+}
+
+class Loop {
+ public:
+  Loop(const RunOptions& options, const MethodSpec& method, const LoopPorts& ports,
+       const LoopHooks& hooks)
+      : o_(options), method_(method), ports_(ports), hooks_(hooks) {}
+
+  absl::Status Run() {
+    const env::TaskChain& chain = o_.chain;
+    for (int e = 0; e < chain.total_episodes(); ++e) {  // l. 1-2: every task, every episode
+      const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e)];
+      EpisodeRow row;
+      row.method = method_.name;
+      row.seed = o_.seed;
+      row.phase = phase.name;
+      row.episode = e;
+      row.episode_in_phase = chain.EpisodeInPhase(e);
+      row.num_users = phase.users.num_users;
+      const bool last_of_phase = row.episode_in_phase == phase.episodes - 1;
+      if (absl::Status s = ports_.env->Reset(e); !s.ok()) return Context(s, "env reset");
+      absl::Status s = ports_.planner != nullptr ? CentralEpisode(last_of_phase, &row)
+                                                 : MappoEpisode(last_of_phase, &row);
+      if (!s.ok()) return s;
+      FinishEpisode(steps_in_episode_, &row);
+      if (hooks_.on_episode) {
+        if (absl::Status h = hooks_.on_episode(row); !h.ok()) return h;
+      }
+    }
+    return absl::OkStatus();
+  }
+
+ private:
+  // Takes env step t and adds it to the row.
+  absl::Status Step(int t, const std::vector<int>& actions, EpisodeRow* row) {
+    if (absl::Status s = ports_.env->Step(t, actions); !s.ok()) return Context(s, "env step");
+    AddStep(ports_.env->view().last, row);
+    ++steps_done_;
+    ++steps_in_episode_;
+    if (hooks_.on_step) hooks_.on_step(row->episode, t);
+    return absl::OkStatus();
+  }
+
+  absl::Status MappoEpisode(bool last_of_phase, EpisodeRow* row) {
+    AgentsPort& agents = *ports_.agents;
+    const int horizon = o_.env.horizon;
+    steps_in_episode_ = 0;
+    // The interval's global states s(t0) .. s(t): the reset's, then every step's.
+    std::vector<nn::Vector> states = {ports_.env->view().last.state};
+    std::vector<int> actions;
+    bool feedback = false;  // the last step's rewards are not yet delivered
+    for (int t = 0; t < horizon; ++t) {
+      // l. 4-7: every UAV stores its previous transition's raw rewards and samples a_i(t) on
+      // o_i(t); the env steps once all N actions are in.
+      const env::StepResult& before = ports_.env->view().last;
+      if (absl::Status s = agents.Step(feedback ? &before.rewards : nullptr, before.done,
+                                       &before.observations, &actions);
+          !s.ok()) {
+        return Context(s, "act");
+      }
+      if (absl::Status s = Step(t, actions, row); !s.ok()) return s;
+      feedback = true;
+      const env::StepResult& r = ports_.env->view().last;
+      states.push_back(r.state);
+      const bool episode_end = r.done || t + 1 == horizon;
+      if (static_cast<int>(states.size()) - 1 == o_.interval || episode_end) {
+        // The interval's last rewards, then the federation (l. 8-25).
+        if (absl::Status s = agents.Step(&r.rewards, r.done, nullptr, nullptr); !s.ok()) {
+          return Context(s, "feedback");
+        }
+        feedback = false;
+        if (absl::Status s = Federate(states, episode_end && last_of_phase, row); !s.ok()) {
+          return s;
+        }
+        states = {r.state};
+      }
+      if (r.done) return absl::OkStatus();
+    }
+    return absl::FailedPreconditionError(
+        absl::StrCat("env: episode ", row->episode, " did not end within the horizon ", horizon));
+  }
+
+  absl::Status Federate(const std::vector<nn::Vector>& state_list, bool end_task,
+                        EpisodeRow* row) {
+    AgentsPort& agents = *ports_.agents;
+    ServerPort& server = *ports_.server;
+    // l. 8-9: GDPO statistics merged at the GBS, rewards z-scored with them (eq. 17).
+    absl::StatusOr<std::vector<align::RewardStats>> local = agents.RewardStats();
+    if (!local.ok()) return Context(local.status(), "reward statistics");
+    absl::StatusOr<align::RewardStats> global = server.MergeStats(*local);
+    if (!global.ok()) return Context(global.status(), "merge statistics");
+    absl::StatusOr<std::vector<nn::Matrix>> rewards = agents.Normalise(*global);
+    if (!rewards.ok()) return Context(rewards.status(), "normalise rewards");
+    // l. 10-12: the critic's fit and the vector GAE on the interval's global states. Episode ends
+    // are time limits: bootstrap from the final state (done = false).
+    nn::Matrix states(state_list.front().size(), static_cast<Eigen::Index>(state_list.size()));
+    for (size_t c = 0; c < state_list.size(); ++c) states.col(c) = state_list[c];
+    absl::StatusOr<AdvantageSummary> adv = server.ComputeAdvantages(states, *rewards, false);
+    if (!adv.ok()) return Context(adv.status(), "advantages");
+    if (hooks_.on_advantages) hooks_.on_advantages(*adv);
+    const rl::RoundSchedule schedule = ScheduleAt(o_, row->episode, steps_done_);
+    absl::StatusOr<int> num_batches = agents.SetAdvantages(adv->advantages, schedule, o_.minibatch);
+    if (!num_batches.ok()) return Context(num_batches.status(), "set advantages");
+    // Every (epoch, minibatch) is one federated round.
+    std::optional<nn::Vector> broadcast;  // the new actor, delivered with the next call
+    std::vector<align::ClientUpdate> uploads;
+    std::vector<LocalDiagnostics> diagnostics;
+    for (int epoch = 0; epoch < o_.epochs; ++epoch) {
+      for (int b = 0; b < *num_batches; ++b) {
+        // l. 13-16: objective-wise gradients, Stage 1, upload of g_i.
+        if (absl::Status s = agents.ComputeUpdates(epoch, b, broadcast ? &*broadcast : nullptr,
+                                                   &uploads, &diagnostics);
+            !s.ok()) {
+          return Context(s, "learner update");
+        }
+        // l. 17-24: Stage 2, Stage 3, the update of theta; broadcast.
+        absl::StatusOr<RoundResult> round = server.ApplyRound(uploads, diagnostics);
+        if (!round.ok()) return Context(round.status(), "round");
+        broadcast = std::move(round->actor_params);
+        ++row->rounds;
+        if (hooks_.on_round) {
+          if (absl::Status s = hooks_.on_round(row->episode, row->phase, round->summary);
+              !s.ok()) {
+            return s;
+          }
+        }
+      }
+    }
+    if (end_task) {
+      // l. 25: the task's anchor (Stage 3) or EWC consolidation, then the checkpoint.
+      std::vector<align::DiagonalFisher> fishers;
+      if (method_.ewc) {
+        absl::StatusOr<std::vector<align::DiagonalFisher>> f =
+            agents.Fishers(broadcast ? &*broadcast : nullptr);
+        if (!f.ok()) return Context(f.status(), "fisher");
+        fishers = *std::move(f);
+        broadcast.reset();
+      }
+      absl::StatusOr<TaskEndSummary> end = server.EndTask(row->phase, fishers);
+      if (!end.ok()) return Context(end.status(), "end task");
+      absl::StatusOr<std::string> checkpoint = server.Checkpoint();
+      if (!checkpoint.ok()) return Context(checkpoint.status(), "checkpoint");
+      if (hooks_.on_task_end) {
+        if (absl::Status s = hooks_.on_task_end(row->phase, &*end, *checkpoint); !s.ok()) return s;
+      }
+    }
+    return Context(agents.EndInterval(broadcast ? &*broadcast : nullptr), "end interval");
+  }
+
+  absl::Status CentralEpisode(bool last_of_phase, EpisodeRow* row) {
+    PlannerPort& planner = *ports_.planner;
+    const int horizon = o_.env.horizon;
+    steps_in_episode_ = 0;
+    const EnvView& view = ports_.env->view();
+    for (int t = 0; t < horizon; ++t) {
+      baselines::SwarmView sv{.episode = row->episode,
+                              .t = t,
+                              .observations = &view.last.observations,
+                              .state = &view.last.state,
+                              .uav_positions = &view.uav_positions,
+                              .user_positions = t == 0 ? &view.user_positions : nullptr,
+                              .rewards = t == 0 ? nullptr : &view.last.rewards};
+      absl::StatusOr<baselines::PlannerStep> step = planner.Act(sv);
+      if (!step.ok()) return Context(step.status(), "planner");
+      row->rounds += step->updated ? 1 : 0;
+      if (static_cast<int>(step->actions.size()) != o_.env.num_uavs) {
+        return absl::InternalError(absl::StrCat("planner: ", step->actions.size(),
+                                                " actions for ", o_.env.num_uavs, " UAVs"));
+      }
+      if (absl::Status s = Step(t, step->actions, row); !s.ok()) return s;
+      if (view.last.done) break;
+    }
+    if (!view.last.done) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "env: episode ", row->episode, " did not end within the horizon ", horizon));
+    }
+    // The last step's outcome (Fed-MADDPG stores it and updates).
+    absl::StatusOr<baselines::PlannerStep> last = planner.Finish(
+        baselines::SwarmView{.episode = row->episode,
+                             .t = horizon,
+                             .observations = &view.last.observations,
+                             .state = &view.last.state,
+                             .uav_positions = &view.uav_positions,
+                             .rewards = &view.last.rewards});
+    if (!last.ok()) return Context(last.status(), "planner");
+    row->rounds += last->updated ? 1 : 0;
+    if (!last_of_phase) return absl::OkStatus();
+    std::string checkpoint;
+    if (planner.learns()) {
+      absl::StatusOr<std::string> saved = planner.Save();
+      if (!saved.ok()) return Context(saved.status(), "checkpoint");
+      checkpoint = *std::move(saved);
+    }
+    if (hooks_.on_task_end) return hooks_.on_task_end(row->phase, nullptr, checkpoint);
+    return absl::OkStatus();
+  }
+
+  const RunOptions& o_;
+  const MethodSpec& method_;
+  const LoopPorts& ports_;
+  const LoopHooks& hooks_;
+  int64_t steps_done_ = 0;  // env steps over the chain, for the schedule (ScheduleAt)
+  int steps_in_episode_ = 0;
+};
+
+}  // namespace
+
+absl::Status RunLoop(const RunOptions& options, const MethodSpec& method, const LoopPorts& ports,
+                     const LoopHooks& hooks) {
+  if (ports.env == nullptr) return absl::InvalidArgumentError("RunLoop: no env port");
+  const bool central = ports.planner != nullptr;
+  if (central == (ports.agents != nullptr || ports.server != nullptr) ||
+      (!central && (ports.agents == nullptr || ports.server == nullptr))) {
+    return absl::InvalidArgumentError(
+        "RunLoop: give either the agents and the server (G-MAPPO) or a planner");
+  }
+  Loop loop(options, method, ports, hooks);
+  return loop.Run();
+}
+
+}  // namespace scfl::experiment

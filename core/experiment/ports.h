@@ -1,0 +1,107 @@
+// The ports of the training loop (core/experiment/loop.h): what Algorithm 1 needs of the env, of
+// the N per-UAV agents, of the GBS and of a central planner, in domain types. Each port is bound
+// twice (ARCHITECTURE principle 3):
+//   embedded  core/experiment/embedded.h: the core objects themselves (SwarmEnv, UavAgent,
+//             GbsServer, the planners), no proto, no serialisation;
+//   gRPC      services/platform/remote_ports.h: the clients of the three services (the distributed
+//             and remote modes).
+// Every method returns OK or the error of the component (with the peer named over gRPC); on error
+// the loop stops. The agents are one port for all N so that a binding may call them concurrently
+// (each agent only touches its own state; results never depend on the order).
+#ifndef SCFL_CORE_EXPERIMENT_PORTS_H_
+#define SCFL_CORE_EXPERIMENT_PORTS_H_
+
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+#include "core/align/ewc.h"
+#include "core/align/gdpo.h"
+#include "core/baselines/planners.h"
+#include "core/env/swarm_env.h"
+#include "core/experiment/gbs_server.h"
+#include "core/experiment/uav_learner.h"
+#include "core/nn/types.h"
+#include "core/rl/schedules.h"
+
+namespace scfl::experiment {
+
+// The env as the loop sees it: after Reset or Step, `view()` holds the swarm.
+struct EnvView {
+  env::StepResult last;        // after Reset: observations and state (rewards empty, kpis zero)
+  nn::Matrix uav_positions;    // 3 x N
+  nn::Matrix user_positions;   // 2 x M, valid after Reset
+};
+
+class EnvPort {
+ public:
+  virtual ~EnvPort() = default;
+  // Starts chain episode `episode` (StartEpisode: its users from EpisodeSeed, the static_kmeans
+  // placement).
+  virtual absl::Status Reset(int episode) = 0;
+  // Takes step t of the episode with one action per UAV (in UAV order).
+  virtual absl::Status Step(int t, const std::vector<int>& actions) = 0;
+  virtual const EnvView& view() const = 0;
+};
+
+// The N G-MAPPO agents (UavAgent each; agent i is UAV i).
+class AgentsPort {
+ public:
+  virtual ~AgentsPort() = default;
+  // Every agent stores the feedback of its pending action (column i of `rewards`, with `done`)
+  // when `rewards` is given, then acts on column i of `observations` when given (sampled).
+  // `actions` gets the N actions when observations are given.
+  virtual absl::Status Step(const nn::Matrix* rewards, bool done, const nn::Matrix* observations,
+                            std::vector<int>* actions) = 0;
+  // The agents' interval reward statistics, in UAV order (GDPO, eq. 17).
+  virtual absl::StatusOr<std::vector<align::RewardStats>> RewardStats() = 0;
+  // Every agent's interval rewards z-scored with the global statistics, T x K each.
+  virtual absl::StatusOr<std::vector<nn::Matrix>> Normalise(const align::RewardStats& global) = 0;
+  // Hands agent i its advantages (T x K) and the round hyperparameters; returns num_batches.
+  virtual absl::StatusOr<int> SetAdvantages(const std::vector<nn::Matrix>& advantages,
+                                            const rl::RoundSchedule& schedule, int minibatch) = 0;
+  // One round's gradients g_i for (epoch, batch) and the agents' diagnostics, in UAV order; with
+  // `actor`, every agent first takes it (the previous round's broadcast).
+  virtual absl::Status ComputeUpdates(int epoch, int batch, const nn::Vector* actor,
+                                      std::vector<align::ClientUpdate>* uploads,
+                                      std::vector<LocalDiagnostics>* diagnostics) = 0;
+  // The agents' EWC Fisher contributions, in UAV order; with `actor`, taken first (as above).
+  virtual absl::StatusOr<std::vector<align::DiagonalFisher>> Fishers(const nn::Vector* actor) = 0;
+  // Ends the interval; with `actor`, every agent first takes it (the last round's broadcast).
+  virtual absl::Status EndInterval(const nn::Vector* actor) = 0;
+};
+
+// The GBS of the G-MAPPO methods (GbsServer).
+class ServerPort {
+ public:
+  virtual ~ServerPort() = default;
+  virtual absl::StatusOr<align::RewardStats> MergeStats(
+      const std::vector<align::RewardStats>& clients) = 0;
+  virtual absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
+                                                             const std::vector<nn::Matrix>& rewards,
+                                                             bool done) = 0;
+  virtual absl::StatusOr<RoundResult> ApplyRound(
+      const std::vector<align::ClientUpdate>& uploads,
+      const std::vector<LocalDiagnostics>& diagnostics) = 0;
+  virtual absl::StatusOr<TaskEndSummary> EndTask(
+      const std::string& task, const std::vector<align::DiagonalFisher>& fishers) = 0;
+  // GbsServer::Save().
+  virtual absl::StatusOr<std::string> Checkpoint() = 0;
+};
+
+// The central planner of the baselines is baselines::CentralPlanner (core/baselines/planners.h).
+using PlannerPort = baselines::CentralPlanner;
+
+// What the loop runs on: the env, and either the agents and the server (G-MAPPO methods) or a
+// planner (Fed-MADDPG, K-means), as the method's registry entry says (MakePorts / the services).
+struct LoopPorts {
+  EnvPort* env = nullptr;
+  AgentsPort* agents = nullptr;
+  ServerPort* server = nullptr;
+  PlannerPort* planner = nullptr;
+};
+
+}  // namespace scfl::experiment
+
+#endif  // SCFL_CORE_EXPERIMENT_PORTS_H_

@@ -1,0 +1,60 @@
+// The gRPC binding of the loop's ports (core/experiment/ports.h): the clients of the three
+// services (services/platform/clients.h), for the distributed and remote modes of `scfl run`.
+// Each port converts the domain values to the service's messages and back; the agents port fans
+// out to the N learners concurrently (a step's Act requests all go out before any answer is
+// awaited; the other calls run on a small thread pool), and the first error in UAV order is
+// returned. The new global actor of a round travels with the next call to the learners
+// (ComputeUpdate, GetFisher or EndInterval), so a round costs two hops: ComputeUpdate and
+// SubmitGradients.
+#ifndef SCFL_SERVICES_PLATFORM_REMOTE_PORTS_H_
+#define SCFL_SERVICES_PLATFORM_REMOTE_PORTS_H_
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "absl/status/status.h"
+#include "core/experiment/config.h"
+#include "core/experiment/method.h"
+#include "core/experiment/ports.h"
+#include "services/common/api.h"
+#include "services/platform/fan_out.h"
+
+namespace scfl::services {
+
+// The services of one run over gRPC (or any implementation of their interfaces).
+struct ServiceSet {
+  EnvApi* env = nullptr;
+  FederationApi* federation = nullptr;
+  std::vector<LearnerApi*> learners;  // N for a G-MAPPO method (index = UAV id), else empty
+};
+
+class RemotePorts {
+ public:
+  // Configures every service with the run's resolved config (`yaml`, whose parse is `config`):
+  // the env, the federation, and every learner with the federation's initial actor (Join). Errors:
+  // the first failing call, with the service named; a service whose answer does not fit the run
+  // (episodes, horizon, number of learners).
+  static absl::StatusOr<std::unique_ptr<RemotePorts>> Configure(
+      const experiment::RunConfig& config, const std::string& yaml, const ServiceSet& services);
+  ~RemotePorts();
+
+  const experiment::LoopPorts& ports() const { return ports_; }
+
+ private:
+  class Env;
+  class Agents;
+  class Server;
+  class Planner;
+  RemotePorts();
+
+  std::unique_ptr<Env> env_;
+  std::unique_ptr<Agents> agents_;
+  std::unique_ptr<Server> server_;
+  std::unique_ptr<Planner> planner_;
+  experiment::LoopPorts ports_;
+};
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_PLATFORM_REMOTE_PORTS_H_
