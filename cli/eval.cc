@@ -56,7 +56,7 @@ int RunEval(const EvalOptions& o, std::ostream& out, std::ostream& err) {
   if (!config.ok()) return fail(2, std::string(config.status().message()));
   absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config->method);
   if (!method.ok()) return fail(2, std::string(method.status().message()));
-  const experiment::TrainerOptions& trainer = config->trainer;
+  const experiment::RunOptions& trainer = config->run;
 
   std::vector<int> phases;
   std::vector<std::string> names;
