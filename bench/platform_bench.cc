@@ -9,7 +9,7 @@
 #include "benchmark/benchmark.h"
 #include "services/common/server.h"
 #include "services/env/env_service.h"
-#include "services/platform/clients.h"
+#include "services/common/clients.h"
 
 namespace scfl::services {
 namespace {

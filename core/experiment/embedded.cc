@@ -44,18 +44,27 @@ class EmbeddedRun::Agents final : public AgentsPort {
  public:
   explicit Agents(std::vector<UavAgent> agents) : agents_(std::move(agents)) {}
 
-  absl::Status Step(const nn::Matrix* rewards, bool done, const nn::Matrix* observations,
-                    std::vector<int>* actions) override {
+  absl::Status Rollout(EnvPort& env, int t, int max_steps,
+                       const std::function<absl::Status(const env::StepResult&)>& on_step) override {
     const int n = static_cast<int>(agents_.size());
-    if (observations != nullptr) actions->resize(n);
-    for (int i = 0; i < n; ++i) {
-      if (rewards != nullptr) reward_ = rewards->col(i);
-      if (observations != nullptr) obs_ = observations->col(i);
-      absl::StatusOr<std::optional<Action>> a =
-          agents_[i].Step(rewards != nullptr ? &reward_ : nullptr, done,
-                          observations != nullptr ? &obs_ : nullptr, /*greedy=*/false);
-      if (!a.ok()) return a.status();
-      if (a->has_value()) (*actions)[i] = (*a)->action;
+    actions_.resize(n);
+    for (int k = 0; k < max_steps; ++k, ++t) {
+      const env::StepResult& before = env.view().last;
+      for (int i = 0; i < n; ++i) {
+        obs_ = before.observations.col(i);
+        absl::StatusOr<std::optional<Action>> a = agents_[i].Step(nullptr, false, &obs_, false);
+        if (!a.ok()) return a.status();
+        actions_[i] = (*a)->action;
+      }
+      if (absl::Status s = env.Step(t, actions_); !s.ok()) return s;
+      const env::StepResult& r = env.view().last;
+      for (int i = 0; i < n; ++i) {
+        reward_ = r.rewards.col(i);
+        absl::StatusOr<std::optional<Action>> a = agents_[i].Step(&reward_, r.done, nullptr, false);
+        if (!a.ok()) return a.status();
+      }
+      if (absl::Status s = on_step(r); !s.ok()) return s;
+      if (r.done) break;
     }
     return absl::OkStatus();
   }
@@ -125,7 +134,8 @@ class EmbeddedRun::Agents final : public AgentsPort {
   }
 
   std::vector<UavAgent> agents_;
-  nn::Vector reward_, obs_;  // column scratch
+  nn::Vector reward_, obs_;   // column scratch
+  std::vector<int> actions_;  // a step's actions
 };
 
 class EmbeddedRun::Server final : public ServerPort {

@@ -4,6 +4,7 @@
 // anchor of the task.
 #include "core/experiment/loop.h"
 
+#include <algorithm>
 #include <optional>
 #include <utility>
 #include <vector>
@@ -63,36 +64,33 @@ class Loop {
     AgentsPort& agents = *ports_.agents;
     const int horizon = o_.env.horizon;
     steps_in_episode_ = 0;
-    // The interval's global states s(t0) .. s(t): the reset's, then every step's.
-    std::vector<nn::Vector> states = {ports_.env->view().last.state};
-    std::vector<int> actions;
-    bool feedback = false;  // the last step's rewards are not yet delivered
-    for (int t = 0; t < horizon; ++t) {
-      // l. 4-7: every UAV stores its previous transition's raw rewards and samples a_i(t) on
-      // o_i(t); the env steps once all N actions are in.
-      const env::StepResult& before = ports_.env->view().last;
-      if (absl::Status s = agents.Step(feedback ? &before.rewards : nullptr, before.done,
-                                       &before.observations, &actions);
+    int t = 0;
+    while (t < horizon) {
+      // The interval's global states s(t0) .. s(t): its first state, then every step's.
+      std::vector<nn::Vector> states = {ports_.env->view().last.state};
+      bool done = false;
+      // l. 3-7: up to `interval` steps of decentralised sampling, every UAV storing its
+      // transitions locally.
+      if (absl::Status s = agents.Rollout(
+              *ports_.env, t, std::min(o_.interval, horizon - t),
+              [&](const env::StepResult& r) -> absl::Status {
+                AddStep(r, row);
+                states.push_back(r.state);
+                done = r.done;
+                if (hooks_.on_step) hooks_.on_step(row->episode, t);
+                ++t;
+                ++steps_done_;
+                ++steps_in_episode_;
+                return absl::OkStatus();
+              });
           !s.ok()) {
-        return Context(s, "act");
+        return Context(s, "rollout");
       }
-      if (absl::Status s = Step(t, actions, row); !s.ok()) return s;
-      feedback = true;
-      const env::StepResult& r = ports_.env->view().last;
-      states.push_back(r.state);
-      const bool episode_end = r.done || t + 1 == horizon;
-      if (static_cast<int>(states.size()) - 1 == o_.interval || episode_end) {
-        // The interval's last rewards, then the federation (l. 8-25).
-        if (absl::Status s = agents.Step(&r.rewards, r.done, nullptr, nullptr); !s.ok()) {
-          return Context(s, "feedback");
-        }
-        feedback = false;
-        if (absl::Status s = Federate(states, episode_end && last_of_phase, row); !s.ok()) {
-          return s;
-        }
-        states = {r.state};
-      }
-      if (r.done) return absl::OkStatus();
+      if (states.size() == 1) return absl::InternalError("rollout: no step taken");
+      // l. 8-25: the federation of the interval (the task's end after its last interval).
+      const bool episode_end = done || t == horizon;
+      if (absl::Status s = Federate(states, episode_end && last_of_phase, row); !s.ok()) return s;
+      if (done) return absl::OkStatus();
     }
     return absl::FailedPreconditionError(
         absl::StrCat("env: episode ", row->episode, " did not end within the horizon ", horizon));

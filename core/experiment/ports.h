@@ -11,6 +11,7 @@
 #ifndef SCFL_CORE_EXPERIMENT_PORTS_H_
 #define SCFL_CORE_EXPERIMENT_PORTS_H_
 
+#include <functional>
 #include <string>
 #include <vector>
 
@@ -49,11 +50,15 @@ class EnvPort {
 class AgentsPort {
  public:
   virtual ~AgentsPort() = default;
-  // Every agent stores the feedback of its pending action (column i of `rewards`, with `done`)
-  // when `rewards` is given, then acts on column i of `observations` when given (sampled).
-  // `actions` gets the N actions when observations are given.
-  virtual absl::Status Step(const nn::Matrix* rewards, bool done, const nn::Matrix* observations,
-                            std::vector<int>* actions) = 0;
+  // l. 3-7 for up to `max_steps` steps from step t: every agent samples a_i(t) on its o_i(t),
+  // the env steps once all N actions are in, every agent stores its transition with r_i(t);
+  // stops early at the episode end. `on_step` gets each step's result, in order; afterwards
+  // env.view() is the last step's. The embedded binding steps `env` itself; the gRPC binding's
+  // learners step the env service directly (one hop per step, in parallel) and its env port
+  // then reads the steps back (EnvService.GetSteps).
+  virtual absl::Status Rollout(
+      EnvPort& env, int t, int max_steps,
+      const std::function<absl::Status(const env::StepResult&)>& on_step) = 0;
   // The agents' interval reward statistics, in UAV order (GDPO, eq. 17).
   virtual absl::StatusOr<std::vector<align::RewardStats>> RewardStats() = 0;
   // Every agent's interval rewards z-scored with the global statistics, T x K each.

@@ -1,6 +1,6 @@
 // The three services' behaviour as C++ interfaces over the proto messages (ARCHITECTURE principle
 // 3). Each service class (services/NAME/NAME_service.h) implements one of them; so does each gRPC
-// client (services/platform/clients.h). The run driver (services/platform/driver.h) sees only these
+// client (services/common/clients.h). The run driver (services/platform/driver.h) sees only these
 // interfaces, so the embedded mode (the classes, called directly: no serialisation, no sockets) and
 // the distributed mode (the clients, over gRPC) run one code path.
 //
@@ -30,6 +30,8 @@ class EnvApi {
   virtual absl::Status Step(const pb::StepRequest& request, pb::StepResponse* response) = 0;
   virtual absl::Status GetState(const pb::GetStateRequest& request,
                                 pb::GetStateResponse* response) = 0;
+  virtual absl::Status GetSteps(const pb::GetStepsRequest& request,
+                                pb::GetStepsResponse* response) = 0;
   virtual absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
                                           pb::EvaluateDeploymentResponse* response) = 0;
 };
@@ -40,23 +42,8 @@ class LearnerApi {
   virtual absl::Status Configure(const pb::ConfigureLearnerRequest& request,
                                  pb::ConfigureLearnerResponse* response) = 0;
   virtual absl::Status Act(const pb::ActRequest& request, pb::ActResponse* response) = 0;
-  // Act split in two, so that a caller can send every learner its request before waiting for any
-  // answer (a gRPC client writes on StartAct and reads on FinishAct; in-process, StartAct acts).
-  // REQUIRES: StartAct and FinishAct alternate.
-  virtual absl::Status StartAct(const pb::ActRequest& request) {
-    started_ = Act(request, &started_response_);
-    return absl::OkStatus();
-  }
-  virtual absl::Status FinishAct(pb::ActResponse* response) {
-    response->Swap(&started_response_);
-    return started_;
-  }
-
- private:
-  absl::Status started_;
-  pb::ActResponse started_response_;
-
- public:
+  virtual absl::Status RunSteps(const pb::RunStepsRequest& request,
+                                pb::RunStepsResponse* response) = 0;
   virtual absl::Status GetRewardStats(const pb::GetRewardStatsRequest& request,
                                       pb::GetRewardStatsResponse* response) = 0;
   virtual absl::Status NormaliseRewards(const pb::NormaliseRewardsRequest& request,

@@ -87,7 +87,7 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
                                                    chain.total_episodes(), ")"));
   }
   const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e)];
-  // As core/experiment/trainer.cc: the episode's users from EpisodeSeed(run seed, episode).
+  // As every mode starts an episode: the users from EpisodeSeed(run seed, episode).
   // StartEpisode also places static_kmeans at its centroids (SPEC 8).
   absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config_->method);
   if (!method.ok()) return method.status();
@@ -103,6 +103,7 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   }
   reset_ = true;
   episode_ = e;
+  steps_.clear();
   row_ = experiment::EpisodeRow{};
   row_.method = config_->method;
   row_.seed = config_->run.seed;
@@ -153,6 +154,7 @@ absl::Status EnvService::TakeStep(PendingStep* pending) {
     experiment::FinishEpisode(env_->t(), &row);
     ToProto(row, env_->t(), out.mutable_episode());
   }
+  steps_.push_back(out);
   return absl::OkStatus();
 }
 
@@ -245,6 +247,19 @@ absl::Status EnvService::GetState(const pb::GetStateRequest& request,
   return absl::OkStatus();
 }
 
+absl::Status EnvService::GetSteps(const pb::GetStepsRequest& request,
+                                  pb::GetStepsResponse* response) {
+  absl::MutexLock lock(&mu_);
+  if (!reset_) {
+    return absl::FailedPreconditionError("GetSteps: no episode started (call Reset first)");
+  }
+  response->Clear();
+  response->set_episode(episode_);
+  for (pb::StepResponse& step : steps_) response->add_steps()->Swap(&step);
+  steps_.clear();
+  return absl::OkStatus();
+}
+
 absl::Status EnvService::EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
                                             pb::EvaluateDeploymentResponse* response) {
   // Pure: no env state involved, so no lock.
@@ -302,6 +317,11 @@ grpc::Status EnvGrpcService::Step(
 grpc::Status EnvGrpcService::GetState(grpc::ServerContext*, const pb::GetStateRequest* request,
                                       pb::GetStateResponse* response) {
   return Forward(metrics_, "GetState", [&] { return impl_->GetState(*request, response); });
+}
+
+grpc::Status EnvGrpcService::GetSteps(grpc::ServerContext*, const pb::GetStepsRequest* request,
+                                      pb::GetStepsResponse* response) {
+  return Forward(metrics_, "GetSteps", [&] { return impl_->GetSteps(*request, response); });
 }
 
 grpc::Status EnvGrpcService::EvaluateDeployment(grpc::ServerContext*,

@@ -1,5 +1,5 @@
 // The EnvService (protos/scfl/v1/env.proto) over core/env: one env::SwarmEnv built from the run
-// config, reset exactly as core/experiment/trainer.cc resets it (env::EpisodeSeed(seed, episode)
+// config, reset as every mode resets it (experiment::StartEpisode, env::EpisodeSeed(seed, episode)
 // and the chain's phase of the episode), stepped through the barrier of env.proto, with the
 // episode's row accumulated as the embedded Trainer accumulates it. No algorithm of its own
 // (ARCHITECTURE principle 2): validation, the barrier, conversions and metrics.
@@ -53,6 +53,10 @@ class EnvService final : public EnvApi {
   // Errors: FailedPrecondition before Reset.
   absl::Status GetState(const pb::GetStateRequest& request,
                         pb::GetStateResponse* response) override;
+  // The steps taken since the last Reset or GetSteps (at most the horizon), then forgotten.
+  // Errors: FailedPrecondition before Reset.
+  absl::Status GetSteps(const pb::GetStepsRequest& request,
+                        pb::GetStepsResponse* response) override;
   // The `scfl evaluate` contract (experiment::EvaluateScenarioJson, SPEC constants); needs no
   // Configure. Errors: InvalidArgument "scenario_json: <problem>".
   absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
@@ -85,6 +89,7 @@ class EnvService final : public EnvApi {
   int episode_ ABSL_GUARDED_BY(mu_) = -1;
   experiment::EpisodeRow row_ ABSL_GUARDED_BY(mu_);  // the running episode's sums
   std::shared_ptr<PendingStep> pending_ ABSL_GUARDED_BY(mu_);
+  std::vector<pb::StepResponse> steps_ ABSL_GUARDED_BY(mu_);  // since Reset / GetSteps
 };
 
 // The gRPC adapter: forwards every call to an EnvApi, maps the status (ToGrpc) and records
@@ -104,6 +109,8 @@ class EnvGrpcService final : public ::scfl::v1::EnvService::Service {
                     grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) override;
   grpc::Status GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,
                         pb::GetStateResponse* response) override;
+  grpc::Status GetSteps(grpc::ServerContext* context, const pb::GetStepsRequest* request,
+                        pb::GetStepsResponse* response) override;
   grpc::Status EvaluateDeployment(grpc::ServerContext* context,
                                   const pb::EvaluateDeploymentRequest* request,
                                   pb::EvaluateDeploymentResponse* response) override;

@@ -50,6 +50,11 @@ grpc::Status LearnerGrpcService::Act(
   return grpc::Status::OK;
 }
 
+grpc::Status LearnerGrpcService::RunSteps(grpc::ServerContext*, const pb::RunStepsRequest* request,
+                                          pb::RunStepsResponse* response) {
+  return Forward("RunSteps", &LearnerApi::RunSteps, request, response);
+}
+
 grpc::Status LearnerGrpcService::GetRewardStats(grpc::ServerContext*,
                                                 const pb::GetRewardStatsRequest* request,
                                                 pb::GetRewardStatsResponse* response) {

@@ -10,6 +10,7 @@
 #include "core/experiment/gbs_server.h"
 #include "core/experiment/networks.h"
 #include "core/experiment/run_options.h"
+#include "services/common/clients.h"
 #include "services/common/convert.h"
 
 namespace scfl::services {
@@ -40,7 +41,14 @@ absl::StatusOr<nn::Vector> InitialGlobalActor(const experiment::RunConfig& confi
   return server->actor_params();
 }
 
-LearnerService::LearnerService(Metrics* metrics) : metrics_(metrics) {}
+LearnerService::LearnerService(Metrics* metrics, EnvConnector connect, std::string env_address)
+    : metrics_(metrics), connect_(std::move(connect)), env_address_(std::move(env_address)) {
+  if (!connect_) {
+    connect_ = [](const std::string& address) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
+      return std::make_unique<EnvClient>(MakeChannel(address), "env at " + address);
+    };
+  }
+}
 
 absl::StatusOr<experiment::UavAgent*> LearnerService::Configured() {
   if (!agent_.has_value()) {
@@ -66,10 +74,78 @@ absl::Status LearnerService::Configure(const pb::ConfigureLearnerRequest& reques
   absl::StatusOr<experiment::UavAgent> agent =
       experiment::UavAgent::Create(request.uav_id(), config->run, *method, *params);
   if (!agent.ok()) return agent.status();
+  const std::string env_address =
+      env_address_.empty() ? request.env_address() : env_address_;
+  std::unique_ptr<EnvApi> env;
+  if (!env_address.empty()) {
+    absl::StatusOr<std::unique_ptr<EnvApi>> e = connect_(env_address);
+    if (!e.ok()) return Prefixed(e.status(), "env_address: ");
+    env = *std::move(e);
+  }
   response->set_obs_dim(lo.obs_dim);
   response->set_num_params(shape.num_params());
   absl::MutexLock lock(&mu_);
   agent_.emplace(*std::move(agent));
+  env_ = std::move(env);
+  return absl::OkStatus();
+}
+
+absl::Status LearnerService::RunSteps(const pb::RunStepsRequest& request,
+                                      pb::RunStepsResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::UavAgent*> agent = Configured();
+  if (!agent.ok()) return agent.status();
+  experiment::UavAgent& a = **agent;
+  if (env_ == nullptr) {
+    return absl::FailedPreconditionError(
+        "RunSteps: no env to step (Configure with env_address, or start the learner with "
+        "--env-address)");
+  }
+  if (request.max_steps() < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("max_steps: %d, must be >= 1", request.max_steps()));
+  }
+  absl::StatusOr<nn::Vector> obs = FromProto(request.observation(), "observation", a.obs_dim());
+  if (!obs.ok()) return obs.status();
+  const int id = a.id();
+  const int k = a.learner().options().num_objectives;
+  pb::StepRequest step;
+  pb::StepResponse result;
+  nn::Vector reward(k);
+  int t = request.t();
+  int steps = 0;
+  bool done = false;
+  // Algorithm 1, l. 4-7 for this UAV: act on o_i(t), submit a_i(t) to the env's barrier, store
+  // the transition with r_i(t), go on with o_i(t + 1).
+  while (steps < request.max_steps() && !done) {
+    absl::StatusOr<std::optional<experiment::Action>> act = a.Step(nullptr, false, &*obs, false);
+    if (!act.ok()) return act.status();
+    step.Clear();
+    step.set_t(t);
+    pb::UavAction* ua = step.add_actions();
+    ua->set_uav_id(id);
+    ua->set_action((**act).action);
+    if (absl::Status s = env_->Step(step, &result); !s.ok()) return Prefixed(s, "env: ");
+    const pb::Matrix& r = result.rewards();
+    const pb::Matrix& o = result.observations();
+    if (r.rows() != k || r.cols() <= id || r.data_size() != r.rows() * r.cols() ||
+        o.rows() != a.obs_dim() || o.cols() <= id || o.data_size() != o.rows() * o.cols()) {
+      return absl::InternalError("env: Step answered rewards or observations of the wrong shape");
+    }
+    reward = Eigen::Map<const nn::Vector>(r.data().data() + static_cast<ptrdiff_t>(id) * k, k);
+    done = result.done();
+    if (absl::StatusOr<std::optional<experiment::Action>> stored = a.Step(&reward, done, nullptr,
+                                                                         false);
+        !stored.ok()) {
+      return stored.status();
+    }
+    *obs = Eigen::Map<const nn::Vector>(
+        o.data().data() + static_cast<ptrdiff_t>(id) * a.obs_dim(), a.obs_dim());
+    ++t;
+    ++steps;
+  }
+  response->set_steps(steps);
+  response->set_done(done);
   return absl::OkStatus();
 }
 

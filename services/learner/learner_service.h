@@ -18,6 +18,9 @@
 #define SCFL_SERVICES_LEARNER_LEARNER_SERVICE_H_
 
 #include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
 #include <optional>
 #include <vector>
 
@@ -47,7 +50,14 @@ class LearnerService final : public LearnerApi {
  public:
   // `metrics` may be nullptr (nothing recorded); the class itself records nothing today (the gRPC
   // adapter records the RPCs), it is kept for symmetry with the other services.
-  explicit LearnerService(Metrics* metrics);
+  // Connects this learner to the run's EnvService at an address, for RunSteps. The default is a
+  // gRPC client (EnvClient over MakeChannel); tests pass an in-process env.
+  using EnvConnector =
+      std::function<absl::StatusOr<std::unique_ptr<EnvApi>>(const std::string& address)>;
+  // `env_address`, when non-empty, is used for RunSteps instead of the address Configure gives
+  // (scfl-learner --env-address: the env as this host reaches it).
+  explicit LearnerService(Metrics* metrics, EnvConnector connect = {},
+                          std::string env_address = "");
 
   // Makes this process UAV request.uav_id of the run config with the global actor given; replaces
   // any previous agent (fresh streams, empty interval, zero counters). Errors: InvalidArgument
@@ -60,6 +70,12 @@ class LearnerService final : public LearnerApi {
   // stored with feedback.done), then the observation (when non-empty: obs_dim values; acts, greedy
   // or sampled, and keeps the action pending). An empty request is InvalidArgument.
   absl::Status Act(const pb::ActRequest& request, pb::ActResponse* response) override;
+  // Steps the episode with the other learners through the env's Step barrier (see
+  // learner.proto). Errors: FailedPrecondition before Configure or without an env address, and
+  // as Act; InvalidArgument "max_steps" < 1, "observation" not obs_dim finite values; the env's
+  // error, prefixed "env: " (the steps taken before it stay stored). The call holds the learner
+  // for the whole rollout.
+  absl::Status RunSteps(const pb::RunStepsRequest& request, pb::RunStepsResponse* response) override;
   absl::Status GetRewardStats(const pb::GetRewardStatsRequest& request,
                               pb::GetRewardStatsResponse* response) override;
   // Errors: InvalidArgument for "global" not K moments or empty (count 0); FailedPrecondition with
@@ -98,8 +114,11 @@ class LearnerService final : public LearnerApi {
   absl::StatusOr<experiment::UavAgent*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
   Metrics* metrics_;
+  EnvConnector connect_;
+  const std::string env_address_;  // the override of Configure's env_address
   absl::Mutex mu_;
   std::optional<experiment::UavAgent> agent_ ABSL_GUARDED_BY(mu_);
+  std::unique_ptr<EnvApi> env_ ABSL_GUARDED_BY(mu_);  // the run's env, for RunSteps
 };
 
 // The gRPC adapter: forwards every call to `api`, maps the status (ToGrpc) and records each call
@@ -114,6 +133,8 @@ class LearnerGrpcService final : public ::scfl::v1::LearnerService::Service {
                          pb::ConfigureLearnerResponse* response) override;
   grpc::Status Act(grpc::ServerContext* context,
                    grpc::ServerReaderWriter<pb::ActResponse, pb::ActRequest>* stream) override;
+  grpc::Status RunSteps(grpc::ServerContext* context, const pb::RunStepsRequest* request,
+                        pb::RunStepsResponse* response) override;
   grpc::Status GetRewardStats(grpc::ServerContext* context, const pb::GetRewardStatsRequest* request,
                               pb::GetRewardStatsResponse* response) override;
   grpc::Status NormaliseRewards(grpc::ServerContext* context,

@@ -1,6 +1,7 @@
 // scfl-learner: the LearnerService over gRPC (services/learner/learner_service.h), one UAV agent.
 //
-//   scfl-learner [--listen HOST:PORT] [--metrics-port P] [--config FILE [--uav-id I]]
+//   scfl-learner [--listen HOST:PORT] [--metrics-port P] [--env-address ADDR]
+//                [--config FILE [--uav-id I]]
 //
 // --listen defaults to 127.0.0.1:0 (port 0: a free port); --metrics-port -1 (the default) serves no
 // metrics, 0 a free port. --config configures the agent before serving as UAV --uav-id (default 0)
@@ -35,6 +36,10 @@ int main(int argc, char** argv) {
   app.add_option("--config", config_path,
                  "Run config YAML to configure the agent with at start (initial global actor)");
   app.add_option("--uav-id", uav_id, "The UAV this agent is, with --config");
+  std::string env_address;
+  app.add_option("--env-address", env_address,
+                 "host:port of the run's scfl-env as this host reaches it (RunSteps); default: "
+                 "the address the driver configures");
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -44,7 +49,7 @@ int main(int argc, char** argv) {
   }
 
   Metrics metrics;
-  LearnerService service(&metrics);
+  LearnerService service(&metrics, {}, env_address);
   if (!config_path.empty()) {
     std::ifstream in(config_path);
     if (!in) {

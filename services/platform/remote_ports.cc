@@ -1,6 +1,7 @@
 #include "services/platform/remote_ports.h"
 
 #include <algorithm>
+#include <functional>
 #include <optional>
 #include <utility>
 
@@ -80,7 +81,29 @@ class RemotePorts::Env final : public experiment::EnvPort {
     }
     response_.Clear();
     if (absl::Status s = env_->Step(request_, &response_); !s.ok()) return s;
-    const pb::StepResponse& r = response_;
+    return Absorb(response_);
+  }
+
+  // The steps the learners took since the last Reset or TakeSteps (EnvService.GetSteps), each
+  // absorbed into the view and handed to `on_step`; returns how many.
+  absl::StatusOr<int> TakeSteps(
+      const std::function<absl::Status(const env::StepResult&)>& on_step) {
+    pb::GetStepsResponse steps;
+    if (absl::Status s = env_->GetSteps(pb::GetStepsRequest(), &steps); !s.ok()) return s;
+    for (const pb::StepResponse& step : steps.steps()) {
+      if (absl::Status s = Absorb(step); !s.ok()) return s;
+      if (absl::Status s = on_step(view_.last); !s.ok()) return s;
+    }
+    return steps.steps_size();
+  }
+
+  const experiment::EnvView& view() const override { return view_; }
+
+ private:
+  EnvApi* env_;
+  int n_, obs_dim_, state_dim_;
+  // One step's answer into the view.
+  absl::Status Absorb(const pb::StepResponse& r) {
     env::StepResult& last = view_.last;
     if (absl::Status s =
             Take(FromProto(r.observations(), "observations", obs_dim_, n_), "env", &last.observations);
@@ -113,11 +136,6 @@ class RemotePorts::Env final : public experiment::EnvPort {
     return absl::OkStatus();
   }
 
-  const experiment::EnvView& view() const override { return view_; }
-
- private:
-  EnvApi* env_;
-  int n_, obs_dim_, state_dim_;
   experiment::EnvView view_;
   pb::StepRequest request_;
   pb::StepResponse response_;
@@ -127,40 +145,35 @@ class RemotePorts::Env final : public experiment::EnvPort {
 
 class RemotePorts::Agents final : public experiment::AgentsPort {
  public:
-  explicit Agents(std::vector<LearnerApi*> learners)
+  Agents(std::vector<LearnerApi*> learners, Env* env)
       : learners_(std::move(learners)),
-        fan_out_(std::max<int>(0, static_cast<int>(learners_.size()) - 1)),
-        act_(learners_.size()),
-        acted_(learners_.size()) {}
+        env_(env),
+        fan_out_(std::max<int>(0, static_cast<int>(learners_.size()) - 1)) {}
 
-  absl::Status Step(const nn::Matrix* rewards, bool done, const nn::Matrix* observations,
-                    std::vector<int>* actions) override {
-    const int n = size();
-    for (int i = 0; i < n; ++i) {
-      pb::ActRequest& r = act_[i];
-      r.Clear();
-      if (rewards != nullptr) {
-        AppendColumn(*rewards, i, r.mutable_feedback()->mutable_raw_reward());
-        r.mutable_feedback()->set_done(done);
-      }
-      if (observations != nullptr) AppendColumn(*observations, i, r.mutable_observation());
+  // Every learner steps the env itself (RunSteps), then the env's log gives the steps.
+  absl::Status Rollout(experiment::EnvPort&, int t, int max_steps,
+                       const std::function<absl::Status(const env::StepResult&)>& on_step) override {
+    const nn::Matrix& obs = env_->view().last.observations;
+    std::vector<int> steps(size());
+    if (absl::Status s = ForLearners([&](int i) -> absl::Status {
+          pb::RunStepsRequest r;
+          r.set_t(t);
+          AppendColumn(obs, i, r.mutable_observation());
+          r.set_max_steps(max_steps);
+          pb::RunStepsResponse out;
+          if (absl::Status c = learners_[i]->RunSteps(r, &out); !c.ok()) return c;
+          steps[i] = out.steps();
+          return absl::OkStatus();
+        });
+        !s.ok()) {
+      return s;
     }
-    // All requests out first, then all answers (remote learners work concurrently).
-    std::vector<absl::Status> started(n);
-    for (int i = 0; i < n; ++i) started[i] = learners_[i]->StartAct(act_[i]);
-    absl::Status first;
-    for (int i = 0; i < n; ++i) {
-      absl::Status s = started[i].ok() ? learners_[i]->FinishAct(&acted_[i]) : started[i];
-      if (first.ok() && !s.ok()) first = s;
-    }
-    if (!first.ok()) return first;
-    if (observations != nullptr) {
-      actions->resize(n);
-      for (int i = 0; i < n; ++i) {
-        if (!acted_[i].acted()) {
-          return absl::InternalError(absl::StrCat("learner ", i, ": Act returned no action"));
-        }
-        (*actions)[i] = acted_[i].action();
+    absl::StatusOr<int> taken = env_->TakeSteps(on_step);
+    if (!taken.ok()) return taken.status();
+    for (int i = 0; i < size(); ++i) {
+      if (steps[i] != *taken) {
+        return absl::InternalError(absl::StrCat("learner ", i, ": RunSteps took ", steps[i],
+                                                " steps, the env ", *taken));
       }
     }
     return absl::OkStatus();
@@ -284,9 +297,8 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   }
 
   std::vector<LearnerApi*> learners_;
+  Env* env_;
   FanOut fan_out_;
-  std::vector<pb::ActRequest> act_;
-  std::vector<pb::ActResponse> acted_;
 };
 
 // ---------------------------------------------------------------------------------------------
@@ -509,6 +521,7 @@ absl::StatusOr<std::unique_ptr<RemotePorts>> RemotePorts::Configure(
         pb::ConfigureLearnerRequest request;
         request.mutable_config()->set_yaml(yaml);
         request.set_uav_id(i);
+        request.set_env_address(services.env_address);
         *request.mutable_actor_params() = std::move(*joined.mutable_actor_params());
         pb::ConfigureLearnerResponse response;
         return services.learners[i]->Configure(request, &response);
@@ -516,7 +529,7 @@ absl::StatusOr<std::unique_ptr<RemotePorts>> RemotePorts::Configure(
       !s.ok()) {
     return s;
   }
-  p->agents_ = std::make_unique<Agents>(services.learners);
+  p->agents_ = std::make_unique<Agents>(services.learners, p->env_.get());
   p->server_ = std::make_unique<Server>(services.federation);
   p->ports_.agents = p->agents_.get();
   p->ports_.server = p->server_.get();

@@ -1,9 +1,10 @@
 // The gRPC binding of the loop's ports (core/experiment/ports.h): the clients of the three
-// services (services/platform/clients.h), for the distributed and remote modes of `scfl run`.
+// services (services/common/clients.h), for the distributed and remote modes of `scfl run`.
 // Each port converts the domain values to the service's messages and back; the agents port fans
-// out to the N learners concurrently (a step's Act requests all go out before any answer is
-// awaited; the other calls run on a small thread pool), and the first error in UAV order is
-// returned. The new global actor of a round travels with the next call to the learners
+// out to the N learners concurrently (a small thread pool; the first error in UAV order is
+// returned). Per step there is one hop: every learner submits its action to the env's Step
+// barrier itself (RunSteps, for a whole interval), and the driver reads the interval's steps back
+// from the env (GetSteps). The new global actor of a round travels with the next call to the learners
 // (ComputeUpdate, GetFisher or EndInterval), so a round costs two hops: ComputeUpdate and
 // SubmitGradients.
 #ifndef SCFL_SERVICES_PLATFORM_REMOTE_PORTS_H_
@@ -27,6 +28,9 @@ struct ServiceSet {
   EnvApi* env = nullptr;
   FederationApi* federation = nullptr;
   std::vector<LearnerApi*> learners;  // N for a G-MAPPO method (index = UAV id), else empty
+  // The env's address as the learners reach it (ConfigureLearnerRequest.env_address): the
+  // learners step the env themselves (LearnerService.RunSteps).
+  std::string env_address;
 };
 
 class RemotePorts {

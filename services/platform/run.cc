@@ -22,7 +22,7 @@
 #include "core/experiment/embedded.h"
 #include "core/experiment/loop.h"
 #include "core/experiment/strategy.h"
-#include "services/platform/clients.h"
+#include "services/common/clients.h"
 #include "services/platform/remote_ports.h"
 #include "services/platform/launcher.h"
 
@@ -258,6 +258,8 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     set.env = distributed.env.get();
     set.federation = distributed.federation.get();
     for (auto& l : distributed.learners) set.learners.push_back(l.get());
+    set.env_address = options.mode == RunMode::kRemote ? options.env_address
+                                                        : distributed.processes[0]->address();
     absl::StatusOr<std::unique_ptr<RemotePorts>> r = RemotePorts::Configure(*config, yaml, set);
     if (!r.ok()) {
       err << "scfl run: configuring the services: " << r.status().message()

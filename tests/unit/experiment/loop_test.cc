@@ -171,10 +171,15 @@ TEST(LoopTest, RefusesPortsThatDoNotFitTheMethod) {
 class RecordingAgents final : public AgentsPort {
  public:
   explicit RecordingAgents(AgentsPort* agents) : a_(agents) {}
-  absl::Status Step(const nn::Matrix* rewards, bool done, const nn::Matrix* observations,
-                    std::vector<int>* actions) override {
-    log_.push_back(observations == nullptr ? "feedback" : rewards == nullptr ? "act" : "step");
-    return a_->Step(rewards, done, observations, actions);
+  absl::Status Rollout(EnvPort& env, int t, int max_steps,
+                       const std::function<absl::Status(const env::StepResult&)>& on_step) override {
+    int steps = 0;
+    absl::Status s = a_->Rollout(env, t, max_steps, [&](const env::StepResult& r) {
+      ++steps;
+      return on_step(r);
+    });
+    log_.push_back(absl::StrCat("rollout ", t, "+", max_steps, ": ", steps));
+    return s;
   }
   absl::StatusOr<std::vector<align::RewardStats>> RewardStats() override {
     log_.push_back("stats");
@@ -211,8 +216,7 @@ class RecordingAgents final : public AgentsPort {
 };
 
 TEST(LoopTest, TheBroadcastActorTravelsWithTheNextCallToTheAgents) {
-  RunOptions o = TinyOptions(4);
-  o.env.horizon = 10;  // one interval per episode
+  RunOptions o = TinyOptions(4);  // horizon 20, interval 10, minibatch 8, 2 epochs
   o.chain.phases = {env::UrbanPhase(10, 1)};
   for (const char* method : {"scfl", "fed_mappo_ewc"}) {
     SCOPED_TRACE(method);
@@ -222,11 +226,16 @@ TEST(LoopTest, TheBroadcastActorTravelsWithTheNextCallToTheAgents) {
     RecordingAgents agents(ports.agents);
     ports.agents = &agents;
     ASSERT_TRUE(RunLoop(o, *FindMethod(method), ports, {}).ok());
-    std::vector<std::string> want = {"act"};
-    for (int t = 1; t < 10; ++t) want.push_back("step");
-    // 10 samples, minibatch 8: 2 batches per epoch, 2 epochs.
-    want.insert(want.end(), {"feedback", "stats", "normalise", "advantages", "update 0.0",
-                             "update 0.1 +actor", "update 1.0 +actor", "update 1.1 +actor"});
+    // Per interval: 10 samples, minibatch 8: 2 batches per epoch, 2 epochs; the first round of an
+    // interval starts from the actor the previous EndInterval delivered.
+    const std::vector<std::string> rounds = {"stats", "normalise", "advantages", "update 0.0",
+                                             "update 0.1 +actor", "update 1.0 +actor",
+                                             "update 1.1 +actor"};
+    std::vector<std::string> want = {"rollout 0+10: 10"};
+    want.insert(want.end(), rounds.begin(), rounds.end());
+    want.push_back("end +actor");
+    want.push_back("rollout 10+10: 10");
+    want.insert(want.end(), rounds.begin(), rounds.end());
     if (std::string(method) == "fed_mappo_ewc") {
       want.insert(want.end(), {"fishers +actor", "end"});  // the Fisher at the new actor
     } else {

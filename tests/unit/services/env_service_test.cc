@@ -353,6 +353,33 @@ TEST_F(EnvServiceTest, OutOfOrderCallsAreFailedPreconditions) {
   EXPECT_EQ(service_.GetState({}, &st).code(), absl::StatusCode::kFailedPrecondition);
 }
 
+// GetSteps hands back exactly the steps Step answered since the last Reset / GetSteps, once.
+TEST_F(EnvServiceTest, GetStepsReturnsTheStepsTakenSinceTheLastCallOnce) {
+  pb::GetStepsResponse none;
+  EnvService fresh(nullptr);
+  EXPECT_EQ(fresh.GetSteps({}, &none).code(), absl::StatusCode::kFailedPrecondition);
+  ASSERT_TRUE(Reset(1).ok());
+  std::vector<pb::StepResponse> answered(3);
+  for (int t = 0; t < 3; ++t) {
+    ASSERT_TRUE(service_.Step(AllActions(t, ActionsAt(t, dims_.num_uavs())), &answered[t]).ok());
+  }
+  pb::GetStepsResponse got;
+  ASSERT_TRUE(service_.GetSteps({}, &got).ok());
+  EXPECT_EQ(got.episode(), 1);
+  ASSERT_EQ(got.steps_size(), 3);
+  for (int t = 0; t < 3; ++t) {
+    EXPECT_EQ(got.steps(t).SerializeAsString(), answered[t].SerializeAsString()) << t;
+  }
+  ASSERT_TRUE(service_.GetSteps({}, &got).ok());
+  EXPECT_EQ(got.steps_size(), 0);
+  // A reset forgets steps not yet read.
+  pb::StepResponse r;
+  ASSERT_TRUE(service_.Step(AllActions(3, ActionsAt(3, dims_.num_uavs())), &r).ok());
+  ASSERT_TRUE(Reset(2).ok());
+  ASSERT_TRUE(service_.GetSteps({}, &got).ok());
+  EXPECT_EQ(got.steps_size(), 0);
+}
+
 TEST_F(EnvServiceTest, BadRequestsAreRefusedNamingTheFieldAndTheEnvStillSteps) {
   ASSERT_TRUE(Reset(1).ok());
   const int n = dims_.num_uavs();

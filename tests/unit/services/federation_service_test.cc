@@ -125,6 +125,34 @@ class RecordingEnv final : public experiment::EnvPort {
   std::vector<std::vector<int>> actions_;
 };
 
+// An EnvApi that forwards to an in-process EnvService (what a learner's env connection is here).
+class ForwardingEnv final : public EnvApi {
+ public:
+  explicit ForwardingEnv(EnvApi* env) : env_(env) {}
+  absl::Status Configure(const v1::ConfigureEnvRequest& r, v1::ConfigureEnvResponse* o) override {
+    return env_->Configure(r, o);
+  }
+  absl::Status Reset(const v1::ResetRequest& r, v1::ResetResponse* o) override {
+    return env_->Reset(r, o);
+  }
+  absl::Status Step(const v1::StepRequest& r, v1::StepResponse* o) override {
+    return env_->Step(r, o);
+  }
+  absl::Status GetState(const v1::GetStateRequest& r, v1::GetStateResponse* o) override {
+    return env_->GetState(r, o);
+  }
+  absl::Status GetSteps(const v1::GetStepsRequest& r, v1::GetStepsResponse* o) override {
+    return env_->GetSteps(r, o);
+  }
+  absl::Status EvaluateDeployment(const v1::EvaluateDeploymentRequest& r,
+                                  v1::EvaluateDeploymentResponse* o) override {
+    return env_->EvaluateDeployment(r, o);
+  }
+
+ private:
+  EnvApi* env_;
+};
+
 // A run through the service classes in this process: an EnvService, the FederationService and N
 // LearnerServices behind the gRPC binding of the loop's ports (RemotePorts), so that every call
 // of the loop goes through the services' validation and conversions.
@@ -135,9 +163,12 @@ class ServicesRun {
   // Configures every service (RemotePorts::Configure: env, federation, Join + learners).
   void Setup() {
     const bool agents = experiment::UsesAgents(*experiment::FindMethod(config_.method));
-    ServiceSet set{.env = &env_, .federation = &fed_};
+    ServiceSet set{.env = &env_, .federation = &fed_, .env_address = "in-process"};
     for (int i = 0; agents && i < config_.run.env.num_uavs; ++i) {
-      learners_.push_back(std::make_unique<LearnerService>(nullptr));
+      learners_.push_back(std::make_unique<LearnerService>(
+          nullptr, [this](const std::string&) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
+            return std::make_unique<ForwardingEnv>(&env_);
+          }));
       set.learners.push_back(learners_.back().get());
     }
     absl::StatusOr<std::unique_ptr<RemotePorts>> ports =
@@ -181,7 +212,7 @@ class ServicesRun {
  private:
   std::string yaml_;
   experiment::RunConfig config_;
-  EnvService env_{nullptr};
+  EnvService env_{nullptr, absl::Seconds(10)};
   FederationService fed_{nullptr};
   std::vector<std::unique_ptr<LearnerService>> learners_;
   std::unique_ptr<RemotePorts> ports_;

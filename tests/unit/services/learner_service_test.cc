@@ -5,12 +5,15 @@
 // FailedPrecondition; the Act stream over loopback.
 #include "services/learner/learner_service.h"
 
+#include "services/env/env_service.h"
+
 #include <chrono>
 #include <cmath>
 #include <limits>
 #include <memory>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include <gmock/gmock.h>
@@ -470,6 +473,87 @@ TEST_F(LearnerFixture, ConfigureRefusesBadRequestsAndKeepsTheAgent) {
   ASSERT_OK(service_.Act(act, &a));
   Rng fresh = Rng::Stream(config_.run.seed, "agent").Child(kId);
   EXPECT_EQ(a.action(), ref_->Act(Obs(), false, fresh)->action);
+}
+
+// RunSteps: refused without an env to step and for bad requests, changing nothing; with two
+// learners on one in-process env, each rollout takes the steps of the env's barrier together.
+TEST_F(LearnerFixture, RunStepsNeedsAnEnvAndRefusesBadRequests) {
+  v1::RunStepsRequest r;
+  ToProto(Obs(), r.mutable_observation());
+  r.set_max_steps(3);
+  v1::RunStepsResponse out;
+  absl::Status s = service_.RunSteps(r, &out);
+  EXPECT_EQ(s.code(), absl::StatusCode::kFailedPrecondition) << s;
+  EXPECT_THAT(std::string(s.message()), HasSubstr("env"));
+
+  EnvService env(nullptr, absl::Seconds(10));
+  v1::ConfigureEnvRequest ce;
+  ce.mutable_config()->set_yaml(yaml_);
+  v1::ConfigureEnvResponse dims;
+  ASSERT_OK(env.Configure(ce, &dims));
+  v1::ResetRequest rr;
+  v1::ResetResponse reset;
+  ASSERT_OK(env.Reset(rr, &reset));
+  auto connect = [&env](const std::string& address) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
+    EXPECT_EQ(address, "env-host:1");
+    struct Forward final : EnvApi {
+      EnvApi* e;
+      explicit Forward(EnvApi* env) : e(env) {}
+      absl::Status Configure(const v1::ConfigureEnvRequest& q, v1::ConfigureEnvResponse* o) override { return e->Configure(q, o); }
+      absl::Status Reset(const v1::ResetRequest& q, v1::ResetResponse* o) override { return e->Reset(q, o); }
+      absl::Status Step(const v1::StepRequest& q, v1::StepResponse* o) override { return e->Step(q, o); }
+      absl::Status GetState(const v1::GetStateRequest& q, v1::GetStateResponse* o) override { return e->GetState(q, o); }
+      absl::Status GetSteps(const v1::GetStepsRequest& q, v1::GetStepsResponse* o) override { return e->GetSteps(q, o); }
+      absl::Status EvaluateDeployment(const v1::EvaluateDeploymentRequest& q, v1::EvaluateDeploymentResponse* o) override { return e->EvaluateDeployment(q, o); }
+    };
+    return std::make_unique<Forward>(&env);
+  };
+  const int n = config_.run.env.num_uavs;
+  std::vector<std::unique_ptr<LearnerService>> learners;
+  for (int i = 0; i < n; ++i) {
+    learners.push_back(std::make_unique<LearnerService>(nullptr, connect));
+    v1::ConfigureLearnerRequest c = ConfigureRequest();
+    c.set_uav_id(i);
+    c.set_env_address("env-host:1");
+    v1::ConfigureLearnerResponse cr;
+    ASSERT_OK(learners[i]->Configure(c, &cr));
+  }
+  v1::RunStepsRequest bad;
+  bad.set_max_steps(0);
+  ToProto(nn::Vector(nn::Vector::Zero(dims.obs_dim())), bad.mutable_observation());
+  EXPECT_THAT(std::string(learners[0]->RunSteps(bad, &out).message()), StartsWith("max_steps"));
+  bad.set_max_steps(2);
+  bad.clear_observation();
+  bad.add_observation(1.0);
+  EXPECT_THAT(std::string(learners[0]->RunSteps(bad, &out).message()), StartsWith("observation"));
+
+  // Every learner's rollout of 4 steps, concurrently: the env takes 4 steps, each learner stores 4.
+  absl::StatusOr<nn::Matrix> obs = FromProto(reset.observations(), "observations");
+  ASSERT_TRUE(obs.ok());
+  std::vector<std::thread> threads;
+  std::vector<absl::Status> status(n);
+  std::vector<v1::RunStepsResponse> done(n);
+  for (int i = 0; i < n; ++i) {
+    threads.emplace_back([&, i] {
+      v1::RunStepsRequest q;
+      q.set_t(0);
+      ToProto(nn::Vector(obs->col(i)), q.mutable_observation());
+      q.set_max_steps(4);
+      status[i] = learners[i]->RunSteps(q, &done[i]);
+    });
+  }
+  for (std::thread& t : threads) t.join();
+  for (int i = 0; i < n; ++i) {
+    ASSERT_OK(status[i]);
+    EXPECT_EQ(done[i].steps(), 4);
+    EXPECT_FALSE(done[i].done());
+    v1::GetRewardStatsResponse stats;
+    ASSERT_OK(learners[i]->GetRewardStats({}, &stats));
+    EXPECT_EQ(stats.num_steps(), 4);
+  }
+  v1::GetStepsResponse steps;
+  ASSERT_OK(env.GetSteps({}, &steps));
+  EXPECT_EQ(steps.steps_size(), 4);
 }
 
 TEST(LearnerServiceTest, EveryCallBeforeConfigureIsAPrecondition) {

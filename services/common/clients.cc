@@ -1,4 +1,4 @@
-#include "services/platform/clients.h"
+#include "services/common/clients.h"
 
 #include <functional>
 #include <utility>
@@ -130,6 +130,12 @@ absl::Status EnvClient::GetState(const pb::GetStateRequest& request,
                [&](grpc::ClientContext* c) { return stub_->GetState(c, request, response); });
 }
 
+absl::Status EnvClient::GetSteps(const pb::GetStepsRequest& request,
+                                 pb::GetStepsResponse* response) {
+  return Unary(name_, "GetSteps", timeouts_,
+               [&](grpc::ClientContext* c) { return stub_->GetSteps(c, request, response); });
+}
+
 absl::Status EnvClient::EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
                                            pb::EvaluateDeploymentResponse* response) {
   return Unary(name_, "EvaluateDeployment", timeouts_, [&](grpc::ClientContext* c) {
@@ -158,17 +164,10 @@ absl::Status LearnerClient::Act(const pb::ActRequest& request, pb::ActResponse* 
   return Wrap(act_->Call(request, response), name_, "Act");
 }
 
-absl::Status LearnerClient::StartAct(const pb::ActRequest& request) {
-  if (!act_) {
-    act_ = std::make_unique<StreamCall<pb::ActRequest, pb::ActResponse>>(
-        [this](grpc::ClientContext* c) { return stub_->Act(c); }, timeouts_.stream);
-  }
-  return Wrap(act_->Send(request), name_, "Act");
-}
-
-absl::Status LearnerClient::FinishAct(pb::ActResponse* response) {
-  if (!act_) return Wrap(absl::FailedPreconditionError("FinishAct without StartAct"), name_, "Act");
-  return Wrap(act_->Receive(response), name_, "Act");
+absl::Status LearnerClient::RunSteps(const pb::RunStepsRequest& request,
+                                     pb::RunStepsResponse* response) {
+  return Unary(name_, "RunSteps", timeouts_,
+               [&](grpc::ClientContext* c) { return stub_->RunSteps(c, request, response); });
 }
 
 absl::Status LearnerClient::GetRewardStats(const pb::GetRewardStatsRequest& request,

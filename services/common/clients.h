@@ -5,8 +5,8 @@
 // Errors carry the peer's name and the RPC, e.g.
 //   "learner 2 at 127.0.0.1:40123: Act: UNAVAILABLE: Socket closed".
 // Not thread-safe: one driver thread per client.
-#ifndef SCFL_SERVICES_PLATFORM_CLIENTS_H_
-#define SCFL_SERVICES_PLATFORM_CLIENTS_H_
+#ifndef SCFL_SERVICES_COMMON_CLIENTS_H_
+#define SCFL_SERVICES_COMMON_CLIENTS_H_
 
 #include <chrono>
 #include <memory>
@@ -45,6 +45,7 @@ class EnvClient final : public EnvApi {
   absl::Status Reset(const pb::ResetRequest& request, pb::ResetResponse* response) override;
   absl::Status Step(const pb::StepRequest& request, pb::StepResponse* response) override;
   absl::Status GetState(const pb::GetStateRequest& request, pb::GetStateResponse* response) override;
+  absl::Status GetSteps(const pb::GetStepsRequest& request, pb::GetStepsResponse* response) override;
   absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
                                   pb::EvaluateDeploymentResponse* response) override;
 
@@ -63,8 +64,7 @@ class LearnerClient final : public LearnerApi {
   absl::Status Configure(const pb::ConfigureLearnerRequest& request,
                          pb::ConfigureLearnerResponse* response) override;
   absl::Status Act(const pb::ActRequest& request, pb::ActResponse* response) override;
-  absl::Status StartAct(const pb::ActRequest& request) override;
-  absl::Status FinishAct(pb::ActResponse* response) override;
+  absl::Status RunSteps(const pb::RunStepsRequest& request, pb::RunStepsResponse* response) override;
   absl::Status GetRewardStats(const pb::GetRewardStatsRequest& request,
                               pb::GetRewardStatsResponse* response) override;
   absl::Status NormaliseRewards(const pb::NormaliseRewardsRequest& request,
@@ -119,4 +119,4 @@ class FederationClient final : public FederationApi {
 
 }  // namespace scfl::services
 
-#endif  // SCFL_SERVICES_PLATFORM_CLIENTS_H_
+#endif  // SCFL_SERVICES_COMMON_CLIENTS_H_
