@@ -121,7 +121,11 @@ absl::Status EnvClient::Step(const pb::StepRequest& request, pb::StepResponse* r
     step_ = std::make_unique<StreamCall<pb::StepRequest, pb::StepResponse>>(
         [this](grpc::ClientContext* c) { return stub_->Step(c); }, timeouts_.stream);
   }
-  return Wrap(step_->Call(request, response), name_, "Step");
+  absl::Status s = Wrap(step_->Call(request, response), name_, "Step");
+  // One stream per episode: closed after its last step, so that no stream stays open once the
+  // run is over (an open stream holds the env server's graceful shutdown until its deadline).
+  if (s.ok() && response->done()) s = Wrap(step_->Close(), name_, "Step");
+  return s;
 }
 
 absl::Status EnvClient::GetState(const pb::GetStateRequest& request,
