@@ -1,7 +1,8 @@
-// gRPC clients of the three services, each implementing its services/common/api.h interface so the
-// run driver cannot tell them from the in-process classes. Every call carries a deadline; the
-// streaming RPCs keep one stream open per episode (env Step, federation CentralAct) or per
-// aggregation interval (learner Act) and reopen it lazily, each stream with its own deadline.
+// gRPC clients of the three services, each implementing its services/common/api.h interface (the
+// gRPC binding of the loop's ports and the learners' connection to the env use them). Every call
+// carries a deadline; the streaming RPCs keep one stream open per episode (env Step: closed after
+// the step that ends the episode; federation CentralAct) or per use (learner Act) and reopen it
+// lazily, each stream with its own deadline.
 // Errors carry the peer's name and the RPC, e.g.
 //   "learner 2 at 127.0.0.1:40123: Act: UNAVAILABLE: Socket closed".
 // Not thread-safe: one driver thread per client.
