@@ -10,16 +10,10 @@
 #include "core/env/task_chain.h"
 #include "core/experiment/scenario.h"
 #include "services/common/convert.h"
+#include "services/common/grpc_adapter.h"
 #include "services/common/server.h"
 
 namespace scfl::services {
-namespace {
-
-double SecondsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-}
-
-}  // namespace
 
 EnvService::EnvService(Metrics* metrics, absl::Duration step_timeout)
     : metrics_(metrics), step_timeout_(step_timeout) {}
@@ -274,61 +268,45 @@ absl::Status EnvService::EvaluateDeployment(const pb::EvaluateDeploymentRequest&
 // ---------------------------------------------------------------------------------------------
 // The gRPC adapter.
 
-namespace {
-
-template <typename Fn>
-grpc::Status Forward(Metrics* metrics, const char* method, Fn&& fn) {
-  const auto start = std::chrono::steady_clock::now();
-  const absl::Status s = fn();
-  if (metrics != nullptr) metrics->RecordRpc("EnvService", method, SecondsSince(start), s.code());
-  return ToGrpc(s);
-}
-
-}  // namespace
-
 EnvGrpcService::EnvGrpcService(EnvApi* impl, Metrics* metrics) : impl_(impl), metrics_(metrics) {}
 
 grpc::Status EnvGrpcService::Configure(grpc::ServerContext*, const pb::ConfigureEnvRequest* request,
                                        pb::ConfigureEnvResponse* response) {
-  return Forward(metrics_, "Configure", [&] { return impl_->Configure(*request, response); });
+  return ForwardRpc(metrics_, "EnvService", "Configure",
+                    [&] { return impl_->Configure(*request, response); });
 }
 
 grpc::Status EnvGrpcService::Reset(grpc::ServerContext*, const pb::ResetRequest* request,
                                    pb::ResetResponse* response) {
-  return Forward(metrics_, "Reset", [&] { return impl_->Reset(*request, response); });
+  return ForwardRpc(metrics_, "EnvService", "Reset",
+                    [&] { return impl_->Reset(*request, response); });
 }
 
 grpc::Status EnvGrpcService::Step(
     grpc::ServerContext*, grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) {
-  pb::StepRequest request;
-  pb::StepResponse response;
-  while (stream->Read(&request)) {
-    response.Clear();
-    const grpc::Status s =
-        Forward(metrics_, "Step", [&] { return impl_->Step(request, &response); });
-    if (!s.ok()) return s;
-    if (!stream->Write(response)) {
-      return grpc::Status(grpc::StatusCode::CANCELLED, "Step: the client closed the stream");
-    }
-  }
-  return grpc::Status::OK;
+  return ServeStream(metrics_, "EnvService", "Step", stream,
+                     [&](const pb::StepRequest& request, pb::StepResponse* response) {
+                       return impl_->Step(request, response);
+                     });
 }
 
 grpc::Status EnvGrpcService::GetState(grpc::ServerContext*, const pb::GetStateRequest* request,
                                       pb::GetStateResponse* response) {
-  return Forward(metrics_, "GetState", [&] { return impl_->GetState(*request, response); });
+  return ForwardRpc(metrics_, "EnvService", "GetState",
+                    [&] { return impl_->GetState(*request, response); });
 }
 
 grpc::Status EnvGrpcService::GetSteps(grpc::ServerContext*, const pb::GetStepsRequest* request,
                                       pb::GetStepsResponse* response) {
-  return Forward(metrics_, "GetSteps", [&] { return impl_->GetSteps(*request, response); });
+  return ForwardRpc(metrics_, "EnvService", "GetSteps",
+                    [&] { return impl_->GetSteps(*request, response); });
 }
 
 grpc::Status EnvGrpcService::EvaluateDeployment(grpc::ServerContext*,
                                                 const pb::EvaluateDeploymentRequest* request,
                                                 pb::EvaluateDeploymentResponse* response) {
-  return Forward(metrics_, "EvaluateDeployment",
-                 [&] { return impl_->EvaluateDeployment(*request, response); });
+  return ForwardRpc(metrics_, "EnvService", "EvaluateDeployment",
+                    [&] { return impl_->EvaluateDeployment(*request, response); });
 }
 
 }  // namespace scfl::services

@@ -139,11 +139,6 @@ class FederationGrpcService final : public ::scfl::v1::FederationService::Servic
                          pb::FederationStatus* response) override;
 
  private:
-  template <typename Request, typename Response>
-  grpc::Status Forward(const char* method,
-                       absl::Status (FederationApi::*call)(const Request&, Response*),
-                       const Request* request, Response* response);
-
   FederationApi* api_;
   Metrics* metrics_;
 };

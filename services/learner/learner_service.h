@@ -154,11 +154,6 @@ class LearnerGrpcService final : public ::scfl::v1::LearnerService::Service {
                          pb::LearnerStatus* response) override;
 
  private:
-  template <typename Request, typename Response>
-  grpc::Status Forward(const char* method,
-                       absl::Status (LearnerApi::*call)(const Request&, Response*),
-                       const Request* request, Response* response);
-
   LearnerApi* api_;
   Metrics* metrics_;
 };
