@@ -51,6 +51,8 @@ function(scfl_module name)
   endif()
 endfunction()
 
+include(cmake/version.cmake)
+
 set(SCFL_ABSL absl::status absl::statusor absl::strings absl::str_format)
 
 scfl_module(common DEPS)
@@ -59,7 +61,8 @@ scfl_module(nn DEPS scfl_common Eigen3::Eigen ${SCFL_ABSL})
 scfl_module(rl DEPS scfl_nn)
 scfl_module(align DEPS scfl_nn)
 scfl_module(baselines DEPS scfl_rl scfl_align scfl_env)
-scfl_module(experiment DEPS scfl_env scfl_rl scfl_align scfl_baselines yaml-cpp nlohmann_json::nlohmann_json)
+scfl_module(experiment DEPS scfl_env scfl_rl scfl_align scfl_baselines scfl_version yaml-cpp
+            nlohmann_json::nlohmann_json)
 
 add_subdirectory(protos)
 add_subdirectory(services)

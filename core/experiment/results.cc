@@ -3,6 +3,7 @@
 #include <cerrno>
 #include <cmath>
 #include <cstring>
+#include <ctime>
 #include <filesystem>
 #include <system_error>
 #include <utility>
@@ -13,6 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "core/common/version.h"
 #include "core/experiment/config.h"
 
 namespace scfl::experiment {
@@ -152,6 +154,24 @@ absl::StatusOr<RunFolder> RunFolder::Create(const std::string& dir, const RunCon
     out << ToYaml(config);
     out.flush();
     if (!out) return IoError(f.config_path(), "write");
+  }
+  {
+    // What built the run: the version and git commit of the binary (core/common/version.h), and
+    // when the folder was created (UTC, ISO 8601).
+    const std::string path = dir + "/run.json";
+    const std::time_t now = std::time(nullptr);
+    char created[32];
+    std::strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
+    nlohmann::ordered_json j;
+    j["version"] = std::string(Version());
+    j["commit"] = std::string(GitCommit());
+    j["created"] = created;
+    j["method"] = config.method;
+    j["seed"] = config.seed;
+    std::ofstream out(path, std::ios::binary | std::ios::trunc);
+    out << j.dump(2) << '\n';
+    out.flush();
+    if (!out) return IoError(path, "write");
   }
   f.episodes_ = std::make_unique<std::ofstream>(f.episodes_path(), std::ios::binary | std::ios::trunc);
   if (!*f.episodes_) return IoError(f.episodes_path(), "write");

@@ -2,6 +2,8 @@
 // (rounds.jsonl), the resolved configuration (config.yaml) and checkpoints, all in one run folder:
 //
 //   DIR/config.yaml            ToYaml(config): every key with its effective value
+//   DIR/run.json               version, git commit (core/common/version.h), creation time (UTC),
+//                              method, seed
 //   DIR/episodes.csv           EpisodesCsvHeader() then one EpisodeCsvLine per episode
 //   DIR/rounds.jsonl           one RoundJsonLine per federated round
 //   DIR/evaluations.csv        EvaluationsCsvHeader() then one line per frozen-policy evaluation

@@ -13,6 +13,7 @@
 
 #include "CLI/CLI.hpp"
 #include "absl/time/time.h"
+#include "core/common/version.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
 #include "services/env/env_service.h"
@@ -20,6 +21,7 @@
 int main(int argc, char** argv) {
   using namespace scfl::services;
   CLI::App app{"scfl-env: the SCFL environment service (gRPC)"};
+  app.set_version_flag("--version", scfl::VersionLine("scfl-env"));
   ServeOptions options;
   options.name = "scfl-env";
   options.listen = "127.0.0.1:0";

@@ -12,6 +12,7 @@
 #include <string>
 
 #include "CLI/CLI.hpp"
+#include "core/common/version.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
 #include "services/federation/federation_service.h"
@@ -19,6 +20,7 @@
 int main(int argc, char** argv) {
   using namespace scfl::services;
   CLI::App app{"scfl-federation: the SCFL federation service, the GBS (gRPC)"};
+  app.set_version_flag("--version", scfl::VersionLine("scfl-federation"));
   ServeOptions options;
   options.name = "scfl-federation";
   options.listen = "127.0.0.1:0";

@@ -17,6 +17,7 @@
 #include "CLI/CLI.hpp"
 #include "core/experiment/config.h"
 #include "services/common/convert.h"
+#include "core/common/version.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
 #include "services/learner/learner_service.h"
@@ -24,6 +25,7 @@
 int main(int argc, char** argv) {
   using namespace scfl::services;
   CLI::App app{"scfl-learner: one SCFL UAV agent, the learner service (gRPC)"};
+  app.set_version_flag("--version", scfl::VersionLine("scfl-learner"));
   ServeOptions options;
   options.name = "scfl-learner";
   options.listen = "127.0.0.1:0";
