@@ -2,6 +2,10 @@
 // docs/metrics.md). One Metrics per process: each service class records into the one it is given
 // (embedded mode: all three classes and the driver share one), and Serve() exposes it on
 // --metrics-port at /metrics. Thread-safe (prometheus-cpp's metrics are).
+//
+// A family appears in the exposition only once its process has recorded into it, so each process
+// exports only the series it owns (the driver: episodes; the env: steps; the federation: rounds,
+// Stage 1/3, critic, anchors; every gRPC server: its RPCs), plus scfl_build_info everywhere.
 #ifndef SCFL_SERVICES_COMMON_METRICS_H_
 #define SCFL_SERVICES_COMMON_METRICS_H_
 
@@ -19,18 +23,24 @@ namespace scfl::services {
 
 class Metrics {
  public:
-  Metrics();  // a fresh registry with every family registered
+  Metrics();  // a fresh registry with every family registered, and scfl_build_info set
   ~Metrics();
   Metrics(const Metrics&) = delete;
   Metrics& operator=(const Metrics&) = delete;
 
   std::shared_ptr<prometheus::Registry> registry() const { return registry_; }
 
-  // Driver: one finished episode (gauges of the last episode's KPIs and reward, labelled by method
-  // and phase; an episodes counter; a steps/s gauge).
+  // Driver: the `run` label of the episode families from now on: the last path component of the
+  // run folder `run` ("runs/scfl-seed1/" -> "scfl-seed1"); "" until set.
+  void SetRun(std::string_view run);
+  // Driver: one finished episode. Every episode is one observation of each KPI histogram
+  // (scfl_episode_*: _count/_sum/_bucket, so none is lost between two scrapes) and sets the
+  // last-episode gauges (scfl_last_episode_*), labelled method, phase, run, seed; an episodes
+  // counter; a steps/s gauge (method, run).
   void RecordEpisode(const ::scfl::v1::EpisodeSummary& episode, double steps_per_second);
   // Federation: one applied round (round counter; Stage 1 conflict counters from the diagnostics;
-  // Stage 3 projection counter; per-UAV cosine weight gauges; gradient-norm gauges).
+  // Stage 3 projection counter and anchor dot products; per-UAV cosine weight gauges;
+  // gradient-norm gauges).
   void RecordRound(std::string_view method, const ::scfl::v1::RoundSummary& round);
   // Federation: one critic fit (an interval's ComputeAdvantages): the vector value loss before and
   // after the fit, and the explained variance of each head (K values, in objective order).
@@ -40,8 +50,10 @@ class Metrics {
   void RecordTaskEnd(std::string_view method, int num_anchors, int ewc_tasks);
   // Env: one step taken and its duration.
   void RecordEnvStep(double seconds);
-  // gRPC adapters: one served call's latency and result code.
-  void RecordRpc(std::string_view service, std::string_view method, double seconds,
+  // gRPC adapters: one served call's latency and result code. `service` is the proto service
+  // ("EnvService" or its full name "scfl.v1.EnvService"; exported as the full name), `rpc` the
+  // RPC's name ("Step").
+  void RecordRpc(std::string_view service, std::string_view rpc, double seconds,
                  absl::StatusCode code);
 
   // The text exposition of the registry (what /metrics returns), for tests and `scfl run`.

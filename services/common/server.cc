@@ -21,8 +21,13 @@
 
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "grpc/health/v1/health.grpc.pb.h"
 #include "grpcpp/ext/proto_server_reflection_plugin.h"
 #include "grpcpp/health_check_service_interface.h"
+#include "grpcpp/impl/server_builder_option.h"
+#include "grpcpp/impl/server_builder_plugin.h"
+#include "grpcpp/impl/server_initializer.h"
+#include "prometheus/collectable.h"
 #include "prometheus/exposer.h"
 
 namespace scfl::services {
@@ -79,6 +84,60 @@ void Poke(std::string host, int port) {
   freeaddrinfo(res);
 }
 
+// Records the full names of the services a server was built with ("scfl.v1.EnvService", ...), which
+// only a builder plugin can read (grpc::Service does not expose its name), so that health checking
+// can answer for each of them.
+class ServiceNamesPlugin : public grpc::ServerBuilderPlugin {
+ public:
+  explicit ServiceNamesPlugin(std::shared_ptr<std::vector<std::string>> names)
+      : names_(std::move(names)) {}
+  std::string name() override { return "scfl_service_names"; }
+  void InitServer(grpc::ServerInitializer*) override {}
+  void Finish(grpc::ServerInitializer* si) override {
+    if (const std::vector<std::string>* list = si->GetServiceList()) *names_ = *list;
+  }
+  void ChangeArguments(const std::string&, void*) override {}
+
+ private:
+  std::shared_ptr<std::vector<std::string>> names_;
+};
+
+class ServiceNamesOption : public grpc::ServerBuilderOption {
+ public:
+  explicit ServiceNamesOption(std::shared_ptr<std::vector<std::string>> names)
+      : names_(std::move(names)) {}
+  void UpdateArguments(grpc::ChannelArguments*) override {}
+  void UpdatePlugins(std::vector<std::unique_ptr<grpc::ServerBuilderPlugin>>* plugins) override {
+    plugins->push_back(std::make_unique<ServiceNamesPlugin>(names_));
+  }
+
+ private:
+  std::shared_ptr<std::vector<std::string>> names_;
+};
+
+// Serves a registry and counts the collections (= /metrics requests: the exposer collects once per
+// request), so that an endpoint can wait for one more scrape before it goes.
+class ScrapeCounter : public prometheus::Collectable {
+ public:
+  explicit ScrapeCounter(std::shared_ptr<prometheus::Registry> registry)
+      : registry_(std::move(registry)) {}
+  std::vector<prometheus::MetricFamily> Collect() const override {
+    started_.fetch_add(1);
+    std::vector<prometheus::MetricFamily> out =
+        registry_ ? registry_->Collect() : std::vector<prometheus::MetricFamily>{};
+    served_.fetch_add(1);
+    return out;
+  }
+  int64_t started() const { return started_.load(); }
+  int64_t served() const { return served_.load(); }
+
+ private:
+  std::shared_ptr<prometheus::Registry> registry_;
+  mutable std::atomic<int64_t> started_{0}, served_{0};
+};
+
+std::atomic<int64_t> g_final_scrape_wait_ms{0};
+
 }  // namespace
 
 grpc::Status ToGrpc(const absl::Status& status) {
@@ -121,7 +180,10 @@ absl::StatusOr<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const st
   endpoint->host_ = host;
   try {
     auto exposer = std::make_shared<prometheus::Exposer>(bind, /*num_threads=*/2);
-    if (metrics != nullptr) exposer->RegisterCollectable(metrics->registry());
+    auto counter =
+        std::make_shared<ScrapeCounter>(metrics != nullptr ? metrics->registry() : nullptr);
+    exposer->RegisterCollectable(counter);
+    endpoint->counter_ = counter;
     const std::vector<int> ports = exposer->GetListeningPorts();
     if (ports.empty()) {
       return absl::UnavailableError(absl::StrCat("metrics: no port bound on ", bind));
@@ -134,8 +196,26 @@ absl::StatusOr<std::unique_ptr<MetricsEndpoint>> MetricsEndpoint::Start(const st
   return endpoint;
 }
 
+int64_t MetricsEndpoint::scrapes() const {
+  return counter_ ? static_cast<const ScrapeCounter*>(counter_.get())->served() : 0;
+}
+
+void MetricsEndpoint::SetFinalScrapeWait(std::chrono::milliseconds wait) {
+  g_final_scrape_wait_ms = wait.count();
+}
+
 MetricsEndpoint::~MetricsEndpoint() {
   if (!exposer_) return;
+  const auto* counter = static_cast<const ScrapeCounter*>(counter_.get());
+  const int64_t wait_ms = g_final_scrape_wait_ms.load();
+  if (wait_ms > 0 && counter != nullptr && counter->served() > 0) {
+    // One scrape that starts from now on sees everything recorded so far.
+    const int64_t started = counter->started();
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(wait_ms);
+    while (counter->served() <= started && std::chrono::steady_clock::now() < deadline) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+  }
   // civetweb's listener polls with a 2 s timeout before it sees the stop request; a connection
   // wakes it, so the exposer stops in milliseconds rather than seconds.
   std::atomic<bool> stopped = false;
@@ -182,6 +262,8 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
+  auto service_names = std::make_shared<std::vector<std::string>>();
+  builder.SetOption(std::make_unique<ServiceNamesOption>(service_names));
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &running->port_);
   for (grpc::Service* service : services) builder.RegisterService(service);
   // Unlimited message sizes (an actor is ~22k doubles, a checkpoint several MB).
@@ -195,6 +277,11 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
     return absl::UnavailableError(absl::StrCat("cannot listen on ", options.listen));
   }
   if (grpc::HealthCheckServiceInterface* health = running->server_->GetHealthCheckService()) {
+    // Every name must be registered one by one: the default health service answers NOT_FOUND for
+    // a name it was never given. (SetServingStatus(bool) then flips all of them at shutdown.)
+    for (const std::string& name : *service_names) {
+      if (name.rfind("grpc.", 0) != 0) health->SetServingStatus(name, true);
+    }
     health->SetServingStatus(true);
   }
   return running;
@@ -237,6 +324,28 @@ int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Servic
   std::cerr << options.name << ": signal " << static_cast<int>(byte) << ", shutting down\n";
   (*running)->Shutdown(std::chrono::seconds(5));
   return 0;
+}
+
+absl::StatusOr<std::string> CheckHealth(const std::string& address, const std::string& service,
+                                        std::chrono::milliseconds timeout) {
+  std::shared_ptr<grpc::Channel> channel =
+      grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
+  std::unique_ptr<grpc::health::v1::Health::Stub> stub = grpc::health::v1::Health::NewStub(channel);
+  grpc::ClientContext context;
+  SetDeadline(&context, timeout);
+  context.set_wait_for_ready(true);  // a server still starting gets the whole timeout
+  grpc::health::v1::HealthCheckRequest request;
+  request.set_service(service);
+  grpc::health::v1::HealthCheckResponse response;
+  const grpc::Status status = stub->Check(&context, request, &response);
+  if (!status.ok()) {
+    const std::string what = service.empty() ? address : absl::StrCat(service, " at ", address);
+    return absl::Status(FromGrpc(status).code(),
+                        absl::StrCat(what, ": ", status.error_message().empty()
+                                                     ? "health check failed"
+                                                     : status.error_message()));
+  }
+  return grpc::health::v1::HealthCheckResponse::ServingStatus_Name(response.status());
 }
 
 void TuneProcess() {

@@ -3,6 +3,7 @@
 #define SCFL_SERVICES_COMMON_SERVER_H_
 
 #include <chrono>
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -31,10 +32,12 @@ struct ServeOptions {
   int metrics_port = -1;     // -1: no exposer; 0: a free port; else that port
 };
 
-// Serves `services` (plus gRPC health checking, status SERVING, and server reflection) and the
-// metrics registry on metrics_port until SIGTERM or SIGINT, then shuts down gracefully (in-flight
-// calls get up to 5 s). Prints one line "NAME listening on HOST:PORT metrics on PORT" to stdout
-// (flushed) once serving, so a launcher can read the ports chosen. Returns the process exit code
+// Serves `services` (plus gRPC health checking and server reflection) and the metrics registry on
+// metrics_port until SIGTERM or SIGINT, then shuts down gracefully (in-flight calls get up to 5 s).
+// Health checking (grpc.health.v1.Health/Check) answers SERVING for the server as a whole ("") and
+// for the full name of every service served ("scfl.v1.EnvService", ...), NOT_SERVING once shutting
+// down, NOT_FOUND for any other name. Prints one line "NAME listening on HOST:PORT metrics on PORT"
+// to stdout (flushed) once serving, so a launcher can read the ports chosen. Returns the process exit code
 // (0 after a clean shutdown, 1 if it could not listen, with the reason on stderr).
 int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Service*>& services,
                      Metrics* metrics);
@@ -52,6 +55,14 @@ class MetricsEndpoint {
   MetricsEndpoint& operator=(const MetricsEndpoint&) = delete;
 
   int port() const { return port_; }  // the port bound
+  int64_t scrapes() const;            // /metrics requests served so far
+
+  // Process-wide: how long an endpoint, when it is destroyed, waits for one more scrape, so that
+  // what was recorded since the last scrape (e.g. a run's last episodes) reaches Prometheus. It
+  // waits only if the endpoint has been scraped before (something is scraping it) and returns as
+  // soon as a scrape that started after the destruction began has been served. Default 0 (no
+  // wait); `scfl run --final-scrape-wait S` sets it.
+  static void SetFinalScrapeWait(std::chrono::milliseconds wait);
 
  private:
   MetricsEndpoint() = default;
@@ -59,7 +70,15 @@ class MetricsEndpoint {
   std::string host_;
   int port_ = -1;
   std::shared_ptr<void> exposer_;  // prometheus::Exposer (kept out of this header)
+  std::shared_ptr<void> counter_;  // the scrape-counting collectable the exposer serves
 };
+
+// grpc.health.v1.Health/Check of `service` ("" = the server as a whole) at `address`, with a
+// deadline of `timeout`: the status name ("SERVING", "NOT_SERVING", ...) of the answer, or the
+// RPC's error (e.g. NotFound for a service the server does not know, Unavailable when nothing
+// answers). `scfl health` and the container HEALTHCHECKs use it.
+absl::StatusOr<std::string> CheckHealth(const std::string& address, const std::string& service,
+                                        std::chrono::milliseconds timeout);
 
 // The serving half of ServeUntilSignal without the signal handling and the stdout line, for
 // tests and for hosts that own their lifetime: the same builder, health service, reflection and

@@ -14,6 +14,7 @@
 #include "scfl/v1/federation.grpc.pb.h"
 #include "scfl/v1/learner.grpc.pb.h"
 #include "services/platform/clients.h"
+#include "services/common/server.h"
 #include "services/platform/launcher.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "tests/integration/process_util.h"
@@ -22,6 +23,7 @@ namespace scfl {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
 using namespace testing_util;
 namespace pb = ::scfl::v1;
 
@@ -90,6 +92,21 @@ TEST_F(ServicesRpcTest, HealthCheckingAndReflectionAreOn) {
     ASSERT_TRUE(s.ok()) << p->name() << ": " << s.error_message();
     EXPECT_EQ(resp.status(), grpc::health::v1::HealthCheckResponse::SERVING) << p->name();
   }
+  // Each binary answers for its own service's full name (what the compose healthchecks ask),
+  // NOT_FOUND for another's.
+  const std::pair<const services::ServiceProcess*, const char*> named[] = {
+      {env_.get(), "scfl.v1.EnvService"},
+      {fed_.get(), "scfl.v1.FederationService"},
+      {learner_.get(), "scfl.v1.LearnerService"}};
+  for (const auto& [p, name] : named) {
+    EXPECT_EQ(services::CheckHealth(p->address(), name, std::chrono::seconds(10)).value_or("error"),
+              "SERVING")
+        << p->name() << " " << name;
+  }
+  EXPECT_EQ(services::CheckHealth(env_->address(), "scfl.v1.LearnerService", std::chrono::seconds(10))
+                .status()
+                .code(),
+            absl::StatusCode::kNotFound);
 }
 
 TEST_F(ServicesRpcTest, EnvRefusesMalformedRequestsAndKeepsServing) {
@@ -356,20 +373,29 @@ TEST(LiveMetricsTest, ScrapedMetricsOfADistributedRunPassPromtool) {
   std::string driver;
   ASSERT_TRUE(WaitFor([&] {
     driver = HttpGet(driver_port, "/metrics");
-    return driver.find("scfl_episode_throughput_mbps{") != std::string::npos;
+    return driver.find("scfl_episode_throughput_bytes_per_second_count{") != std::string::npos;
   }, std::chrono::seconds(60))) << driver;
-  for (const char* series : {"scfl_episode_jfi_rate{", "scfl_episode_jfi_load{",
-                             "scfl_episode_coverage_ratio{", "scfl_episode_min_qos_mbps{",
-                             "scfl_episode_reward{", "method=\"scfl\"", "phase=\"urban\""}) {
+  for (const char* series : {"scfl_episode_jfi_rate_count{", "scfl_episode_jfi_load_sum{",
+                             "scfl_episode_coverage_ratio_bucket{", "scfl_last_episode_min_qos_bytes_per_second{",
+                             "scfl_last_episode_reward{", "method=\"scfl\"", "phase=\"urban\"",
+                             "run=\"run\"", "seed=\"1\""}) {
     EXPECT_THAT(driver, HasSubstr(series));
   }
+  // Each process exports only what it owns: no env steps or RPCs at the driver, no episodes or
+  // env steps at the federation.
+  EXPECT_THAT(driver, Not(HasSubstr("scfl_env_steps_total")));
+  EXPECT_THAT(driver, Not(HasSubstr("scfl_rpc_duration_seconds")));
   const std::string fed = HttpGet(fed_port, "/metrics");
   EXPECT_THAT(fed, HasSubstr("scfl_federation_rounds_total"));
   EXPECT_THAT(fed, HasSubstr("scfl_cosine_weight"));
   EXPECT_THAT(fed, HasSubstr("scfl_critic_explained_variance{"));
+  EXPECT_THAT(fed, HasSubstr("scfl_rpc_duration_seconds_count{rpc=\"SubmitGradients\",service=\"scfl.v1.FederationService\"}"));
+  EXPECT_THAT(fed, Not(HasSubstr("scfl_env_steps_total")));
+  EXPECT_THAT(fed, Not(HasSubstr("scfl_episode_")));
   const std::string env = HttpGet(env_port, "/metrics");
   EXPECT_THAT(env, HasSubstr("scfl_env_steps_total"));
   EXPECT_THAT(env, HasSubstr("scfl_rpc_duration_seconds"));
+  EXPECT_THAT(env, Not(HasSubstr("scfl_federation_rounds_total{")));
   for (const std::string* text : std::initializer_list<const std::string*>{&driver, &fed, &env}) {
     bool ok = false;
     const std::string report = Promtool(*text, dir, &ok);

@@ -11,18 +11,23 @@
 #include <regex>
 #include <set>
 #include <string>
+#include <thread>
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "core/common/version.h"
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
+#include "services/env/env_service.h"
+#include "tests/integration/process_util.h"
 
 namespace scfl::services {
 namespace {
 
 using ::testing::HasSubstr;
+using ::testing::Not;
 namespace pb = ::scfl::v1;
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
@@ -359,6 +364,7 @@ std::pair<int, std::string> Promtool(const std::string& text) {
 void RecordOneOfEverything(Metrics* m) {
   pb::EpisodeSummary e;
   e.set_method("scfl");
+  e.set_seed(7);
   e.set_phase("urban");
   e.set_episode(3);
   e.mutable_kpis()->set_throughput_mbps(250.5);
@@ -380,7 +386,13 @@ void RecordOneOfEverything(Metrics* m) {
     r.add_conflicting_pairs(3);
     r.add_conflicts_resolved(2);
     r.add_entropies(i == 0 ? 1.5 : 2.0);
+    auto* norms = r.add_objective_grad_norms();
+    for (double v : {1.0, 2.0, 3.0, 4.0, 5.0}) norms->add_values(v);
   }
+  r.add_anchor_dot_before(-0.5);
+  r.add_anchor_dot_before(0.25);
+  r.add_anchor_dot_after(0.0);
+  r.add_anchor_dot_after(0.25);
   r.set_num_projections(1);
   r.set_g_agg_norm(0.5);
   m->RecordRound("scfl", r);
@@ -395,14 +407,22 @@ void RecordOneOfEverything(Metrics* m) {
 
 TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
   Metrics m;
+  m.SetRun("runs/scfl-seed1/");
   RecordOneOfEverything(&m);
   const std::string text = m.Serialize();
   for (const char* family :
-       {"scfl_episode_throughput_mbps", "scfl_episode_jfi_rate", "scfl_episode_jfi_load",
-        "scfl_episode_coverage_ratio", "scfl_episode_min_qos_mbps", "scfl_episode_reward",
-        "scfl_episode_energy_joules", "scfl_episodes_total", "scfl_run_steps_per_second",
+       {"scfl_build_info", "scfl_episode_throughput_bytes_per_second", "scfl_episode_jfi_rate",
+        "scfl_episode_jfi_load", "scfl_episode_coverage_ratio",
+        "scfl_episode_min_qos_bytes_per_second", "scfl_episode_reward",
+        "scfl_episode_energy_joules", "scfl_episode_violations",
+        "scfl_last_episode_throughput_bytes_per_second", "scfl_last_episode_jfi_rate",
+        "scfl_last_episode_jfi_load", "scfl_last_episode_coverage_ratio",
+        "scfl_last_episode_min_qos_bytes_per_second", "scfl_last_episode_reward",
+        "scfl_last_episode_energy_joules", "scfl_last_episode_violations",
+        "scfl_last_episode_index", "scfl_episodes_total", "scfl_run_steps_per_second",
         "scfl_federation_rounds_total", "scfl_stage1_conflicting_pairs_total",
-        "scfl_stage1_conflicts_resolved_total", "scfl_stage3_projections_total",
+        "scfl_stage1_objective_pairs_total", "scfl_stage1_projections_total",
+        "scfl_stage3_projections_total", "scfl_stage3_anchor_dot_min",
         "scfl_cosine_weight", "scfl_client_grad_norm", "scfl_policy_entropy_nats",
         "scfl_critic_value_loss", "scfl_critic_explained_variance",
         "scfl_anchor_memory_size", "scfl_ewc_tasks",
@@ -428,18 +448,35 @@ TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
 
 TEST(Metrics, RecordedValuesAppearInTheExposition) {
   Metrics m;
+  m.SetRun("runs/scfl-seed1/");
   RecordOneOfEverything(&m);
   const std::string text = m.Serialize();
-  EXPECT_THAT(text, HasSubstr("scfl_episode_throughput_mbps{method=\"scfl\",phase=\"urban\"} 250.5"));
-  EXPECT_THAT(text, HasSubstr("scfl_episode_coverage_ratio{method=\"scfl\",phase=\"urban\"} 0.875"));
-  EXPECT_THAT(text, HasSubstr("scfl_episode_reward{method=\"scfl\",phase=\"urban\"} -12.5"));
-  EXPECT_THAT(text, HasSubstr("scfl_episode_energy_joules{method=\"scfl\",phase=\"urban\"} 4000"));
-  EXPECT_THAT(text, HasSubstr("scfl_episodes_total{method=\"scfl\",phase=\"urban\"} 2"));
-  EXPECT_THAT(text, HasSubstr("scfl_run_steps_per_second{method=\"scfl\"} 1234"));
+  const std::string ep = "{method=\"scfl\",phase=\"urban\",run=\"scfl-seed1\",seed=\"7\"}";
+  // Mbit/s are exported in bytes per second (x 125000).
+  EXPECT_THAT(text, HasSubstr("scfl_last_episode_throughput_bytes_per_second" + ep + " 31312500"));
+  EXPECT_THAT(text, HasSubstr("scfl_last_episode_min_qos_bytes_per_second" + ep + " 156250"));
+  EXPECT_THAT(text, HasSubstr("scfl_last_episode_coverage_ratio" + ep + " 0.875"));
+  EXPECT_THAT(text, HasSubstr("scfl_last_episode_reward" + ep + " -12.5"));
+  EXPECT_THAT(text, HasSubstr("scfl_last_episode_energy_joules" + ep + " 4000"));
+  EXPECT_THAT(text, HasSubstr("scfl_last_episode_index" + ep + " 3"));
+  EXPECT_THAT(text, HasSubstr("scfl_episodes_total" + ep + " 2"));
+  // Every episode is an observation of the histograms: none is lost between two scrapes.
+  EXPECT_THAT(text, HasSubstr("scfl_episode_reward_count" + ep + " 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_reward_sum" + ep + " -25"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_coverage_ratio_bucket{method=\"scfl\",phase=\"urban\","
+                              "run=\"scfl-seed1\",seed=\"7\",le=\"0.85\"} 0"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_coverage_ratio_bucket{method=\"scfl\",phase=\"urban\","
+                              "run=\"scfl-seed1\",seed=\"7\",le=\"0.9\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_episode_violations_sum" + ep + " 4"));
+  EXPECT_THAT(text, HasSubstr("scfl_run_steps_per_second{method=\"scfl\",run=\"scfl-seed1\"} 1234"));
   EXPECT_THAT(text, HasSubstr("scfl_federation_rounds_total{method=\"scfl\"} 2"));
   EXPECT_THAT(text, HasSubstr("scfl_stage1_conflicting_pairs_total{method=\"scfl\"} 12"));
-  EXPECT_THAT(text, HasSubstr("scfl_stage1_conflicts_resolved_total{method=\"scfl\"} 8"));
+  // K = 5 objectives: 10 pairs per client, 2 clients, 2 rounds.
+  EXPECT_THAT(text, HasSubstr("scfl_stage1_objective_pairs_total{method=\"scfl\"} 40"));
+  EXPECT_THAT(text, HasSubstr("scfl_stage1_projections_total{method=\"scfl\"} 8"));
   EXPECT_THAT(text, HasSubstr("scfl_stage3_projections_total{method=\"scfl\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_stage3_anchor_dot_min{method=\"scfl\",when=\"before\"} -0.5"));
+  EXPECT_THAT(text, HasSubstr("scfl_stage3_anchor_dot_min{method=\"scfl\",when=\"after\"} 0"));
   EXPECT_THAT(text, HasSubstr("scfl_cosine_weight{method=\"scfl\",uav=\"1\"} 0.75"));
   EXPECT_THAT(text, HasSubstr("scfl_client_grad_norm{method=\"scfl\",uav=\"0\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_policy_entropy_nats{method=\"scfl\"} 1.75"));
@@ -455,10 +492,32 @@ TEST(Metrics, RecordedValuesAppearInTheExposition) {
   EXPECT_THAT(text, HasSubstr("scfl_env_steps_total 2"));
   EXPECT_THAT(text, HasSubstr("scfl_env_step_duration_seconds_count 2"));
   EXPECT_THAT(text, HasSubstr("scfl_env_step_duration_seconds_bucket{le=\"5e-05\"} 1"));
-  EXPECT_THAT(text, HasSubstr(
-                        "scfl_rpc_duration_seconds_count{method=\"Step\",service=\"EnvService\"} 2"));
-  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"INVALID_ARGUMENT\",method=\"Step\","
-                              "service=\"EnvService\"} 1"));
+  // The RPC's name is the `rpc` label (`method` means a training method), the service its full
+  // gRPC name.
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_duration_seconds_count{rpc=\"Step\","
+                              "service=\"scfl.v1.EnvService\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"INVALID_ARGUMENT\",rpc=\"Step\","
+                              "service=\"scfl.v1.EnvService\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_build_info{commit=\"" + std::string(GitCommit()) +
+                              "\",version=\"" + std::string(Version()) + "\"} 1"));
+}
+
+// A process exports only the families it recorded into (plus its build info): a learner or the
+// federation has no env-step series, the driver no RPC series.
+TEST(Metrics, OnlyRecordedFamiliesAreExported) {
+  Metrics m;
+  std::string text = m.Serialize();
+  EXPECT_THAT(text, HasSubstr("scfl_build_info{"));
+  EXPECT_THAT(text, Not(HasSubstr("scfl_env_steps_total")));
+  EXPECT_THAT(text, Not(HasSubstr("scfl_env_step_duration_seconds")));
+  EXPECT_THAT(text, Not(HasSubstr("scfl_rpc_duration_seconds")));
+  EXPECT_THAT(text, Not(HasSubstr("scfl_episode_")));
+  m.RecordRpc("scfl.v1.LearnerService", "Act", 1e-4, absl::StatusCode::kOk);
+  text = m.Serialize();
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_duration_seconds_count{rpc=\"Act\","
+                              "service=\"scfl.v1.LearnerService\"} 1"));
+  EXPECT_THAT(text, Not(HasSubstr("scfl_env_steps_total")));
+  EXPECT_THAT(text, Not(HasSubstr("scfl_rpc_errors_total{")));
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -508,6 +567,61 @@ TEST(StartServer, ListensOnAUnixSocket) {
   (*s)->Shutdown();
   EXPECT_EQ(StartServer({"t", "unix:", -1}, {}, &m).status().code(),
             absl::StatusCode::kInvalidArgument);
+}
+
+// Health checking answers for the server ("") and for each service's full name, which container
+// HEALTHCHECKs and `scfl health --service` ask for; an unknown name is NOT_FOUND; after Shutdown
+// nothing is SERVING.
+TEST(StartServer, HealthAnswersSERVINGForEachServiceName) {
+  Metrics m;
+  EnvGrpcService env(nullptr, &m);
+  absl::StatusOr<std::unique_ptr<RunningServer>> s = StartServer({"t", "127.0.0.1:0", -1}, {&env}, &m);
+  ASSERT_TRUE(s.ok()) << s.status();
+  const std::string address = (*s)->address();
+  const auto timeout = std::chrono::seconds(5);
+  EXPECT_EQ(CheckHealth(address, "", timeout).value_or("error"), "SERVING");
+  EXPECT_EQ(CheckHealth(address, "scfl.v1.EnvService", timeout).value_or("error"), "SERVING");
+  absl::StatusOr<std::string> unknown = CheckHealth(address, "scfl.v1.Nope", timeout);
+  EXPECT_EQ(unknown.status().code(), absl::StatusCode::kNotFound) << unknown.status();
+  EXPECT_THAT(std::string(unknown.status().message()), HasSubstr("scfl.v1.Nope"));
+  (*s)->Shutdown();
+  EXPECT_NE(CheckHealth(address, "scfl.v1.EnvService", std::chrono::milliseconds(300))
+                .value_or("error"),
+            "SERVING");
+}
+
+// With a final-scrape wait, an endpoint that is being scraped waits (up to the wait) for one more
+// scrape before it goes; one that nobody scrapes goes at once.
+TEST(MetricsEndpoint, WaitsForAFinalScrapeOnlyWhenScraped) {
+  Metrics m;
+  MetricsEndpoint::SetFinalScrapeWait(std::chrono::milliseconds(3000));
+  {
+    auto e = MetricsEndpoint::Start("127.0.0.1", 0, &m);
+    ASSERT_TRUE(e.ok()) << e.status();
+    const auto t0 = std::chrono::steady_clock::now();
+    e->reset();
+    EXPECT_LT(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(1500));
+  }
+  {
+    auto e = MetricsEndpoint::Start("127.0.0.1", 0, &m);
+    ASSERT_TRUE(e.ok()) << e.status();
+    const int port = (*e)->port();
+    auto get = [port] { return !testing_util::HttpGet(port, "/metrics").empty(); };
+    ASSERT_TRUE(get());
+    EXPECT_EQ((*e)->scrapes(), 1);
+    // A scraper that comes back after 500 ms: the destructor waits for it, not for the 3 s.
+    std::thread scraper([&] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(500));
+      get();
+    });
+    const auto t0 = std::chrono::steady_clock::now();
+    e->reset();
+    const auto waited = std::chrono::steady_clock::now() - t0;
+    scraper.join();
+    EXPECT_GE(waited, std::chrono::milliseconds(400));
+    EXPECT_LT(waited, std::chrono::milliseconds(2500));
+  }
+  MetricsEndpoint::SetFinalScrapeWait(std::chrono::milliseconds(0));
 }
 
 }  // namespace
