@@ -18,9 +18,17 @@ namespace scfl::cli {
 int RunDemo(const DemoOptions& options, std::ostream& out, std::ostream& err) {
   namespace fs = std::filesystem;
   std::vector<fs::path> files;
-  if (fs::is_directory(options.examples_dir)) {
-    for (const auto& e : fs::directory_iterator(options.examples_dir))
-      if (e.path().extension() == ".json") files.push_back(e.path());
+  std::error_code ec;
+  if (!fs::is_directory(options.examples_dir, ec)) {
+    err << "scfl demo: --examples " << options.examples_dir
+        << ": no such folder (run from the repository root, or pass --examples configs/examples)\n";
+    return 2;
+  }
+  for (const auto& e : fs::directory_iterator(options.examples_dir, ec))
+    if (e.path().extension() == ".json") files.push_back(e.path());
+  if (files.empty()) {
+    err << "scfl demo: --examples " << options.examples_dir << ": no *.json scenario in it\n";
+    return 2;
   }
   std::sort(files.begin(), files.end());
   out << "== Example deployments (" << options.examples_dir << ") ==\n";

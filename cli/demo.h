@@ -16,7 +16,8 @@ struct DemoOptions {
   int episodes_per_phase = 1;
 };
 
-// Prints the demo to `out`; errors go to `err`. Returns a process exit code.
+// Prints the demo to `out`; errors go to `err`. Returns a process exit code: 2 (one line on `err`)
+// when examples_dir is not a folder or holds no *.json scenario, 1 when an example fails.
 int RunDemo(const DemoOptions& options, std::ostream& out, std::ostream& err);
 
 }  // namespace scfl::cli

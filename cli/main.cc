@@ -1,4 +1,5 @@
 // The `scfl` command.
+#include <chrono>
 #include <fstream>
 #include <iostream>
 
@@ -7,13 +8,17 @@
 #include "cli/demo.h"
 #include "cli/eval.h"
 #include "cli/evaluate.h"
+#include "cli/health.h"
+#include "cli/usage.h"
+#include "core/common/version.h"
+#include "services/common/server.h"
 #include "services/platform/run.h"
 
 int main(int argc, char** argv) {
-  CLI::App app{"scfl: Spatiotemporal Continual Federated Learning for multi-UAV edge networks"};
+  CLI::App app{"scfl: Spatiotemporal Continual Federated Learning for multi-UAV edge networks",
+               "scfl"};
   app.require_subcommand(1);
-  // One line per usage error, like every other error of the command.
-  app.failure_message([](const CLI::App*, const CLI::Error& e) { return std::string("scfl: ") + e.what() + "\n"; });
+  app.set_version_flag("--version", scfl::VersionLine("scfl"), "Print the version and git commit");
 
   std::string scenario;
   auto* evaluate = app.add_subcommand("evaluate", "Evaluate one frozen deployment (JSON, SPEC 7)");
@@ -49,8 +54,7 @@ int main(int argc, char** argv) {
   run_cmd->add_option("--out", run.out_dir, "Run folder (default runs/<method>-seed<seed>)");
   run_cmd->add_option("--mode", mode,
                       "embedded (one process), distributed (the services as local processes over gRPC) or "
-                      "remote (services already running at --*-address)")
-      ->check(CLI::IsMember({"embedded", "distributed", "remote"}));
+                      "remote (services already running at --*-address)");
   run_cmd->add_option("--env-address", run.env_address, "remote mode: host:port of scfl-env");
   run_cmd->add_option("--federation-address", run.federation_address, "remote mode: host:port of scfl-federation");
   run_cmd->add_option("--learner-address", run.learner_addresses,
@@ -61,11 +65,27 @@ int main(int argc, char** argv) {
   auto* method_opt = run_cmd->add_option("--method", method, "Method of the registry (same as --set run.method=NAME)");
   run_cmd->add_option("--set", run.overrides, "Override a config key: key=value (repeatable), e.g. training.epochs=5");
   run_cmd->add_flag("--no-progress", no_progress, "No progress line");
+  double final_scrape_wait_s = 0;
+  run_cmd->add_option("--final-scrape-wait", final_scrape_wait_s,
+                      "With --metrics-port: at the end, wait up to this many seconds for one more "
+                      "Prometheus scrape, so the last episodes reach it (0: none)")
+      ->check(CLI::Range(0.0, 600.0));
 
+  scfl::cli::HealthOptions health;
+  auto* health_cmd = app.add_subcommand(
+      "health", "Check a service's gRPC health (grpc.health.v1): exit 0 when SERVING, else 1");
+  health_cmd->add_option("address", health.address, "host:port (or unix:PATH) of the service")
+      ->required();
+  health_cmd->add_option("--service", health.service,
+                         "Service name, e.g. scfl.v1.EnvService (default: the whole server)");
+  health_cmd->add_option("--timeout", health.timeout_s, "Seconds to wait for the answer")
+      ->check(CLI::Range(0.001, 3600.0));
+
+  if (const int code = scfl::cli::CheckUsage(app, argc, argv, std::cerr); code >= 0) return code;
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    return scfl::cli::ExitOnParseError(app, e, std::cout, std::cerr);
   }
 
   if (*evaluate) {
@@ -77,7 +97,16 @@ int main(int argc, char** argv) {
     }
     return scfl::cli::RunEvaluate(in, std::cout, std::cerr);
   }
+  if (*health_cmd) return scfl::cli::RunHealth(health, std::cout, std::cerr);
   if (*run_cmd) {
+    if (const std::string problem =
+            scfl::cli::CheckChoice("--mode", mode, {"embedded", "distributed", "remote"});
+        !problem.empty()) {
+      std::cerr << "scfl run: " << problem << "\n";
+      return 2;
+    }
+    scfl::services::MetricsEndpoint::SetFinalScrapeWait(
+        std::chrono::milliseconds(static_cast<int64_t>(final_scrape_wait_s * 1000)));
     if (*seed_opt) run.seed = seed;
     if (*method_opt) run.method = method;
     run.mode = mode == "distributed" ? scfl::services::RunMode::kDistributed

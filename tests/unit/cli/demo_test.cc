@@ -40,5 +40,20 @@ TEST(Demo, ABadExampleFailsWithItsName) {
   EXPECT_NE(err.str().find("broken.json"), std::string::npos) << err.str();
 }
 
+// A missing or empty examples folder is a usage error (exit 2, one line), not an empty table.
+TEST(Demo, AMissingOrEmptyExamplesFolderIsRefused) {
+  DemoOptions o;
+  o.examples_dir = ::testing::TempDir() + "/scfl_demo_missing";
+  std::filesystem::remove_all(o.examples_dir);
+  std::ostringstream out, err;
+  EXPECT_EQ(RunDemo(o, out, err), 2);
+  EXPECT_NE(err.str().find("scfl_demo_missing"), std::string::npos) << err.str();
+  EXPECT_EQ(out.str(), "");
+  std::filesystem::create_directories(o.examples_dir);
+  std::ostringstream out2, err2;
+  EXPECT_EQ(RunDemo(o, out2, err2), 2);
+  EXPECT_NE(err2.str().find("no *.json"), std::string::npos) << err2.str();
+}
+
 }  // namespace
 }  // namespace scfl::cli
