@@ -32,7 +32,8 @@ if(Python3_Interpreter_FOUND)
   set_tests_properties(LearningReport.PairedIntervalsMatchHandValues PROPERTIES LABELS learning)
 endif()
 if(TARGET cli_tests)
-  add_dependencies(cli_tests scfl)  # the binary test runs build/bin/scfl
+  # The binary tests run build/bin/scfl and every service binary's --version.
+  add_dependencies(cli_tests scfl scfl-env scfl-learner scfl-federation)
 endif()
 
 # Service classes and adapters (tests/unit/services), label `services`.
@@ -45,6 +46,14 @@ if(service_test_srcs AND TARGET scfl_federation_service AND TARGET scfl_env_serv
   target_compile_definitions(services_tests PRIVATE
     SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SCFL_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   gtest_discover_tests(services_tests PROPERTIES LABELS services DISCOVERY_TIMEOUT 60)
+endif()
+
+# The run driver's pieces that need no process (progress line and summary), label `services`.
+file(GLOB platform_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/platform/*_test.cc)
+if(platform_test_srcs AND TARGET scfl_platform)
+  add_executable(platform_tests ${platform_test_srcs})
+  target_link_libraries(platform_tests PRIVATE scfl_platform GTest::gtest_main GTest::gmock)
+  gtest_discover_tests(platform_tests PROPERTIES LABELS services DISCOVERY_TIMEOUT 60)
 endif()
 
 # The platform over real loopback sockets and processes (tests/integration), label `integration`.

@@ -25,6 +25,7 @@
 #include "services/platform/clients.h"
 #include "services/platform/driver.h"
 #include "services/platform/launcher.h"
+#include "services/platform/progress.h"
 
 namespace scfl::services {
 namespace {
@@ -128,34 +129,6 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Dist
   return absl::OkStatus();
 }
 
-// The progress line: phase, episode, KPIs, steps/s; rewritten in place on a terminal.
-class Progress {
- public:
-  Progress(std::ostream& err, bool enabled, int total_episodes)
-      : err_(err), enabled_(enabled), tty_(isatty(STDERR_FILENO) == 1), total_(total_episodes) {}
-
-  void Episode(const pb::EpisodeSummary& e, double steps_per_second) {
-    if (!enabled_) return;
-    err_ << (tty_ ? "\r\033[K" : "")
-         << absl::StrFormat(
-                "[scfl] %s %d | episode %d/%d | thr %.1f Mbit/s  JFI %.3f  J_load %.3f  cov %.3f  "
-                "min QoS %.2f Mbit/s | reward %.1f | %d rounds | %.0f steps/s",
-                e.phase(), e.episode_in_phase() + 1, e.episode() + 1, total_,
-                e.kpis().throughput_mbps(), e.kpis().jfi_rate(), e.kpis().jfi_load(),
-                e.kpis().coverage(), e.kpis().min_qos_mbps(), e.total_reward(), e.rounds(),
-                steps_per_second)
-         << (tty_ ? "" : "\n") << std::flush;
-  }
-  void Finish() {
-    if (enabled_ && tty_) err_ << "\n";
-  }
-
- private:
-  std::ostream& err_;
-  bool enabled_, tty_;
-  int total_;
-};
-
 }  // namespace
 
 int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream& err) {
@@ -187,6 +160,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
 
   // 2. Metrics.
   Metrics metrics;
+  metrics.SetRun(folder->dir());
   std::unique_ptr<MetricsEndpoint> endpoint;
   if (options.metrics_port >= 0) {
     absl::StatusOr<std::unique_ptr<MetricsEndpoint>> e =
@@ -308,7 +282,8 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
                          : options.mode == RunMode::kRemote ? "remote"
                                                             : "distributed")
       << "results: " << folder->dir()
-      << " (config.yaml, episodes.csv, rounds.jsonl, evaluations.csv, checkpoints/)\n";
+      << " (config.yaml, run.json, episodes.csv, rounds.jsonl, evaluations.csv, checkpoints/)\n";
+  progress.PrintSummary(out);
   return 0;
 }
 
