@@ -67,6 +67,7 @@ scfl_module(experiment DEPS scfl_env scfl_rl scfl_align scfl_baselines scfl_vers
 add_subdirectory(protos)
 add_subdirectory(services)
 add_subdirectory(cli)
+add_subdirectory(clients/python)
 add_subdirectory(bench)
 if(BUILD_TESTING)
   add_subdirectory(tests)

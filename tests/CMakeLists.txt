@@ -66,3 +66,19 @@ if(integration_test_srcs AND TARGET scfl_platform)
   add_dependencies(integration_tests scfl scfl-env scfl-learner scfl-federation)
   gtest_discover_tests(integration_tests PROPERTIES LABELS integration DISCOVERY_TIMEOUT 60)
 endif()
+
+# Deployment: the Python client against a real scfl-env (tests/deploy), label `deploy`. They need
+# Debian's python3 with python3-grpcio and python3-protobuf (scripts/install-deps.sh).
+find_program(SCFL_DEBIAN_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(SCFL_DEBIAN_PYTHON AND TARGET scfl_python_stubs)
+  execute_process(COMMAND ${SCFL_DEBIAN_PYTHON} -c "import grpc, google.protobuf"
+                  RESULT_VARIABLE _grpc_rc OUTPUT_QUIET ERROR_QUIET)
+  if(_grpc_rc EQUAL 0)
+    add_test(NAME Deploy.PythonClientAgainstScflEnv
+             COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/python_client_test.py
+                     ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
+    set_tests_properties(Deploy.PythonClientAgainstScflEnv PROPERTIES LABELS deploy TIMEOUT 300)
+  else()
+    message(STATUS "python3-grpcio / python3-protobuf missing: no Python client test")
+  endif()
+endif()
