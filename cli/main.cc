@@ -61,6 +61,8 @@ int main(int argc, char** argv) {
                       "remote mode: host:port of the scfl-learner of each UAV, in UAV order (repeatable)");
   run_cmd->add_option("--metrics-port", run.metrics_port, "Expose Prometheus metrics on this port (0: a free one)")
       ->check(CLI::Range(0, 65535));
+  run_cmd->add_option("--metrics-host", run.metrics_host,
+                      "Address the metrics endpoint binds (default 127.0.0.1; 0.0.0.0 in a container)");
   auto* seed_opt = run_cmd->add_option("--seed", seed, "Run seed (same as --set run.seed=S)");
   auto* method_opt = run_cmd->add_option("--method", method, "Method of the registry (same as --set run.method=NAME)");
   run_cmd->add_option("--set", run.overrides, "Override a config key: key=value (repeatable), e.g. training.epochs=5");

@@ -1,44 +1,103 @@
 # The platform as separate containers: the env service, the federation service (the GBS), one
-# learner per UAV (N = 4 in configs/*.yaml), Prometheus scraping all of them, and a driver that
-# runs one method over the chain through them (`scfl run --mode remote`). Results land in ./runs.
+# learner per UAV (N = 4 in configs/*.yaml), a driver that runs one method over the chain through
+# them (`scfl run --mode remote`), Prometheus scraping all of them and Grafana with the SCFL
+# dashboard. Results land in ./runs. deploy/README.md is the walk-through:
 #
-#   docker compose -f deploy/docker-compose.yml up --build
+#   mkdir -p runs
+#   SCFL_UID=$(id -u) SCFL_GID=$(id -g) docker compose -f deploy/docker-compose.yml up --build \
+#       --exit-code-from driver     # the stack stops when the driver is done, with its status
 #
-# Change the config or method in the driver's command; the services take theirs from the driver.
+# The driver starts only once every service answers its gRPC health check (scfl health), and
+# Grafana once Prometheus is ready. tests/deploy/compose_local_test.py starts this same topology
+# as local processes from the commands below (parsed from this file), so keep them runnable.
 x-service: &service
-  image: scfl:latest
+  image: scfl:0.1.0
   restart: unless-stopped
+  healthcheck: &health
+    test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--timeout", "2"]
+    interval: 5s
+    timeout: 3s
+    retries: 5
+    start_period: 10s
 
 services:
   env:
     <<: *service
-    build: {context: .., dockerfile: deploy/Dockerfile}
+    build:
+      context: ..
+      dockerfile: deploy/Dockerfile
+      args: {SCFL_GIT_COMMIT: "${SCFL_GIT_COMMIT:-unknown}"}
     command: ["scfl-env", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.EnvService",
+             "--timeout", "2"]
   federation:
     <<: *service
     command: ["scfl-federation", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
-  learner-0:
+    healthcheck:
+      <<: *health
+      test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.FederationService",
+             "--timeout", "2"]
+  learner-0: &learner
     <<: *service
     command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
-  learner-1:
-    <<: *service
-    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
-  learner-2:
-    <<: *service
-    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
-  learner-3:
-    <<: *service
-    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
+             "--timeout", "2"]
+  learner-1: *learner
+  learner-2: *learner
+  learner-3: *learner
   driver:
-    image: scfl:latest
-    depends_on: [env, federation, learner-0, learner-1, learner-2, learner-3]
+    image: scfl:0.1.0
+    restart: "no"
+    user: "${SCFL_UID:-10001}:${SCFL_GID:-10001}"
+    depends_on:
+      env: {condition: service_healthy}
+      federation: {condition: service_healthy}
+      learner-0: {condition: service_healthy}
+      learner-1: {condition: service_healthy}
+      learner-2: {condition: service_healthy}
+      learner-3: {condition: service_healthy}
+    # --final-scrape-wait: the driver stays until Prometheus has scraped its last episodes.
     command: ["scfl", "run", "--config", "configs/quick.yaml", "--mode", "remote",
               "--env-address", "env:50051", "--federation-address", "federation:50051",
               "--learner-address", "learner-0:50051", "--learner-address", "learner-1:50051",
               "--learner-address", "learner-2:50051", "--learner-address", "learner-3:50051",
-              "--metrics-port", "9100", "--out", "/runs/quick-scfl", "--no-progress"]
+              "--metrics-host", "0.0.0.0", "--metrics-port", "9100", "--final-scrape-wait", "15",
+              "--out", "/runs/quick-scfl", "--no-progress"]
+    healthcheck: {disable: true}
     volumes: ["../runs:/runs"]
   prometheus:
-    image: prom/prometheus:latest
-    volumes: ["./prometheus.yml:/etc/prometheus/prometheus.yml:ro"]
+    image: prom/prometheus:v2.42.0
+    command: ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus"]
+    volumes:
+      - "./prometheus.yml:/etc/prometheus/prometheus.yml:ro"
+      - "prometheus-data:/prometheus"
     ports: ["9090:9090"]
+    healthcheck:
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:9090/-/ready"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+  grafana:
+    image: grafana/grafana:10.4.2
+    depends_on:
+      prometheus: {condition: service_healthy}
+    environment:
+      GF_AUTH_ANONYMOUS_ENABLED: "true"
+      GF_AUTH_ANONYMOUS_ORG_ROLE: Viewer
+      GF_DASHBOARDS_DEFAULT_HOME_DASHBOARD_PATH: /var/lib/grafana/dashboards/scfl.json
+    volumes:
+      - "./grafana/provisioning:/etc/grafana/provisioning:ro"
+      - "./grafana/dashboards:/var/lib/grafana/dashboards:ro"
+    ports: ["3000:3000"]
+    healthcheck:
+      test: ["CMD", "wget", "-q", "-O", "/dev/null", "http://127.0.0.1:3000/api/health"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+
+volumes:
+  prometheus-data: {}

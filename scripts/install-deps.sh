@@ -10,6 +10,7 @@ PACKAGES=(
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   prometheus python3-matplotlib
+  python3-grpcio python3-protobuf python3-yaml
 )
 
 missing=()

@@ -82,3 +82,17 @@ if(SCFL_DEBIAN_PYTHON AND TARGET scfl_python_stubs)
     message(STATUS "python3-grpcio / python3-protobuf missing: no Python client test")
   endif()
 endif()
+# deploy/docker-compose.yml checked and its topology run as local processes from its own commands;
+# every Grafana panel query evaluated by Debian's prometheus against a live run (each test prints
+# SKIP and is reported skipped where python3-yaml, prometheus or python3-grpcio is missing).
+if(SCFL_DEBIAN_PYTHON AND TARGET scfl_platform)
+  add_test(NAME Deploy.ComposeStackRunsAsLocalProcesses
+           COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/compose_local_test.py
+                   ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+  add_test(NAME Deploy.EveryDashboardQueryReturnsDataFromALiveRun
+           COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/dashboard_test.py
+                   ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
+  set_tests_properties(Deploy.ComposeStackRunsAsLocalProcesses
+                       Deploy.EveryDashboardQueryReturnsDataFromALiveRun
+                       PROPERTIES LABELS deploy TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+endif()

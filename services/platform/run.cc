@@ -164,14 +164,15 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   std::unique_ptr<MetricsEndpoint> endpoint;
   if (options.metrics_port >= 0) {
     absl::StatusOr<std::unique_ptr<MetricsEndpoint>> e =
-        MetricsEndpoint::Start("127.0.0.1", options.metrics_port, &metrics);
+        MetricsEndpoint::Start(options.metrics_host, options.metrics_port, &metrics);
     if (!e.ok()) {
       err << "scfl run: --metrics-port " << options.metrics_port << ": " << e.status().message()
           << "\n";
       return 2;
     }
     endpoint = *std::move(e);
-    out << "metrics: http://127.0.0.1:" << endpoint->port() << "/metrics\n" << std::flush;
+    out << "metrics: http://" << options.metrics_host << ":" << endpoint->port() << "/metrics\n"
+        << std::flush;
   }
 
   // 3. The services.

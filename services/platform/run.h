@@ -27,6 +27,7 @@ struct PlatformOptions {
   std::string out_dir;                  // "" = runs/<method>-seed<S>
   RunMode mode = RunMode::kEmbedded;
   int metrics_port = -1;                // -1: no exposer; 0: a free port
+  std::string metrics_host = "127.0.0.1";  // the exposer's address (0.0.0.0 in a container)
   bool progress = true;                 // a progress line on `err`
   std::string bin_dir;                  // where scfl-env & co. are ("" = next to this executable)
   // kRemote: host:port of each service (one learner per UAV, in UAV order).

@@ -9,10 +9,19 @@ import time
 START_LINE = re.compile(r"listening on (\S+) metrics on (-?\d+)")
 
 
+_given = set()
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    """A loopback port free now and never given before by this process (two services started
+    one after the other must not get the same one)."""
+    while True:
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        if port not in _given:
+            _given.add(port)
+            return port
 
 
 class Service:
