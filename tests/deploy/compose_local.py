@@ -19,8 +19,14 @@ from procs import Service, free_port
 
 # The compose command trains configs/quick.yaml (75 episodes of 200 steps); the tests run the same
 # command with a shorter chain, so that they take seconds.
-SHORT = ["--set", "chain.0.episodes=2", "--set", "chain.1.episodes=2", "--set",
-         "chain.2.episodes=2", "--set", "env.horizon=40", "--set", "evaluation.episodes=1"]
+def short(episodes_per_phase=2):
+    return ["--set", f"chain.0.episodes={episodes_per_phase}",
+            "--set", f"chain.1.episodes={episodes_per_phase}",
+            "--set", f"chain.2.episodes={episodes_per_phase}",
+            "--set", "env.horizon=40", "--set", "evaluation.episodes=1"]
+
+
+SHORT = short()
 SCFL_BINARIES = ("scfl", "scfl-env", "scfl-learner", "scfl-federation")
 GRPC_PORT, METRICS_PORT = "50051", "9100"
 

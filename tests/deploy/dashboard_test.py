@@ -1,11 +1,12 @@
 #!/usr/bin/env python3
-"""Every panel query of deploy/grafana/dashboards/scfl.json returns data from a live run.
+"""Every panel query of deploy/grafana/dashboards/scfl.json, and every example query of
+docs/metrics.md, returns data from a live run.
 
 usage: dashboard_test.py SOURCE_DIR BIN_DIR STUBS_DIR
 
 Starts the compose topology as local processes (compose_local.py, the file's own commands, a
 shorter chain), Debian's prometheus scraping them with deploy/prometheus.yml's jobs on loopback
-(1 s scrapes), makes one failing RPC (a malformed EvaluateDeployment, so the errors panel has a
+(0.5 s scrapes), makes one failing RPC (a malformed EvaluateDeployment, so the errors panel has a
 series), runs the driver to completion, then evaluates every target of every panel through
 Prometheus's HTTP API (query_range over the run, Grafana's variables set to "All") and fails on an
 error or on a query with no finite value. It also checks that every episode of the run reached
@@ -44,11 +45,13 @@ if missing:
     print(f"SKIP: {', '.join(missing)} not installed (scripts/install-deps.sh installs them)")
     sys.exit(77)  # ctest: skipped (SKIP_RETURN_CODE)
 
-from compose_local import SHORT, Topology  # noqa: E402
+from compose_local import Topology, short  # noqa: E402
 from procs import free_port, wait_for  # noqa: E402
 
 DASHBOARD = os.path.join(SOURCE, "deploy", "grafana", "dashboards", "scfl.json")
-RATE_INTERVAL = "4s"  # Grafana's $__rate_interval for 1 s scrapes (4 x the scrape interval)
+SCRAPE = "500ms"
+RATE_INTERVAL = "2s"  # Grafana's $__rate_interval for these scrapes (4 x the scrape interval)
+EPISODES_PER_PHASE = 4  # a run of several seconds: every series gets several scrapes
 
 
 def panel_queries(dashboard):
@@ -61,6 +64,20 @@ def panel_queries(dashboard):
             for t in p.get("targets", []):
                 out.append((p["title"], t["refId"], t["expr"]))
     walk(dashboard["panels"])
+    return out
+
+
+def doc_queries(path):
+    """(section, line number, expr) of every query line of the ```promql blocks of a doc."""
+    out, inside = [], False
+    with open(path) as f:
+        for n, line in enumerate(f, 1):
+            if line.startswith("```"):
+                inside = line.strip() == "```promql"
+                continue
+            line = line.strip()
+            if inside and line and not line.startswith("#"):
+                out.append((os.path.basename(path), n, line))
     return out
 
 
@@ -115,12 +132,12 @@ class DashboardTest(unittest.TestCase):
         queries = panel_queries(dashboard)
         self.assertGreaterEqual(len(queries), 20)
         tmp = tempfile.mkdtemp(prefix="scfl_dashboard_")
-        topo = Topology(SOURCE, BIN, tmp, SHORT)
+        topo = Topology(SOURCE, BIN, tmp, short(EPISODES_PER_PHASE))
         prometheus = None
         try:
             topo.start_services()
             topo.driver_argv()  # chooses the driver's metrics port for the scrape config
-            prometheus = Prometheus(topo.prometheus_config("1s"), tmp)
+            prometheus = Prometheus(topo.prometheus_config(SCRAPE), tmp)
 
             def services_scraped():
                 r = prometheus.api("query", query="sum(up)")
@@ -144,7 +161,7 @@ class DashboardTest(unittest.TestCase):
             failures = []
             for title, ref, expr in queries:
                 q = substitute(expr, variables)
-                r = prometheus.api("query_range", query=q, start=start - 5, end=end, step="1s")
+                r = prometheus.api("query_range", query=q, start=start - 5, end=end, step="0.5")
                 if r.get("status") != "success":
                     failures.append(f"{title} [{ref}]: {r.get('error')}: {q}")
                     continue
@@ -152,16 +169,27 @@ class DashboardTest(unittest.TestCase):
                           if math.isfinite(float(v))]
                 if not finite:
                     failures.append(f"{title} [{ref}]: no data: {q}")
+            # And every example query of docs/metrics.md.
+            docs = doc_queries(os.path.join(SOURCE, "docs", "metrics.md"))
+            self.assertGreaterEqual(len(docs), 20)
+            for doc, line, q in docs:
+                r = prometheus.api("query_range", query=q, start=start - 5, end=end, step="0.5")
+                if r.get("status") != "success":
+                    failures.append(f"{doc}:{line}: {r.get('error')}: {q}")
+                elif not any(math.isfinite(float(v)) for s in r["data"]["result"]
+                             for _, v in s["values"]):
+                    failures.append(f"{doc}:{line}: no data: {q}")
             self.assertEqual(failures, [], "\n".join(failures))
 
             # No episode was lost to the scrape interval: the counters reached Prometheus whole.
             r = prometheus.api("query", query="sum(max_over_time(scfl_episodes_total[10m]))",
                                time=end)
-            self.assertEqual(float(r["data"]["result"][0]["value"][1]), 6.0, r)
+            self.assertEqual(float(r["data"]["result"][0]["value"][1]), 3.0 * EPISODES_PER_PHASE, r)
             r = prometheus.api("query", query="sum(max_over_time(scfl_episode_reward_count[10m]))",
                                time=end)
-            self.assertEqual(float(r["data"]["result"][0]["value"][1]), 6.0, r)
-            print(f"{len(queries)} panel queries returned data", file=sys.stderr)
+            self.assertEqual(float(r["data"]["result"][0]["value"][1]), 3.0 * EPISODES_PER_PHASE, r)
+            print(f"{len(queries)} panel queries and {len(docs)} docs/metrics.md queries returned "
+                  f"data", file=sys.stderr)
         finally:
             if prometheus:
                 prometheus.stop()

@@ -4,6 +4,7 @@
 #include "cli/usage.h"
 
 #include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <sstream>
@@ -38,8 +39,11 @@ struct Result {
 
 // Runs build/bin/BINARY ARGS, capturing stdout and stderr.
 Result RunBinary(const std::string& binary, const std::string& args) {
-  const std::string dir = ::testing::TempDir();
-  const std::string out = dir + "/scfl_usage_out.txt", err = dir + "/scfl_usage_err.txt";
+  // Unique per process and call: ctest runs these tests in parallel processes.
+  static int calls = 0;
+  const std::string stem =
+      ::testing::TempDir() + "/scfl_usage_" + std::to_string(getpid()) + "_" + std::to_string(++calls);
+  const std::string out = stem + ".out", err = stem + ".err";
   const std::string cmd =
       std::string(SCFL_BIN_DIR) + "/" + binary + " " + args + " >" + out + " 2>" + err;
   const int status = std::system(cmd.c_str());

@@ -589,12 +589,12 @@ TEST(EnvGrpc, AServerOnLoopbackAnswersAStepStreamAndTheHealthCheck) {
     EXPECT_EQ(st.t(), dims.horizon());
   }
   const std::string text = metrics.Serialize();
-  EXPECT_THAT(text, HasSubstr("scfl_rpc_duration_seconds_count{method=\"Step\",service=\"EnvService\"} " +
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_duration_seconds_count{rpc=\"Step\",service=\"scfl.v1.EnvService\"} " +
                               std::to_string(dims.horizon() + 1)));
-  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"INVALID_ARGUMENT\",method=\"Configure\","
-                              "service=\"EnvService\"} 1"));
-  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"FAILED_PRECONDITION\",method=\"Step\","
-                              "service=\"EnvService\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"INVALID_ARGUMENT\",rpc=\"Configure\","
+                              "service=\"scfl.v1.EnvService\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_rpc_errors_total{code=\"FAILED_PRECONDITION\",rpc=\"Step\","
+                              "service=\"scfl.v1.EnvService\"} 1"));
   const std::string scraped = Scrape((*server)->metrics_port());
   EXPECT_THAT(scraped, HasSubstr("200 OK"));
   EXPECT_THAT(scraped, HasSubstr("scfl_env_steps_total " + std::to_string(dims.horizon())));

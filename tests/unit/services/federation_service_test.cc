@@ -1069,7 +1069,7 @@ TEST(FederationGrpcServiceTest, ServesOverLoopbackAndKeepsServingAfterABadReques
     EXPECT_EQ(status.method(), "static_kmeans");
   }
   const std::string text = metrics.Serialize();
-  EXPECT_THAT(text, HasSubstr("service=\"FederationService\""));
+  EXPECT_THAT(text, HasSubstr("service=\"scfl.v1.FederationService\""));
   EXPECT_THAT(text, HasSubstr("CentralAct"));
   (*server)->Shutdown();
 }

@@ -554,7 +554,7 @@ TEST_F(LearnerFixture, TheActStreamServesOverLoopbackUntilABadRequest) {
     EXPECT_EQ(s.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
     EXPECT_THAT(s.error_message(), StartsWith("actor_params"));
   }
-  EXPECT_THAT(metrics.Serialize(), HasSubstr("service=\"LearnerService\""));
+  EXPECT_THAT(metrics.Serialize(), HasSubstr("service=\"scfl.v1.LearnerService\""));
   (*server)->Shutdown();
 }
 
