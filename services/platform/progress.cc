@@ -137,11 +137,11 @@ void Progress::Finish() {
 
 void Progress::PrintSummary(std::ostream& out) const {
   if (phases_.empty()) return;
-  out << absl::StrFormat(
-      "per phase (reward: mean of the first -> last %d episodes; KPIs: mean of the last %d):\n",
-      kSummaryEpisodes, kSummaryEpisodes);
-  out << absl::StrFormat("  %-10s %8s %8s %21s %10s %6s %6s %6s %9s\n", "phase", "episodes",
-                         "time", "reward", "thr Mbit/s", "JFI", "J_load", "cov", "minQoS");
+  // 78 columns: fits a terminal of 80.
+  out << absl::StrFormat("per phase: reward of the first -> last %d episodes, KPIs of the last %d\n",
+                         kSummaryEpisodes, kSummaryEpisodes);
+  out << absl::StrFormat("  %-9s %4s %7s %20s %6s %5s %6s %5s %6s\n", "phase", "eps", "time",
+                         "reward", "Mbit/s", "JFI", "J_load", "cov", "minQoS");
   for (const Phase& p : phases_) {
     const auto& e = p.episodes;
     const size_t n = e.size(), k = std::min(n, kSummaryEpisodes);
@@ -149,7 +149,7 @@ void Progress::PrintSummary(std::ostream& out) const {
     const double first = Mean(e, 0, k, [](const E& x) { return x.total_reward(); });
     const double last = Mean(e, n - k, n, [](const E& x) { return x.total_reward(); });
     out << absl::StrFormat(
-        "  %-10s %8d %8s %9.1f -> %9.1f %10.1f %6.3f %6.3f %6.3f %9.3f\n", p.name,
+        "  %-9s %4d %7s %8.1f -> %-8.1f %6.1f %5.3f %6.3f %5.3f %6.3f\n", p.name,
         static_cast<int>(n), FormatDuration(p.seconds), first, last,
         Mean(e, n - k, n, [](const E& x) { return x.kpis().throughput_mbps(); }),
         Mean(e, n - k, n, [](const E& x) { return x.kpis().jfi_rate(); }),

@@ -86,13 +86,16 @@ TEST(Progress, TheSummaryHasOneRowPerPhaseInChainOrder) {
   p.PrintSummary(out);
   const std::string s = out.str();
   const size_t urban = s.find("\n  urban "), rural = s.find("\n  rural ");
+  for (size_t from = 0, to; (to = s.find('\n', from)) != std::string::npos; from = to + 1) {
+    EXPECT_LE(to - from, 78u) << "fits 80 columns: " << s.substr(from, to - from);
+  }
   ASSERT_NE(urban, std::string::npos) << s;
   ASSERT_NE(rural, std::string::npos) << s;
   EXPECT_LT(urban, rural);
   // urban: first 5 rewards 0..40 (mean 20), last 5 30..70 (mean 50); rural 102 -> 103.
-  EXPECT_THAT(s.substr(urban, rural - urban), HasSubstr("20.0 ->      50.0"));
-  EXPECT_THAT(s.substr(rural), HasSubstr("102.0 ->     103.0"));
-  EXPECT_THAT(s.substr(urban, rural - urban), HasSubstr("       8 "));
+  EXPECT_THAT(s.substr(urban, rural - urban), HasSubstr(" 20.0 -> 50.0 "));
+  EXPECT_THAT(s.substr(rural), HasSubstr(" 102.0 -> 103.0 "));
+  EXPECT_THAT(s.substr(urban, rural - urban), HasSubstr("  urban        8 "));
   std::ostringstream none;
   Progress(err, false, 1).PrintSummary(none);
   EXPECT_EQ(none.str(), "");
