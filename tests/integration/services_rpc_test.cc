@@ -14,9 +14,9 @@
 #include "scfl/v1/federation.grpc.pb.h"
 #include "scfl/v1/learner.grpc.pb.h"
 #include "services/platform/clients.h"
-#include "services/common/server.h"
 #include "services/platform/launcher.h"
 #include "grpc/health/v1/health.grpc.pb.h"
+#include "services/common/server.h"
 #include "tests/integration/process_util.h"
 
 namespace scfl {
