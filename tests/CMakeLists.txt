@@ -32,7 +32,8 @@ if(Python3_Interpreter_FOUND)
   set_tests_properties(LearningReport.PairedIntervalsMatchHandValues PROPERTIES LABELS learning)
 endif()
 if(TARGET cli_tests)
-  add_dependencies(cli_tests scfl)  # the binary test runs build/bin/scfl
+  # The binary tests run build/bin/scfl and every service binary's --version.
+  add_dependencies(cli_tests scfl scfl-env scfl-learner scfl-federation)
 endif()
 
 # Service classes and adapters (tests/unit/services), label `services`.
@@ -47,6 +48,14 @@ if(service_test_srcs AND TARGET scfl_federation_service AND TARGET scfl_env_serv
   gtest_discover_tests(services_tests PROPERTIES LABELS services DISCOVERY_TIMEOUT 60)
 endif()
 
+# The run driver's pieces that need no process (progress line and summary), label `services`.
+file(GLOB platform_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/platform/*_test.cc)
+if(platform_test_srcs AND TARGET scfl_platform)
+  add_executable(platform_tests ${platform_test_srcs})
+  target_link_libraries(platform_tests PRIVATE scfl_platform GTest::gtest_main GTest::gmock)
+  gtest_discover_tests(platform_tests PROPERTIES LABELS services DISCOVERY_TIMEOUT 60)
+endif()
+
 # The platform over real loopback sockets and processes (tests/integration), label `integration`.
 file(GLOB integration_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/integration/*_test.cc)
 if(integration_test_srcs AND TARGET scfl_platform)
@@ -56,4 +65,34 @@ if(integration_test_srcs AND TARGET scfl_platform)
     SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SCFL_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
   add_dependencies(integration_tests scfl scfl-env scfl-learner scfl-federation)
   gtest_discover_tests(integration_tests PROPERTIES LABELS integration DISCOVERY_TIMEOUT 60)
+endif()
+
+# Deployment: the Python client against a real scfl-env (tests/deploy), label `deploy`. They need
+# Debian's python3 with python3-grpcio and python3-protobuf (scripts/install-deps.sh).
+find_program(SCFL_DEBIAN_PYTHON python3 PATHS /usr/bin NO_DEFAULT_PATH)
+if(SCFL_DEBIAN_PYTHON AND TARGET scfl_python_stubs)
+  execute_process(COMMAND ${SCFL_DEBIAN_PYTHON} -c "import grpc, google.protobuf"
+                  RESULT_VARIABLE _grpc_rc OUTPUT_QUIET ERROR_QUIET)
+  if(_grpc_rc EQUAL 0)
+    add_test(NAME Deploy.PythonClientAgainstScflEnv
+             COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/python_client_test.py
+                     ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
+    set_tests_properties(Deploy.PythonClientAgainstScflEnv PROPERTIES LABELS deploy TIMEOUT 300)
+  else()
+    message(STATUS "python3-grpcio / python3-protobuf missing: no Python client test")
+  endif()
+endif()
+# deploy/docker-compose.yml checked and its topology run as local processes from its own commands;
+# every Grafana panel query evaluated by Debian's prometheus against a live run (each test prints
+# SKIP and is reported skipped where python3-yaml, prometheus or python3-grpcio is missing).
+if(SCFL_DEBIAN_PYTHON AND TARGET scfl_platform)
+  add_test(NAME Deploy.ComposeStackRunsAsLocalProcesses
+           COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/compose_local_test.py
+                   ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY})
+  add_test(NAME Deploy.EveryDashboardQueryReturnsDataFromALiveRun
+           COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/dashboard_test.py
+                   ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
+  set_tests_properties(Deploy.ComposeStackRunsAsLocalProcesses
+                       Deploy.EveryDashboardQueryReturnsDataFromALiveRun
+                       PROPERTIES LABELS deploy TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
 endif()
