@@ -41,23 +41,14 @@ void Polyak(const Mlp& online, Scalar tau, Mlp* target) {
   target->set_params((1.0 - tau) * target->params() + tau * online.params());
 }
 
-// Reads a vector of exactly n entries.
-absl::StatusOr<Vector> ReadSized(std::string_view* in, Eigen::Index n, std::string_view what) {
-  absl::StatusOr<Vector> v = nn::ReadVector(in);
-  if (!v.ok()) return v.status();
-  if (v->size() != n) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "FedMaddpg checkpoint: %s has %d entries, expected %d", what, v->size(), n));
-  }
-  return v;
-}
-
 // Reads an Adam state (m, v, t) into a copy of `adam`.
 absl::StatusOr<nn::Adam> ReadAdam(std::string_view* in, const nn::Adam& adam,
                                   std::string_view what) {
-  absl::StatusOr<Vector> m = ReadSized(in, adam.size(), what);
+  absl::StatusOr<Vector> m =
+      nn::ReadVectorOfSize(in, adam.size(), "FedMaddpg checkpoint: " + std::string(what));
   if (!m.ok()) return m.status();
-  absl::StatusOr<Vector> v = ReadSized(in, adam.size(), what);
+  absl::StatusOr<Vector> v =
+      nn::ReadVectorOfSize(in, adam.size(), "FedMaddpg checkpoint: " + std::string(what));
   if (!v.ok()) return v.status();
   absl::StatusOr<int64_t> t = nn::ReadInt(in);
   if (!t.ok()) return t.status();
@@ -341,13 +332,17 @@ absl::Status FedMaddpg::Restore(std::string_view data) {
           "FedMaddpg checkpoint: %s = %d, this learner has %d", kNames[k], *v, expected[k]));
     }
   }
-  absl::StatusOr<Vector> actor = ReadSized(&data, actor_.num_params(), "actor");
+  absl::StatusOr<Vector> actor =
+      nn::ReadVectorOfSize(&data, actor_.num_params(), "FedMaddpg checkpoint: actor");
   if (!actor.ok()) return actor.status();
-  absl::StatusOr<Vector> critic = ReadSized(&data, critic_.num_params(), "critic");
+  absl::StatusOr<Vector> critic =
+      nn::ReadVectorOfSize(&data, critic_.num_params(), "FedMaddpg checkpoint: critic");
   if (!critic.ok()) return critic.status();
-  absl::StatusOr<Vector> target_actor = ReadSized(&data, actor_.num_params(), "target actor");
+  absl::StatusOr<Vector> target_actor =
+      nn::ReadVectorOfSize(&data, actor_.num_params(), "FedMaddpg checkpoint: target actor");
   if (!target_actor.ok()) return target_actor.status();
-  absl::StatusOr<Vector> target_critic = ReadSized(&data, critic_.num_params(), "target critic");
+  absl::StatusOr<Vector> target_critic =
+      nn::ReadVectorOfSize(&data, critic_.num_params(), "FedMaddpg checkpoint: target critic");
   if (!target_critic.ok()) return target_critic.status();
   absl::StatusOr<nn::Adam> actor_adam = ReadAdam(&data, actor_adam_, "actor Adam");
   if (!actor_adam.ok()) return actor_adam.status();

@@ -21,17 +21,6 @@ Vector Flatten(const Matrix& m, int cols) {
   return Eigen::Map<const Vector>(m.data(), m.rows() * cols);
 }
 
-// Reads a vector of exactly `n` entries.
-absl::StatusOr<Vector> ReadSized(std::string_view* in, Eigen::Index n, std::string_view what) {
-  absl::StatusOr<Vector> v = nn::ReadVector(in);
-  if (!v.ok()) return v.status();
-  if (v->size() != n) {
-    return absl::InvalidArgumentError(absl::StrFormat(
-        "MaddpgReplayBuffer: %s has %d entries, expected %d", what, v->size(), n));
-  }
-  return v;
-}
-
 }  // namespace
 
 MaddpgReplayBuffer::MaddpgReplayBuffer(int capacity, int num_agents, int obs_dim, int state_dim,
@@ -177,19 +166,23 @@ absl::Status MaddpgReplayBuffer::ReadFrom(std::string_view* in) {
         capacity_));
   }
   const Eigen::Index nobs = static_cast<Eigen::Index>(num_agents_) * obs_dim_;
-  absl::StatusOr<Vector> states = ReadSized(&rest, state_dim_ * size, "states");
+  absl::StatusOr<Vector> states =
+      nn::ReadVectorOfSize(&rest, state_dim_ * size, "MaddpgReplayBuffer: states");
   if (!states.ok()) return states.status();
-  absl::StatusOr<Vector> next_states = ReadSized(&rest, state_dim_ * size, "next_states");
+  absl::StatusOr<Vector> next_states =
+      nn::ReadVectorOfSize(&rest, state_dim_ * size, "MaddpgReplayBuffer: next_states");
   if (!next_states.ok()) return next_states.status();
-  absl::StatusOr<Vector> obs = ReadSized(&rest, nobs * size, "obs");
+  absl::StatusOr<Vector> obs = nn::ReadVectorOfSize(&rest, nobs * size, "MaddpgReplayBuffer: obs");
   if (!obs.ok()) return obs.status();
-  absl::StatusOr<Vector> next_obs = ReadSized(&rest, nobs * size, "next_obs");
+  absl::StatusOr<Vector> next_obs =
+      nn::ReadVectorOfSize(&rest, nobs * size, "MaddpgReplayBuffer: next_obs");
   if (!next_obs.ok()) return next_obs.status();
-  absl::StatusOr<Vector> actions = ReadSized(&rest, num_agents_ * size, "actions");
+  absl::StatusOr<Vector> actions =
+      nn::ReadVectorOfSize(&rest, num_agents_ * size, "MaddpgReplayBuffer: actions");
   if (!actions.ok()) return actions.status();
-  absl::StatusOr<Vector> rewards = ReadSized(&rest, size, "rewards");
+  absl::StatusOr<Vector> rewards = nn::ReadVectorOfSize(&rest, size, "MaddpgReplayBuffer: rewards");
   if (!rewards.ok()) return rewards.status();
-  absl::StatusOr<Vector> dones = ReadSized(&rest, size, "dones");
+  absl::StatusOr<Vector> dones = nn::ReadVectorOfSize(&rest, size, "MaddpgReplayBuffer: dones");
   if (!dones.ok()) return dones.status();
   for (Eigen::Index k = 0; k < actions->size(); ++k) {
     const Scalar a = (*actions)(k);

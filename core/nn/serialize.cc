@@ -128,6 +128,17 @@ absl::StatusOr<Vector> ReadVector(std::string_view* in) {
   return v;
 }
 
+absl::StatusOr<Vector> ReadVectorOfSize(std::string_view* in, Eigen::Index n,
+                                        std::string_view what) {
+  absl::StatusOr<Vector> v = ReadVector(in);
+  if (!v.ok()) return v.status();
+  if (v->size() != n) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("%s has %d entries, expected %d", what, v->size(), n));
+  }
+  return v;
+}
+
 absl::StatusOr<std::string> ReadString(std::string_view* in) {
   absl::StatusOr<uint64_t> n = ReadCount(*in, kTagString, 1, "String");
   if (!n.ok()) return n.status();

@@ -33,6 +33,8 @@ void AppendString(std::string* out, std::string_view s);
 absl::StatusOr<double> ReadScalar(std::string_view* in);
 absl::StatusOr<int64_t> ReadInt(std::string_view* in);
 absl::StatusOr<Vector> ReadVector(std::string_view* in);
+// ReadVector of exactly `n` entries; InvalidArgument "<what> has M entries, expected n" otherwise.
+absl::StatusOr<Vector> ReadVectorOfSize(std::string_view* in, Eigen::Index n, std::string_view what);
 absl::StatusOr<std::string> ReadString(std::string_view* in);
 
 }  // namespace scfl::nn
