@@ -1,0 +1,48 @@
+// The one main of the three service binaries (scfl-env, scfl-learner, scfl-federation):
+//   NAME [--listen HOST:PORT] [--metrics-port P] [--config FILE] [--version] [the binary's own]
+// --listen defaults to 127.0.0.1:0 (port 0: a free port); --metrics-port -1 (the default) serves
+// no metrics, 0 a free port. --config configures the service from that YAML run config before
+// serving. A usage error, an unreadable config file or a refused config prints one line
+// "NAME: problem" and exits 2. Once serving it prints "NAME listening on HOST:PORT metrics on
+// PORT"; SIGTERM / SIGINT shut it down gracefully (exit 0). See ServeUntilSignal.
+#ifndef SCFL_SERVICES_COMMON_SERVICE_MAIN_H_
+#define SCFL_SERVICES_COMMON_SERVICE_MAIN_H_
+
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "CLI/CLI.hpp"
+#include "absl/status/statusor.h"
+#include "grpcpp/grpcpp.h"
+#include "services/common/metrics.h"
+
+namespace scfl::services {
+
+// What a binary serves: the objects to keep alive while serving, and its gRPC services.
+struct Served {
+  std::vector<std::shared_ptr<void>> keep;
+  std::vector<grpc::Service*> services;
+};
+
+struct ServiceMainSpec {
+  std::string name;         // "scfl-env"
+  std::string description;  // the help text's first line
+  std::string config_help;  // what --config does for this service
+  // Adds the binary's own options (may be empty).
+  std::function<void(CLI::App& app)> add_options;
+  // Builds the service once the options are parsed, configured from `config_yaml` (the text of
+  // --config's file) when given. An error is a refused config: exit 2 with its message.
+  std::function<absl::StatusOr<Served>(Metrics* metrics,
+                                       const std::optional<std::string>& config_yaml)>
+      start;
+};
+
+// Returns the process exit code.
+int ServiceMain(int argc, char** argv, const ServiceMainSpec& spec);
+
+}  // namespace scfl::services
+
+#endif  // SCFL_SERVICES_COMMON_SERVICE_MAIN_H_
