@@ -1,7 +1,9 @@
 #include "core/experiment/embedded.h"
 
+#include <algorithm>
 #include <utility>
 
+#include "core/common/fan_out.h"
 #include "core/experiment/evaluation.h"
 #include "core/experiment/strategy.h"
 
@@ -42,7 +44,9 @@ class EmbeddedRun::Env final : public EnvPort {
 
 class EmbeddedRun::Agents final : public AgentsPort {
  public:
-  explicit Agents(std::vector<UavAgent> agents) : agents_(std::move(agents)) {}
+  explicit Agents(std::vector<UavAgent> agents)
+      : agents_(std::move(agents)),
+        pool_(std::max(0, static_cast<int>(agents_.size()) - 1)) {}
 
   absl::Status Rollout(EnvPort& env, int t, int max_steps,
                        const std::function<absl::Status(const env::StepResult&)>& on_step) override {
@@ -92,18 +96,21 @@ class EmbeddedRun::Agents final : public AgentsPort {
     }
     return num_batches;
   }
+  // The round's gradients, the agents on a small thread pool (each touches only its own state, so
+  // the results do not depend on it).
   absl::Status ComputeUpdates(int epoch, int batch, const nn::Vector* actor,
                               std::vector<align::ClientUpdate>* uploads,
                               std::vector<LocalDiagnostics>* diagnostics) override {
-    uploads->clear();
-    diagnostics->clear();
-    for (UavAgent& a : agents_) {
-      absl::StatusOr<LearnerUpdate> u = a.ComputeUpdate(epoch, batch, actor);
+    const int n = static_cast<int>(agents_.size());
+    uploads->resize(n);
+    diagnostics->resize(n);
+    return pool_.Run(n, [&](int i) -> absl::Status {
+      absl::StatusOr<LearnerUpdate> u = agents_[i].ComputeUpdate(epoch, batch, actor);
       if (!u.ok()) return u.status();
-      uploads->push_back(std::move(u->upload));
-      diagnostics->push_back(std::move(u->diagnostics));
-    }
-    return absl::OkStatus();
+      (*uploads)[i] = std::move(u->upload);
+      (*diagnostics)[i] = std::move(u->diagnostics);
+      return absl::OkStatus();
+    });
   }
   absl::StatusOr<std::vector<align::DiagonalFisher>> Fishers(const nn::Vector* actor) override {
     if (actor != nullptr) {
@@ -134,6 +141,7 @@ class EmbeddedRun::Agents final : public AgentsPort {
   }
 
   std::vector<UavAgent> agents_;
+  FanOut pool_;
   nn::Vector reward_, obs_;   // column scratch
   std::vector<int> actions_;  // a step's actions
 };

@@ -19,7 +19,7 @@
 #include "core/experiment/method.h"
 #include "core/experiment/ports.h"
 #include "services/common/api.h"
-#include "services/platform/fan_out.h"
+#include "core/common/fan_out.h"
 
 namespace scfl::services {
 

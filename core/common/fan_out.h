@@ -1,7 +1,7 @@
-// A fixed pool of threads that runs fn(0..n-1) concurrently and waits for all of them: the driver's
+// A fixed pool of threads that runs fn(0..n-1) concurrently and waits for all of them: the
 // fan-out to the N learners of one round (each call touches one learner only).
-#ifndef SCFL_SERVICES_PLATFORM_FAN_OUT_H_
-#define SCFL_SERVICES_PLATFORM_FAN_OUT_H_
+#ifndef SCFL_CORE_COMMON_FAN_OUT_H_
+#define SCFL_CORE_COMMON_FAN_OUT_H_
 
 #include <condition_variable>
 #include <functional>
@@ -11,7 +11,7 @@
 
 #include "absl/status/status.h"
 
-namespace scfl::services {
+namespace scfl {
 
 class FanOut {
  public:
@@ -37,6 +37,6 @@ class FanOut {
   std::vector<std::thread> threads_;
 };
 
-}  // namespace scfl::services
+}  // namespace scfl
 
-#endif  // SCFL_SERVICES_PLATFORM_FAN_OUT_H_
+#endif  // SCFL_CORE_COMMON_FAN_OUT_H_

@@ -1,6 +1,6 @@
-#include "services/platform/fan_out.h"
+#include "core/common/fan_out.h"
 
-namespace scfl::services {
+namespace scfl {
 
 FanOut::FanOut(int threads) {
   for (int i = 0; i < threads; ++i) threads_.emplace_back([this] { Worker(); });
@@ -68,4 +68,4 @@ void FanOut::Worker() {
   }
 }
 
-}  // namespace scfl::services
+}  // namespace scfl
