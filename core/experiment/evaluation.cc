@@ -10,6 +10,7 @@
 #include "core/baselines/planners.h"
 #include "core/experiment/gbs_server.h"
 #include "core/nn/categorical.h"
+#include "core/experiment/strategy.h"
 #include "core/nn/serialize.h"
 
 namespace scfl::experiment {
@@ -141,8 +142,6 @@ uint64_t EvaluationEpisodeSeed(uint64_t run_seed, int phase_index, int episode) 
       .Next();
 }
 
-bool Learns(const MethodSpec& method) { return method.learner != LearnerKind::kStaticKmeans; }
-
 absl::Status StartEpisode(const RunOptions& options, const MethodSpec& method,
                           uint64_t episode_seed, const env::PhaseSpec& phase, env::SwarmEnv& env) {
   if (absl::Status s = env.Reset(episode_seed, phase); !s.ok()) return s;
@@ -158,31 +157,26 @@ absl::Status StartEpisode(const RunOptions& options, const MethodSpec& method,
 
 absl::StatusOr<std::string> InitialCheckpoint(const RunOptions& options,
                                               const MethodSpec& method) {
-  if (method.learner == LearnerKind::kMappo) {
+  if (UsesAgents(method)) {
     absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);
     if (!server.ok()) return server.status();
     return server->Save();
   }
-  if (method.learner == LearnerKind::kMaddpg) {
-    Rng init = Rng::Stream(options.seed, "maddpg_init");
-    absl::StatusOr<baselines::FedMaddpg> m =
-        baselines::FedMaddpg::Create(MaddpgOptionsOf(options), init);
-    if (!m.ok()) return m.status();
-    return baselines::SerializeFedMaddpgCheckpoint(m->Save(), align::RewardStats(env::kNumObjectives));
+  if (!Learns(method)) {
+    return absl::FailedPreconditionError(
+        absl::StrCat("method ", method.name, " learns nothing: it has no checkpoint"));
   }
-  return absl::FailedPreconditionError(
-      absl::StrCat("method ", method.name, " learns nothing: it has no checkpoint"));
+  absl::StatusOr<std::unique_ptr<baselines::CentralPlanner>> planner = MakePlanner(options, method);
+  if (!planner.ok()) return planner.status();
+  return (*planner)->Save();  // the planner before any step: what a run's federation starts from
 }
 
 absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadPolicy(const RunOptions& options,
                                                          const MethodSpec& method,
                                                          const PolicySource& source) {
-  switch (method.learner) {
-    case LearnerKind::kMappo: return LoadMappo(options, method, source);
-    case LearnerKind::kMaddpg: return LoadMaddpg(options, source);
-    case LearnerKind::kStaticKmeans: return std::make_unique<KmeansPolicy>(options, method);
-  }
-  return absl::InternalError("LoadPolicy: unknown learner kind");
+  if (UsesAgents(method)) return LoadMappo(options, method, source);
+  if (Learns(method)) return LoadMaddpg(options, source);
+  return std::make_unique<KmeansPolicy>(options, method);
 }
 
 absl::StatusOr<std::vector<EvaluationRow>> EvaluatePolicy(const RunOptions& options,

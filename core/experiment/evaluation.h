@@ -35,6 +35,7 @@
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
 #include "core/experiment/run_options.h"
+#include "core/experiment/strategy.h"  // Learns, UsesAgents
 
 namespace scfl::experiment {
 
@@ -99,8 +100,6 @@ absl::StatusOr<std::vector<EvaluationRow>> EvaluateAfterTask(const RunOptions& o
 absl::StatusOr<std::string> InitialCheckpoint(const RunOptions& options,
                                               const MethodSpec& method);
 
-// Whether the method learns anything (G-MAPPO or Fed-MADDPG): it then has an untrained control.
-bool Learns(const MethodSpec& method);
 
 }  // namespace scfl::experiment
 

@@ -6,6 +6,8 @@ namespace scfl::experiment {
 
 bool UsesAgents(const MethodSpec& method) { return method.learner == LearnerKind::kMappo; }
 
+bool Learns(const MethodSpec& method) { return method.learner != LearnerKind::kStaticKmeans; }
+
 absl::StatusOr<std::unique_ptr<baselines::CentralPlanner>> MakePlanner(const RunOptions& options,
                                                                       const MethodSpec& method) {
   switch (method.learner) {

@@ -17,6 +17,10 @@ namespace scfl::experiment {
 // True for the G-MAPPO methods (UavAgent per UAV + GbsServer); false for the central planners.
 bool UsesAgents(const MethodSpec& method);
 
+// True for a method with learnt state (a checkpoint, a trained and an untrained policy): the
+// G-MAPPO methods and Fed-MADDPG; false for the K-means heuristics.
+bool Learns(const MethodSpec& method);
+
 // The central planner of a baseline, built from the run's options and seed: Fed-MADDPG
 // (baselines::FedMaddpgPlanner) or K-means (baselines::KmeansPlanner). FailedPrecondition for a
 // G-MAPPO method; InvalidArgument for bad options.

@@ -10,6 +10,7 @@
 #include "core/experiment/gbs_server.h"
 #include "core/experiment/networks.h"
 #include "core/experiment/run_options.h"
+#include "core/experiment/strategy.h"
 #include "services/common/clients.h"
 #include "services/common/convert.h"
 
@@ -22,7 +23,7 @@ absl::Status Prefixed(const absl::Status& s, const std::string& prefix) {
 }
 
 absl::Status RequireLearners(const experiment::MethodSpec& method) {
-  if (method.learner == experiment::LearnerKind::kMappo) return absl::OkStatus();
+  if (experiment::UsesAgents(method)) return absl::OkStatus();
   return absl::FailedPreconditionError(absl::StrFormat(
       "method %s is a central-planner baseline hosted by the federation service; it has no "
       "learner",
