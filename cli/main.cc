@@ -7,6 +7,8 @@
 #include "cli/demo.h"
 #include "cli/eval.h"
 #include "cli/evaluate.h"
+#include "cli/report.h"
+#include "cli/sweep.h"
 #include "services/platform/run.h"
 
 int main(int argc, char** argv) {
@@ -62,6 +64,12 @@ int main(int argc, char** argv) {
   run_cmd->add_option("--set", run.overrides, "Override a config key: key=value (repeatable), e.g. training.epochs=5");
   run_cmd->add_flag("--no-progress", no_progress, "No progress line");
 
+  // Experiments (docs/experiments.md): their options live in cli/sweep.cc and cli/report.cc.
+  scfl::cli::SweepOptions sweep;
+  auto* sweep_cmd = scfl::cli::AddSweepCommand(app, &sweep);
+  scfl::cli::ReportOptions report;
+  auto* report_cmd = scfl::cli::AddReportCommand(app, &report);
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -86,6 +94,8 @@ int main(int argc, char** argv) {
     run.progress = !no_progress;
     return scfl::services::RunPlatform(run, std::cout, std::cerr);
   }
+  if (*sweep_cmd) return scfl::cli::RunSweep(sweep, std::cout, std::cerr);
+  if (*report_cmd) return scfl::cli::RunReport(report, std::cout, std::cerr);
   if (*eval_cmd) return scfl::cli::RunEval(eval, std::cout, std::cerr);
   if (*demo_cmd) return scfl::cli::RunDemo(demo, std::cout, std::cerr);
   return 0;
