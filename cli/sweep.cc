@@ -361,7 +361,7 @@ bool RunFinished(const SweepRun& run, std::string* why) {
   return true;
 }
 
-absl::Status WriteManifest(const SweepPlan& plan, const std::string& status_json) {
+std::string ManifestJson(const SweepPlan& plan, const std::string& status_json) {
   nlohmann::ordered_json j;
   j["format"] = "scfl-sweep/1";
   j["config"] = plan.config_path;
@@ -379,10 +379,14 @@ absl::Status WriteManifest(const SweepPlan& plan, const std::string& status_json
   }
   j["runs"] = runs;
   if (!status_json.empty()) j["last_sweep"] = nlohmann::ordered_json::parse(status_json);
+  return j.dump(1) + "\n";
+}
+
+absl::Status WriteManifest(const SweepPlan& plan, const std::string& status_json) {
   const std::string path = plan.out_dir + "/sweep.json", tmp = path + ".tmp";
   {
     std::ofstream f(tmp);
-    f << j.dump(1) << "\n";
+    f << ManifestJson(plan, status_json);
     if (!f) return absl::InvalidArgumentError(absl::StrCat("cannot write ", tmp));
   }
   std::error_code ec;

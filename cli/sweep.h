@@ -89,7 +89,9 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& options);
 // True if `run`'s folder is finished (see above); otherwise `why` says what is missing.
 bool RunFinished(const SweepRun& run, std::string* why);
 
-// Writes the manifest SWEEP_DIR/sweep.json (atomically).
+// The manifest: the grid and every run (id, method, seed, point, args); `status_json` (a JSON object,
+// or "") goes under "last_sweep". WriteManifest writes it to SWEEP_DIR/sweep.json (atomically).
+std::string ManifestJson(const SweepPlan& plan, const std::string& status_json);
 absl::Status WriteManifest(const SweepPlan& plan, const std::string& status_json);
 
 // Writes the Kubernetes manifests of the plan into DIR (docs/experiments.md).

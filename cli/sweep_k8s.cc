@@ -1,14 +1,16 @@
 // `scfl sweep --emit-k8s DIR`: the sweep as a Kubernetes Indexed Job (docs/experiments.md).
 //
 // DIR/pvc.yaml   the PersistentVolumeClaim (ReadWriteMany) that holds the sweep folder
-// DIR/job.yaml   a ConfigMap (the run config and run.sh, which maps $JOB_COMPLETION_INDEX to one
-//                run's `scfl run` arguments) and the Indexed Job: one completion index per run
+// DIR/job.yaml   a ConfigMap (the run config; run.sh, which maps $JOB_COMPLETION_INDEX to one run's
+//                `scfl run` arguments; the sweep's manifest sweep.json, copied beside the run
+//                folders) and the Indexed Job: one completion index per run
 //
 // Every pod works in /scfl and mounts the config and the claim at the paths the local sweep uses
 // (relative paths below /scfl, absolute ones as they are), so its command line is the local one,
 // word for word, and the claim ends up in the layout `scfl report` reads.
 #include <filesystem>
 #include <fstream>
+#include <sstream>
 
 #include <nlohmann/json.hpp>
 #include <yaml-cpp/yaml.h>
@@ -93,25 +95,27 @@ absl::Status EmitK8s(const SweepPlan& plan, const SweepOptions& o) {
 
   const std::string name = DnsName(fs::path(plan.out_dir).filename().string());
   // run.sh: index -> the run's id and its `scfl run` arguments, then the sweep's marker on success.
-  std::string script =
+  std::ostringstream script;
+  script <<
       "#!/bin/bash\n"
       "# One run of the sweep per completion index, the same command line as `scfl sweep` runs locally.\n"
       "set -u\n"
       "case \"${JOB_COMPLETION_INDEX:?not an Indexed Job pod}\" in\n";
   for (size_t i = 0; i < plan.runs.size(); ++i) {
     const SweepRun& r = plan.runs[i];
-    script += absl::StrCat("  ", i, ") id=", Quote(r.id), "; set --");
-    for (const std::string& a : r.args) script += " " + Quote(a);
-    script += " ;;\n";
+    script << "  " << i << ") id=" << Quote(r.id) << "; set --";
+    for (const std::string& a : r.args) script << " " << Quote(a);
+    script << " ;;\n";
   }
-  script += absl::StrCat(
+  script <<
       "  *) echo \"run.sh: no run with index $JOB_COMPLETION_INDEX\" >&2; exit 2 ;;\n"
       "esac\n"
-      "out=", Quote(plan.out_dir), "\n",
+      "out=" << Quote(plan.out_dir) << "\n"
       "dir=\"$out/$id\"\n"
+      "mkdir -p \"$out/logs\"\n"
+      "[ -f \"$out/sweep.json\" ] || cp /etc/scfl-sweep/sweep.json \"$out/sweep.json\"  # what scfl report reads\n"
       "if [ -f \"$dir/sweep-done.json\" ]; then echo \"run.sh: $id already finished\"; exit 0; fi\n"
       "rm -rf \"$dir\"\n"
-      "mkdir -p \"$out/logs\"\n"
       "start=$(date +%s)\n"
       "scfl \"$@\" > \"$out/logs/$id.log\" 2>&1\n"
       "rc=$?\n"
@@ -120,7 +124,7 @@ absl::Status EmitK8s(const SweepPlan& plan, const SweepOptions& o) {
       "  printf '{\"id\":\"%s\",\"seconds\":%s,\"where\":\"kubernetes\"}\\n' \"$id\" $(( $(date +%s) - start ))"
       " > \"$dir/sweep-done.json\"\n"
       "fi\n"
-      "exit $rc\n");
+      "exit $rc\n";
 
   const int parallelism = o.k8s_parallelism > 0 ? o.k8s_parallelism
                                                 : static_cast<int>(std::min<size_t>(plan.runs.size(), 20));
@@ -130,7 +134,7 @@ absl::Status EmitK8s(const SweepPlan& plan, const SweepOptions& o) {
       {"apiVersion", "v1"},
       {"kind", "ConfigMap"},
       {"metadata", {{"name", name + "-runs"}, {"labels", labels}}},
-      {"data", {{"config.yaml", config_text.str()}, {"run.sh", script}}}};
+      {"data", {{"config.yaml", config_text.str()}, {"run.sh", script.str()}, {"sweep.json", ManifestJson(plan, "")}}}};
   json container = {
       {"name", "scfl-run"},
       {"image", o.image},

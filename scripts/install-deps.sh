@@ -12,6 +12,18 @@ PACKAGES=(
   prometheus python3-matplotlib
 )
 
+# The Kubernetes API schemas for the manifest test of `scfl sweep --emit-k8s` (tests/unit/cli/experiments):
+# npm's kubernetes-models, into build/k8s-validator, where npm is available; without it the test skips.
+k8s_models() {
+  local dir="$(cd "$(dirname "$0")/.." && pwd)/build/k8s-validator"
+  [ -d "$dir/node_modules/kubernetes-models" ] && return 0
+  command -v npm >/dev/null 2>&1 || return 0
+  mkdir -p "$dir"
+  npm install --silent --no-audit --no-fund --prefix "$dir" kubernetes-models@5.1.0 >/dev/null 2>&1 ||
+    echo "install-deps: npm could not install kubernetes-models; the Kubernetes manifest test will skip" >&2
+}
+k8s_models
+
 missing=()
 for p in "${PACKAGES[@]}"; do
   if ! dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed"; then

@@ -57,3 +57,19 @@ if(integration_test_srcs AND TARGET scfl_platform)
   add_dependencies(integration_tests scfl scfl-env scfl-learner scfl-federation)
   gtest_discover_tests(integration_tests PROPERTIES LABELS integration DISCOVERY_TIMEOUT 60)
 endif()
+
+# Experiments (label `experiments`): scfl sweep / scfl report (tests/unit/cli/experiments) and
+# make run's job on the smoke config (tests/scripts/make_run_test.sh).
+file(GLOB experiments_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/cli/experiments/*_test.cc)
+if(experiments_test_srcs AND TARGET scfl_cli)
+  add_executable(experiments_tests ${experiments_test_srcs})
+  target_link_libraries(experiments_tests PRIVATE scfl_cli GTest::gtest_main GTest::gmock)
+  target_compile_definitions(experiments_tests PRIVATE
+    SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}" SCFL_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}")
+  add_dependencies(experiments_tests scfl)  # the sweep tests run build/bin/scfl
+  gtest_discover_tests(experiments_tests PROPERTIES LABELS experiments DISCOVERY_TIMEOUT 60)
+  add_test(NAME Experiments.MakeRunJobOnTheSmokeConfig
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scripts/make_run_test.sh ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/scfl)
+  set_tests_properties(Experiments.MakeRunJobOnTheSmokeConfig PROPERTIES LABELS experiments)
+endif()
