@@ -322,6 +322,27 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
       runs.push_back(d);
     }
   }
+  // Finished runs of earlier sweeps into the same folder (no grid): reported too.
+  int extra = 0;
+  if (has_manifest && (!manifest.contains("grid") || manifest["grid"].empty())) {
+    std::set<std::string> listed;
+    for (const RunData& r : runs) listed.insert(r.id);
+    std::vector<std::string> names;
+    for (const auto& e : fs::directory_iterator(dir)) {
+      const std::string n = e.path().filename().string();
+      if (e.is_directory() && !listed.count(n) && fs::exists(e.path() / "config.yaml") &&
+          fs::exists(e.path() / "sweep-done.json")) {
+        names.push_back(n);
+      }
+    }
+    std::sort(names.begin(), names.end());
+    for (const std::string& n : names) {
+      RunData d;
+      d.id = n;
+      runs.push_back(d);
+      ++extra;
+    }
+  }
   if (runs.empty()) return fail(2, absl::StrCat(dir, ": no sweep.json and no run folders"));
 
   int problems = 0;
@@ -612,6 +633,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
   if (has_manifest) {
     md << "Config `" << manifest.value("config", std::string("?")) << "`, methods "
        << absl::StrJoin(methods, ", ") << "; " << ok.size() << " of " << runs.size() << " runs read";
+    if (extra > 0) md << " (" << extra << " of them finished runs of earlier sweeps into this folder, not in sweep.json)";
     if (manifest.contains("grid") && !manifest["grid"].empty()) {
       std::vector<std::string> g;
       for (const auto& a : manifest["grid"]) g.push_back(absl::StrCat("`", a["key"].get<std::string>(), "` = ", a["values"].dump()));

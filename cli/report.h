@@ -1,7 +1,8 @@
 // `scfl report SWEEP_DIR`: the paper's Section VI from a sweep folder (docs/experiments.md).
 //
-// Reads the run folders (SWEEP_DIR/sweep.json names them; without it every subfolder with a
-// config.yaml), writes tidy CSVs into SWEEP_DIR/tidy/, SWEEP_DIR/report.md, and the figures (PNG and
+// Reads the run folders (SWEEP_DIR/sweep.json names them, and when it has no grid, any other
+// finished run folder there, from an earlier sweep into the same folder, is added; without
+// sweep.json every subfolder with a config.yaml), writes tidy CSVs into SWEEP_DIR/tidy/, SWEEP_DIR/report.md, and the figures (PNG and
 // SVG, SWEEP_DIR/figures/) with scripts/figures.py when a python3 with matplotlib is found:
 //   tidy/runs.csv              every run: ok, missing or corrupt (with the reason)
 //   tidy/episodes.csv          every training episode of every run (point, method, seed, ...)

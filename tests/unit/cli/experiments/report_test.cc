@@ -154,6 +154,11 @@ std::string MakeSweep(const std::string& name) {
   WriteRun(dir + "/fed_mappo-seed4", "fed_mappo", 4, {{1, 1, 1}, {1, 1, 1}, {1, 1, 1}}, 0);
   fs::resize_file(dir + "/fed_mappo-seed4/episodes.csv", 400);  // cut mid-file: corrupt
   add("fed_mappo", 4);
+  // A finished run of an earlier sweep into the folder (not in sweep.json) is reported too; an
+  // unfinished one (no marker) is not.
+  WriteRun(dir + "/static_kmeans-seed1", "static_kmeans", 1, {{1, 1, 1}, {1, 1, 1}, {1, 1, 1}}, 0);
+  WriteRun(dir + "/scfl_exact-seed1", "scfl_exact", 1, {{1, 1, 1}, {1, 1, 1}, {1, 1, 1}}, 0);
+  fs::remove(dir + "/scfl_exact-seed1/sweep-done.json");
   std::ofstream(dir + "/sweep.json") << nlohmann::json{{"config", "configs/smoke.yaml"}, {"runs", runs}, {"grid", nlohmann::json::array()}}.dump();
   return dir;
 }
@@ -210,7 +215,10 @@ TEST(Report, ComputesTheClMatrixBwtForgettingAndPairedIntervalsAndNamesBadRuns) 
   const auto conv = ReadTidy(dir + "/tidy/convergence.csv");
   EXPECT_NEAR(Find(conv, {{"method", "scfl"}, {"episode", "3"}}, "coverage_mean"), 23, 1e-9);
   const auto runs = ReadTidy(dir + "/tidy/runs.csv");
-  EXPECT_EQ(runs.size(), 8u);
+  EXPECT_EQ(runs.size(), 9u);  // the manifest's 8 and the earlier sweep's static_kmeans-seed1
+  EXPECT_NEAR(Find(cl, {{"method", "static_kmeans"}, {"kpi", "coverage"}}, "bwt_mean"), 0, 1e-12);
+  EXPECT_THAT(md, HasSubstr("1 of them finished runs of earlier sweeps"));
+  EXPECT_THAT(md, Not(HasSubstr("scfl_exact")));
 }
 
 bool HaveMatplotlib() { return std::system("/usr/bin/python3 -c 'import matplotlib' >/dev/null 2>&1") == 0; }
