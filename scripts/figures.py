@@ -76,6 +76,7 @@ def fig4(tidy, out_dir, reference, w):
                 series[r["method"]].append(r)
         fig, axes = plt.subplots(3, 2, figsize=(12, 11), constrained_layout=True)
         for ax, kpi in zip(axes.flat, KPIS):
+            means = []
             for method in order_methods(series, reference):
                 rs = series[method]
                 x = [int(r["episode"]) for r in rs]
@@ -84,7 +85,12 @@ def fig4(tidy, out_dir, reference, w):
                 line, = ax.plot(x, m, label=f"{method} (n={rs[0]['n']})", lw=1.6 if method == reference else 1.0)
                 lo = [a - b if not math.isnan(b) else a for a, b in zip(m, h)]
                 hi = [a + b if not math.isnan(b) else a for a, b in zip(m, h)]
-                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.15, lw=0)
+                ax.fill_between(x, lo, hi, color=line.get_color(), alpha=0.12, lw=0)
+                means += [v for v in m if not math.isnan(v)]
+            if means:  # the axis follows the means; bands of few seeds may leave it
+                lo_m, hi_m = min(means), max(means)
+                pad = 0.3 * (hi_m - lo_m) if hi_m > lo_m else 0.05 * max(1.0, abs(hi_m))
+                ax.set_ylim(lo_m - pad, hi_m + pad)
             rs = next(iter(series.values()))
             for i in range(1, len(rs)):
                 if rs[i]["phase"] != rs[i - 1]["phase"]:
