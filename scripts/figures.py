@@ -172,7 +172,7 @@ def cl_matrix(tidy, out_dir, reference):
         fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.4 * nrows), squeeze=False)
         for ax in axes.flat[len(methods):]:
             ax.axis("off")
-        for ax, method in zip(axes.flat, methods):
+        for n, (ax, method) in enumerate(zip(axes.flat, methods)):
             grid = [[cells[method].get((a, p), (float("nan"), 0))[0] for p in phases] for a in phases]
             im = ax.imshow(grid, vmin=vmin, vmax=vmax, cmap="viridis")
             for i in range(len(phases)):
@@ -185,7 +185,10 @@ def cl_matrix(tidy, out_dir, reference):
             ax.set_yticks(range(len(phases)))
             ax.set_yticklabels(phases, fontsize=7)
             ax.set_xlabel("evaluated on", fontsize=7)
-            ax.set_ylabel("after training", fontsize=7)
+            if n % cols == 0:
+                ax.set_ylabel("after training", fontsize=7)
+            else:
+                ax.set_yticklabels([])
             s = summ.get((point, method, "coverage"))
             extra = ""
             if s:
