@@ -639,10 +639,8 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
       for (const auto& a : manifest["grid"]) g.push_back(absl::StrCat("`", a["key"].get<std::string>(), "` = ", a["values"].dump()));
       md << "; grid " << absl::StrJoin(g, ", ");
     }
-    if (manifest.contains("last_sweep")) {
-      md << "; last `scfl sweep`: wall time " << Fmt(manifest["last_sweep"].value("wall_seconds", 0.0), 0) << " s at "
-         << manifest["last_sweep"].value("jobs", 0) << " jobs";
-    }
+    // (No wall time here: a resumed sweep's report is byte-identical to an uninterrupted one's;
+    // sweep.json's last_sweep has the timing.)
     md << ".\n";
   } else {
     md << ok.size() << " of " << runs.size() << " run folders read (no sweep.json).\n";

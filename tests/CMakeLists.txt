@@ -59,7 +59,8 @@ if(integration_test_srcs AND TARGET scfl_platform)
 endif()
 
 # Experiments (label `experiments`): scfl sweep / scfl report (tests/unit/cli/experiments) and
-# make run's job on the smoke config (tests/scripts/make_run_test.sh).
+# make run's job on the smoke config (tests/scripts/make_run_test.sh), a sweep killed with SIGKILL
+# and resumed (tests/scripts/sweep_kill_test.sh).
 file(GLOB experiments_test_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/unit/cli/experiments/*_test.cc)
 if(experiments_test_srcs AND TARGET scfl_cli)
   add_executable(experiments_tests ${experiments_test_srcs})
@@ -72,4 +73,8 @@ if(experiments_test_srcs AND TARGET scfl_cli)
            COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scripts/make_run_test.sh ${PROJECT_SOURCE_DIR}
                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/scfl)
   set_tests_properties(Experiments.MakeRunJobOnTheSmokeConfig PROPERTIES LABELS experiments)
+  add_test(NAME Experiments.KilledSweepResumesToTheSameReport
+           COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/scripts/sweep_kill_test.sh ${PROJECT_SOURCE_DIR}
+                   ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/scfl)
+  set_tests_properties(Experiments.KilledSweepResumesToTheSameReport PROPERTIES LABELS experiments)
 endif()
