@@ -801,7 +801,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
 
 CLI::App* AddReportCommand(CLI::App& app, ReportOptions* o) {
   auto* cmd = app.add_subcommand("report", "Tidy CSVs, report.md and the paper's figures from a sweep folder");
-  cmd->add_option("sweep_dir", o->sweep_dir, "Sweep folder (written by scfl sweep)")->required();
+  cmd->add_option("SWEEP_DIR", o->sweep_dir, "Sweep folder (written by scfl sweep)")->required();
   cmd->add_option("--reference", o->reference, "Paired differences: each method minus this one (default scfl)");
   cmd->add_option("--terminal-episodes", o->terminal_episodes,
                   "Fig. 5: the last phase's last N training episodes (SPEC 9: 10)")
