@@ -33,7 +33,7 @@ def one(rs, col="mean", **kw):
     if not p:
         return "-"
     r = p[0]
-    h = r.get("ci95", "")
+    h = r.get(col.replace("mean", "ci95"), "")
     return f"{float(r[col]):.3f}" + (f" ± {float(h):.3f}" if h else "") + f" (n={r['n']})"
 
 
@@ -101,8 +101,9 @@ def main():
         print(f"\n## Self-degradation R[rural][urban] - R[urban][urban], BWT, terminal: {label}")
         for m in sorted({r["method"] for r in sd}):
             cells = [f"{k} {one(sd, method=m, kpi=k)}" for k in ("throughput_mbps", "jfi_rate", "coverage", "jfi_load", "total_reward")]
-            cells.append("BWT P_cov " + one(cs, "bwt_mean", method=m, kpi="coverage").split(" (")[0])
-            cells.append("forgetting P_cov " + one(cs, "forgetting_mean", method=m, kpi="coverage").split(" (")[0])
+            cells.append("BWT P_cov " + one(cs, "bwt_mean", method=m, kpi="coverage"))
+            cells.append("forgetting P_cov " + one(cs, "forgetting_mean", method=m, kpi="coverage"))
+            cells.append("BWT J_load " + one(cs, "bwt_mean", method=m, kpi="jfi_load"))
             cells.append("terminal J_load " + one(te, method=m, kpi="jfi_load"))
             cells.append("terminal P_cov " + one(te, method=m, kpi="coverage"))
             print(f"- {m}: " + "; ".join(cells))
