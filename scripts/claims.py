@@ -8,6 +8,7 @@ t-interval of scripts/learning_report.py), per seed first.
 """
 import argparse
 import csv
+import gzip
 import os
 import sys
 from collections import defaultdict
@@ -18,6 +19,9 @@ from learning_report import interval, fmt_mean  # noqa: E402  (one t-interval fo
 
 def rows(tidy, name):
     path = os.path.join(tidy, name)
+    if os.path.exists(path + ".gz"):  # docs/results keeps the large episodes.csv gzipped
+        with gzip.open(path + ".gz", "rt", newline="") as f:
+            return list(csv.DictReader(f))
     if not os.path.exists(path):
         return []
     with open(path, newline="") as f:
