@@ -12,6 +12,8 @@
 #include "cli/usage.h"
 #include "core/common/version.h"
 #include "services/common/server.h"
+#include "cli/report.h"
+#include "cli/sweep.h"
 #include "services/platform/run.h"
 
 int main(int argc, char** argv) {
@@ -73,6 +75,12 @@ int main(int argc, char** argv) {
                       "Prometheus scrape, so the last episodes reach it (0: none)")
       ->check(CLI::Range(0.0, 600.0));
 
+  // Experiments (docs/experiments.md): their options live in cli/sweep.cc and cli/report.cc.
+  scfl::cli::SweepOptions sweep;
+  auto* sweep_cmd = scfl::cli::AddSweepCommand(app, &sweep);
+  scfl::cli::ReportOptions report;
+  auto* report_cmd = scfl::cli::AddReportCommand(app, &report);
+
   scfl::cli::HealthOptions health;
   auto* health_cmd = app.add_subcommand(
       "health", "Check a service's gRPC health (grpc.health.v1): exit 0 when SERVING, else 1");
@@ -117,6 +125,8 @@ int main(int argc, char** argv) {
     run.progress = !no_progress;
     return scfl::services::RunPlatform(run, std::cout, std::cerr);
   }
+  if (*sweep_cmd) return scfl::cli::RunSweep(sweep, std::cout, std::cerr);
+  if (*report_cmd) return scfl::cli::RunReport(report, std::cout, std::cerr);
   if (*eval_cmd) return scfl::cli::RunEval(eval, std::cout, std::cerr);
   if (*demo_cmd) return scfl::cli::RunDemo(demo, std::cout, std::cerr);
   return 0;
