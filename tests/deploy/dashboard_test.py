@@ -51,7 +51,8 @@ from procs import free_port, wait_for  # noqa: E402
 DASHBOARD = os.path.join(SOURCE, "deploy", "grafana", "dashboards", "scfl.json")
 SCRAPE = "500ms"
 RATE_INTERVAL = "2s"  # Grafana's $__rate_interval for these scrapes (4 x the scrape interval)
-EPISODES_PER_PHASE = 4  # a run of several seconds: every series gets several scrapes
+EPISODES_PER_PHASE = 6  # a run of several seconds: every series gets several scrapes (4 was
+# too short once the distributed mode got faster: a phase could fall between two scrapes)
 
 
 def panel_queries(dashboard):
