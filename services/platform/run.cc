@@ -171,15 +171,8 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   const std::string dir = options.out_dir.empty()
                               ? absl::StrCat("runs/", config->method, "-seed", config->seed)
                               : options.out_dir;
-  absl::StatusOr<experiment::RunFolder> folder = experiment::RunFolder::Create(dir, *config);
-  if (!folder.ok()) {
-    err << "scfl run: " << folder.status().message() << "\n";
-    return 2;
-  }
-
-  // 2. Metrics.
+  // 2. Metrics, before the run folder is written: a busy --metrics-port changes nothing on disk.
   Metrics metrics;
-  metrics.SetRun(folder->dir());
   std::unique_ptr<MetricsEndpoint> endpoint;
   if (options.metrics_port >= 0) {
     absl::StatusOr<std::unique_ptr<MetricsEndpoint>> e =
@@ -193,6 +186,14 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     out << "metrics: http://" << options.metrics_host << ":" << endpoint->port() << "/metrics\n"
         << std::flush;
   }
+
+  absl::StatusOr<experiment::RunFolder> folder = experiment::RunFolder::Create(dir, *config);
+  if (!folder.ok()) {
+    err << "scfl run: " << folder.status().message() << "\n";
+    return 2;
+  }
+
+  metrics.SetRun(folder->dir());
 
   // 3. The ports of the loop: the core objects (embedded) or the services' clients.
   const int n = config->run.env.num_uavs;

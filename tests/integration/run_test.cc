@@ -1,4 +1,9 @@
 // `scfl run` end to end, as a user runs it: the binary, a config, a run folder; both modes.
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <unistd.h>
+
 #include <regex>
 #include <string>
 #include <vector>
@@ -205,6 +210,33 @@ TEST(RunTest, BadConfigIsRefusedNamingTheKeyBeforeAnythingStarts) {
   EXPECT_THAT(err, HasSubstr("no_such_method"));
   EXPECT_FALSE(std::filesystem::exists(dir + "/run2"));
   EXPECT_FALSE(std::filesystem::exists(dir + "/run3"));
+}
+
+// A busy --metrics-port is refused before the run folder is touched: an earlier run's files stay.
+TEST(RunTest, BusyMetricsPortIsRefusedBeforeTheRunFolderIsWritten) {
+  const std::string run = RunSmoke("busyport", "static_kmeans", "embedded");
+  const std::string before = ReadFile(run + "/episodes.csv");
+  ASSERT_GT(CsvRows(before), 0);
+  // A loopback port held by a listening socket.
+  const int fd = socket(AF_INET, SOCK_STREAM, 0);
+  ASSERT_GE(fd, 0);
+  sockaddr_in addr{};
+  addr.sin_family = AF_INET;
+  addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  addr.sin_port = 0;
+  ASSERT_EQ(bind(fd, reinterpret_cast<sockaddr*>(&addr), sizeof(addr)), 0);
+  ASSERT_EQ(listen(fd, 1), 0);
+  socklen_t len = sizeof(addr);
+  ASSERT_EQ(getsockname(fd, reinterpret_cast<sockaddr*>(&addr), &len), 0);
+  const int port = ntohs(addr.sin_port);
+  std::string out, err;
+  const int code = RunToEnd(
+      RunArgs(run, "embedded", {"--method", "static_kmeans", "--metrics-port", std::to_string(port)}),
+      TempDir("busyport2"), &out, &err);
+  close(fd);
+  EXPECT_EQ(code, 2) << err;
+  EXPECT_THAT(err, HasSubstr("--metrics-port " + std::to_string(port)));
+  EXPECT_EQ(ReadFile(run + "/episodes.csv"), before);
 }
 
 TEST(RunTest, KilledLearnerFailsTheRunWithAClearMessage) {
