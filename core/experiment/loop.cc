@@ -66,16 +66,24 @@ class Loop {
     steps_in_episode_ = 0;
     int t = 0;
     while (t < horizon) {
-      // The interval's global states s(t0) .. s(t): its first state, then every step's.
-      std::vector<nn::Vector> states = {ports_.env->view().last.state};
+      const int max_steps = std::min(o_.interval, horizon - t);
+      // The interval's global states s(t0) .. s(t) as columns: its first state, then every
+      // step's (held across intervals, so a step allocates nothing).
+      const nn::Vector& first = ports_.env->view().last.state;
+      if (states_.rows() != first.size() || states_.cols() != o_.interval + 1) {
+        states_.resize(first.size(), o_.interval + 1);
+      }
+      states_.col(0) = first;
+      int taken = 0;
       bool done = false;
       // l. 3-7: up to `interval` steps of decentralised sampling, every UAV storing its
       // transitions locally.
       if (absl::Status s = agents.Rollout(
-              *ports_.env, t, std::min(o_.interval, horizon - t),
+              *ports_.env, t, max_steps,
               [&](const env::StepResult& r) -> absl::Status {
+                if (taken == max_steps) return absl::InternalError("rollout: too many steps");
                 AddStep(r, row);
-                states.push_back(r.state);
+                states_.col(++taken) = r.state;
                 done = r.done;
                 if (hooks_.on_step) hooks_.on_step(row->episode, t);
                 ++t;
@@ -86,17 +94,21 @@ class Loop {
           !s.ok()) {
         return Context(s, "rollout");
       }
-      if (states.size() == 1) return absl::InternalError("rollout: no step taken");
+      if (taken == 0) return absl::InternalError("rollout: no step taken");
       // l. 8-25: the federation of the interval (the task's end after its last interval).
       const bool episode_end = done || t == horizon;
-      if (absl::Status s = Federate(states, episode_end && last_of_phase, row); !s.ok()) return s;
+      if (absl::Status s =
+              Federate(states_.leftCols(taken + 1), episode_end && last_of_phase, row);
+          !s.ok()) {
+        return s;
+      }
       if (done) return absl::OkStatus();
     }
     return absl::FailedPreconditionError(
         absl::StrCat("env: episode ", row->episode, " did not end within the horizon ", horizon));
   }
 
-  absl::Status Federate(const std::vector<nn::Vector>& state_list, bool end_task,
+  absl::Status Federate(const Eigen::Ref<const nn::Matrix>& interval_states, bool end_task,
                         EpisodeRow* row) {
     AgentsPort& agents = *ports_.agents;
     ServerPort& server = *ports_.server;
@@ -109,9 +121,9 @@ class Loop {
     if (!rewards.ok()) return Context(rewards.status(), "normalise rewards");
     // l. 10-12: the critic's fit and the vector GAE on the interval's global states. Episode ends
     // are time limits: bootstrap from the final state (done = false).
-    nn::Matrix states(state_list.front().size(), static_cast<Eigen::Index>(state_list.size()));
-    for (size_t c = 0; c < state_list.size(); ++c) states.col(c) = state_list[c];
-    absl::StatusOr<AdvantageSummary> adv = server.ComputeAdvantages(states, *rewards, false);
+    interval_states_ = interval_states;  // no allocation while the interval length repeats
+    absl::StatusOr<AdvantageSummary> adv =
+        server.ComputeAdvantages(interval_states_, *rewards, false);
     if (!adv.ok()) return Context(adv.status(), "advantages");
     if (hooks_.on_advantages) hooks_.on_advantages(*adv);
     const rl::RoundSchedule schedule = ScheduleAt(o_, row->episode, steps_done_);
@@ -217,6 +229,8 @@ class Loop {
   const LoopHooks& hooks_;
   int64_t steps_done_ = 0;  // env steps over the chain, for the schedule (ScheduleAt)
   int steps_in_episode_ = 0;
+  nn::Matrix states_;           // state_dim x (interval + 1): the running interval's states
+  nn::Matrix interval_states_;  // the federated interval's states, as the server takes them
 };
 
 }  // namespace

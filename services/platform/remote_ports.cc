@@ -46,20 +46,8 @@ class RemotePorts::Env final : public experiment::EnvPort {
     request.set_episode(episode);
     pb::ResetResponse r;
     if (absl::Status s = env_->Reset(request, &r); !s.ok()) return s;
-    experiment::EnvView& v = view_;
-    v.last = env::StepResult{};
-    if (absl::Status s = Take(FromProto(r.observations(), "observations", obs_dim_, n_), "env",
-                              &v.last.observations);
-        !s.ok()) {
-      return s;
-    }
-    if (absl::Status s = Take(FromProto(r.state(), "state", state_dim_), "env", &v.last.state);
-        !s.ok()) {
-      return s;
-    }
-    if (absl::Status s =
-            Take(FromProto(r.uav_positions(), "uav_positions", 3, n_), "env", &v.uav_positions);
-        !s.ok()) {
+    view_.last = env::StepResult{};
+    if (absl::Status s = TakeSwarm(r.observations(), r.state(), r.uav_positions()); !s.ok()) {
       return s;
     }
     nn::Matrix users;
@@ -67,7 +55,7 @@ class RemotePorts::Env final : public experiment::EnvPort {
         !s.ok()) {
       return s;
     }
-    v.user_positions = users.topRows(2);
+    view_.user_positions = users.topRows(2);
     return absl::OkStatus();
   }
 
@@ -102,16 +90,26 @@ class RemotePorts::Env final : public experiment::EnvPort {
  private:
   EnvApi* env_;
   int n_, obs_dim_, state_dim_;
-  // One step's answer into the view.
-  absl::Status Absorb(const pb::StepResponse& r) {
-    env::StepResult& last = view_.last;
-    if (absl::Status s =
-            Take(FromProto(r.observations(), "observations", obs_dim_, n_), "env", &last.observations);
+  // What a reset and a step both give: the observations, the state and the UAVs' positions.
+  absl::Status TakeSwarm(const pb::Matrix& observations,
+                         const google::protobuf::RepeatedField<double>& state,
+                         const pb::Matrix& uav_positions) {
+    if (absl::Status s = Take(FromProto(observations, "observations", obs_dim_, n_), "env",
+                              &view_.last.observations);
         !s.ok()) {
       return s;
     }
-    if (absl::Status s = Take(FromProto(r.state(), "state", state_dim_), "env", &last.state);
+    if (absl::Status s = Take(FromProto(state, "state", state_dim_), "env", &view_.last.state);
         !s.ok()) {
+      return s;
+    }
+    return Take(FromProto(uav_positions, "uav_positions", 3, n_), "env", &view_.uav_positions);
+  }
+
+  // One step's answer into the view.
+  absl::Status Absorb(const pb::StepResponse& r) {
+    env::StepResult& last = view_.last;
+    if (absl::Status s = TakeSwarm(r.observations(), r.state(), r.uav_positions()); !s.ok()) {
       return s;
     }
     if (absl::Status s = Take(FromProto(r.rewards(), "rewards", env::kNumObjectives, n_), "env",
@@ -120,11 +118,6 @@ class RemotePorts::Env final : public experiment::EnvPort {
       return s;
     }
     if (absl::Status s = Take(FromProto(r.energy_j(), "energy_j", n_), "env", &last.energy_j);
-        !s.ok()) {
-      return s;
-    }
-    if (absl::Status s = Take(FromProto(r.uav_positions(), "uav_positions", 3, n_), "env",
-                              &view_.uav_positions);
         !s.ok()) {
       return s;
     }
