@@ -10,7 +10,7 @@ PACKAGES=(
   libyaml-cpp-dev libcli11-dev nlohmann-json3-dev
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   prometheus python3-matplotlib
-  python3-grpcio python3-protobuf python3-yaml
+  python3-grpcio python3-protobuf python3-yaml docker-compose
 )
 
 # The Kubernetes API schemas for the manifest test of `scfl sweep --emit-k8s` (tests/unit/cli/experiments):
