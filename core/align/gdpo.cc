@@ -153,38 +153,34 @@ absl::StatusOr<RewardStats> RewardStats::Parse(std::string_view* in) {
   return FromMoments(count, *mean, *m2);
 }
 
-absl::StatusOr<ConflictSummary> ResolveConflicts(const Matrix& g, Rng& rng,
-                                                 const ConflictOptions& options) {
-  if (g.rows() == 0 || g.cols() == 0) {
+absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, Rng& rng,
+                                                            const ConflictOptions& options) {
+  if (gram.rows() == 0 || gram.rows() != gram.cols()) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "ResolveConflicts: gradient matrix is %d x %d, need P x K >= 1 x 1", g.rows(), g.cols()));
+        "ResolveConflicts: Gram matrix is %d x %d, need K x K with K >= 1", gram.rows(),
+        gram.cols()));
   }
-  if (!g.allFinite()) {
-    return absl::InvalidArgumentError("ResolveConflicts: a gradient has a NaN or Inf entry");
+  if (!gram.allFinite()) {
+    return absl::InvalidArgumentError(
+        "ResolveConflicts: a gradient has a NaN or Inf entry, or its squared norm overflows");
   }
   if (!(options.epsilon >= 0.0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("ResolveConflicts: epsilon = %g, must be >= 0", options.epsilon));
   }
-  const int k_count = static_cast<int>(g.cols());
+  const int k_count = static_cast<int>(gram.rows());
 
   ConflictSummary s;
-  // Pairwise diagnostics of the original gradients, from their Gram matrix (K(K+1)/2 dot products:
-  // for a P x K matrix this is several times faster than Eigen's blocked g^T g).
-  Matrix gram(k_count, k_count);
-  for (int k = 0; k < k_count; ++k) {
-    for (int j = k; j < k_count; ++j) gram(k, j) = gram(j, k) = g.col(k).dot(g.col(j));
-  }
   s.cosine_before = Matrix::Zero(k_count, k_count);
   for (int k = 0; k < k_count; ++k) {
     for (int j = 0; j < k_count; ++j) {
       const Scalar denom = std::sqrt(gram(k, k) * gram(j, j));
-      if (denom > 0.0) s.cosine_before(k, j) = std::clamp(gram(k, j) / denom, -1.0, 1.0);
-      if (k < j && gram(k, j) < 0.0) ++s.num_conflicting_pairs;
+      if (denom > 0) s.cosine_before(k, j) = std::clamp<Scalar>(gram(k, j) / denom, -1, 1);
+      if (k < j && gram(k, j) < 0) ++s.num_conflicting_pairs;
     }
   }
 
-  s.projected = g;
+  s.projection = Matrix::Identity(k_count, k_count);
   s.last_projected_on.assign(k_count, -1);
   if (options.resolve_conflicts) {
     s.order.resize(k_count);
@@ -193,20 +189,44 @@ absl::StatusOr<ConflictSummary> ResolveConflicts(const Matrix& g, Rng& rng,
       std::swap(s.order[n], s.order[rng.UniformInt(static_cast<uint64_t>(n) + 1)]);
     }
     for (int k = 0; k < k_count; ++k) {
-      auto g_k = s.projected.col(k);
+      auto c_k = s.projection.col(k);  // the copy of g_k is g * c_k
       for (int j : s.order) {
         if (j == k) continue;
-        const Scalar dot = g_k.dot(g.col(j));
-        if (dot < 0.0) {
-          g_k -= (dot / (gram(j, j) + options.epsilon)) * g.col(j);  // eq. 18
+        const Scalar dot = c_k.dot(gram.col(j));  // (g c_k) . g_j
+        if (dot < 0) {
+          c_k(j) -= dot / (gram(j, j) + options.epsilon);  // eq. 18
           s.last_projected_on[k] = j;
           ++s.num_projections;
         }
       }
     }
   }
-  s.g = s.projected.col(0);
-  for (int k = 1; k < k_count; ++k) s.g += s.projected.col(k);  // g_i = sum_k g_{i,k}
+  s.coefficients = s.projection.rowwise().sum();  // g_i = sum_k g C e_k = g (C 1)
+  return s;
+}
+
+void CombineColumns(const Matrix& g, const Vector& c, Vector* out) {
+  *out = c(0) * g.col(0);
+  for (Eigen::Index k = 1; k < g.cols(); ++k) *out += c(k) * g.col(k);
+}
+
+absl::StatusOr<ConflictSummary> ResolveConflicts(const Matrix& g, Rng& rng,
+                                                 const ConflictOptions& options) {
+  if (g.rows() == 0 || g.cols() == 0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "ResolveConflicts: gradient matrix is %d x %d, need P x K >= 1 x 1", g.rows(), g.cols()));
+  }
+  const Eigen::Index k_count = g.cols();
+  // K(K+1)/2 dot products: for a P x K matrix this is several times faster than Eigen's blocked
+  // g^T g. A NaN/Inf entry of g makes its column's squared norm NaN/Inf, which the Gram-space
+  // step refuses.
+  Matrix gram(k_count, k_count);
+  for (Eigen::Index k = 0; k < k_count; ++k) {
+    for (Eigen::Index j = k; j < k_count; ++j) gram(k, j) = gram(j, k) = g.col(k).dot(g.col(j));
+  }
+  absl::StatusOr<ConflictSummary> s = ResolveConflictsInGramSpace(gram, rng, options);
+  if (!s.ok()) return s.status();
+  CombineColumns(g, s->coefficients, &s->g);
   return s;
 }
 

@@ -100,8 +100,13 @@ struct ConflictOptions {
 };
 
 struct ConflictSummary {
-  Vector g;                            // g_i = sum_k projected g_{i,k} (P)
-  Matrix projected;                    // P x K; column k = projected g_{i,k}
+  // g_i = sum_k coefficients(k) g_k over the ORIGINAL objective gradients g_k: PCGrad's projections
+  // only ever subtract multiples of original gradients, so the whole of Stage 1 is K numbers.
+  Vector coefficients;                 // K
+  // K x K: column k = the coefficients over the original g_j of the projected copy of g_k
+  // (projected g_{i,k} = g * projection.col(k)); the identity when nothing was projected.
+  Matrix projection;
+  Vector g;                            // g_i (P); filled by ResolveConflicts(g, ...) only
   std::vector<int> order;              // the random order of the objectives used at this call (K)
   std::vector<int> last_projected_on;  // per k: the j it was last projected against, -1 if none
   int num_conflicting_pairs = 0;       // pairs {k, j}, k < j, with original g_k . g_j < 0
@@ -109,14 +114,29 @@ struct ConflictSummary {
   Matrix cosine_before;                // K x K cosines of the original gradients (0 for a zero one)
 };
 
-// Resolves the conflicts between the K objective gradients of one client, g = P x K (column k =
-// g_{i,k}). One random permutation `order` of the K objectives is drawn from `rng` at every call;
-// for each k, a copy starts at g_k and is projected, against every OTHER objective's ORIGINAL
-// gradient g_j taken in `order`, whenever the current copy conflicts with it:
+// Stage 1 in the Gram space of the K objective gradients of one client: `gram` (K x K) holds
+// gram(k, j) = g_k . g_j. One random permutation `order` of the K objectives is drawn from `rng`
+// at every call; for each k, a copy starts at g_k and is projected, against every OTHER objective's
+// ORIGINAL gradient g_j taken in `order`, whenever the current copy conflicts with it:
 //   if g_k . g_j < 0:  g_k <- g_k - (g_k . g_j) / (|g_j|^2 + eps) g_j        (eq. 18)
-// and g_i = sum_k g_k, summed in index order k = 0..K-1. When no pair conflicts, g_i is
-// bit-identical to the plain sum (resolve_conflicts = false). Errors: InvalidArgument when g is
-// empty, has a NaN/Inf entry, or epsilon < 0.
+// and g_i = sum_k g_k. Every copy stays a combination sum_m C(m, k) g_m of the original gradients,
+// whose dot product with g_j is sum_m C(m, k) gram(m, j): the projections run on K x K
+// coefficients (O(K^3)) and never touch a P-vector. Returns coefficients = C 1 (g_i = g c), the
+// projection C, the order and the diagnostics; g is left empty. When no pair conflicts (or
+// resolve_conflicts = false: the "SCFL without local MOO" ablation, no projection and no random
+// draw), C is the identity and every coefficient is exactly 1.
+// Errors: InvalidArgument when gram is empty or not square, has a NaN/Inf entry (a gradient with a
+// NaN/Inf entry, or one so large that its squared norm overflows), or epsilon < 0.
+absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, Rng& rng,
+                                                            const ConflictOptions& options = {});
+
+// Returns g = sum_k c(k) g.col(k), accumulated in index order k = 0..K-1 (so unit coefficients
+// give exactly the plain sum g_0 + g_1 + ... ). REQUIRES: c.size() == g.cols(), out != nullptr.
+void CombineColumns(const Matrix& g, const Vector& c, Vector* out);
+
+// Stage 1 on explicit objective gradients, g = P x K (column k = g_{i,k}): the Gram matrix
+// (K(K+1)/2 dot products), ResolveConflictsInGramSpace, and g_i = CombineColumns(g, c) in one pass
+// over g. Errors: InvalidArgument when g is empty, has a NaN/Inf entry, or epsilon < 0.
 absl::StatusOr<ConflictSummary> ResolveConflicts(const Matrix& g, Rng& rng,
                                                  const ConflictOptions& options = {});
 

@@ -188,23 +188,24 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   ppo.clip_epsilon = options.clip_epsilon;
   ppo.entropy_coef = options.entropy_coef;
   ppo.normalize_advantages = options.normalize_advantages;
-  if (absl::Status s = rl::ObjectiveWiseGradients(actor_, *batch, ppo_weights, ppo,
-                                                  &ppo_workspace_, &ppo_grads_);
+  rl::PpoDiagnostics ppo_diag;
+  // Stage 1 never forms the K objective gradients: PPO gives their K x K Gram matrix, the
+  // pairwise projections (eq. 18) run on coefficients, and one backward pass forms
+  // g_i = sum_k c_k g_{i,k} + the entropy gradient (added once).
+  if (absl::Status s = rl::ObjectiveGram(actor_, *batch, ppo_weights, ppo, &ppo_workspace_,
+                                         &objective_gram_, &ppo_diag);
       !s.ok()) {
     return s;
   }
-  const rl::PpoGradients* grads = &ppo_grads_;
-
-  // Stage 1: pairwise projection of conflicting objective gradients (eq. 18) or the plain sum.
   align::ConflictOptions conflict;
   conflict.resolve_conflicts = method_.local == LocalMode::kPairwiseProjection;
   absl::StatusOr<align::ConflictSummary> stage1 =
-      align::ResolveConflicts(grads->objective_grads, rng, conflict);
+      align::ResolveConflictsInGramSpace(objective_gram_, rng, conflict);
   if (!stage1.ok()) return stage1.status();
 
   LearnerUpdate out;
   out.upload.client_id = id_;
-  out.upload.g = stage1->g + grads->entropy_grad;  // g_i = sum_k g_{i,k} + entropy gradient, once
+  rl::CombinedGradient(actor_, stage1->coefficients, &ppo_workspace_, &out.upload.g);
   out.upload.num_samples = static_cast<int64_t>(indices.size());
   if (!out.upload.g.allFinite()) {
     return absl::InternalError("UavLearner::ComputeUpdate: the gradient is not finite");
@@ -214,10 +215,10 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   d.conflicting_pairs = stage1->num_conflicting_pairs;
   d.conflicts_resolved = stage1->num_projections;
   d.grad_norm = out.upload.g.norm();
-  d.objective_grad_norms = grads->objective_grads.colwise().norm().transpose();
-  d.entropy = grads->diagnostics.entropy;
-  d.approx_kl = grads->diagnostics.approx_kl;
-  d.clip_fraction = grads->diagnostics.clip_fraction;
+  d.objective_grad_norms = objective_gram_.diagonal().cwiseSqrt();
+  d.entropy = ppo_diag.entropy;
+  d.approx_kl = ppo_diag.approx_kl;
+  d.clip_fraction = ppo_diag.clip_fraction;
   d.num_samples = static_cast<int>(indices.size());
   return out;
 }

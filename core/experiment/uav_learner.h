@@ -153,7 +153,7 @@ class UavLearner {
   // Scratch of ComputeUpdate, reused so that a round allocates no P x K matrix (not state: never
   // checkpointed; the reason const methods are not thread-safe either).
   mutable rl::PpoWorkspace ppo_workspace_;
-  mutable rl::PpoGradients ppo_grads_;
+  mutable nn::Matrix objective_gram_;  // K x K, g_{i,k} . g_{i,j} of the last ComputeUpdate
 };
 
 }  // namespace scfl::experiment

@@ -165,4 +165,33 @@ void Mlp::BackwardWeighted(const MlpCache& cache, const Matrix& dy, const Matrix
   }
 }
 
+void Mlp::BackwardDeltas(const Matrix& dy, MlpCache* cache) const {
+  SCFL_NN_CHECK(cache != nullptr && static_cast<int>(cache->a.size()) == num_layers() + 1,
+                "BackwardDeltas: cache not filled");
+  const Eigen::Index batch = cache->a[0].cols();
+  SCFL_NN_CHECK(dy.rows() == spec_.output && dy.cols() == batch, "BackwardDeltas: dy shape");
+  cache->delta.resize(num_layers());
+  cache->delta.back() = dy;
+  for (int l = num_layers() - 1; l > 0; --l) {
+    Matrix& prev = cache->delta[l - 1];
+    prev.noalias() = W(l).transpose() * cache->delta[l];
+    MultiplyActivationDerivative(cache->a[l], &prev);
+  }
+}
+
+void Mlp::PerSampleGradientGram(MlpCache* cache, Matrix* gram) const {
+  SCFL_NN_CHECK(cache != nullptr && static_cast<int>(cache->delta.size()) == num_layers() &&
+                    static_cast<int>(cache->a.size()) == num_layers() + 1,
+                "PerSampleGradientGram: BackwardDeltas not called");
+  SCFL_NN_CHECK(gram != nullptr, "PerSampleGradientGram: gram is null");
+  const Eigen::Index batch = cache->a[0].cols();
+  gram->setZero(batch, batch);
+  for (int l = 0; l < num_layers(); ++l) {
+    // (X^T X + 1) .* (Delta^T Delta), X = the layer's input, Delta = dL/dz_l.
+    cache->scratch_x.noalias() = cache->a[l].transpose() * cache->a[l];
+    cache->scratch_d.noalias() = cache->delta[l].transpose() * cache->delta[l];
+    gram->array() += (cache->scratch_x.array() + Scalar{1}) * cache->scratch_d.array();
+  }
+}
+
 }  // namespace scfl::nn

@@ -36,6 +36,10 @@ struct MlpSpec {
 // calls with the same batch size allocates nothing.
 struct MlpCache {
   std::vector<Matrix> a;
+  // delta[l] = dL/dz_l (out_l x batch), the gradient at layer l's pre-activation, written by
+  // BackwardDeltas; scratch holds temporaries of PerSampleGradientGram. Reused across calls.
+  std::vector<Matrix> delta;
+  Matrix scratch_x, scratch_d;
 };
 
 class Mlp {
@@ -73,6 +77,21 @@ class Mlp {
   // grads != nullptr.
   void BackwardWeighted(const MlpCache& cache, const Matrix& dy, const Matrix& weights,
                         Matrix* grads) const;
+
+  // Propagates dy = dL/dy (output x batch) through the layers WITHOUT forming parameter gradients:
+  // fills cache->delta[l] = dL/dz_l for every layer l (delta.back() = dy).
+  // REQUIRES: cache filled by Forward of this network, dy is output x batch.
+  void BackwardDeltas(const Matrix& dy, MlpCache* cache) const;
+
+  // Writes into *gram (batch x batch) the Gram matrix of the PER-SAMPLE parameter gradients of the
+  // upstream given to the last BackwardDeltas: gram(b, c) = <dtheta_b, dtheta_c>, dtheta_b the
+  // gradient of <dy_b, y_b>. Layer l contributes the weight gradient delta_b x_b^T and the bias
+  // gradient delta_b, so <dtheta_b, dtheta_c> = sum_l (delta_b . delta_c)(x_b . x_c + 1), the
+  // per-example gradient identity (Goodfellow, arXiv:1510.01799): O(batch^2 sum_l (in_l + out_l))
+  // and no P-vector. For per-sample weights W (batch x K), the K weighted gradients
+  // g_k = sum_b W(b, k) dtheta_b then have g_k . g_j = (W^T gram W)(k, j).
+  // REQUIRES: BackwardDeltas called on *cache after its Forward, gram != nullptr.
+  void PerSampleGradientGram(MlpCache* cache, Matrix* gram) const;
 
  private:
   struct Layer {

@@ -62,9 +62,16 @@ struct PpoGradients {
 // Scratch reused across calls (activations, logits-space buffers). One per caller thread.
 struct PpoWorkspace {
   nn::MlpCache cache;
-  nn::Matrix upstream;   // actions x B
+  nn::Matrix logits;     // actions x B
+  nn::Matrix log_pi;     // actions x B
+  nn::Matrix upstream;   // actions x B, d ratio_b / d logits_b
   nn::Matrix coeffs;     // B x K, c_bk
   nn::Matrix advantages; // B x K, as used (normalised or not)
+  nn::Matrix entropy_upstream;  // actions x B, d L_H / d logits (zero when entropy_coef == 0)
+  nn::Matrix sample_gram;       // B x B, ObjectiveGram's per-sample gradient Gram matrix
+  nn::Matrix objective_grads;   // P x K, ObjectiveGram's direct path only
+  nn::Vector sample_weights;    // B, CombinedGradient's sum_k coefficients_k c_bk
+  nn::Matrix combined_upstream; // actions x B, CombinedGradient's upstream
 };
 
 // Computes the objective-wise gradients of `actor` at its current parameters into *out, reusing the
@@ -77,6 +84,26 @@ struct PpoWorkspace {
 absl::Status ObjectiveWiseGradients(const nn::Mlp& actor, const PpoMinibatch& batch,
                                     const nn::Vector& weights, const PpoOptions& options,
                                     PpoWorkspace* workspace, PpoGradients* out);
+
+// Stage 1 without the K gradients, phase 1: the forward pass, the clipped-surrogate coefficients
+// c_bk and the K x K Gram matrix gram(k, j) = g_{i,k} . g_{i,j} of the objective-wise gradients of
+// ObjectiveWiseGradients, which are never formed. For the minibatches of the paper (B <= ~200) the
+// Gram matrix comes from the per-sample gradient identity (Mlp::PerSampleGradientGram, O(B^2) per
+// layer unit: gram = C^T M C, C = the B x K coefficients); for larger B, where K P B is cheaper, from
+// the K gradients of one BackwardWeighted. Leaves in *workspace what CombinedGradient needs; fills
+// *diagnostics as ObjectiveWiseGradients does. Errors: as ObjectiveWiseGradients.
+// REQUIRES: workspace, gram, diagnostics != nullptr.
+absl::Status ObjectiveGram(const nn::Mlp& actor, const PpoMinibatch& batch,
+                           const nn::Vector& weights, const PpoOptions& options,
+                           PpoWorkspace* workspace, nn::Matrix* gram, PpoDiagnostics* diagnostics);
+
+// Phase 2: writes into *g the consolidated gradient sum_k coefficients(k) g_{i,k} + dL_H/dtheta
+// (Stage 1's coefficients, the entropy gradient once) with ONE backward pass: backprop is linear in
+// the upstream, so the upstream is sum_k coefficients(k) c_bk d ratio_b / d logits_b + dL_H/dlogits_b.
+// REQUIRES: ObjectiveGram succeeded on *workspace with the same actor (unchanged since), and
+// coefficients.size() == K; g != nullptr.
+void CombinedGradient(const nn::Mlp& actor, const nn::Vector& coefficients, PpoWorkspace* workspace,
+                      nn::Vector* g);
 
 // Convenience form of the above with fresh buffers. Returns the gradients or InvalidArgument as above.
 absl::StatusOr<PpoGradients> ObjectiveWiseGradients(const nn::Mlp& actor, const PpoMinibatch& batch,

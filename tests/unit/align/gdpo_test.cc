@@ -44,6 +44,9 @@ Vector ReferencePcGrad(const Matrix& g, const std::vector<int>& order, Scalar ep
   return sum;
 }
 
+// The projected copies g_{i,k} as P-vectors: the original gradients times the summary's projection.
+Matrix Projected(const Matrix& g, const ConflictSummary& s) { return g * s.projection; }
+
 TEST(ResolveConflictsTest, TwoObjectivesBecomeOrthogonal) {
   Rng rng(11);
   const Vector g1 = RandomVector(rng, 1000);
@@ -58,11 +61,11 @@ TEST(ResolveConflictsTest, TwoObjectivesBecomeOrthogonal) {
   EXPECT_EQ(s->num_projections, 2);
   EXPECT_EQ(s->last_projected_on, (std::vector<int>{1, 0}));
   for (int k = 0; k < 2; ++k) {
-    const Vector pk = s->projected.col(k);
+    const Vector pk = Projected(g, *s).col(k);
     const Vector gj = g.col(1 - k);
     EXPECT_LE(std::abs(pk.dot(gj)), 1e-12 * pk.norm() * gj.norm()) << "k = " << k;
   }
-  EXPECT_LE((s->g - (s->projected.col(0) + s->projected.col(1))).norm(), 0.0);
+  EXPECT_LE((s->g - (Projected(g, *s).col(0) + Projected(g, *s).col(1))).norm(), 1e-12 * s->g.norm());
 }
 
 TEST(ResolveConflictsTest, EpsilonLeavesTheKnownResidual) {
@@ -75,7 +78,7 @@ TEST(ResolveConflictsTest, EpsilonLeavesTheKnownResidual) {
   absl::StatusOr<ConflictSummary> s = ResolveConflicts(g, rng);
   ASSERT_TRUE(s.ok()) << s.status();
   const Scalar expected = d * kGdpoEpsilon / (g.col(1).squaredNorm() + kGdpoEpsilon);
-  EXPECT_NEAR(s->projected.col(0).dot(g.col(1)), expected, 1e-6 * std::abs(expected));
+  EXPECT_NEAR(Projected(g, *s).col(0).dot(g.col(1)), expected, 1e-6 * std::abs(expected));
 }
 
 TEST(ResolveConflictsTest, FiveObjectivesOrthogonalToLastProjection) {
@@ -90,7 +93,7 @@ TEST(ResolveConflictsTest, FiveObjectivesOrthogonalToLastProjection) {
       const int j = s->last_projected_on[k];
       ASSERT_GE(j, 0) << "objective " << k << " conflicts with some other one";
       ASSERT_NE(j, k);
-      const Vector pk = s->projected.col(k);
+      const Vector pk = Projected(g, *s).col(k);
       EXPECT_LE(std::abs(pk.dot(g.col(j))), 1e-12 * pk.norm() * g.col(j).norm())
           << "trial " << trial << " k " << k << " j " << j;
     }
@@ -128,7 +131,8 @@ TEST(ResolveConflictsTest, NoConflictIsExactlyThePlainSum) {
   ASSERT_TRUE(s.ok()) << s.status();
   EXPECT_EQ(s->num_conflicting_pairs, 0);
   EXPECT_EQ(s->num_projections, 0);
-  EXPECT_TRUE(BitEqual(s->projected, g));
+  EXPECT_TRUE(BitEqual(s->projection, Matrix(Matrix::Identity(5, 5))));
+  EXPECT_TRUE(BitEqual(s->coefficients, Vector(Vector::Ones(5))));
   Vector sum = g.col(0);
   for (int k = 1; k < 5; ++k) sum += g.col(k);
   EXPECT_TRUE(BitEqual(s->g, sum));
@@ -159,10 +163,10 @@ TEST(ResolveConflictsTest, HandMadeTwoDimensionalExample) {
   Rng rng(18);
   absl::StatusOr<ConflictSummary> s = ResolveConflicts(g, rng, {.epsilon = 0.0});
   ASSERT_TRUE(s.ok()) << s.status();
-  EXPECT_DOUBLE_EQ(s->projected(0, 0), 0.5);
-  EXPECT_DOUBLE_EQ(s->projected(1, 0), 0.5);
-  EXPECT_DOUBLE_EQ(s->projected(0, 1), 0.0);
-  EXPECT_DOUBLE_EQ(s->projected(1, 1), 1.0);
+  EXPECT_DOUBLE_EQ(Projected(g, *s)(0, 0), 0.5);
+  EXPECT_DOUBLE_EQ(Projected(g, *s)(1, 0), 0.5);
+  EXPECT_DOUBLE_EQ(Projected(g, *s)(0, 1), 0.0);
+  EXPECT_DOUBLE_EQ(Projected(g, *s)(1, 1), 1.0);
   EXPECT_DOUBLE_EQ(s->g(0), 0.5);
   EXPECT_DOUBLE_EQ(s->g(1), 1.5);
   EXPECT_DOUBLE_EQ(s->cosine_before(0, 1), -1.0 / std::sqrt(2.0));
@@ -173,6 +177,39 @@ TEST(ResolveConflictsTest, HandMadeTwoDimensionalExample) {
   ASSERT_TRUE(d.ok());
   EXPECT_NEAR(d->g(0), 0.5, 1e-7);
   EXPECT_NEAR(d->g(1), 1.5, 1e-7);
+}
+
+TEST(ResolveConflictsTest, GramSpaceAgreesWithTheDirectProjectionsToRounding) {
+  // The coefficient form, fed a Gram matrix computed another way (Eigen's g^T g), gives the same
+  // order, decisions and g_i as PCGrad written out on the P-vectors (ReferencePcGrad).
+  Rng data_rng(20);
+  for (int trial = 0; trial < 10; ++trial) {
+    const Matrix g = ConflictingGradients(data_rng, 2000);
+    Rng a(100 + trial), b(100 + trial);
+    absl::StatusOr<ConflictSummary> direct = ResolveConflicts(g, a);
+    absl::StatusOr<ConflictSummary> gram = ResolveConflictsInGramSpace(g.transpose() * g, b);
+    ASSERT_TRUE(direct.ok() && gram.ok());
+    EXPECT_EQ(direct->order, gram->order);
+    EXPECT_EQ(direct->num_projections, gram->num_projections);
+    EXPECT_EQ(direct->last_projected_on, gram->last_projected_on);
+    const Vector ref = ReferencePcGrad(g, direct->order, kGdpoEpsilon);
+    EXPECT_LE((direct->g - ref).norm(), 1e-12 * ref.norm()) << "trial " << trial;
+    EXPECT_LE((g * gram->coefficients - ref).norm(), 1e-12 * ref.norm()) << "trial " << trial;
+    EXPECT_TRUE(gram->g.size() == 0) << "the Gram-space form never forms a P-vector";
+  }
+}
+
+TEST(ResolveConflictsTest, RefusesAnOverflowingGradientAndBadGramMatrices) {
+  Rng rng(21);
+  Matrix g = Matrix::Ones(4, 2);
+  g(1, 0) = std::numeric_limits<Scalar>::max() / 2;  // finite, but |g_0|^2 overflows
+  absl::StatusOr<ConflictSummary> s = ResolveConflicts(g, rng);
+  EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(s.status().message().find("overflow"), std::string::npos) << s.status();
+  EXPECT_EQ(ResolveConflictsInGramSpace(Matrix(2, 3), rng).status().code(),
+            absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(ResolveConflictsInGramSpace(Matrix(0, 0), rng).status().code(),
+            absl::StatusCode::kInvalidArgument);
 }
 
 TEST(ResolveConflictsTest, RejectsBadInput) {

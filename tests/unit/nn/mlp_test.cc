@@ -174,5 +174,44 @@ TEST(MlpTest, BackwardWeightedEqualsOneBackwardPerColumn) {
   }
 }
 
+TEST(MlpTest, PerSampleGradientGramIsTheGramMatrixOfPerSampleGradients) {
+  // Reference: the per-sample gradients formed one by one (one Backward per sample, the upstream
+  // of the other samples zeroed), then their dot products.
+  for (Activation act : {Activation::kTanh, Activation::kRelu}) {
+    Rng rng(7);
+    Mlp mlp({.input = 5, .hidden = {7, 6}, .output = 4, .activation = act}, rng);
+    const int batch = 9;
+    const Matrix x = RandomMatrix(5, batch, rng);
+    const Matrix dy = RandomMatrix(4, batch, rng);
+    MlpCache cache;
+    mlp.Forward(x, &cache);
+    Matrix per_sample(mlp.num_params(), batch);
+    for (int b = 0; b < batch; ++b) {
+      Matrix dy_b = Matrix::Zero(4, batch);
+      dy_b.col(b) = dy.col(b);
+      Vector g = Vector::Zero(mlp.num_params());
+      mlp.Backward(cache, dy_b, &g);
+      per_sample.col(b) = g;
+    }
+    const Matrix expected = per_sample.transpose() * per_sample;
+    mlp.BackwardDeltas(dy, &cache);
+    ASSERT_EQ(cache.delta.size(), 3u);
+    EXPECT_EQ(cache.delta.back(), dy);
+    Matrix gram;
+    mlp.PerSampleGradientGram(&cache, &gram);
+    ASSERT_EQ(gram.rows(), batch);
+    ASSERT_EQ(gram.cols(), batch);
+    EXPECT_LT((gram - expected).cwiseAbs().maxCoeff() / expected.cwiseAbs().maxCoeff(), 1e-13);
+    // The weighted form: W^T gram W = the Gram matrix of BackwardWeighted's K columns.
+    const Matrix w = RandomMatrix(batch, 3, rng);
+    Matrix grads;
+    mlp.BackwardWeighted(cache, dy, w, &grads);
+    const Matrix weighted = grads.transpose() * grads;
+    EXPECT_LT((w.transpose() * gram * w - weighted).cwiseAbs().maxCoeff() /
+                  weighted.cwiseAbs().maxCoeff(),
+              1e-13);
+  }
+}
+
 }  // namespace
 }  // namespace scfl::nn

@@ -35,7 +35,8 @@ Mlp MakeActor(Activation activation, Rng& rng) {
 // A minibatch whose ratios are spread over [0.6, 1.6] but at least 0.02 away from the clip edges
 // 1 +- eps (so a finite-difference step never crosses a kink), with advantages of both signs and
 // different scales per objective.
-PpoMinibatch MakeMinibatch(const Mlp& actor, Rng& rng) {
+PpoMinibatch MakeMinibatch(const Mlp& actor, Rng& rng, int batch = kBatch) {
+  const int kBatch = batch;
   PpoMinibatch mb;
   mb.obs.resize(kObs, kBatch);
   for (Eigen::Index i = 0; i < mb.obs.size(); ++i) mb.obs(i) = rng.Normal();
@@ -203,6 +204,48 @@ TEST(PpoTest, WorkspaceReuseGivesIdenticalResults) {
   const Matrix first = out.objective_grads;
   ASSERT_TRUE(ObjectiveWiseGradients(actor, mb, w, {}, &ws, &out).ok());
   EXPECT_EQ(first, out.objective_grads);  // results overwrite, not accumulate
+}
+
+// ObjectiveGram + CombinedGradient against the explicit K gradients of ObjectiveWiseGradients:
+// the Gram matrix of the columns, and sum_k c_k g_k + the entropy gradient, to rounding. B = 24
+// takes the per-sample Gram path, B = 60 the direct one (B * 67 > 2 K P = 2286).
+TEST(PpoTest, GramAndCombinedGradientMatchTheExplicitObjectiveGradients) {
+  for (int batch : {1, 24, 60}) {
+    for (Scalar entropy_coef : {0.0, 0.05}) {
+      Rng rng(11 + batch);
+      const Mlp actor = MakeActor(Activation::kTanh, rng);
+      const PpoMinibatch mb = MakeMinibatch(actor, rng, batch);
+      const Vector w = (Vector(kK) << 0.2, 0.3, 0.8).finished();
+      PpoOptions options;
+      options.entropy_coef = entropy_coef;
+      absl::StatusOr<PpoGradients> explicit_grads = ObjectiveWiseGradients(actor, mb, w, options);
+      ASSERT_TRUE(explicit_grads.ok()) << explicit_grads.status();
+      const Matrix& g = explicit_grads->objective_grads;
+      const Matrix reference_gram = g.transpose() * g;
+
+      PpoWorkspace ws;
+      Matrix gram;
+      PpoDiagnostics diag;
+      ASSERT_TRUE(ObjectiveGram(actor, mb, w, options, &ws, &gram, &diag).ok());
+      ASSERT_EQ(gram.rows(), kK);
+      ASSERT_EQ(gram.cols(), kK);
+      const Scalar scale = reference_gram.diagonal().maxCoeff();
+      EXPECT_LE((gram - reference_gram).cwiseAbs().maxCoeff(), 1e-12 * scale) << "B = " << batch;
+      EXPECT_EQ(diag.entropy, explicit_grads->diagnostics.entropy);
+      EXPECT_EQ(diag.surrogate, explicit_grads->diagnostics.surrogate);
+
+      const Vector c = (Vector(kK) << 1.0, -0.4, 2.5).finished();
+      Vector combined;
+      CombinedGradient(actor, c, &ws, &combined);
+      const Vector expected = g * c + explicit_grads->entropy_grad;
+      EXPECT_LE((combined - expected).norm(), 1e-12 * expected.norm())
+          << "B = " << batch << ", c_ent = " << entropy_coef;
+      // Phase 2 reads the workspace without consuming it.
+      Vector again;
+      CombinedGradient(actor, c, &ws, &again);
+      EXPECT_EQ(again, combined);
+    }
+  }
 }
 
 TEST(PpoTest, RejectsMalformedMinibatches) {
