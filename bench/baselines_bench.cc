@@ -15,7 +15,7 @@ using scfl::nn::Matrix;
 void KMeans(benchmark::State& state) {
   const int m = static_cast<int>(state.range(0));
   Rng data(1);
-  Matrix users(2, m);
+  Eigen::MatrixXd users(2, m);
   for (int u = 0; u < m; ++u) {
     const int c = u % 4;
     users(0, u) = data.Normal(400.0 + 1200.0 * (c % 2), 100.0);

@@ -16,11 +16,11 @@ constexpr std::string_view kWeightedRewardStatsTag = "scfl.align.RewardStats.v2"
 }  // namespace
 
 RewardStats::RewardStats(int num_objectives)
-    : mean_(Vector::Zero(std::max(0, num_objectives))),
-      m2_(Vector::Zero(std::max(0, num_objectives))) {}
+    : mean_(Eigen::VectorXd::Zero(std::max(0, num_objectives))),
+      m2_(Eigen::VectorXd::Zero(std::max(0, num_objectives))) {}
 
-absl::StatusOr<RewardStats> RewardStats::FromMoments(Scalar count, const Vector& mean,
-                                                     const Vector& m2) {
+absl::StatusOr<RewardStats> RewardStats::FromMoments(double count, const Eigen::VectorXd& mean,
+                                                     const Eigen::VectorXd& m2) {
   if (!(count >= 0) || !std::isfinite(count)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("RewardStats: count = %g, must be finite and >= 0", count));
@@ -46,12 +46,12 @@ absl::StatusOr<RewardStats> RewardStats::FromMoments(Scalar count, const Vector&
   return stats;
 }
 
-Vector RewardStats::Std() const {
-  if (count_ <= 1) return Vector::Zero(mean_.size());
+Eigen::VectorXd RewardStats::Std() const {
+  if (count_ <= 1) return Eigen::VectorXd::Zero(mean_.size());
   return (m2_ / count_).cwiseSqrt();  // population std, nu_k
 }
 
-absl::Status RewardStats::Update(const Matrix& batch) {
+absl::Status RewardStats::Update(const Eigen::MatrixXd& batch) {
   if (batch.cols() != mean_.size()) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "RewardStats::Update: batch has %d columns, expected K = %d (one row per step)",
@@ -62,7 +62,7 @@ absl::Status RewardStats::Update(const Matrix& batch) {
     return absl::InvalidArgumentError("RewardStats::Update: batch has a NaN or Inf entry");
   }
   RewardStats b(num_objectives());
-  b.count_ = static_cast<Scalar>(batch.rows());
+  b.count_ = static_cast<double>(batch.rows());
   b.mean_ = batch.colwise().mean().transpose();
   b.m2_ = (batch.rowwise() - b.mean_.transpose()).colwise().squaredNorm().transpose();
   return Merge(b);
@@ -78,17 +78,17 @@ absl::Status RewardStats::Merge(const RewardStats& other) {
     *this = other;
     return absl::OkStatus();
   }
-  const Scalar na = count_;
-  const Scalar nb = other.count_;
-  const Scalar n = na + nb;
-  const Vector delta = other.mean_ - mean_;
+  const double na = count_;
+  const double nb = other.count_;
+  const double n = na + nb;
+  const Eigen::VectorXd delta = other.mean_ - mean_;
   mean_ += delta * (nb / n);
   m2_ += other.m2_ + delta.cwiseAbs2() * (na * nb / n);
   count_ += other.count_;
   return absl::OkStatus();
 }
 
-absl::Status RewardStats::Decay(Scalar beta) {
+absl::Status RewardStats::Decay(double beta) {
   if (!(beta > 0 && beta <= 1)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("RewardStats::Decay: beta = %g, must be in (0, 1]", beta));
@@ -99,7 +99,7 @@ absl::Status RewardStats::Decay(Scalar beta) {
   return absl::OkStatus();
 }
 
-absl::StatusOr<Matrix> RewardStats::Normalize(const Matrix& raw) const {
+absl::StatusOr<Eigen::MatrixXd> RewardStats::Normalize(const Eigen::MatrixXd& raw) const {
   if (raw.cols() != mean_.size()) {
     return absl::InvalidArgumentError(
         absl::StrFormat("RewardStats::Normalize: rewards have %d columns, expected K = %d",
@@ -108,7 +108,7 @@ absl::StatusOr<Matrix> RewardStats::Normalize(const Matrix& raw) const {
   if (count_ == 0) {
     return absl::FailedPreconditionError("RewardStats::Normalize: no statistics yet (count = 0)");
   }
-  const Eigen::Array<Scalar, 1, Eigen::Dynamic> inv =
+  const Eigen::Array<double, 1, Eigen::Dynamic> inv =
       (Std().array() + kGdpoEpsilon).inverse().transpose();
   // eq. 17: (r - mu_k) / (nu_k + eps)
   return ((raw.rowwise() - mean_.transpose()).array().rowwise() * inv).matrix();
@@ -122,23 +122,23 @@ void RewardStats::AppendTo(std::string* out) const {
     nn::AppendString(out, kWeightedRewardStatsTag);
     nn::AppendScalar(out, count_);
   }
-  nn::AppendVector(out, mean_);
-  nn::AppendVector(out, m2_);
+  nn::AppendDoubles(out, mean_);
+  nn::AppendDoubles(out, m2_);
 }
 
 absl::StatusOr<RewardStats> RewardStats::Parse(std::string_view* in) {
   absl::StatusOr<std::string> tag = nn::ReadString(in);
   if (!tag.ok()) return tag.status();
-  Scalar count = 0;
+  double count = 0;
   if (*tag == kRewardStatsTag) {
     absl::StatusOr<int64_t> c = nn::ReadInt(in);
     if (!c.ok()) return c.status();
     if (*c < 0) {
       return absl::InvalidArgumentError(absl::StrFormat("RewardStats::Parse: count = %d < 0", *c));
     }
-    count = static_cast<Scalar>(*c);
+    count = static_cast<double>(*c);
   } else if (*tag == kWeightedRewardStatsTag) {
-    absl::StatusOr<Scalar> c = nn::ReadScalar(in);
+    absl::StatusOr<double> c = nn::ReadScalar(in);
     if (!c.ok()) return c.status();
     count = *c;
   } else {
@@ -146,9 +146,9 @@ absl::StatusOr<RewardStats> RewardStats::Parse(std::string_view* in) {
         "RewardStats::Parse: record tag \"%s\", expected \"%s\" or \"%s\"", *tag,
         kRewardStatsTag, kWeightedRewardStatsTag));
   }
-  absl::StatusOr<Vector> mean = nn::ReadVector(in);
+  absl::StatusOr<Eigen::VectorXd> mean = nn::ReadDoubles(in);
   if (!mean.ok()) return mean.status();
-  absl::StatusOr<Vector> m2 = nn::ReadVector(in);
+  absl::StatusOr<Eigen::VectorXd> m2 = nn::ReadDoubles(in);
   if (!m2.ok()) return m2.status();
   return FromMoments(count, *mean, *m2);
 }

@@ -25,7 +25,7 @@ using nn::Matrix;
 using nn::Scalar;
 using nn::Vector;
 
-inline constexpr Scalar kGdpoEpsilon = 1e-8;  // epsilon of eqs. 17 and 18 (SPEC section 8)
+inline constexpr double kGdpoEpsilon = 1e-8;  // epsilon of eqs. 17 and 18 (SPEC section 8)
 
 // Running statistics of K reward objectives: count n, mean mu (K), and M2 = sum (r - mu)^2 (K).
 // The count is a sample WEIGHT: a whole number for statistics built from samples (Update, Merge of
@@ -33,7 +33,9 @@ inline constexpr Scalar kGdpoEpsilon = 1e-8;  // epsilon of eqs. 17 and 18 (SPEC
 // fractional once Decay has down-weighted them (the GBS's exponentially weighted GDPO memory,
 // GbsServerOptions.gdpo_memory = kEma): then n = sum_s w_s, mu = sum_s w_s r_s / n and
 // M2 = sum_s w_s (r_s - mu)^2, and Merge / Std are the weighted forms of the same formulas.
-// A value type; not thread-safe for concurrent mutation.
+// Kept in double precision whatever nn::Scalar is (the raw rewards span several orders of
+// magnitude and the counts grow over a whole run). A value type; not thread-safe for concurrent
+// mutation.
 class RewardStats {
  public:
   // Empty statistics over K = `num_objectives` objectives (a negative value is taken as 0).
@@ -42,25 +44,25 @@ class RewardStats {
   // Returns statistics with the given moments. Errors (InvalidArgument): count < 0 or not finite,
   // mean and m2 of different sizes or empty, a non-finite entry, a negative m2 entry, or
   // count == 0 with a non-zero mean or m2. For restoring statistics received from another process.
-  static absl::StatusOr<RewardStats> FromMoments(Scalar count, const Vector& mean,
-                                                 const Vector& m2);
+  static absl::StatusOr<RewardStats> FromMoments(double count, const Eigen::VectorXd& mean,
+                                                 const Eigen::VectorXd& m2);
 
   int num_objectives() const { return static_cast<int>(mean_.size()); }
   // Returns n, the sample weight (a whole number unless Decay was applied).
-  Scalar count() const { return count_; }
+  double count() const { return count_; }
   // Returns whether count() is a whole number (always, unless Decay was applied).
   bool whole_count() const { return count_ == std::floor(count_); }
   // Returns mu (K); zeros when count() == 0.
-  const Vector& Mean() const { return mean_; }
+  const Eigen::VectorXd& Mean() const { return mean_; }
   // Returns M2 = sum over samples of (r - mu)^2 (K).
-  const Vector& M2() const { return m2_; }
+  const Eigen::VectorXd& M2() const { return m2_; }
   // Returns nu, the POPULATION standard deviation sqrt(M2 / n) (K); zeros when count() <= 1.
-  Vector Std() const;
+  Eigen::VectorXd Std() const;
 
   // Adds a batch of raw rewards, one row per step: `batch` is T x K (T >= 0). The batch's own mean
   // and M2 are computed in two passes and merged in as by Merge. Errors: InvalidArgument when
   // batch.cols() != K or an entry is NaN/Inf (nothing is changed then).
-  absl::Status Update(const Matrix& batch);
+  absl::Status Update(const Eigen::MatrixXd& batch);
 
   // Merges another client's statistics into these (Chan et al.'s parallel update:
   // delta = mu_b - mu_a, mu = mu_a + delta n_b / n, M2 = M2_a + M2_b + delta^2 n_a n_b / n).
@@ -71,12 +73,12 @@ class RewardStats {
   // exponentially weighted memory when applied before each merge: a sample merged `age` decays ago
   // weighs beta^age). Decay(1) changes nothing. Errors: InvalidArgument when beta is not in (0, 1]
   // (nothing is changed then).
-  absl::Status Decay(Scalar beta);
+  absl::Status Decay(double beta);
 
   // Returns the z-scored rewards (r - mu_k) / (nu_k + eps) (eq. 17), eps = kGdpoEpsilon, of a T x K
   // matrix of raw rewards. Errors: InvalidArgument when raw.cols() != K; FailedPrecondition when
   // count() == 0 (no statistics to normalise with).
-  absl::StatusOr<Matrix> Normalize(const Matrix& raw) const;
+  absl::StatusOr<Eigen::MatrixXd> Normalize(const Eigen::MatrixXd& raw) const;
 
   // Appends the statistics to *out in the core/nn/serialize.h format (bit-exact round trip): record
   // "scfl.align.RewardStats.v1" (an int64 count) for a whole count, as always, and
@@ -87,9 +89,9 @@ class RewardStats {
   static absl::StatusOr<RewardStats> Parse(std::string_view* in);
 
  private:
-  Scalar count_ = 0;  // n, the sample weight
-  Vector mean_;        // mu
-  Vector m2_;          // M2
+  double count_ = 0;  // n, the sample weight
+  Eigen::VectorXd mean_;        // mu
+  Eigen::VectorXd m2_;          // M2
 };
 
 struct ConflictOptions {

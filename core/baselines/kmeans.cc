@@ -9,8 +9,8 @@
 namespace scfl::baselines {
 namespace {
 
-using nn::Matrix;
-using nn::Scalar;
+using Matrix = Eigen::MatrixXd;
+using Scalar = double;
 
 // Squared distance from point column p to centroid column j.
 Scalar SquaredDistance(const Matrix& points, Eigen::Index p, const Matrix& centroids,
@@ -151,7 +151,7 @@ absl::StatusOr<KMeansSummary> KMeans(const Matrix& points, int k, Rng& rng,
     }
     Scalar max_shift = 0.0;
     for (int j = 0; j < k; ++j) {
-      const nn::Vector mean = sums.col(j) / static_cast<Scalar>(count[j]);
+      const Eigen::VectorXd mean = sums.col(j) / static_cast<Scalar>(count[j]);
       max_shift = std::max(max_shift, (mean - summary.centroids.col(j)).norm());
       summary.centroids.col(j) = mean;
     }

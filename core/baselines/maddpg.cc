@@ -128,7 +128,7 @@ Matrix GumbelSoftmax(const Matrix& logits, const Matrix& gumbel, Scalar temperat
 }
 
 Matrix GumbelSoftmaxBackward(const Matrix& y, const Matrix& dy, Scalar temperature) {
-  const Eigen::RowVectorXd ydy = (y.array() * dy.array()).colwise().sum();
+  const nn::RowVector ydy = (y.array() * dy.array()).colwise().sum();
   return (y.array() * (dy.rowwise() - ydy).array()).matrix() / temperature;
 }
 
@@ -169,7 +169,7 @@ LossAndGradient CriticLoss(const Mlp& critic, const MaddpgBatch& batch, const Ve
   for (size_t j = 0; j < actions.size(); ++j) actions[j] = OneHot(batch.actions[j], num_actions);
   MlpCache cache;
   const Matrix q = critic.Forward(CriticInput(batch.state, actions), &cache);
-  const Eigen::RowVectorXd td = q.row(0) - targets.transpose();  // Q - y
+  const nn::RowVector td = q.row(0) - targets.transpose();  // Q - y
   const Scalar b = static_cast<Scalar>(batch.size());
   LossAndGradient out;
   out.loss = 0.5 * td.squaredNorm() / b;  // 1/2 mean (Q - y)^2

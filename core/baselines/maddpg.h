@@ -52,12 +52,12 @@ struct FedMaddpgOptions {
   std::vector<int> actor_hidden = {128, 128};    // SPEC 8
   std::vector<int> critic_hidden = {128, 128};   // SPEC 8
   nn::Activation activation = nn::Activation::kTanh;
-  nn::Scalar actor_lr = 1e-4;                    // Adam, shared actor
-  nn::Scalar critic_lr = 1e-3;                   // Adam, critic
-  nn::Scalar gamma = 0.99;                       // discount
-  nn::Scalar tau_polyak = 0.01;                  // target update rate
-  nn::Scalar temperature = 1.0;                  // Gumbel-softmax temperature of the relaxation
-  nn::Scalar logit_l2 = 1e-3;                    // weight of mean(z^2) in the actor loss
+  double actor_lr = 1e-4;                    // Adam, shared actor
+  double critic_lr = 1e-3;                   // Adam, critic
+  double gamma = 0.99;                       // discount
+  double tau_polyak = 0.01;                  // target update rate
+  double temperature = 1.0;                  // Gumbel-softmax temperature of the relaxation
+  double logit_l2 = 1e-3;                        // weight of mean(z^2) in the actor loss
   int batch_size = 64;                           // B
   int replay_capacity = 20000;                   // transitions (100 episodes of 200 steps)
   int warmup = 1000;                             // Update waits for max(warmup, B) transitions
@@ -68,9 +68,9 @@ absl::Status Validate(const FedMaddpgOptions& options);
 
 // A loss and its gradient with respect to one network's flat parameters.
 struct LossAndGradient {
-  nn::Scalar loss = 0.0;
+  double loss = 0.0;
   nn::Vector gradient;    // layout of the network's params()
-  nn::Scalar q_mean = 0;  // mean_b Q of the critic evaluations behind the loss
+  double q_mean = 0;  // mean_b Q of the critic evaluations behind the loss
 };
 
 // Returns the one-hot matrix (num_actions x B) of actions. REQUIRES: each in [0, num_actions).
@@ -114,12 +114,12 @@ LossAndGradient ActorLoss(const nn::Mlp& actor, const nn::Mlp& critic, const Mad
 // What one Update did; losses are those of the minibatch before the corresponding step.
 struct MaddpgDiagnostics {
   bool updated = false;             // false while the buffer holds fewer than max(warmup, B)
-  nn::Scalar critic_loss = 0.0;     // 1/2 mean (Q - y)^2
-  nn::Scalar actor_loss = 0.0;      // mean_i L_i
-  nn::Scalar q_mean = 0.0;          // mean_b Q(s, a) at the stored actions
-  nn::Scalar target_mean = 0.0;     // mean_b y
-  nn::Scalar critic_grad_norm = 0.0;
-  nn::Scalar actor_grad_norm = 0.0;  // |FedAvg of the agents' gradients|
+  double critic_loss = 0.0;     // 1/2 mean (Q - y)^2
+  double actor_loss = 0.0;      // mean_i L_i
+  double q_mean = 0.0;          // mean_b Q(s, a) at the stored actions
+  double target_mean = 0.0;     // mean_b y
+  double critic_grad_norm = 0.0;
+  double actor_grad_norm = 0.0;  // |FedAvg of the agents' gradients|
 };
 
 class FedMaddpg {

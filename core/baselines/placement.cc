@@ -11,8 +11,8 @@
 namespace scfl::baselines {
 namespace {
 
-using nn::Matrix;
-using nn::Scalar;
+using Matrix = Eigen::MatrixXd;
+using Scalar = double;
 
 constexpr int kMaxExhaustiveMatch = 8;  // 8! = 40320 permutations
 
@@ -107,8 +107,8 @@ absl::StatusOr<std::vector<int>> MatchUavsToTargets(const Matrix& positions,
   return target_of_uav;
 }
 
-int MoveTowardTarget(const Eigen::Ref<const nn::Vector>& position,
-                     const Eigen::Ref<const nn::Vector>& target, const MoveSteps& steps) {
+int MoveTowardTarget(const Eigen::Ref<const Eigen::VectorXd>& position,
+                     const Eigen::Ref<const Eigen::VectorXd>& target, const MoveSteps& steps) {
   const Scalar step[3] = {steps.horizontal, steps.horizontal, steps.vertical};
   constexpr int kPlus[3] = {kPlusX, kPlusY, kPlusH};
   constexpr int kMinus[3] = {kMinusX, kMinusY, kMinusH};
@@ -135,17 +135,17 @@ std::vector<int> StaticKMeansActions(const Matrix& positions, const Matrix& targ
   return actions;
 }
 
-absl::StatusOr<nn::Matrix> CentroidDeployment(const env::SwarmConfig& config,
-                                              const nn::Matrix& uav_positions,
-                                              const nn::Matrix& users, nn::Scalar altitude,
+absl::StatusOr<Eigen::MatrixXd> CentroidDeployment(const env::SwarmConfig& config,
+                                              const Eigen::MatrixXd& uav_positions,
+                                              const Eigen::MatrixXd& users, double altitude,
                                               Rng& rng) {
   const int n = config.num_uavs;
-  absl::StatusOr<nn::Matrix> targets = PlaceUavs(users, n, altitude, BoundsOf(config), rng);
+  absl::StatusOr<Eigen::MatrixXd> targets = PlaceUavs(users, n, altitude, BoundsOf(config), rng);
   if (!targets.ok()) return targets.status();
   absl::StatusOr<std::vector<int>> match = MatchUavsToTargets(uav_positions, *targets);
   if (!match.ok()) return match.status();
   const double d = config.d_min_m;
-  nn::Matrix out(3, n);
+  Eigen::MatrixXd out(3, n);
   auto safe = [&](const Eigen::Vector3d& p, int upto) {
     for (int j = 0; j < upto; ++j) {
       if ((p - out.col(j)).norm() < d) return false;
@@ -182,8 +182,8 @@ absl::StatusOr<nn::Matrix> CentroidDeployment(const env::SwarmConfig& config,
 }
 
 absl::StatusOr<KmeansPlan> PlanKmeans(const env::SwarmConfig& config,
-                                      const nn::Matrix& uav_positions, const nn::Matrix& users,
-                                      nn::Scalar altitude, bool placed, Rng& rng) {
+                                      const Eigen::MatrixXd& uav_positions, const Eigen::MatrixXd& users,
+                                      double altitude, bool placed, Rng& rng) {
   KmeansPlan plan;
   if (placed) {
     plan.targets = uav_positions;
@@ -191,7 +191,7 @@ absl::StatusOr<KmeansPlan> PlanKmeans(const env::SwarmConfig& config,
     std::iota(plan.target_of_uav.begin(), plan.target_of_uav.end(), 0);
     return plan;
   }
-  absl::StatusOr<nn::Matrix> targets =
+  absl::StatusOr<Eigen::MatrixXd> targets =
       PlaceUavs(users, config.num_uavs, altitude, BoundsOf(config), rng);
   if (!targets.ok()) return targets.status();
   absl::StatusOr<std::vector<int>> match = MatchUavsToTargets(uav_positions, *targets);

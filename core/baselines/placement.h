@@ -17,7 +17,7 @@
 #include "core/baselines/kmeans.h"
 #include "core/common/random.h"
 #include "core/env/swarm_env.h"
-#include "core/nn/types.h"
+#include <Eigen/Core>
 
 namespace scfl::baselines {
 
@@ -36,15 +36,15 @@ static_assert(kNumUavActions == env::kNumActions, "the env's action set changed"
 
 // The box the UAVs may occupy (SPEC 1: area D and the altitude range, constraints C1 and C2).
 struct AreaBounds {
-  nn::Scalar x_min = 0.0, x_max = 2000.0;  // m
-  nn::Scalar y_min = 0.0, y_max = 2000.0;  // m
-  nn::Scalar h_min = 80.0, h_max = 120.0;  // m
+  double x_min = 0.0, x_max = 2000.0;  // m
+  double y_min = 0.0, y_max = 2000.0;  // m
+  double h_min = 80.0, h_max = 120.0;  // m
 };
 
 // The displacement of one move (SPEC 5).
 struct MoveSteps {
-  nn::Scalar horizontal = 10.0;  // m per +-x / +-y action
-  nn::Scalar vertical = 5.0;     // m per +-h action
+  double horizontal = 10.0;  // m per +-x / +-y action
+  double vertical = 5.0;     // m per +-h action
 };
 
 // Returns the UAV box of an environment config (area D and [h_min, h_max]).
@@ -56,7 +56,7 @@ MoveSteps StepsOf(const env::SwarmConfig& config);
 // altitude clipped into [h_min, h_max]) for the k-means centroids c_j (k = num_uavs) of the users'
 // horizontal positions (2 x M). The column order is the clustering's, not matched to any UAV.
 // InvalidArgument if users is not 2 x M with M >= num_uavs >= 1, the bounds are empty, or KMeans fails.
-absl::StatusOr<nn::Matrix> PlaceUavs(const nn::Matrix& users, int num_uavs, nn::Scalar altitude,
+absl::StatusOr<Eigen::MatrixXd> PlaceUavs(const Eigen::MatrixXd& users, int num_uavs, double altitude,
                                      const AreaBounds& area, Rng& rng,
                                      const KMeansOptions& options = {});
 
@@ -64,20 +64,20 @@ absl::StatusOr<nn::Matrix> PlaceUavs(const nn::Matrix& users, int num_uavs, nn::
 // of targets (3 x N), a permutation. For N <= 8 it minimises the total 3-D distance over all N!
 // permutations (ties: the lexicographically first); for larger N it is greedy (repeatedly the closest
 // free UAV-target pair). InvalidArgument unless both are 3 x N with N >= 1 and finite.
-absl::StatusOr<std::vector<int>> MatchUavsToTargets(const nn::Matrix& positions,
-                                                    const nn::Matrix& targets);
+absl::StatusOr<std::vector<int>> MatchUavsToTargets(const Eigen::MatrixXd& positions,
+                                                    const Eigen::MatrixXd& targets);
 
 // Returns the action that moves a UAV at `position` (x, y, h) toward `target`: along the axis with the
 // largest absolute error in metres among the axes whose error exceeds half a step (ties: x, y, h), or
 // kHover when every axis is within half a step.
 // REQUIRES: position and target have 3 entries; steps are positive.
-int MoveTowardTarget(const Eigen::Ref<const nn::Vector>& position,
-                     const Eigen::Ref<const nn::Vector>& target, const MoveSteps& steps = {});
+int MoveTowardTarget(const Eigen::Ref<const Eigen::VectorXd>& position,
+                     const Eigen::Ref<const Eigen::VectorXd>& target, const MoveSteps& steps = {});
 
 // Returns one MoveTowardTarget action per UAV: UAV i at positions.col(i) toward
 // targets.col(target_of_uav[i]).
 // REQUIRES: positions and targets are 3 x N, target_of_uav has N entries in [0, N).
-std::vector<int> StaticKMeansActions(const nn::Matrix& positions, const nn::Matrix& targets,
+std::vector<int> StaticKMeansActions(const Eigen::MatrixXd& positions, const Eigen::MatrixXd& targets,
                                      const std::vector<int>& target_of_uav,
                                      const MoveSteps& steps = {});
 
@@ -89,15 +89,15 @@ std::vector<int> StaticKMeansActions(const nn::Matrix& positions, const nn::Matr
 // satisfies C1-C3 (SwarmEnv::SetUavPositions accepts it). Errors: those of PlaceUavs and
 // MatchUavsToTargets; FailedPrecondition if no C3-safe position was found (a swarm too dense for
 // the area).
-absl::StatusOr<nn::Matrix> CentroidDeployment(const env::SwarmConfig& config,
-                                              const nn::Matrix& uav_positions,
-                                              const nn::Matrix& users, nn::Scalar altitude,
+absl::StatusOr<Eigen::MatrixXd> CentroidDeployment(const env::SwarmConfig& config,
+                                              const Eigen::MatrixXd& uav_positions,
+                                              const Eigen::MatrixXd& users, double altitude,
                                               Rng& rng);
 
 // What a K-means method does in one episode: every UAV flies to targets.col(target_of_uav[i]),
 // then hovers (StaticKMeansActions).
 struct KmeansPlan {
-  nn::Matrix targets;              // 3 x N
+  Eigen::MatrixXd targets;              // 3 x N
   std::vector<int> target_of_uav;  // N, a permutation
 };
 
@@ -106,8 +106,8 @@ struct KmeansPlan {
 // targets are the UAVs' own positions, so they hover (no draw from rng); else the PlaceUavs
 // centroids at `altitude`, matched by MatchUavsToTargets (kmeans_flying). Errors: theirs.
 absl::StatusOr<KmeansPlan> PlanKmeans(const env::SwarmConfig& config,
-                                      const nn::Matrix& uav_positions, const nn::Matrix& users,
-                                      nn::Scalar altitude, bool placed, Rng& rng);
+                                      const Eigen::MatrixXd& uav_positions, const Eigen::MatrixXd& users,
+                                      double altitude, bool placed, Rng& rng);
 
 }  // namespace scfl::baselines
 

@@ -15,7 +15,7 @@ absl::Status Prefixed(const absl::Status& s, const std::string& prefix) {
   return absl::Status(s.code(), absl::StrCat(prefix, s.message()));
 }
 
-absl::Status CheckShape(const nn::Matrix* m, const char* name, int rows, int cols) {
+absl::Status CheckShape(const Eigen::MatrixXd* m, const char* name, int rows, int cols) {
   if (m == nullptr) return absl::InvalidArgumentError(absl::StrCat(name, ": missing"));
   if (m->rows() != rows || (cols >= 0 && m->cols() != cols)) {
     return absl::InvalidArgumentError(absl::StrFormat("%s: %d x %d, expected %d x %s", name,
@@ -72,14 +72,14 @@ absl::StatusOr<FedMaddpgCheckpoint> ParseFedMaddpgCheckpoint(std::string_view by
 // ---------------------------------------------------------------------------------------------
 // Fed-MADDPG.
 
-FedMaddpgPlanner::FedMaddpgPlanner(FedMaddpg maddpg, nn::Vector weights, uint64_t seed)
+FedMaddpgPlanner::FedMaddpgPlanner(FedMaddpg maddpg, Eigen::VectorXd weights, uint64_t seed)
     : maddpg_(std::move(maddpg)),
       weights_(std::move(weights)),
       stats_(env::kNumObjectives),
       rng_(Rng::Stream(seed, "maddpg")) {}
 
 absl::StatusOr<std::unique_ptr<FedMaddpgPlanner>> FedMaddpgPlanner::Create(
-    const FedMaddpgOptions& options, const nn::Vector& weights, uint64_t seed) {
+    const FedMaddpgOptions& options, const Eigen::VectorXd& weights, uint64_t seed) {
   if (weights.size() != env::kNumObjectives || !weights.allFinite()) {
     return absl::InvalidArgumentError(
         absl::StrFormat("weights: %d values, expected %d finite", weights.size(),
@@ -147,18 +147,18 @@ absl::StatusOr<PlannerStep> FedMaddpgPlanner::Take(const SwarmView& view, bool f
   if (pending_.has_value()) {
     // The scalarised normalised team reward: z-score with the running statistics (eq. 17), updated
     // with these rewards first, then the mean over UAVs of w . z_i.
-    const nn::Matrix raw = view.rewards->transpose();  // N x K
+    const Eigen::MatrixXd raw = view.rewards->transpose();  // N x K
     align::RewardStats stats = stats_;
     if (absl::Status s = stats.Update(raw); !s.ok()) return Prefixed(s, "rewards: ");
-    absl::StatusOr<nn::Matrix> z = stats.Normalize(raw);
+    absl::StatusOr<Eigen::MatrixXd> z = stats.Normalize(raw);
     if (!z.ok()) return Prefixed(z.status(), "rewards: ");
     MaddpgTransition tr;
     tr.state = std::move(pending_->state);
     tr.obs = std::move(pending_->obs);
     tr.actions = std::move(pending_->actions);
-    tr.reward = (*z * weights_).mean();
-    tr.next_state = *view.state;
-    tr.next_obs = *view.observations;
+    tr.reward = static_cast<nn::Scalar>((*z * weights_).mean());
+    tr.next_state = view.state->cast<nn::Scalar>();
+    tr.next_obs = view.observations->cast<nn::Scalar>();
     tr.done = false;  // time limit
     if (absl::Status s = maddpg_.Store(tr); !s.ok()) {
       pending_->state = std::move(tr.state);
@@ -175,9 +175,9 @@ absl::StatusOr<PlannerStep> FedMaddpgPlanner::Take(const SwarmView& view, bool f
   if (finish) {
     finished_ = std::make_pair(view.episode, view.t);
   } else {
-    out.actions = maddpg_.ActAll(*view.observations, true, rng_);
-    pending_ = Transition{.episode = view.episode, .t = view.t, .state = *view.state,
-                          .obs = *view.observations, .actions = out.actions};
+    out.actions = maddpg_.ActAll(view.observations->cast<nn::Scalar>(), true, rng_);
+    pending_ = Transition{.episode = view.episode, .t = view.t, .state = view.state->cast<nn::Scalar>(),
+                          .obs = view.observations->cast<nn::Scalar>(), .actions = out.actions};
     finished_.reset();
   }
   return out;
@@ -205,7 +205,7 @@ absl::Status FedMaddpgPlanner::Restore(std::string_view data) {
 // ---------------------------------------------------------------------------------------------
 // K-means.
 
-KmeansPlanner::KmeansPlanner(const env::SwarmConfig& swarm, nn::Scalar altitude_m,
+KmeansPlanner::KmeansPlanner(const env::SwarmConfig& swarm, double altitude_m,
                              bool place_at_reset, uint64_t seed)
     : swarm_(swarm),
       altitude_m_(altitude_m),

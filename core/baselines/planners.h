@@ -39,11 +39,12 @@ namespace scfl::baselines {
 struct SwarmView {
   int episode = 0;
   int t = 0;
-  const nn::Matrix* observations = nullptr;    // obs_dim x N, o_i(t)
-  const nn::Vector* state = nullptr;           // s(t)
-  const nn::Matrix* uav_positions = nullptr;   // 3 x N
-  const nn::Matrix* user_positions = nullptr;  // 2 x M (x, y), at t = 0
-  const nn::Matrix* rewards = nullptr;         // K x N raw rewards of step t - 1 (none at t = 0)
+  // The environment's values, in its double precision.
+  const Eigen::MatrixXd* observations = nullptr;    // obs_dim x N, o_i(t)
+  const Eigen::VectorXd* state = nullptr;           // s(t)
+  const Eigen::MatrixXd* uav_positions = nullptr;   // 3 x N
+  const Eigen::MatrixXd* user_positions = nullptr;  // 2 x M (x, y), at t = 0
+  const Eigen::MatrixXd* rewards = nullptr;         // K x N raw rewards of step t - 1 (none at t = 0)
 };
 
 struct PlannerStep {
@@ -87,7 +88,7 @@ class FedMaddpgPlanner final : public CentralPlanner {
  public:
   // `options` with the swarm's sizes set, `weights` the K objective weights w, `seed` the run seed.
   static absl::StatusOr<std::unique_ptr<FedMaddpgPlanner>> Create(const FedMaddpgOptions& options,
-                                                                  const nn::Vector& weights,
+                                                                  const Eigen::VectorXd& weights,
                                                                   uint64_t seed);
   absl::StatusOr<PlannerStep> Act(const SwarmView& view) override;
   absl::StatusOr<PlannerStep> Finish(const SwarmView& view) override;
@@ -105,11 +106,11 @@ class FedMaddpgPlanner final : public CentralPlanner {
     nn::Matrix obs;
     std::vector<int> actions;
   };
-  FedMaddpgPlanner(FedMaddpg maddpg, nn::Vector weights, uint64_t seed);
+  FedMaddpgPlanner(FedMaddpg maddpg, Eigen::VectorXd weights, uint64_t seed);
   absl::StatusOr<PlannerStep> Take(const SwarmView& view, bool finish);
 
   FedMaddpg maddpg_;
-  nn::Vector weights_;
+  Eigen::VectorXd weights_;
   align::RewardStats stats_;  // running statistics of the raw rewards (eq. 17)
   Rng rng_;
   std::optional<Transition> pending_;
@@ -120,7 +121,7 @@ class KmeansPlanner final : public CentralPlanner {
  public:
   // `swarm` the env config, `altitude_m` the hover altitude, `place_at_reset` as MethodSpec says
   // (static_kmeans was placed by the env at its reset and hovers; kmeans_flying flies).
-  KmeansPlanner(const env::SwarmConfig& swarm, nn::Scalar altitude_m, bool place_at_reset,
+  KmeansPlanner(const env::SwarmConfig& swarm, double altitude_m, bool place_at_reset,
                 uint64_t seed);
   absl::StatusOr<PlannerStep> Act(const SwarmView& view) override;
   absl::StatusOr<PlannerStep> Finish(const SwarmView& view) override;
@@ -132,11 +133,11 @@ class KmeansPlanner final : public CentralPlanner {
  private:
   struct Placement {  // the targets of one episode
     int episode = 0;
-    nn::Matrix targets;  // 3 x N
+    Eigen::MatrixXd targets;  // 3 x N
     std::vector<int> target_of_uav;
   };
   env::SwarmConfig swarm_;
-  nn::Scalar altitude_m_;
+  double altitude_m_;
   bool place_at_reset_;
   Rng rng_;
   std::optional<Placement> placement_;

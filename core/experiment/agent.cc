@@ -29,7 +29,7 @@ absl::StatusOr<UavAgent> UavAgent::Create(int id, const RunOptions& options,
   absl::StatusOr<UavLearner> learner =
       UavLearner::Create(id, LearnerOptionsOf(options), method, actor_params);
   if (!learner.ok()) return learner.status();
-  return UavAgent(std::move(*learner), nn::Vector(options.env.reward.weights),
+  return UavAgent(std::move(*learner), options.env.reward.weights.cast<nn::Scalar>(),
                   options.normalize_advantages, options.seed);
 }
 

@@ -55,7 +55,7 @@ class EmbeddedRun::Agents final : public AgentsPort {
     for (int k = 0; k < max_steps; ++k, ++t) {
       const env::StepResult& before = env.view().last;
       for (int i = 0; i < n; ++i) {
-        obs_ = before.observations.col(i);
+        obs_ = before.observations.col(i).cast<nn::Scalar>();
         absl::StatusOr<std::optional<Action>> a = agents_[i].Step(nullptr, false, &obs_, false);
         if (!a.ok()) return a.status();
         actions_[i] = (*a)->action;
@@ -63,7 +63,7 @@ class EmbeddedRun::Agents final : public AgentsPort {
       if (absl::Status s = env.Step(t, actions_); !s.ok()) return s;
       const env::StepResult& r = env.view().last;
       for (int i = 0; i < n; ++i) {
-        reward_ = r.rewards.col(i);
+        reward_ = r.rewards.col(i).cast<nn::Scalar>();
         absl::StatusOr<std::optional<Action>> a = agents_[i].Step(&reward_, r.done, nullptr, false);
         if (!a.ok()) return a.status();
       }

@@ -43,7 +43,7 @@ class SharedActorPolicy final : public LearnedPolicy {
   SharedActorPolicy(nn::Mlp actor, bool sampled, const std::string& label)
       : LearnedPolicy(sampled, label), actor_(std::move(actor)) {}
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
-    const nn::Matrix logits = actor_.Forward(env.last().observations);
+    const nn::Matrix logits = actor_.Forward(env.last().observations.cast<nn::Scalar>());
     actions->resize(logits.cols());
     for (int i = 0; i < logits.cols(); ++i) {
       (*actions)[i] = sampled_ ? nn::Sample(logits.col(i), rng_) : nn::Greedy(logits.col(i));
@@ -61,7 +61,7 @@ class MaddpgPolicy final : public LearnedPolicy {
   MaddpgPolicy(baselines::FedMaddpg maddpg, bool sampled, const std::string& label)
       : LearnedPolicy(sampled, label), maddpg_(std::move(maddpg)) {}
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
-    *actions = maddpg_.ActAll(env.last().observations, sampled_, rng_);
+    *actions = maddpg_.ActAll(env.last().observations.cast<nn::Scalar>(), sampled_, rng_);
     return absl::OkStatus();
   }
 
@@ -80,14 +80,14 @@ class KmeansPolicy final : public FrozenPolicy {
 
   absl::Status Begin(const env::SwarmEnv& env, Rng action_rng) override {
     absl::StatusOr<baselines::KmeansPlan> plan = baselines::PlanKmeans(
-        env_, nn::Matrix(env.uav_positions()), nn::Matrix(env.users().positions()), altitude_m_,
+        env_, env.uav_positions(), env.users().positions(), altitude_m_,
         place_at_reset_, action_rng);
     if (!plan.ok()) return plan.status();
     plan_ = *std::move(plan);
     return absl::OkStatus();
   }
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
-    *actions = baselines::StaticKMeansActions(nn::Matrix(env.uav_positions()), plan_.targets,
+    *actions = baselines::StaticKMeansActions(env.uav_positions(), plan_.targets,
                                               plan_.target_of_uav, baselines::StepsOf(env_));
     return absl::OkStatus();
   }
@@ -147,9 +147,9 @@ absl::Status StartEpisode(const RunOptions& options, const MethodSpec& method,
   if (absl::Status s = env.Reset(episode_seed, phase); !s.ok()) return s;
   if (!method.place_at_reset) return absl::OkStatus();
   Rng rng = Rng::Stream(episode_seed, "kmeans/placement");
-  absl::StatusOr<nn::Matrix> placed =
-      baselines::CentroidDeployment(options.env, nn::Matrix(env.uav_positions()),
-                                    nn::Matrix(env.users().positions()), options.kmeans_altitude_m,
+  absl::StatusOr<Eigen::MatrixXd> placed =
+      baselines::CentroidDeployment(options.env, env.uav_positions(), env.users().positions(),
+                                    options.kmeans_altitude_m,
                                     rng);
   if (!placed.ok()) return placed.status();
   return env.SetUavPositions(*placed);

@@ -308,8 +308,8 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
   RoundSummary& s = result.summary;
   s.round = num_rounds_;
   s.client_ids = agg->client_ids;
-  s.weights = agg->weights;
-  s.cosines = agg->cosines;
+  s.weights.assign(agg->weights.begin(), agg->weights.end());
+  s.cosines.assign(agg->cosines.begin(), agg->cosines.end());
   for (int j : *order) {
     s.client_grad_norms.push_back(updates[j].g.norm());
     if (!diagnostics.empty()) {
@@ -353,8 +353,8 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
     if (!proj.ok()) return proj.status();
     dtheta = -lr * proj->u;
     s.update_norm_after = proj->u.norm();
-    s.anchor_dot_before = proj->dot_before;
-    s.anchor_dot_after = proj->dot_after;
+    s.anchor_dot_before.assign(proj->dot_before.begin(), proj->dot_before.end());
+    s.anchor_dot_after.assign(proj->dot_after.begin(), proj->dot_after.end());
     s.num_projections = proj->num_projections;
     for (int j = 0; j < anchors_.size(); ++j) {
       s.anchor_norms.push_back(std::sqrt(anchors_.SquaredNorms()[j]));

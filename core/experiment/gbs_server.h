@@ -52,17 +52,17 @@ struct GbsServerOptions {
   int num_objectives = 5;                       // K critic heads
   std::vector<int> actor_hidden = {128, 128};   // SPEC 8
   std::vector<int> critic_hidden = {128, 128};  // SPEC 8
-  nn::Scalar actor_lr = 1e-4;                   // Adam of the global actor
-  nn::Scalar critic_lr = 1e-3;                  // Adam of V_phi
-  nn::Scalar gamma = 0.99;                      // discount
-  nn::Scalar gae_lambda = 0.95;                 // GAE trace decay
+  double actor_lr = 1e-4;                   // Adam of the global actor
+  double critic_lr = 1e-3;                  // Adam of V_phi
+  double gamma = 0.99;                      // discount
+  double gae_lambda = 0.95;                 // GAE trace decay
   int critic_epochs = 5;                        // passes over an interval's N T samples
   int critic_minibatch = 64;                    // samples per critic Adam step
-  nn::Scalar cosine_delta = 0.01;               // delta of eq. 20
-  nn::Scalar soft_beta = 0.5;                   // Stage 3 soft projection strength, [0, 1]
+  double cosine_delta = 0.01;               // delta of eq. 20
+  double soft_beta = 0.5;                   // Stage 3 soft projection strength, [0, 1]
                                                 // (TemporalMode::kSoft only)
   GdpoMemory gdpo_memory = GdpoMemory::kRunning;  // memory of the global GDPO statistics
-  nn::Scalar gdpo_ema_decay = 0.9;              // beta of kEma, in (0, 1] (unused otherwise)
+  double gdpo_ema_decay = 0.9;              // beta of kEma, in (0, 1] (unused otherwise)
   uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
 };
 
@@ -71,8 +71,8 @@ absl::Status Validate(const GbsServerOptions& options);
 
 struct AdvantageSummary {
   std::vector<nn::Matrix> advantages;  // per agent (in id order) T x K, A_{i,k}(t)
-  nn::Scalar value_loss_before = 0;    // vector value loss on the interval before the critic fit
-  nn::Scalar value_loss_after = 0;     // ... and after it
+  double value_loss_before = 0;    // vector value loss on the interval before the critic fit
+  double value_loss_after = 0;     // ... and after it
   int critic_steps = 0;                // Adam steps taken on V_phi
   // Per head k, the critic's explained variance before the fit over the interval's N T samples:
   // 1 - Var(R_k - V_k) / Var(R_k) (R the GAE returns, V the values before the fit); 1 is a perfect
@@ -90,26 +90,26 @@ nn::Vector ExplainedVariance(const nn::Matrix& returns, const nn::Matrix& values
 struct RoundSummary {
   int64_t round = 0;                          // rounds applied before this one
   std::vector<int> client_ids;
-  std::vector<nn::Scalar> weights;            // tilde omega_i (eq. 21) or 1/N (FedAvg)
-  std::vector<nn::Scalar> cosines;            // cos(g_i, g_avg) (eq. 20); empty for FedAvg
-  std::vector<nn::Scalar> client_grad_norms;  // |g_i|
+  std::vector<double> weights;            // tilde omega_i (eq. 21) or 1/N (FedAvg)
+  std::vector<double> cosines;            // cos(g_i, g_avg) (eq. 20); empty for FedAvg
+  std::vector<double> client_grad_norms;  // |g_i|
   std::vector<int> conflicting_pairs;         // from the learners' diagnostics (empty if not given)
   std::vector<int> conflicts_resolved;        // applications of eq. 18 per client (idem)
   // The learners' minibatch diagnostics, per client (empty if not given, like conflicting_pairs):
-  std::vector<nn::Scalar> entropies;          // mean policy entropy, nats
-  std::vector<nn::Scalar> approx_kls;         // k3 estimate of KL(old || new), nats
-  std::vector<nn::Scalar> clip_fractions;     // share of samples with |ratio - 1| > eps, [0, 1]
-  std::vector<std::vector<nn::Scalar>> objective_grad_norms;  // |g_{i,k}| before Stage 1 (K, or 1)
-  nn::Scalar g_agg_norm = 0;                  // |g_agg|, Stage 1+2 output
-  nn::Scalar ewc_penalty = 0;                 // lambda/2 sum F (theta - theta*)^2 before the step
-  nn::Scalar ewc_grad_norm = 0;               // |its gradient| (0 without EWC)
-  nn::Scalar update_norm_before = 0;          // |u| = |dtheta| / lr before Stage 3
-  nn::Scalar update_norm_after = 0;           // |u| after Stage 3 (the update applied)
-  std::vector<nn::Scalar> anchor_norms;       // |a_j|
-  std::vector<nn::Scalar> anchor_dot_before;  // a_j . u before Stage 3
-  std::vector<nn::Scalar> anchor_dot_after;   // a_j . u applied (>= 0 up to rounding)
+  std::vector<double> entropies;          // mean policy entropy, nats
+  std::vector<double> approx_kls;         // k3 estimate of KL(old || new), nats
+  std::vector<double> clip_fractions;     // share of samples with |ratio - 1| > eps, [0, 1]
+  std::vector<std::vector<double>> objective_grad_norms;  // |g_{i,k}| before Stage 1 (K, or 1)
+  double g_agg_norm = 0;                  // |g_agg|, Stage 1+2 output
+  double ewc_penalty = 0;                 // lambda/2 sum F (theta - theta*)^2 before the step
+  double ewc_grad_norm = 0;               // |its gradient| (0 without EWC)
+  double update_norm_before = 0;          // |u| = |dtheta| / lr before Stage 3
+  double update_norm_after = 0;           // |u| after Stage 3 (the update applied)
+  std::vector<double> anchor_norms;       // |a_j|
+  std::vector<double> anchor_dot_before;  // a_j . u before Stage 3
+  std::vector<double> anchor_dot_after;   // a_j . u applied (>= 0 up to rounding)
   int num_projections = 0;                    // Stage 3 projections (or active constraints)
-  nn::Scalar step_norm = 0;                   // |dtheta| applied
+  double step_norm = 0;                   // |dtheta| applied
 };
 
 struct RoundResult {
@@ -120,7 +120,7 @@ struct RoundResult {
 struct TaskEndSummary {
   std::string task;
   bool anchor_stored = false;     // the method has Stage 3 and an anchor was added
-  nn::Scalar anchor_norm = 0;     // |anchor| (as stored, float32)
+  double anchor_norm = 0;     // |anchor| (as stored, float32)
   int anchor_rounds = 0;          // rounds averaged into it
   int num_anchors = 0;            // anchors in memory afterwards
   bool ewc_consolidated = false;  // the method has EWC and the task was consolidated

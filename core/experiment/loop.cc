@@ -69,11 +69,11 @@ class Loop {
       const int max_steps = std::min(o_.interval, horizon - t);
       // The interval's global states s(t0) .. s(t) as columns: its first state, then every
       // step's (held across intervals, so a step allocates nothing).
-      const nn::Vector& first = ports_.env->view().last.state;
+      const Eigen::VectorXd& first = ports_.env->view().last.state;
       if (states_.rows() != first.size() || states_.cols() != o_.interval + 1) {
         states_.resize(first.size(), o_.interval + 1);
       }
-      states_.col(0) = first;
+      states_.col(0) = first.cast<nn::Scalar>();
       int taken = 0;
       bool done = false;
       // l. 3-7: up to `interval` steps of decentralised sampling, every UAV storing its
@@ -83,7 +83,7 @@ class Loop {
               [&](const env::StepResult& r) -> absl::Status {
                 if (taken == max_steps) return absl::InternalError("rollout: too many steps");
                 AddStep(r, row);
-                states_.col(++taken) = r.state;
+                states_.col(++taken) = r.state.cast<nn::Scalar>();
                 done = r.done;
                 if (hooks_.on_step) hooks_.on_step(row->episode, t);
                 ++t;

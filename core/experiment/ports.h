@@ -31,8 +31,8 @@ namespace scfl::experiment {
 // The env as the loop sees it: after Reset or Step, `view()` holds the swarm.
 struct EnvView {
   env::StepResult last;        // after Reset: observations and state (rewards empty, kpis zero)
-  nn::Matrix uav_positions;    // 3 x N
-  nn::Matrix user_positions;   // 2 x M, valid after Reset
+  Eigen::MatrixXd uav_positions;    // 3 x N
+  Eigen::MatrixXd user_positions;   // 2 x M, valid after Reset
 };
 
 class EnvPort {

@@ -40,9 +40,9 @@ nlohmann::json Number(double v) {
   return v;
 }
 
-nlohmann::json Numbers(const std::vector<nn::Scalar>& v) {
+nlohmann::json Numbers(const std::vector<double>& v) {
   nlohmann::json a = nlohmann::json::array();
-  for (nn::Scalar x : v) a.push_back(Number(x));
+  for (double x : v) a.push_back(Number(x));
   return a;
 }
 
@@ -129,7 +129,7 @@ std::string RoundJsonLine(const std::string& method, uint64_t seed, int episode,
   j["approx_kls"] = Numbers(s.approx_kls);
   j["clip_fractions"] = Numbers(s.clip_fractions);
   nlohmann::json norms = nlohmann::json::array();
-  for (const std::vector<nn::Scalar>& client : s.objective_grad_norms) norms.push_back(Numbers(client));
+  for (const std::vector<double>& client : s.objective_grad_norms) norms.push_back(Numbers(client));
   j["objective_grad_norms"] = std::move(norms);
   return j.dump();
 }

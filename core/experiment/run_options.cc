@@ -8,7 +8,7 @@
 namespace scfl::experiment {
 namespace {
 
-nn::Vector WeightsOf(const env::SwarmConfig& config) { return nn::Vector(config.reward.weights); }
+nn::Vector WeightsOf(const env::SwarmConfig& config) { return config.reward.weights.cast<nn::Scalar>(); }
 
 }  // namespace
 

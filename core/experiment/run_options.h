@@ -30,21 +30,21 @@ struct RunOptions {
   int critic_epochs = 5;                        // critic passes per interval
   int critic_minibatch = 64;                    // critic samples per Adam step
   // The GBS hyperparameters (paper Table II), passed to GbsServerOptions; defaults are its own.
-  nn::Scalar actor_lr = GbsServerOptions{}.actor_lr;          // Adam of the global actor
-  nn::Scalar critic_lr = GbsServerOptions{}.critic_lr;        // Adam of V_phi
-  nn::Scalar gamma = GbsServerOptions{}.gamma;                // discount
-  nn::Scalar gae_lambda = GbsServerOptions{}.gae_lambda;      // GAE trace decay
-  nn::Scalar cosine_delta = GbsServerOptions{}.cosine_delta;  // delta of eq. 20
-  nn::Scalar soft_beta = GbsServerOptions{}.soft_beta;        // Stage 3 soft strength (scfl_soft)
+  double actor_lr = GbsServerOptions{}.actor_lr;          // Adam of the global actor
+  double critic_lr = GbsServerOptions{}.critic_lr;        // Adam of V_phi
+  double gamma = GbsServerOptions{}.gamma;                // discount
+  double gae_lambda = GbsServerOptions{}.gae_lambda;      // GAE trace decay
+  double cosine_delta = GbsServerOptions{}.cosine_delta;  // delta of eq. 20
+  double soft_beta = GbsServerOptions{}.soft_beta;        // Stage 3 soft strength (scfl_soft)
   // The choices that change learning (SPEC 8; docs/training.md "Learning choices"). The defaults
   // are the first build's behaviour.
   bool normalize_advantages = true;             // per-minibatch, per-objective A normalisation
   GdpoMemory gdpo_memory = GbsServerOptions{}.gdpo_memory;        // eq. 17 statistics' memory
-  nn::Scalar gdpo_ema_decay = GbsServerOptions{}.gdpo_ema_decay;  // beta of kEma, in (0, 1]
+  double gdpo_ema_decay = GbsServerOptions{}.gdpo_ema_decay;  // beta of kEma, in (0, 1]
   rl::ScheduleHorizon schedule_horizon = rl::ScheduleHorizon::kRun;  // clip / entropy horizon
-  nn::Scalar clip_floor = 0;                    // in [0, rl::kInitialClipEpsilon]
-  nn::Scalar entropy_floor = 0;                 // >= 0
-  nn::Scalar kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
+  double clip_floor = 0;                    // in [0, rl::kInitialClipEpsilon]
+  double entropy_floor = 0;                 // >= 0
+  double kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
   baselines::FedMaddpgOptions maddpg;           // Fed-MADDPG; its sizes are set by the trainer
 };
 

@@ -14,7 +14,7 @@ absl::StatusOr<std::unique_ptr<baselines::CentralPlanner>> MakePlanner(const Run
     case LearnerKind::kMaddpg: {
       absl::StatusOr<std::unique_ptr<baselines::FedMaddpgPlanner>> p =
           baselines::FedMaddpgPlanner::Create(MaddpgOptionsOf(options),
-                                              nn::Vector(options.env.reward.weights), options.seed);
+                                              Eigen::VectorXd(options.env.reward.weights), options.seed);
       if (!p.ok()) return p.status();
       return std::unique_ptr<baselines::CentralPlanner>(*std::move(p));
     }

@@ -114,7 +114,7 @@ absl::Status UavLearner::Store(const Eigen::Ref<const nn::Vector>& obs, int acti
 align::RewardStats UavLearner::LocalRewardStats() const {
   align::RewardStats stats(options_.num_objectives);
   // Cannot fail: the buffer holds T x K finite rewards.
-  stats.Update(buffer_.Rewards()).IgnoreError();
+  stats.Update(buffer_.Rewards().cast<double>()).IgnoreError();
   return stats;
 }
 
@@ -131,7 +131,9 @@ absl::StatusOr<nn::Matrix> UavLearner::NormalisedRewards(const align::RewardStat
     return absl::FailedPreconditionError(
         "UavLearner::NormalisedRewards: global statistics are empty");
   }
-  return global.Normalize(buffer_.Rewards());  // eq. 17
+  absl::StatusOr<Eigen::MatrixXd> z = global.Normalize(buffer_.Rewards().cast<double>());  // eq. 17
+  if (!z.ok()) return z.status();
+  return nn::Matrix(z->cast<nn::Scalar>());
 }
 
 absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advantages,
@@ -215,7 +217,7 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   d.conflicting_pairs = stage1->num_conflicting_pairs;
   d.conflicts_resolved = stage1->num_projections;
   d.grad_norm = out.upload.g.norm();
-  d.objective_grad_norms = objective_gram_.diagonal().cwiseSqrt();
+  d.objective_grad_norms = objective_gram_.diagonal().cwiseSqrt().cast<double>();
   d.entropy = ppo_diag.entropy;
   d.approx_kl = ppo_diag.approx_kl;
   d.clip_fraction = ppo_diag.clip_fraction;

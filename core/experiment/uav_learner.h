@@ -60,11 +60,12 @@ struct LocalDiagnostics {
   int client_id = 0;
   int conflicting_pairs = 0;   // pairs {k, j} with g_k . g_j < 0 before Stage 1
   int conflicts_resolved = 0;  // applications of eq. 18 (0 for the weighted sum)
-  nn::Scalar grad_norm = 0;    // |g_i| (uploaded, entropy gradient included)
-  nn::Vector objective_grad_norms;  // |g_{i,k}| before Stage 1 (K, or 1 when scalarised)
-  nn::Scalar entropy = 0;           // mean_b H(pi(.|o_b))
-  nn::Scalar approx_kl = 0;         // k3 estimate of KL(old || new) on the minibatch
-  nn::Scalar clip_fraction = 0;     // share of samples with |ratio - 1| > eps
+  // Diagnostics are reported in double (computed in the networks' float32).
+  double grad_norm = 0;    // |g_i| (uploaded, entropy gradient included)
+  Eigen::VectorXd objective_grad_norms;  // |g_{i,k}| before Stage 1 (K, or 1 when scalarised)
+  double entropy = 0;           // mean_b H(pi(.|o_b))
+  double approx_kl = 0;         // k3 estimate of KL(old || new) on the minibatch
+  double clip_fraction = 0;     // share of samples with |ratio - 1| > eps
   int num_samples = 0;              // B
 };
 

@@ -1,8 +1,12 @@
 #include "core/nn/fast_math.h"
 
+
 namespace scfl::nn {
 
-void TanhInPlace(Matrix* z) {
+namespace {
+
+// The double-precision kernel (Scalar = double).
+void TanhKernel(Eigen::MatrixXd* z) {
   // Cephes tanh.c coefficients (Moshier), relative error ~2e-16 on |x| < 0.625.
   constexpr Scalar kP0 = -9.64399179425052238628e-1;
   constexpr Scalar kP1 = -9.92877231001918586564e1;
@@ -19,6 +23,7 @@ void TanhInPlace(Matrix* z) {
   //                 unused branch finite, so 0 * branch never makes a NaN for infinite x).
   // Eigen's max/min follow std::max/std::min (a NaN first operand is returned), so NaN stays NaN
   // (FastMathTest.TanhEdgeCases holds this).
+  using Scalar = double;
   Eigen::ArrayXd xc(z->rows()), xs(z->rows()), m(z->rows()), q(z->rows()), e(z->rows());
   for (Eigen::Index j = 0; j < z->cols(); ++j) {
     auto x = z->col(j).array();
@@ -32,5 +37,12 @@ void TanhInPlace(Matrix* z) {
     x = (m * (e - 1.0) + (1.0 - m) * (xs * (q + s * p))) / (m * (e + 1.0) + (1.0 - m) * q);
   }
 }
+
+// Eigen's float tanh is vectorised (a clamped rational approximation, a few ulp, NaN kept).
+void TanhKernel(Eigen::MatrixXf* z) { z->array() = z->array().tanh(); }
+
+}  // namespace
+
+void TanhInPlace(Matrix* z) { TanhKernel(z); }
 
 }  // namespace scfl::nn

@@ -1,6 +1,7 @@
 // Vectorised elementwise functions for the network kernels. Eigen 3.4 has no SIMD tanh for doubles
-// (it calls libm per element, ~80% of an actor forward pass), so tanh is built here from Eigen's
-// vectorised exp with the Cephes scheme, accurate to a few ulp over the whole real line.
+// (it calls libm per element, ~80% of an actor forward pass), so for Scalar = double tanh is built
+// here from Eigen's vectorised exp with the Cephes scheme, accurate to a few ulp over the whole real
+// line; for Scalar = float (the default, types.h) Eigen's own vectorised float tanh is used.
 #ifndef SCFL_CORE_NN_FAST_MATH_H_
 #define SCFL_CORE_NN_FAST_MATH_H_
 

@@ -1,7 +1,9 @@
 #include "core/nn/serialize.h"
 
 #include <bit>
+#include <cmath>
 #include <cstring>
+#include <limits>
 
 #include "absl/strings/str_format.h"
 
@@ -91,7 +93,17 @@ void AppendInt(std::string* out, int64_t v) {
 }
 
 void AppendVector(std::string* out, const Vector& v) {
-  static_assert(sizeof(Scalar) == 8, "the format stores 8-byte scalars");
+  // Entries are stored as doubles whatever Scalar is: widening a float is exact, so a float vector
+  // round-trips bit-exactly, and files written with double networks stay readable.
+  AppendHeader(out, kTagVector);
+  AppendU64(out, static_cast<uint64_t>(v.size()));
+  out->reserve(out->size() + 8 * v.size());
+  for (Eigen::Index i = 0; i < v.size(); ++i) {
+    AppendU64(out, std::bit_cast<uint64_t>(static_cast<double>(v(i))));
+  }
+}
+
+void AppendDoubles(std::string* out, const Eigen::VectorXd& v) {
   AppendHeader(out, kTagVector);
   AppendU64(out, static_cast<uint64_t>(v.size()));
   out->reserve(out->size() + 8 * v.size());
@@ -123,7 +135,28 @@ absl::StatusOr<Vector> ReadVector(std::string_view* in) {
   if (!n.ok()) return n.status();
   Vector v(static_cast<Eigen::Index>(*n));
   const char* p = in->data() + 10;
-  for (uint64_t i = 0; i < *n; ++i) v(static_cast<Eigen::Index>(i)) = std::bit_cast<double>(DecodeU64(p + 8 * i));
+  for (uint64_t i = 0; i < *n; ++i) {
+    const double x = std::bit_cast<double>(DecodeU64(p + 8 * i));
+    // A finite double beyond the range of Scalar (float32) would silently become an infinity.
+    if (std::isfinite(x) && std::abs(x) > static_cast<double>(std::numeric_limits<Scalar>::max())) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "Vector entry %d = %g is outside the range of the networks' %d-bit scalars", i, x,
+          8 * static_cast<int>(sizeof(Scalar))));
+    }
+    v(static_cast<Eigen::Index>(i)) = static_cast<Scalar>(x);
+  }
+  in->remove_prefix(10 + 8 * *n);
+  return v;
+}
+
+absl::StatusOr<Eigen::VectorXd> ReadDoubles(std::string_view* in) {
+  absl::StatusOr<uint64_t> n = ReadCount(*in, kTagVector, 8, "Vector");
+  if (!n.ok()) return n.status();
+  Eigen::VectorXd v(static_cast<Eigen::Index>(*n));
+  const char* p = in->data() + 10;
+  for (uint64_t i = 0; i < *n; ++i) {
+    v(static_cast<Eigen::Index>(i)) = std::bit_cast<double>(DecodeU64(p + 8 * i));
+  }
   in->remove_prefix(10 + 8 * *n);
   return v;
 }

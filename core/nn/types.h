@@ -13,6 +13,7 @@ using Scalar = double;
 using Vector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
 // Column-major matrices; a batch is a Matrix with one sample per column (features x batch).
 using Matrix = Eigen::Matrix<Scalar, Eigen::Dynamic, Eigen::Dynamic>;
+using RowVector = Eigen::Matrix<Scalar, 1, Eigen::Dynamic>;
 
 }  // namespace scfl::nn
 

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdint>
+#include <limits>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -42,17 +43,22 @@ absl::Status CheckCount(int64_t x, std::string_view field) {
 
 }  // namespace
 
-void ToProto(const nn::Matrix& m, pb::Matrix* out) {
-  out->set_rows(static_cast<int32_t>(m.rows()));
-  out->set_cols(static_cast<int32_t>(m.cols()));
-  auto* data = out->mutable_data();
-  data->Resize(static_cast<int>(m.size()), 0.0);
-  // nn::Matrix is column-major, like the proto.
-  for (Eigen::Index i = 0; i < m.size(); ++i) data->Set(static_cast<int>(i), m.data()[i]);
+namespace {
+
+// Checks that a finite double fits the target scalar type (float32 for the networks' values).
+template <typename T>
+absl::Status CheckRange(double x, std::string_view field) {
+  if constexpr (sizeof(T) < sizeof(double)) {
+    if (std::abs(x) > static_cast<double>(std::numeric_limits<T>::max())) {
+      return Bad(field, absl::StrCat("is outside the range of 32-bit floats (got ", x, ")"));
+    }
+  }
+  return absl::OkStatus();
 }
 
-absl::StatusOr<nn::Matrix> FromProto(const pb::Matrix& m, std::string_view field, int rows,
-                                     int cols) {
+template <typename T>
+absl::StatusOr<Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic>> MatrixFromProto(
+    const pb::Matrix& m, std::string_view field, int rows, int cols) {
   if (m.rows() < 0 || m.cols() < 0) {
     return Bad(field, absl::StrCat("negative shape ", m.rows(), " x ", m.cols()));
   }
@@ -66,36 +72,61 @@ absl::StatusOr<nn::Matrix> FromProto(const pb::Matrix& m, std::string_view field
                                    cols >= 0 ? absl::StrCat(cols) : "any", ", got ", m.rows(),
                                    " x ", m.cols()));
   }
-  nn::Matrix out(m.rows(), m.cols());
+  Eigen::Matrix<T, Eigen::Dynamic, Eigen::Dynamic> out(m.rows(), m.cols());
   for (int i = 0; i < m.data_size(); ++i) {
     const double x = m.data(i);
     if (!std::isfinite(x)) {
       return Bad(field, absl::StrCat("entry (", i % m.rows(), ", ", i / m.rows(),
                                      ") must be finite (got ", x, ")"));
     }
-    out.data()[i] = x;
+    if (absl::Status s = CheckRange<T>(
+            x, absl::StrCat(Sv(field), " entry (", i % m.rows(), ", ", i / m.rows(), ")"));
+        !s.ok()) {
+      return s;
+    }
+    out.data()[i] = static_cast<T>(x);
   }
   return out;
 }
 
-void ToProto(const nn::Vector& v, google::protobuf::RepeatedField<double>* out) {
-  out->Resize(static_cast<int>(v.size()), 0.0);
-  for (Eigen::Index i = 0; i < v.size(); ++i) out->Set(static_cast<int>(i), v[i]);
-}
-
-absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<double>& v,
-                                     std::string_view field, int size) {
+template <typename T>
+absl::StatusOr<Eigen::Matrix<T, Eigen::Dynamic, 1>> VectorFromProto(
+    const google::protobuf::RepeatedField<double>& v, std::string_view field, int size) {
   if (size >= 0 && v.size() != size) {
     return Bad(field, absl::StrCat("expected ", size, " values, got ", v.size()));
   }
-  nn::Vector out(v.size());
+  Eigen::Matrix<T, Eigen::Dynamic, 1> out(v.size());
   for (int i = 0; i < v.size(); ++i) {
-    if (!std::isfinite(v[i])) {
-      return Bad(absl::StrCat(Sv(field), "[", i, "]"), absl::StrCat("must be finite (got ", v[i], ")"));
-    }
-    out[i] = v[i];
+    const std::string entry = absl::StrCat(Sv(field), "[", i, "]");
+    if (!std::isfinite(v[i])) return Bad(entry, absl::StrCat("must be finite (got ", v[i], ")"));
+    if (absl::Status s = CheckRange<T>(v[i], entry); !s.ok()) return s;
+    out[i] = static_cast<T>(v[i]);
   }
   return out;
+}
+
+}  // namespace
+
+
+absl::StatusOr<nn::Matrix> FromProto(const pb::Matrix& m, std::string_view field, int rows,
+                                     int cols) {
+  return MatrixFromProto<nn::Scalar>(m, field, rows, cols);
+}
+
+absl::StatusOr<Eigen::MatrixXd> FromProtoDouble(const pb::Matrix& m, std::string_view field,
+                                                int rows, int cols) {
+  return MatrixFromProto<double>(m, field, rows, cols);
+}
+
+
+absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<double>& v,
+                                     std::string_view field, int size) {
+  return VectorFromProto<nn::Scalar>(v, field, size);
+}
+
+absl::StatusOr<Eigen::VectorXd> FromProtoDouble(const google::protobuf::RepeatedField<double>& v,
+                                                std::string_view field, int size) {
+  return VectorFromProto<double>(v, field, size);
 }
 
 void ToProto(const align::RewardStats& s, pb::RewardStats* out) {
@@ -108,10 +139,11 @@ void ToProto(const align::RewardStats& s, pb::RewardStats* out) {
 absl::StatusOr<align::RewardStats> FromProto(const pb::RewardStats& s, std::string_view field,
                                              int num_objectives) {
   if (absl::Status st = CheckCount(s.count(), absl::StrCat(Sv(field), ".count")); !st.ok()) return st;
-  absl::StatusOr<nn::Vector> mean = FromProto(s.mean(), absl::StrCat(Sv(field), ".mean"),
-                                              num_objectives);
+  absl::StatusOr<Eigen::VectorXd> mean =
+      FromProtoDouble(s.mean(), absl::StrCat(Sv(field), ".mean"), num_objectives);
   if (!mean.ok()) return mean.status();
-  absl::StatusOr<nn::Vector> m2 = FromProto(s.m2(), absl::StrCat(Sv(field), ".m2"), num_objectives);
+  absl::StatusOr<Eigen::VectorXd> m2 =
+      FromProtoDouble(s.m2(), absl::StrCat(Sv(field), ".m2"), num_objectives);
   if (!m2.ok()) return m2.status();
   for (Eigen::Index k = 0; k < m2->size(); ++k) {
     if ((*m2)[k] < 0) {
@@ -274,8 +306,8 @@ absl::StatusOr<experiment::LocalDiagnostics> FromProto(const pb::LocalDiagnostic
                                     {d.clip_fraction(), "clip_fraction"}}) {
     if (absl::Status s = CheckFinite(value, absl::StrCat(Sv(field), ".", name)); !s.ok()) return s;
   }
-  absl::StatusOr<nn::Vector> norms =
-      FromProto(d.objective_grad_norms(), absl::StrCat(Sv(field), ".objective_grad_norms"));
+  absl::StatusOr<Eigen::VectorXd> norms = FromProtoDouble(
+      d.objective_grad_norms(), absl::StrCat(Sv(field), ".objective_grad_norms"));
   if (!norms.ok()) return norms.status();
   experiment::LocalDiagnostics out;
   out.client_id = d.uav_id();

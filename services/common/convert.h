@@ -15,21 +15,48 @@
 #include "core/experiment/results.h"
 #include "core/experiment/uav_learner.h"
 #include "core/nn/types.h"
+#include <Eigen/Core>
 #include "scfl/v1/common.pb.h"
 #include "google/protobuf/repeated_field.h"
 
 namespace scfl::services {
 
+// Matrices and vectors travel as doubles. The networks' values (nn::Matrix / nn::Vector, float32)
+// widen exactly on the wire and narrow back exactly; the environment's values (observations,
+// states, positions, rewards) stay double end to end (FromProtoDouble).
 // Matrix. rows / cols < 0 mean "any". Checks rows * cols == data size, the expected shape, and
-// that every entry is finite.
-void ToProto(const nn::Matrix& m, ::scfl::v1::Matrix* out);
+// that every entry is finite (and, for nn::Matrix, within float range).
+template <typename Derived>
+void ToProto(const Eigen::MatrixBase<Derived>& m, ::scfl::v1::Matrix* out) {
+  out->set_rows(static_cast<int32_t>(m.rows()));
+  out->set_cols(static_cast<int32_t>(m.cols()));
+  auto* data = out->mutable_data();
+  data->Resize(static_cast<int>(m.size()), 0.0);
+  for (Eigen::Index j = 0, i = 0; j < m.cols(); ++j) {  // column-major, like the proto
+    for (Eigen::Index r = 0; r < m.rows(); ++r, ++i) {
+      data->Set(static_cast<int>(i), static_cast<double>(m(r, j)));
+    }
+  }
+}
 absl::StatusOr<nn::Matrix> FromProto(const ::scfl::v1::Matrix& m, std::string_view field,
                                      int rows = -1, int cols = -1);
+absl::StatusOr<Eigen::MatrixXd> FromProtoDouble(const ::scfl::v1::Matrix& m,
+                                                std::string_view field, int rows = -1,
+                                                int cols = -1);
 
-// Vectors (repeated double). size < 0 means "any"; every entry must be finite.
-void ToProto(const nn::Vector& v, google::protobuf::RepeatedField<double>* out);
+// Vectors (repeated double). size < 0 means "any"; every entry must be finite (and, for
+// nn::Vector, within float range).
+template <typename Derived>
+void ToProto(const Eigen::MatrixBase<Derived>& v, google::protobuf::RepeatedField<double>* out) {
+  out->Resize(static_cast<int>(v.size()), 0.0);
+  for (Eigen::Index i = 0; i < v.size(); ++i) {
+    out->Set(static_cast<int>(i), static_cast<double>(v(i)));
+  }
+}
 absl::StatusOr<nn::Vector> FromProto(const google::protobuf::RepeatedField<double>& v,
                                      std::string_view field, int size = -1);
+absl::StatusOr<Eigen::VectorXd> FromProtoDouble(const google::protobuf::RepeatedField<double>& v,
+                                                std::string_view field, int size = -1);
 
 // Reward statistics: K entries in mean and m2, count >= 0, finite, m2 >= 0, count 0 => all zero.
 // A fractional count (RewardStats::Decay) travels in `weight`, with `count` = its floor; FromProto

@@ -112,11 +112,11 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   response->set_episode_in_phase(row_.episode_in_phase);
   response->set_num_users(phase.users.num_users);
   const env::StepResult& last = env_->last();
-  ToProto(nn::Matrix(last.observations), response->mutable_observations());
-  ToProto(nn::Vector(last.state), response->mutable_state());
-  ToProto(nn::Matrix(env_->uav_positions()), response->mutable_uav_positions());
+  ToProto(last.observations, response->mutable_observations());
+  ToProto(last.state, response->mutable_state());
+  ToProto(Eigen::MatrixXd(env_->uav_positions()), response->mutable_uav_positions());
   const Eigen::Matrix2Xd& users = env_->users().positions();
-  nn::Matrix user_xyz = nn::Matrix::Zero(3, users.cols());
+  Eigen::MatrixXd user_xyz = Eigen::MatrixXd::Zero(3, users.cols());
   user_xyz.topRows(2) = users;
   ToProto(user_xyz, response->mutable_user_positions());
   response->set_last_of_phase(row_.episode_in_phase == phase.episodes - 1);
@@ -133,16 +133,16 @@ absl::Status EnvService::TakeStep(PendingStep* pending) {
 
   pb::StepResponse& out = pending->response;
   out.set_t(env_->t());
-  ToProto(nn::Matrix(r.observations), out.mutable_observations());
-  ToProto(nn::Vector(r.state), out.mutable_state());
-  ToProto(nn::Matrix(r.rewards), out.mutable_rewards());
+  ToProto(r.observations, out.mutable_observations());
+  ToProto(r.state, out.mutable_state());
+  ToProto(r.rewards, out.mutable_rewards());
   ToProto(r.kpis, out.mutable_kpis());
   out.set_total_reward(r.total_reward);
-  ToProto(nn::Vector(r.energy_j), out.mutable_energy_j());
+  ToProto(r.energy_j, out.mutable_energy_j());
   out.set_violations_boundary(r.violations_boundary);
   out.set_violations_collision(r.violations_collision);
   out.set_done(r.done);
-  ToProto(nn::Matrix(env_->uav_positions()), out.mutable_uav_positions());
+  ToProto(Eigen::MatrixXd(env_->uav_positions()), out.mutable_uav_positions());
   if (r.done) {
     experiment::EpisodeRow row = row_;
     experiment::FinishEpisode(env_->t(), &row);
@@ -237,7 +237,7 @@ absl::Status EnvService::GetState(const pb::GetStateRequest& request,
   response->Clear();
   response->set_episode(episode_);
   response->set_t(env_->t());
-  ToProto(nn::Vector(env_->last().state), response->mutable_state());
+  ToProto(env_->last().state, response->mutable_state());
   return absl::OkStatus();
 }
 

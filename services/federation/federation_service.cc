@@ -308,30 +308,30 @@ absl::Status FederationService::CentralAct(const pb::CentralActRequest& request,
   }
   // Convert what is given (shapes checked here, the rest by the planner).
   const int n = s.num_agents;
-  std::optional<nn::Matrix> obs, uav, users, rewards;
-  std::optional<nn::Vector> state;
+  std::optional<Eigen::MatrixXd> obs, uav, users, rewards;
+  std::optional<Eigen::VectorXd> state;
   if (Given(request.observations())) {
-    absl::StatusOr<nn::Matrix> m = FromProto(request.observations(), "observations", s.obs_dim, n);
+    absl::StatusOr<Eigen::MatrixXd> m = FromProtoDouble(request.observations(), "observations", s.obs_dim, n);
     if (!m.ok()) return m.status();
     obs = *std::move(m);
   }
   if (request.state_size() > 0) {
-    absl::StatusOr<nn::Vector> v = FromProto(request.state(), "state", s.state_dim);
+    absl::StatusOr<Eigen::VectorXd> v = FromProtoDouble(request.state(), "state", s.state_dim);
     if (!v.ok()) return v.status();
     state = *std::move(v);
   }
   if (Given(request.uav_positions())) {
-    absl::StatusOr<nn::Matrix> m = FromProto(request.uav_positions(), "uav_positions", 3, n);
+    absl::StatusOr<Eigen::MatrixXd> m = FromProtoDouble(request.uav_positions(), "uav_positions", 3, n);
     if (!m.ok()) return m.status();
     uav = *std::move(m);
   }
   if (Given(request.user_positions())) {
-    absl::StatusOr<nn::Matrix> m = FromProto(request.user_positions(), "user_positions", 3);
+    absl::StatusOr<Eigen::MatrixXd> m = FromProtoDouble(request.user_positions(), "user_positions", 3);
     if (!m.ok()) return m.status();
-    users = nn::Matrix(m->topRows(2));
+    users = Eigen::MatrixXd(m->topRows(2));
   }
   if (Given(request.rewards())) {
-    absl::StatusOr<nn::Matrix> m = FromProto(request.rewards(), "rewards", env::kNumObjectives, n);
+    absl::StatusOr<Eigen::MatrixXd> m = FromProtoDouble(request.rewards(), "rewards", env::kNumObjectives, n);
     if (!m.ok()) return m.status();
     rewards = *std::move(m);
   }

@@ -133,15 +133,18 @@ absl::Status LearnerService::RunSteps(const pb::RunStepsRequest& request,
         o.rows() != a.obs_dim() || o.cols() <= id || o.data_size() != o.rows() * o.cols()) {
       return absl::InternalError("env: Step answered rewards or observations of the wrong shape");
     }
-    reward = Eigen::Map<const nn::Vector>(r.data().data() + static_cast<ptrdiff_t>(id) * k, k);
+    // The env's double values, rounded to the networks' scalars as the embedded mode does.
+    reward = Eigen::Map<const Eigen::VectorXd>(r.data().data() + static_cast<ptrdiff_t>(id) * k, k)
+                 .cast<nn::Scalar>();
     done = result.done();
     if (absl::StatusOr<std::optional<experiment::Action>> stored = a.Step(&reward, done, nullptr,
                                                                          false);
         !stored.ok()) {
       return stored.status();
     }
-    *obs = Eigen::Map<const nn::Vector>(
-        o.data().data() + static_cast<ptrdiff_t>(id) * a.obs_dim(), a.obs_dim());
+    *obs = Eigen::Map<const Eigen::VectorXd>(
+               o.data().data() + static_cast<ptrdiff_t>(id) * a.obs_dim(), a.obs_dim())
+               .cast<nn::Scalar>();
     ++t;
     ++steps;
   }

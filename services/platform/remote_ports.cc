@@ -15,7 +15,7 @@ namespace scfl::services {
 namespace {
 
 // Column c of a matrix appended to a repeated field.
-void AppendColumn(const nn::Matrix& m, int c, google::protobuf::RepeatedField<double>* out) {
+void AppendColumn(const Eigen::MatrixXd& m, int c, google::protobuf::RepeatedField<double>* out) {
   const double* col = m.data() + static_cast<ptrdiff_t>(c) * m.rows();
   out->Add(col, col + m.rows());
 }
@@ -50,8 +50,9 @@ class RemotePorts::Env final : public experiment::EnvPort {
     if (absl::Status s = TakeSwarm(r.observations(), r.state(), r.uav_positions()); !s.ok()) {
       return s;
     }
-    nn::Matrix users;
-    if (absl::Status s = Take(FromProto(r.user_positions(), "user_positions", 3), "env", &users);
+    Eigen::MatrixXd users;
+    if (absl::Status s =
+            Take(FromProtoDouble(r.user_positions(), "user_positions", 3), "env", &users);
         !s.ok()) {
       return s;
     }
@@ -94,16 +95,17 @@ class RemotePorts::Env final : public experiment::EnvPort {
   absl::Status TakeSwarm(const pb::Matrix& observations,
                          const google::protobuf::RepeatedField<double>& state,
                          const pb::Matrix& uav_positions) {
-    if (absl::Status s = Take(FromProto(observations, "observations", obs_dim_, n_), "env",
+    if (absl::Status s = Take(FromProtoDouble(observations, "observations", obs_dim_, n_), "env",
                               &view_.last.observations);
         !s.ok()) {
       return s;
     }
-    if (absl::Status s = Take(FromProto(state, "state", state_dim_), "env", &view_.last.state);
+    if (absl::Status s = Take(FromProtoDouble(state, "state", state_dim_), "env", &view_.last.state);
         !s.ok()) {
       return s;
     }
-    return Take(FromProto(uav_positions, "uav_positions", 3, n_), "env", &view_.uav_positions);
+    return Take(FromProtoDouble(uav_positions, "uav_positions", 3, n_), "env",
+                &view_.uav_positions);
   }
 
   // One step's answer into the view.
@@ -112,12 +114,12 @@ class RemotePorts::Env final : public experiment::EnvPort {
     if (absl::Status s = TakeSwarm(r.observations(), r.state(), r.uav_positions()); !s.ok()) {
       return s;
     }
-    if (absl::Status s = Take(FromProto(r.rewards(), "rewards", env::kNumObjectives, n_), "env",
+    if (absl::Status s = Take(FromProtoDouble(r.rewards(), "rewards", env::kNumObjectives, n_), "env",
                               &last.rewards);
         !s.ok()) {
       return s;
     }
-    if (absl::Status s = Take(FromProto(r.energy_j(), "energy_j", n_), "env", &last.energy_j);
+    if (absl::Status s = Take(FromProtoDouble(r.energy_j(), "energy_j", n_), "env", &last.energy_j);
         !s.ok()) {
       return s;
     }
@@ -146,7 +148,7 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   // Every learner steps the env itself (RunSteps), then the env's log gives the steps.
   absl::Status Rollout(experiment::EnvPort&, int t, int max_steps,
                        const std::function<absl::Status(const env::StepResult&)>& on_step) override {
-    const nn::Matrix& obs = env_->view().last.observations;
+    const Eigen::MatrixXd& obs = env_->view().last.observations;
     std::vector<int> steps(size());
     if (absl::Status s = ForLearners([&](int i) -> absl::Status {
           pb::RunStepsRequest r;
@@ -446,7 +448,7 @@ class RemotePorts::Planner final : public baselines::CentralPlanner {
     if (view.state != nullptr) ToProto(*view.state, request_.mutable_state());
     if (view.uav_positions != nullptr) ToProto(*view.uav_positions, request_.mutable_uav_positions());
     if (view.user_positions != nullptr) {
-      nn::Matrix xyz = nn::Matrix::Zero(3, view.user_positions->cols());
+      Eigen::MatrixXd xyz = Eigen::MatrixXd::Zero(3, view.user_positions->cols());
       xyz.topRows(2) = *view.user_positions;
       ToProto(xyz, request_.mutable_user_positions());
     }

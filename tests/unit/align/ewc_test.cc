@@ -103,7 +103,7 @@ TEST(EwcTest, GradientMatchesFiniteDifferences) {
     plus(i) += h;
     minus(i) -= h;
     const Scalar fd = (*ewc.Penalty(plus) - *ewc.Penalty(minus)) / (2.0 * h);
-    EXPECT_NEAR((*grad)(i), fd, 1e-6 * std::max(1.0, std::abs(fd))) << "parameter " << i;
+    EXPECT_NEAR((*grad)(i), fd, 1e-6 * std::max<double>(1.0, std::abs(fd))) << "parameter " << i;
   }
 }
 

@@ -226,35 +226,35 @@ TEST(ResolveConflictsTest, RejectsBadInput) {
 // --- RewardStats -------------------------------------------------------------------------------
 
 // T x K rewards whose objectives have very different scales and offsets (as r_EE vs r_QoS do).
-Matrix RewardBatch(Rng& rng, Eigen::Index t) {
-  const Scalar scale[5] = {1e3, 0.01, 1.0, 0.3, 50.0};
-  const Scalar offset[5] = {5e3, 0.5, -2.0, 0.7, -100.0};
-  Matrix r(t, 5);
+Eigen::MatrixXd RewardBatch(Rng& rng, Eigen::Index t) {
+  const double scale[5] = {1e3, 0.01, 1.0, 0.3, 50.0};
+  const double offset[5] = {5e3, 0.5, -2.0, 0.7, -100.0};
+  Eigen::MatrixXd r(t, 5);
   for (Eigen::Index i = 0; i < t; ++i) {
     for (int k = 0; k < 5; ++k) r(i, k) = offset[k] + scale[k] * rng.Normal();
   }
   return r;
 }
 
-void ExpectNearRelative(const Vector& a, const Vector& b, Scalar tol) {
+void ExpectNearRelative(const Eigen::VectorXd& a, const Eigen::VectorXd& b, double tol) {
   ASSERT_EQ(a.size(), b.size());
   for (Eigen::Index i = 0; i < a.size(); ++i) {
-    EXPECT_NEAR(a(i), b(i), tol * std::max(std::abs(b(i)), Scalar{1e-300})) << "entry " << i;
+    EXPECT_NEAR(a(i), b(i), tol * std::max(std::abs(b(i)), double{1e-300})) << "entry " << i;
   }
 }
 
 TEST(RewardStatsTest, MergedEqualsOnePass) {
   Rng rng(21);
   const int sizes[] = {50, 1, 0, 200, 7, 64, 3, 120};
-  std::vector<Matrix> batches;
+  std::vector<Eigen::MatrixXd> batches;
   Eigen::Index total = 0;
   for (int t : sizes) {
     batches.push_back(RewardBatch(rng, t));
     total += t;
   }
-  Matrix all(total, 5);
+  Eigen::MatrixXd all(total, 5);
   Eigen::Index row = 0;
-  for (const Matrix& b : batches) {
+  for (const Eigen::MatrixXd& b : batches) {
     all.middleRows(row, b.rows()) = b;
     row += b.rows();
   }
@@ -262,8 +262,8 @@ TEST(RewardStatsTest, MergedEqualsOnePass) {
   ASSERT_TRUE(one_pass.Update(all).ok());
 
   // Independent reference: two-pass mean and M2.
-  const Vector mean = all.colwise().mean().transpose();
-  const Vector m2 = (all.rowwise() - mean.transpose()).colwise().squaredNorm().transpose();
+  const Eigen::VectorXd mean = all.colwise().mean().transpose();
+  const Eigen::VectorXd m2 = (all.rowwise() - mean.transpose()).colwise().squaredNorm().transpose();
   EXPECT_EQ(one_pass.count(), total);
   ExpectNearRelative(one_pass.Mean(), mean, 1e-12);
   ExpectNearRelative(one_pass.M2(), m2, 1e-12);
@@ -271,7 +271,7 @@ TEST(RewardStatsTest, MergedEqualsOnePass) {
   // (a) one client updating batch by batch; (b) one client per batch, merged as a tree.
   RewardStats sequential(5);
   std::vector<RewardStats> clients;
-  for (const Matrix& b : batches) {
+  for (const Eigen::MatrixXd& b : batches) {
     ASSERT_TRUE(sequential.Update(b).ok());
     RewardStats c(5);
     ASSERT_TRUE(c.Update(b).ok());
@@ -295,7 +295,7 @@ TEST(RewardStatsTest, MergedEqualsOnePass) {
 }
 
 TEST(RewardStatsTest, PopulationStdOfKnownData) {
-  Matrix r(4, 1);
+  Eigen::MatrixXd r(4, 1);
   r << 1.0, 2.0, 3.0, 4.0;
   RewardStats s(1);
   ASSERT_TRUE(s.Update(r).ok());
@@ -306,15 +306,15 @@ TEST(RewardStatsTest, PopulationStdOfKnownData) {
 
 TEST(RewardStatsTest, NormalizeGivesZeroMeanUnitStd) {
   Rng rng(22);
-  const Matrix r = RewardBatch(rng, 500);
+  const Eigen::MatrixXd r = RewardBatch(rng, 500);
   RewardStats s(5);
   ASSERT_TRUE(s.Update(r.topRows(200)).ok());
   ASSERT_TRUE(s.Update(r.bottomRows(300)).ok());
-  absl::StatusOr<Matrix> z = s.Normalize(r);
+  absl::StatusOr<Eigen::MatrixXd> z = s.Normalize(r);
   ASSERT_TRUE(z.ok()) << z.status();
   for (int k = 0; k < 5; ++k) {
-    const Scalar mean = z->col(k).mean();
-    const Scalar std = std::sqrt((z->col(k).array() - mean).square().mean());
+    const double mean = z->col(k).mean();
+    const double std = std::sqrt((z->col(k).array() - mean).square().mean());
     EXPECT_NEAR(mean, 0.0, 1e-10) << "objective " << k;
     EXPECT_NEAR(std, 1.0, 1e-6) << "objective " << k;  // nu / (nu + eps), nu >= 0.01
   }
@@ -324,17 +324,17 @@ TEST(RewardStatsTest, NormalizeGivesZeroMeanUnitStd) {
 
 TEST(RewardStatsTest, RejectsBadInput) {
   RewardStats s(5);
-  EXPECT_EQ(s.Normalize(Matrix::Zero(3, 5)).status().code(), absl::StatusCode::kFailedPrecondition);
-  EXPECT_EQ(s.Update(Matrix::Zero(3, 4)).code(), absl::StatusCode::kInvalidArgument);
-  Matrix bad = Matrix::Zero(3, 5);
-  bad(1, 1) = std::numeric_limits<Scalar>::infinity();
+  EXPECT_EQ(s.Normalize(Eigen::MatrixXd::Zero(3, 5)).status().code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(s.Update(Eigen::MatrixXd::Zero(3, 4)).code(), absl::StatusCode::kInvalidArgument);
+  Eigen::MatrixXd bad = Eigen::MatrixXd::Zero(3, 5);
+  bad(1, 1) = std::numeric_limits<double>::infinity();
   EXPECT_EQ(s.Update(bad).code(), absl::StatusCode::kInvalidArgument);
   EXPECT_EQ(s.count(), 0);
   EXPECT_EQ(s.Merge(RewardStats(4)).code(), absl::StatusCode::kInvalidArgument);
-  ASSERT_TRUE(s.Update(Matrix::Ones(2, 5)).ok());
-  EXPECT_EQ(s.Normalize(Matrix::Zero(3, 4)).status().code(), absl::StatusCode::kInvalidArgument);
-  EXPECT_FALSE(RewardStats::FromMoments(3, Vector::Zero(2), -Vector::Ones(2)).ok());
-  EXPECT_FALSE(RewardStats::FromMoments(0, Vector::Ones(2), Vector::Zero(2)).ok());
+  ASSERT_TRUE(s.Update(Eigen::MatrixXd::Ones(2, 5)).ok());
+  EXPECT_EQ(s.Normalize(Eigen::MatrixXd::Zero(3, 4)).status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_FALSE(RewardStats::FromMoments(3, Eigen::VectorXd::Zero(2), -Eigen::VectorXd::Ones(2)).ok());
+  EXPECT_FALSE(RewardStats::FromMoments(0, Eigen::VectorXd::Ones(2), Eigen::VectorXd::Zero(2)).ok());
 }
 
 TEST(RewardStatsTest, RoundTripsBitExactly) {

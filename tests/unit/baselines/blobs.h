@@ -9,8 +9,8 @@ namespace scfl::baselines::testing {
 
 // `per_blob` points around each column of `centres` (2 x C), isotropic Gaussian with `sigma`.
 // Points are stored blob by blob.
-inline nn::Matrix GaussianBlobs(const nn::Matrix& centres, int per_blob, nn::Scalar sigma, Rng& rng) {
-  nn::Matrix points(2, centres.cols() * per_blob);
+inline Eigen::MatrixXd GaussianBlobs(const Eigen::MatrixXd& centres, int per_blob, double sigma, Rng& rng) {
+  Eigen::MatrixXd points(2, centres.cols() * per_blob);
   for (Eigen::Index c = 0; c < centres.cols(); ++c) {
     for (int p = 0; p < per_blob; ++p) {
       points(0, c * per_blob + p) = rng.Normal(centres(0, c), sigma);

@@ -10,8 +10,8 @@
 namespace scfl::baselines {
 namespace {
 
-using nn::Matrix;
-using nn::Scalar;
+using Matrix = Eigen::MatrixXd;
+using Scalar = double;
 
 using testing::GaussianBlobs;
 
@@ -60,7 +60,7 @@ TEST(KMeansTest, RecoversWellSeparatedBlobsBijectively) {
       for (int p = 0; p < kPerBlob; ++p) {
         EXPECT_EQ(result->assignment[c * kPerBlob + p], match[c]);
       }
-      const nn::Vector mean = points.middleCols(c * kPerBlob, kPerBlob).rowwise().mean();
+      const Eigen::VectorXd mean = points.middleCols(c * kPerBlob, kPerBlob).rowwise().mean();
       EXPECT_NEAR((result->centroids.col(match[c]) - mean).norm(), 0.0, 1e-9);
     }
   }

@@ -11,9 +11,9 @@
 namespace scfl::baselines {
 namespace {
 
-using nn::Matrix;
-using nn::Scalar;
-using nn::Vector;
+using Matrix = Eigen::MatrixXd;
+using Scalar = double;
+using Vector = Eigen::VectorXd;
 
 using testing::GaussianBlobs;
 

@@ -70,9 +70,9 @@ class TinySystem {
   // Steps the env kInterval times; returns the T + 1 global states.
   nn::Matrix RunInterval() {
     nn::Matrix states(env_.state_dim(), kInterval + 1);
-    states.col(0) = env_.last().state;
+    states.col(0) = env_.last().state.cast<nn::Scalar>();
     for (int t = 0; t < kInterval; ++t) {
-      const nn::Matrix obs = env_.last().observations;
+      const nn::Matrix obs = env_.last().observations.cast<nn::Scalar>();
       std::vector<int> actions(kN);
       std::vector<Action> acts(kN);
       for (int i = 0; i < kN; ++i) {
@@ -84,10 +84,10 @@ class TinySystem {
       for (int i = 0; i < kN; ++i) {
         EXPECT_TRUE(learners_[i]
                         .Store(obs.col(i), acts[i].action, acts[i].log_prob,
-                               (*step)->rewards.col(i), (*step)->done)
+                               (*step)->rewards.col(i).cast<nn::Scalar>(), (*step)->done)
                         .ok());
       }
-      states.col(t + 1) = (*step)->state;
+      states.col(t + 1) = (*step)->state.cast<nn::Scalar>();
     }
     return states;
   }
@@ -157,8 +157,9 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
   // Merged statistics == one pass over all clients' raw rewards.
   nn::Matrix all(kN * kInterval, kK);
   for (int i = 0; i < kN; ++i) all.middleRows(i * kInterval, kInterval) = sys.learners_[i].buffer().Rewards();
+  const Eigen::MatrixXd all_d = all.cast<double>();
   align::RewardStats one_pass(kK);
-  ASSERT_TRUE(one_pass.Update(all).ok());
+  ASSERT_TRUE(one_pass.Update(all_d).ok());
 
   // Expected advantages: GAE with the critic's values BEFORE the fit.
   std::vector<nn::Matrix> expected_adv;
@@ -225,7 +226,7 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
     EXPECT_EQ(r.summary.approx_kls[i], d.approx_kl) << i;
     EXPECT_EQ(r.summary.clip_fractions[i], d.clip_fraction) << i;
     EXPECT_EQ(r.summary.objective_grad_norms[i],
-              std::vector<nn::Scalar>(d.objective_grad_norms.begin(), d.objective_grad_norms.end()))
+              std::vector<double>(d.objective_grad_norms.begin(), d.objective_grad_norms.end()))
         << i;
     EXPECT_EQ(r.summary.objective_grad_norms[i].size(), static_cast<size_t>(kK)) << i;  // scfl: K
   }
@@ -319,8 +320,8 @@ TEST(GbsServerTest, StageChoicesChangeBehaviour) {
   EXPECT_FALSE(a->actor_params == b->actor_params);
   // The cosine weights are eqs. 19-21 on the clients in id order.
   const nn::Vector g_avg = 0.5 * (ups[0].g + ups[1].g);                        // eq. 19
-  const double w0 = std::max(0.01, align::Cosine(ups[1].g, g_avg));           // eq. 20, id 0
-  const double w1 = std::max(0.01, align::Cosine(ups[0].g, g_avg));           // id 1
+  const double w0 = std::max<double>(0.01, align::Cosine(ups[1].g, g_avg));   // eq. 20, id 0
+  const double w1 = std::max<double>(0.01, align::Cosine(ups[0].g, g_avg));   // id 1
   EXPECT_NEAR(a->summary.weights[0], w0 / (w0 + w1), 1e-12);                  // eq. 21
   EXPECT_NEAR(a->summary.weights[1], w1 / (w0 + w1), 1e-12);
 
@@ -394,7 +395,7 @@ TEST(GbsServerTest, RoundSummaryCarriesTheDiagnosticsInIdOrder) {
     d.entropy = 1.5 + 0.25 * j;
     d.approx_kl = 1e-3 * (j + 1);
     d.clip_fraction = 0.125 * (j + 1);
-    d.objective_grad_norms = nn::Vector::Constant(j == 0 ? kK : 1, 0.5 + j);
+    d.objective_grad_norms = Eigen::VectorXd::Constant(j == 0 ? kK : 1, 0.5 + j);
   }
   auto r = sys.server_->ApplyRound(ups, diags);
   ASSERT_TRUE(r.ok()) << r.status();
@@ -403,11 +404,11 @@ TEST(GbsServerTest, RoundSummaryCarriesTheDiagnosticsInIdOrder) {
   // Client 0 is diags[1], client 1 is diags[0].
   EXPECT_EQ(s.conflicting_pairs, (std::vector<int>{4, 3}));
   EXPECT_EQ(s.conflicts_resolved, (std::vector<int>{2, 1}));
-  EXPECT_EQ(s.entropies, (std::vector<nn::Scalar>{1.75, 1.5}));
-  EXPECT_EQ(s.approx_kls, (std::vector<nn::Scalar>{2e-3, 1e-3}));
-  EXPECT_EQ(s.clip_fractions, (std::vector<nn::Scalar>{0.25, 0.125}));
+  EXPECT_EQ(s.entropies, (std::vector<double>{1.75, 1.5}));
+  EXPECT_EQ(s.approx_kls, (std::vector<double>{2e-3, 1e-3}));
+  EXPECT_EQ(s.clip_fractions, (std::vector<double>{0.25, 0.125}));
   EXPECT_EQ(s.objective_grad_norms,
-            (std::vector<std::vector<nn::Scalar>>{{1.5}, std::vector<nn::Scalar>(kK, 0.5)}));
+            (std::vector<std::vector<double>>{{1.5}, std::vector<double>(kK, 0.5)}));
 }
 
 TEST(GbsServerTest, ExplainedVarianceOnHandMadeRows) {

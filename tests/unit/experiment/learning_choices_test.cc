@@ -173,7 +173,7 @@ TEST(LearningChoicesConfigTest, ChoicesReachTheGbsServerAndTheUpdateOptions) {
   EXPECT_FALSE(uo.normalize_advantages);
   EXPECT_EQ(uo.clip_epsilon, 0.1);
   EXPECT_EQ(uo.entropy_coef, 0.02);
-  EXPECT_EQ(uo.weights, nn::Vector(c.run.env.reward.weights));
+  EXPECT_EQ(uo.weights, nn::Vector(c.run.env.reward.weights.cast<nn::Scalar>()));
   EXPECT_TRUE(UpdateOptionsOf(ParseOrDie("").run, {}).normalize_advantages);
 }
 
@@ -275,14 +275,14 @@ GbsServerOptions SmallServer(GdpoMemory memory, double beta = 0.9) {
   return o;
 }
 
-align::RewardStats StatsOf(const nn::Matrix& rows) {
+align::RewardStats StatsOf(const Eigen::MatrixXd& rows) {
   align::RewardStats s(static_cast<int>(rows.cols()));
   EXPECT_TRUE(s.Update(rows).ok());
   return s;
 }
 
-nn::Matrix Rows(std::initializer_list<std::initializer_list<double>> rows) {
-  nn::Matrix m(rows.size(), rows.begin()->size());
+Eigen::MatrixXd Rows(std::initializer_list<std::initializer_list<double>> rows) {
+  Eigen::MatrixXd m(rows.size(), rows.begin()->size());
   int r = 0;
   for (const auto& row : rows) {
     int c = 0;
@@ -426,9 +426,9 @@ TEST(RewardStatsWeightTest, DecayAndTheWeightedRecord) {
   EXPECT_EQ(back->M2(), s.M2());
   std::string_view in1 = v1;
   EXPECT_EQ(align::RewardStats::Parse(&in1)->count(), 2);
-  EXPECT_FALSE(align::RewardStats::FromMoments(-0.5, nn::Vector::Zero(2), nn::Vector::Zero(2)).ok());
+  EXPECT_FALSE(align::RewardStats::FromMoments(-0.5, Eigen::VectorXd::Zero(2), Eigen::VectorXd::Zero(2)).ok());
   EXPECT_FALSE(
-      align::RewardStats::FromMoments(INFINITY, nn::Vector::Zero(2), nn::Vector::Zero(2)).ok());
+      align::RewardStats::FromMoments(INFINITY, Eigen::VectorXd::Zero(2), Eigen::VectorXd::Zero(2)).ok());
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -141,7 +141,7 @@ TEST(UavLearnerTest, RewardStatsAndEq17Normalisation) {
   // Global statistics with a known mean and population std: mu = 1, nu = 2 for every objective
   // (two samples -1 and 3).
   align::RewardStats global(kK);
-  nn::Matrix two(2, kK);
+  Eigen::MatrixXd two(2, kK);
   two.row(0).setConstant(-1.0);
   two.row(1).setConstant(3.0);
   ASSERT_TRUE(global.Update(two).ok());

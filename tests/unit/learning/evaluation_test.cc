@@ -184,11 +184,11 @@ TEST(KmeansBaselinesTest, StaticKmeansStartsEveryEpisodeAtItsCentroids) {
     for (int i = 0; i < o.env.num_uavs; ++i) {
       initial.col(i) << o.env.initial_xy[i].x(), o.env.initial_xy[i].y(), o.env.h_init_m;
     }
-    absl::StatusOr<nn::Matrix> want = baselines::CentroidDeployment(
-        o.env, initial, nn::Matrix(env.users().positions()), o.kmeans_altitude_m, rng);
+    absl::StatusOr<Eigen::MatrixXd> want = baselines::CentroidDeployment(
+        o.env, initial, env.users().positions(), o.kmeans_altitude_m, rng);
     ASSERT_TRUE(want.ok());
-    EXPECT_TRUE(nn::Matrix(env.uav_positions()).isApprox(*want, 1e-12));
-    EXPECT_FALSE(nn::Matrix(env.uav_positions()).isApprox(initial, 1e-3));
+    EXPECT_TRUE(Eigen::MatrixXd(env.uav_positions()).isApprox(*want, 1e-12));
+    EXPECT_FALSE(Eigen::MatrixXd(env.uav_positions()).isApprox(initial, 1e-3));
     // Each UAV sits at the centroid of some users: closer to its nearest user than 300 m.
     for (int i = 0; i < o.env.num_uavs; ++i) {
       double nearest = 1e18;
@@ -217,11 +217,11 @@ TEST(KmeansBaselinesTest, KmeansFlyingReachesItsCentroids) {
     EXPECT_DOUBLE_EQ(env.uav_positions()(0, 0), o.env.initial_xy[0].x());
     Rng rng = Rng::Stream(o.seed, "kmeans").Child(e);
     absl::StatusOr<baselines::KmeansPlan> plan = baselines::PlanKmeans(
-        o.env, nn::Matrix(env.uav_positions()), nn::Matrix(env.users().positions()),
+        o.env, env.uav_positions(), env.users().positions(),
         o.kmeans_altitude_m, false, rng);
     ASSERT_TRUE(plan.ok());
     for (int t = 0; t < o.env.horizon; ++t) {
-      ASSERT_TRUE(env.Step(baselines::StaticKMeansActions(nn::Matrix(env.uav_positions()),
+      ASSERT_TRUE(env.Step(baselines::StaticKMeansActions(env.uav_positions(),
                                                           plan->targets, plan->target_of_uav,
                                                           baselines::StepsOf(o.env)))
                       .ok());

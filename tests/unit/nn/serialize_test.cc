@@ -11,11 +11,13 @@
 namespace scfl::nn {
 namespace {
 
-bool BitEqual(const Vector& a, const Vector& b) {
-  return a.size() == b.size() && std::memcmp(a.data(), b.data(), sizeof(Scalar) * a.size()) == 0;
+template <typename V>
+bool BitEqual(const V& a, const V& b) {
+  return a.size() == b.size() &&
+         std::memcmp(a.data(), b.data(), sizeof(typename V::Scalar) * a.size()) == 0;
 }
 
-Vector SpecialAndRandomDoubles() {
+Eigen::VectorXd SpecialAndRandomDoubles() {
   using L = std::numeric_limits<double>;
   std::vector<double> values = {0.0, -0.0, L::denorm_min(), -L::denorm_min(), L::min() / 3,
                                 L::infinity(), -L::infinity(), L::max(), L::lowest(), L::epsilon(),
@@ -23,18 +25,56 @@ Vector SpecialAndRandomDoubles() {
   Rng rng(123);
   for (int i = 0; i < 200; ++i) values.push_back(std::bit_cast<double>(rng.Next()));  // any bits
   for (int i = 0; i < 100; ++i) values.push_back(rng.Normal());
-  return Eigen::Map<const Vector>(values.data(), values.size());
+  return Eigen::Map<const Eigen::VectorXd>(values.data(), values.size());
 }
 
-TEST(SerializeTest, VectorRoundTripsBitExactly) {
-  const Vector v = SpecialAndRandomDoubles();
+TEST(SerializeTest, DoublesRoundTripBitExactly) {
+  const Eigen::VectorXd v = SpecialAndRandomDoubles();
+  std::string buf;
+  AppendDoubles(&buf, v);
+  std::string_view in = buf;
+  absl::StatusOr<Eigen::VectorXd> out = ReadDoubles(&in);
+  ASSERT_TRUE(out.ok()) << out.status();
+  EXPECT_TRUE(BitEqual(v, *out));
+  EXPECT_TRUE(in.empty());
+}
+
+TEST(SerializeTest, NetworkVectorRoundTripsBitExactlyAsDoubles) {
+  // Scalar values (float32) widen exactly on write and narrow back exactly, specials included
+  // (NaN stays NaN); the item is the same 'v' item a double vector writes.
+  using L = std::numeric_limits<Scalar>;
+  std::vector<Scalar> values = {0, -0.0f, L::denorm_min(), L::min(), L::infinity(),
+                                -L::infinity(), L::max(), L::lowest(), L::epsilon(), 1, -1};
+  Rng rng(124);
+  for (int i = 0; i < 200; ++i) values.push_back(static_cast<Scalar>(rng.Normal()));
+  const Vector v = Eigen::Map<const Vector>(values.data(), values.size());
   std::string buf;
   AppendVector(&buf, v);
+  EXPECT_EQ(buf.size(), 10u + 8u * values.size());
   std::string_view in = buf;
   absl::StatusOr<Vector> out = ReadVector(&in);
   ASSERT_TRUE(out.ok()) << out.status();
   EXPECT_TRUE(BitEqual(v, *out));
-  EXPECT_TRUE(in.empty());
+  std::string_view as_doubles = buf;
+  absl::StatusOr<Eigen::VectorXd> wide = ReadDoubles(&as_doubles);
+  ASSERT_TRUE(wide.ok());
+  EXPECT_TRUE(BitEqual(Eigen::VectorXd(v.cast<double>()), *wide));
+  // A NaN survives as a NaN.
+  std::string nan_buf;
+  AppendVector(&nan_buf, Vector::Constant(1, L::quiet_NaN()));
+  std::string_view nan_in = nan_buf;
+  EXPECT_TRUE(std::isnan((*ReadVector(&nan_in))(0)));
+}
+
+TEST(SerializeTest, ReadVectorRefusesAFiniteDoubleBeyondTheScalarRange) {
+  if (sizeof(Scalar) == sizeof(double)) GTEST_SKIP() << "Scalar is double";
+  std::string buf;
+  AppendDoubles(&buf, Eigen::VectorXd::Constant(3, 1e300));
+  std::string_view in = buf;
+  absl::StatusOr<Vector> out = ReadVector(&in);
+  EXPECT_EQ(out.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_NE(out.status().message().find("outside the range"), std::string::npos) << out.status();
+  EXPECT_EQ(in.size(), buf.size()) << "nothing consumed";
 }
 
 TEST(SerializeTest, MixedItemsRoundTripInOrder) {

@@ -65,13 +65,13 @@ TEST(ConvertMatrix, RoundTripIsBitExactAndColumnMajor) {
 
 TEST(ConvertMatrix, RefusalsNameTheField) {
   pb::Matrix p;
-  ToProto(nn::Matrix::Ones(50, 4), &p);
+  ToProto(nn::Matrix(nn::Matrix::Ones(50, 4)), &p);
   EXPECT_REFUSED(FromProto(p, "clients[2].rewards", 50, 5),
                  "clients[2].rewards: expected 50 x 5, got 50 x 4");
   EXPECT_REFUSED(FromProto(p, "x", -1, 3), "x: expected any x 3, got 50 x 4");
   p.add_data(1.0);
   EXPECT_REFUSED(FromProto(p, "obs"), "obs: 201 values for a 50 x 4 matrix");
-  ToProto(nn::Matrix::Ones(2, 2), &p);
+  ToProto(nn::Matrix(nn::Matrix::Ones(2, 2)), &p);
   p.set_data(3, kNaN);
   EXPECT_REFUSED(FromProto(p, "obs", 2, 2), "obs: entry (1, 1) must be finite");
   p.set_data(3, kInf);
@@ -91,7 +91,7 @@ TEST(ConvertVector, RoundTripAndRefusals) {
   ASSERT_TRUE(back.ok());
   EXPECT_EQ(*back, v);
   // Overwrites, does not append.
-  ToProto(nn::Vector::Zero(2), holder.mutable_mean());
+  ToProto(nn::Vector(nn::Vector::Zero(2)), holder.mutable_mean());
   EXPECT_EQ(holder.mean_size(), 2);
   EXPECT_REFUSED(FromProto(holder.mean(), "state", 3), "state: expected 3 values, got 2");
   holder.set_mean(1, kNaN);
@@ -100,7 +100,7 @@ TEST(ConvertVector, RoundTripAndRefusals) {
 
 TEST(ConvertRewardStats, RoundTripAndRefusals) {
   align::RewardStats s(3);
-  nn::Matrix batch(4, 3);
+  Eigen::MatrixXd batch(4, 3);
   batch << 1, 2, 3, 4, 5, 6, -1, 0.5, 2, 8, 1, 0;
   ASSERT_TRUE(s.Update(batch).ok());
   pb::RewardStats p;
@@ -134,7 +134,7 @@ TEST(ConvertRewardStats, RoundTripAndRefusals) {
 // with `count` its floor; whole counts leave `weight` unset, as before the field existed.
 TEST(ConvertRewardStats, FractionalCountsTravelInWeight) {
   align::RewardStats s(2);
-  nn::Matrix batch(3, 2);
+  Eigen::MatrixXd batch(3, 2);
   batch << 1, 2, 3, 4, 5, 7;
   ASSERT_TRUE(s.Update(batch).ok());
   ASSERT_TRUE(s.Decay(0.9).ok());  // count 2.7
@@ -263,7 +263,7 @@ TEST(ConvertRows, KpisEpisodeRoundAndDiagnosticsRoundTrip) {
   d.conflicting_pairs = 4;
   d.conflicts_resolved = 2;
   d.grad_norm = 0.5;
-  d.objective_grad_norms = nn::Vector::LinSpaced(5, 0.1, 0.5);
+  d.objective_grad_norms = Eigen::VectorXd::LinSpaced(5, 0.1, 0.5);
   d.entropy = 1.9;
   d.approx_kl = 1e-3;
   d.clip_fraction = 0.2;
@@ -287,7 +287,7 @@ TEST(ConvertRows, KpisEpisodeRoundAndDiagnosticsRoundTrip) {
 TEST(ConvertDiagnostics, RefusalsNameTheField) {
   experiment::LocalDiagnostics d;
   d.client_id = 1;
-  d.objective_grad_norms = nn::Vector::Ones(5);
+  d.objective_grad_norms = Eigen::VectorXd::Ones(5);
   pb::LocalDiagnostics p;
   ToProto(d, &p);
   ASSERT_TRUE(FromProto(p, "diagnostics", 1).ok());

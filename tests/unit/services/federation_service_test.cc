@@ -104,8 +104,10 @@ EmbeddedResult RunEmbedded(const std::string& yaml) {
     ASSERT_TRUE(_s.ok()) << #expr << ": " << _s; \
   } while (0)
 
-void Column(const nn::Matrix& m, int i, google::protobuf::RepeatedField<double>* out) {
-  ToProto(nn::Vector(m.col(i)), out);
+template <typename M>
+void Column(const M& m, int i, google::protobuf::RepeatedField<double>* out) {
+  out->Clear();
+  for (Eigen::Index r = 0; r < m.rows(); ++r) out->Add(static_cast<double>(m(r, i)));
 }
 
 // The env port with the actions of every step recorded.
@@ -325,9 +327,9 @@ class ConfiguredFederation : public testing::Test {
     env::SwarmEnv env(config_.run.env);
     ASSERT_OK(env.Reset(env::EpisodeSeed(config_.seed, 0), config_.run.chain.phases[0]));
     states_ = nn::Matrix(env.state_dim(), 4);
-    states_.col(0) = env.last().state;
+    states_.col(0) = env.last().state.cast<nn::Scalar>();
     for (int t = 0; t < 3; ++t) {
-      const nn::Matrix obs = env.last().observations;
+      const nn::Matrix obs = env.last().observations.cast<nn::Scalar>();
       std::vector<int> actions;
       for (int i = 0; i < 2; ++i) {
         v1::ActRequest r;
@@ -344,7 +346,7 @@ class ConfiguredFederation : public testing::Test {
         v1::ActResponse a;
         ASSERT_OK(h_->learner(i).Act(r, &a));
       }
-      states_.col(t + 1) = (*step)->state;
+      states_.col(t + 1) = (*step)->state.cast<nn::Scalar>();
     }
     for (int i = 0; i < 2; ++i) {
       v1::GetRewardStatsResponse local;
@@ -677,7 +679,7 @@ TEST(FederationServiceTest, CentralActReproducesTheEmbeddedBaselines) {
       absl::StatusOr<baselines::FedMaddpg> m = baselines::FedMaddpg::Create(MaddpgOptionsOf(o), init);
       ASSERT_TRUE(m.ok());
       Rng rng = Rng::Stream(o.seed, "maddpg");
-      direct = m->ActAll(env.last().observations, true, rng);
+      direct = m->ActAll(env.last().observations.cast<nn::Scalar>(), true, rng);
       v1::FederationStatus status;
       ASSERT_OK(fed.GetStatus({}, &status));
       EXPECT_EQ(status.maddpg_updates(), got[0].rounds + got[1].rounds);
@@ -685,13 +687,13 @@ TEST(FederationServiceTest, CentralActReproducesTheEmbeddedBaselines) {
       direct.assign(o.env.num_uavs, baselines::kHover);  // placed at its centroids: it hovers
     } else {
       Rng rng = Rng::Stream(o.seed, "kmeans");
-      absl::StatusOr<nn::Matrix> targets = baselines::PlaceUavs(
+      absl::StatusOr<Eigen::MatrixXd> targets = baselines::PlaceUavs(
           env.users().positions(), 2, o.kmeans_altitude_m, baselines::BoundsOf(o.env), rng);
       ASSERT_TRUE(targets.ok());
       absl::StatusOr<std::vector<int>> match =
-          baselines::MatchUavsToTargets(nn::Matrix(env.uav_positions()), *targets);
+          baselines::MatchUavsToTargets(env.uav_positions(), *targets);
       ASSERT_TRUE(match.ok());
-      direct = baselines::StaticKMeansActions(nn::Matrix(env.uav_positions()), *targets, *match,
+      direct = baselines::StaticKMeansActions(env.uav_positions(), *targets, *match,
                                               baselines::StepsOf(o.env));
     }
     EXPECT_EQ(first, direct);
@@ -830,24 +832,24 @@ TEST(FederationServiceTest, KmeansRefusalsAndBaselinesHaveNoGbsCalls) {
   ASSERT_OK(env.Reset(env::EpisodeSeed(config.seed, 0), config.run.chain.phases[0]));
   v1::CentralActRequest r;
   r.set_t(3);
-  ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+  ToProto(Eigen::MatrixXd(env.uav_positions()), r.mutable_uav_positions());
   v1::CentralActResponse out;
   EXPECT_EQ(fed.CentralAct(r, &out).code(), absl::StatusCode::kFailedPrecondition);
   r.set_t(0);
   absl::Status s = fed.CentralAct(r, &out);  // no user positions
   EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(s.message()), StartsWith("user_positions"));
-  ToProto(nn::Matrix(env.users().positions()), r.mutable_user_positions());  // 2 x M, not 3 x M
+  ToProto(Eigen::MatrixXd(env.users().positions()), r.mutable_user_positions());  // 2 x M, not 3 x M
   s = fed.CentralAct(r, &out);
   EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(std::string(s.message()), StartsWith("user_positions"));
-  nn::Matrix users = nn::Matrix::Zero(3, env.users().size());
+  Eigen::MatrixXd users = Eigen::MatrixXd::Zero(3, env.users().size());
   users.topRows(2) = env.users().positions();
   ToProto(users, r.mutable_user_positions());
-  ToProto(nn::Matrix(env.uav_positions().leftCols(1)), r.mutable_uav_positions());
+  ToProto(Eigen::MatrixXd(env.uav_positions().leftCols(1)), r.mutable_uav_positions());
   s = fed.CentralAct(r, &out);
   EXPECT_THAT(std::string(s.message()), StartsWith("uav_positions"));
-  ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
+  ToProto(Eigen::MatrixXd(env.uav_positions()), r.mutable_uav_positions());
   ASSERT_OK(fed.CentralAct(r, &out));
   EXPECT_EQ(out.actions_size(), 2);
   r.set_episode(1);
@@ -908,8 +910,8 @@ TEST(FederationGrpcServiceTest, ServesOverLoopbackAndKeepsServingAfterABadReques
     SetDeadline(&context, std::chrono::seconds(10));
     auto stream = stub->CentralAct(&context);
     v1::CentralActRequest r;
-    ToProto(nn::Matrix(env.uav_positions()), r.mutable_uav_positions());
-    nn::Matrix users = nn::Matrix::Zero(3, env.users().size());
+    ToProto(Eigen::MatrixXd(env.uav_positions()), r.mutable_uav_positions());
+    Eigen::MatrixXd users = Eigen::MatrixXd::Zero(3, env.users().size());
     users.topRows(2) = env.users().positions();
     ToProto(users, r.mutable_user_positions());
     v1::CentralActResponse resp;

@@ -60,7 +60,8 @@ experiment::RunConfig ConfigOf(const std::string& yaml) {
   return *c;
 }
 
-void ExpectBitEqual(const google::protobuf::RepeatedField<double>& p, const nn::Vector& v,
+template <typename V>
+void ExpectBitEqual(const google::protobuf::RepeatedField<double>& p, const V& v,
                     const std::string& what) {
   ASSERT_EQ(p.size(), v.size()) << what;
   for (int j = 0; j < p.size(); ++j) ASSERT_EQ(p[j], v[j]) << what << " entry " << j;
@@ -109,8 +110,8 @@ class LearnerFixture : public testing::Test {
     return r;
   }
 
-  nn::Vector Obs() const { return env_->last().observations.col(kId); }
-  nn::Vector Reward() const { return env_->last().rewards.col(kId); }
+  nn::Vector Obs() const { return env_->last().observations.col(kId).cast<nn::Scalar>(); }
+  nn::Vector Reward() const { return env_->last().rewards.col(kId).cast<nn::Scalar>(); }
 
   // One step of both: the service acts on the current observation (with the previous step's
   // feedback when `feedback`), the reference acts and stores the same; then the env steps.
@@ -163,7 +164,7 @@ class LearnerFixture : public testing::Test {
     experiment::UpdateOptions o;
     o.clip_epsilon = 0.15;
     o.entropy_coef = 0.04;
-    o.weights = nn::Vector(config_.run.env.reward.weights);
+    o.weights = config_.run.env.reward.weights.cast<nn::Scalar>();
     return o;
   }
   static nn::Matrix RandomAdvantages(int t, uint64_t seed) {
