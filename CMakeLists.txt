@@ -56,7 +56,7 @@ include(cmake/version.cmake)
 set(SCFL_ABSL absl::status absl::statusor absl::strings absl::str_format)
 
 find_package(Threads REQUIRED)
-scfl_module(common DEPS absl::status Threads::Threads)
+scfl_module(common DEPS absl::status absl::strings Threads::Threads)
 scfl_module(env DEPS scfl_common Eigen3::Eigen ${SCFL_ABSL})
 scfl_module(nn DEPS scfl_common Eigen3::Eigen ${SCFL_ABSL})
 scfl_module(rl DEPS scfl_nn)

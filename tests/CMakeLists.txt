@@ -14,6 +14,7 @@ function(scfl_unit_tests module label)
   gtest_discover_tests(${module}_tests PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
 endfunction()
 
+scfl_unit_tests(common common)
 scfl_unit_tests(env env)
 scfl_unit_tests(nn learning)
 scfl_unit_tests(rl learning)

@@ -10,8 +10,11 @@
 
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <numbers>
+#include <optional>
+#include <string>
 #include <string_view>
 
 namespace scfl {
@@ -50,6 +53,38 @@ class Rng {
   static constexpr uint64_t max() { return std::numeric_limits<uint64_t>::max(); }
 
   uint64_t operator()() { return Next(); }
+
+  // The generator's whole state (the four xoshiro words and the Normal() spare) as kStateBytes
+  // bytes: "rng1", the words and the spare's IEEE-754 bits little-endian, then one byte
+  // has_spare. Load(Save()) continues the stream exactly where it was (resume,
+  // core/experiment/resume.h).
+  static constexpr size_t kStateBytes = 4 + 4 * 8 + 8 + 1;
+  std::string Save() const {
+    std::string out = "rng1";
+    for (uint64_t w : s_) AppendLe(&out, w);
+    uint64_t bits;
+    std::memcpy(&bits, &spare_, sizeof bits);
+    AppendLe(&out, bits);
+    out.push_back(has_spare_ ? 1 : 0);
+    return out;
+  }
+  // The generator Save() wrote, or nullopt for bytes that are not one (wrong size or tag, a
+  // has_spare byte other than 0 / 1, the all-zero state xoshiro never leaves).
+  static std::optional<Rng> Load(std::string_view bytes) {
+    if (bytes.size() != kStateBytes || bytes.substr(0, 4) != "rng1") return std::nullopt;
+    Rng r;
+    for (int i = 0; i < 4; ++i) r.s_[i] = ReadLe(bytes.substr(4 + 8 * i, 8));
+    const uint64_t bits = ReadLe(bytes.substr(36, 8));
+    std::memcpy(&r.spare_, &bits, sizeof bits);
+    const unsigned char flag = static_cast<unsigned char>(bytes[44]);
+    if (flag > 1 || (r.s_[0] | r.s_[1] | r.s_[2] | r.s_[3]) == 0) return std::nullopt;
+    r.has_spare_ = flag == 1;
+    return r;
+  }
+  bool operator==(const Rng& o) const {
+    return std::memcmp(s_, o.s_, sizeof s_) == 0 && has_spare_ == o.has_spare_ &&
+           (!has_spare_ || std::memcmp(&spare_, &o.spare_, sizeof spare_) == 0);
+  }
 
   uint64_t Next() {
     const uint64_t result = Rotl(s_[1] * 5, 7) * 9;
@@ -117,6 +152,14 @@ class Rng {
   }
 
  private:
+  static void AppendLe(std::string* out, uint64_t v) {
+    for (int i = 0; i < 8; ++i) out->push_back(static_cast<char>((v >> (8 * i)) & 0xFF));
+  }
+  static uint64_t ReadLe(std::string_view b) {
+    uint64_t v = 0;
+    for (int i = 0; i < 8; ++i) v |= static_cast<uint64_t>(static_cast<unsigned char>(b[i])) << (8 * i);
+    return v;
+  }
   static uint64_t Rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
   static uint64_t SplitMix(uint64_t& x) {
     uint64_t z = (x += 0x9E3779B97F4A7C15ULL);
