@@ -1,6 +1,7 @@
 #include "core/experiment/config.h"
 
 #include <charconv>
+#include <filesystem>
 #include <cmath>
 #include <fstream>
 #include <functional>
@@ -19,6 +20,7 @@
 #include "absl/strings/str_split.h"
 #include "core/env/channel.h"
 #include "core/env/task_chain.h"
+#include "core/experiment/memory_budget.h"
 #include "core/experiment/method.h"
 #include "core/experiment/yaml_fields.h"
 
@@ -247,6 +249,9 @@ void VisitRunConfig(V& v, S& c) {
     m.Int("episodes", c.evaluation.episodes, Between(0, 10000));
     m.Enum("mode", c.evaluation.sampled, kEvaluationModes, "evaluation mode");
   });
+  v.Map("checkpoint", [&](auto& m) {
+    m.Int("every_episodes", c.checkpoint.every_episodes, kNonNegative);
+  });
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -346,6 +351,7 @@ absl::StatusOr<RunConfig> Convert(const YAML::Node& root) {
   c.run.seed = c.seed;
   if (absl::Status s = CheckCrossFields(c); !s.ok()) return s;
   if (absl::Status s = CheckDomain(c); !s.ok()) return s;
+  if (absl::Status s = CheckMemoryBudget(c); !s.ok()) return s;
   return c;
 }
 
@@ -365,6 +371,10 @@ absl::StatusOr<RunConfig> ParseWithOverrides(std::string_view yaml_text,
 }
 
 absl::StatusOr<std::string> ReadFile(const std::string& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": is a directory, not a config file"));
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::NotFoundError(absl::StrCat(path, ": cannot read the config file"));
   std::ostringstream ss;
@@ -374,6 +384,17 @@ absl::StatusOr<std::string> ReadFile(const std::string& path) {
 }
 
 }  // namespace
+
+absl::StatusOr<std::string> ReadConfigFile(const std::string& path) {
+  absl::StatusOr<std::string> text = ReadFile(path);
+  if (!text.ok()) return text.status();
+  if (absl::StatusOr<YAML::Node> root = ParseYaml(*text); root.ok() && root->IsNull()) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        path, ": the config file is empty (no key at all; an empty file never means the default "
+              "run: start from configs/smoke.yaml or configs/paper.yaml)"));
+  }
+  return text;
+}
 
 RunOptions DefaultRunOptions() {
   RunOptions o;
@@ -395,7 +416,7 @@ absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path) { return LoadRu
 
 absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path,
                                         const std::vector<std::string>& overrides) {
-  absl::StatusOr<std::string> text = ReadFile(path);
+  absl::StatusOr<std::string> text = ReadConfigFile(path);
   if (!text.ok()) return text.status();
   absl::StatusOr<RunConfig> c = ParseWithOverrides(*text, overrides);
   if (!c.ok()) {

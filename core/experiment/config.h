@@ -100,6 +100,9 @@
 //                               chain; rows go to evaluations.csv
 //     episodes: 10              per (policy, phase), >= 0 (0 = off)
 //     mode: greedy              greedy (argmax) | sampled
+//   checkpoint:                 CheckpointConfig: the resume state (core/experiment/resume.h)
+//     every_episodes: 1         write it after every this many episodes (and the chain's last),
+//                               >= 0; 0 = never (`scfl run --resume` then restarts the chain)
 //
 // Strictness: an unknown or duplicated key at any level, a wrong type (a quoted string or a list
 // where a number is expected, a non-integer for an int, a list of the wrong length), an out-of-range
@@ -112,7 +115,9 @@
 // syntax error names the line and column. After conversion the domain validators
 // (env::Validate(SwarmConfig), env::Validate(TaskChain), experiment::Validate(RunOptions),
 // baselines::Validate of the Fed-MADDPG options) run too; their errors are returned prefixed with
-// the section (`env.`, `chain: `, `training: `, `maddpg: `). Nothing is returned partially.
+// the section (`env.`, `chain: `, `training: `, `maddpg: `). Last, a config whose sizes cannot fit
+// in this machine's memory is refused naming the key behind the largest part of the estimate
+// (core/experiment/memory_budget.h). Nothing is returned partially.
 #ifndef SCFL_CORE_EXPERIMENT_CONFIG_H_
 #define SCFL_CORE_EXPERIMENT_CONFIG_H_
 
@@ -137,11 +142,17 @@ struct EvaluationConfig {
   bool sampled = false;  // sample the actions (mode: sampled) instead of the argmax (greedy)
 };
 
+// How often a run records the state it can be resumed from (`scfl run --resume`).
+struct CheckpointConfig {
+  int every_episodes = 1;  // after every this many episodes and the chain's last; 0 = never
+};
+
 struct RunConfig {
   std::string method = "scfl";                       // a registry name (FindMethod)
   uint64_t seed = 1;                                 // run seed
   RunOptions run = DefaultRunOptions();  // run.seed == seed
   EvaluationConfig evaluation;
+  CheckpointConfig checkpoint;
 };
 
 // Converts YAML text (the layout above) into a RunConfig. An empty document gives RunConfig{}.
@@ -161,8 +172,15 @@ absl::StatusOr<RunConfig> ParseRunConfig(std::string_view yaml_text,
                                          const std::vector<std::string>& overrides);
 
 // Reads the file at `path` and parses it as ParseRunConfig does. Errors: NotFound if the file
-// cannot be read; the parse errors, with " (in PATH)" appended.
+// cannot be read; InvalidArgument "PATH: is a directory, not a config file" and "PATH: the config
+// file is empty ..." (nothing but blanks and comments: a file is never the silent default run);
+// the parse errors, with " (in PATH)" appended.
 absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path);
+
+// The text of the config file at `path`, refused as LoadRunConfig refuses it (unreadable: NotFound;
+// a directory or an empty file: InvalidArgument naming the path). The service binaries' --config
+// reads through it too.
+absl::StatusOr<std::string> ReadConfigFile(const std::string& path);
 absl::StatusOr<RunConfig> LoadRunConfig(const std::string& path,
                                         const std::vector<std::string>& overrides);
 

@@ -5,6 +5,7 @@
 #include <iterator>
 
 #include "core/common/version.h"
+#include "core/experiment/config.h"
 #include "services/common/server.h"
 
 namespace scfl::services {
@@ -30,12 +31,13 @@ int ServiceMain(int argc, char** argv, const ServiceMainSpec& spec) {
   }
   std::optional<std::string> yaml;
   if (!config_path.empty()) {
-    std::ifstream in(config_path);
-    if (!in) {
-      std::cerr << spec.name << ": cannot read config file \"" << config_path << "\"\n";
+    // A directory or an empty file is refused, naming it (never the silent default run).
+    absl::StatusOr<std::string> text = experiment::ReadConfigFile(config_path);
+    if (!text.ok()) {
+      std::cerr << spec.name << ": --config: " << text.status().message() << "\n";
       return 2;
     }
-    yaml.emplace(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    yaml = *std::move(text);
   }
   Metrics metrics;
   absl::StatusOr<Served> served = spec.start(&metrics, yaml);

@@ -1,6 +1,9 @@
 #include "core/experiment/config.h"
 
 #include "core/experiment/embedded.h"
+#include "core/experiment/memory_budget.h"
+#include <filesystem>
+#include <fstream>
 
 #include <cmath>
 #include <cstring>
@@ -489,6 +492,63 @@ TEST(ConfigTest, EveryMethodCompletesTheSmokeConfig) {
       EXPECT_GT(rounds, 0);
     }
   }
+}
+
+}  // namespace
+}  // namespace scfl::experiment
+
+namespace scfl::experiment {
+namespace {
+
+// An empty file or a folder given as a config is refused naming it (it used to run the paper's
+// whole job silently); a file with only comments counts as empty.
+TEST(ConfigFileTest, AnEmptyFileOrAFolderIsRefusedNamingIt) {
+  const std::string dir = ::testing::TempDir() + "/scfl_cfg_files";
+  std::filesystem::remove_all(dir);
+  std::filesystem::create_directories(dir);
+  for (const std::string text : {"", "   \n\n", "# only a comment\n"}) {
+    std::ofstream(dir + "/empty.yaml") << text;
+    absl::StatusOr<RunConfig> c = LoadRunConfig(dir + "/empty.yaml");
+    EXPECT_EQ(c.status().code(), absl::StatusCode::kInvalidArgument) << "[" << text << "]";
+    EXPECT_THAT(c.status().message(), HasSubstr(dir + "/empty.yaml: the config file is empty"));
+  }
+  absl::StatusOr<RunConfig> folder = LoadRunConfig(dir);
+  EXPECT_EQ(folder.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(folder.status().message(), HasSubstr("is a directory, not a config file"));
+  EXPECT_FALSE(ReadConfigFile(dir).ok());
+  // An empty document as text (not a file) keeps its documented meaning: the defaults.
+  EXPECT_TRUE(ParseRunConfig("").ok());
+}
+
+// Sizes that pass every range check but cannot fit in memory are refused up front, naming the key.
+TEST(ConfigMemoryTest, SizesThatCannotFitAreRefusedNamingTheKey) {
+  const std::string actor = ErrorOf("training: {actor_hidden: [100000, 100000]}\n");
+  EXPECT_THAT(actor, HasSubstr("training.actor_hidden: the actor's 1e+10 parameters need about"));
+  EXPECT_THAT(actor, HasSubstr("GiB"));
+  const std::string users = ErrorOf("chain:\n  - {preset: urban, users: {num_users: 100000000}}\n");
+  EXPECT_THAT(users, HasSubstr("chain.0.users.num_users: 1e+08 users need about"));
+  const std::string critic = ErrorOf("training: {critic_hidden: [60000, 60000]}\n");
+  EXPECT_THAT(critic, HasSubstr("training.critic_hidden"));
+  const std::string replay =
+      ErrorOf("run: {method: fed_maddpg}\nmaddpg: {replay_capacity: 2000000000}\n");
+  EXPECT_THAT(replay, HasSubstr("maddpg.replay_capacity"));
+  // The same sizes for a method that does not use them are not refused.
+  EXPECT_TRUE(ParseRunConfig("run: {method: static_kmeans}\nmaddpg: {replay_capacity: 2000000000}\n").ok());
+  // The paper's sizes fit easily, and a budget below their estimate refuses them too.
+  absl::StatusOr<RunConfig> paper = LoadRunConfig(ConfigPath("paper.yaml"));
+  ASSERT_TRUE(paper.ok());
+  const MemoryEstimate e = EstimateMemory(*paper);
+  EXPECT_GT(e.bytes, 1e5);
+  EXPECT_LT(e.bytes, 1e9);
+  EXPECT_TRUE(CheckMemoryBudget(*paper, 2 * e.bytes).ok());
+  EXPECT_EQ(CheckMemoryBudget(*paper, e.bytes / 2).code(), absl::StatusCode::kInvalidArgument);
+}
+
+TEST(ConfigCheckpointTest, EveryEpisodesDefaultsToOneAndIsChecked) {
+  EXPECT_EQ(ParseOrDie("").checkpoint.every_episodes, 1);
+  EXPECT_EQ(ParseOrDie("checkpoint: {every_episodes: 0}\n").checkpoint.every_episodes, 0);
+  EXPECT_THAT(ErrorOf("checkpoint: {every_episodes: -1}\n"), HasSubstr("checkpoint.every_episodes"));
+  EXPECT_THAT(ToYaml(ParseOrDie("checkpoint: {every_episodes: 3}\n")), HasSubstr("every_episodes: 3"));
 }
 
 }  // namespace
