@@ -52,8 +52,15 @@ int main(int argc, char** argv) {
   std::string method;
   bool no_progress = false;
   auto* run_cmd = app.add_subcommand("run", "Train one method on a task chain (configs/*.yaml) and write a run folder");
-  run_cmd->add_option("--config", run.config_path, "Run config (YAML), e.g. configs/quick.yaml")->required();
-  run_cmd->add_option("--out", run.out_dir, "Run folder (default runs/<method>-seed<seed>)");
+  run_cmd->add_option("--config", run.config_path,
+                      "Run config (YAML), e.g. configs/quick.yaml (required unless --resume)");
+  run_cmd->add_option("--out", run.out_dir,
+                      "Run folder (default runs/<method>-seed<seed>); refused if it holds a run, "
+                      "unless --overwrite or --resume");
+  run_cmd->add_flag("--overwrite", run.overwrite, "Replace the run the --out folder holds");
+  run_cmd->add_option("--resume", run.resume_dir,
+                      "Continue the run in this folder from its last resume state (embedded mode; "
+                      "checkpoint.every_episodes sets the cadence)");
   run_cmd->add_option("--mode", mode,
                       "embedded (one process), distributed (the services as local processes over gRPC) or "
                       "remote (services already running at --*-address)");
@@ -113,6 +120,10 @@ int main(int argc, char** argv) {
             scfl::cli::CheckChoice("--mode", mode, {"embedded", "distributed", "remote"});
         !problem.empty()) {
       std::cerr << "scfl run: " << problem << "\n";
+      return 2;
+    }
+    if (run.config_path.empty() && run.resume_dir.empty()) {
+      std::cerr << "scfl run: --config is required (or --resume DIR to continue a run)\n";
       return 2;
     }
     scfl::services::MetricsEndpoint::SetFinalScrapeWait(

@@ -334,7 +334,9 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
           run.args.push_back("--set");
           run.args.push_back(s);
         }
-        run.args.insert(run.args.end(), {"--out", run.dir, "--no-progress"});
+        // An unfinished run's folder is redone from its start (scfl run refuses a folder that
+        // holds a run without --overwrite).
+        run.args.insert(run.args.end(), {"--out", run.dir, "--overwrite", "--no-progress"});
         plan.runs.push_back(std::move(run));
       }
     }

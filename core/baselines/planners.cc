@@ -202,6 +202,48 @@ absl::Status FedMaddpgPlanner::Restore(std::string_view data) {
   return absl::OkStatus();
 }
 
+namespace {
+constexpr std::string_view kFedMaddpgStateTag = "scfl.baselines.FedMaddpgPlanner.state.v1";
+constexpr std::string_view kKmeansStateTag = "scfl.baselines.KmeansPlanner.state.v1";
+
+// Reads the tag `tag` then the Rng, in the order SaveState writes them.
+absl::StatusOr<Rng> ReadTaggedRng(std::string_view* in, std::string_view tag) {
+  absl::StatusOr<std::string> t = nn::ReadString(in);
+  if (!t.ok()) return t.status();
+  if (*t != tag) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("planner state: a \"%s\" record, expected \"%s\"", *t, std::string(tag)));
+  }
+  absl::StatusOr<std::string> bytes = nn::ReadString(in);
+  if (!bytes.ok()) return bytes.status();
+  std::optional<Rng> rng = Rng::Load(*bytes);
+  if (!rng.has_value()) return absl::InvalidArgumentError("planner state: a malformed random stream");
+  return *rng;
+}
+}  // namespace
+
+absl::StatusOr<std::string> FedMaddpgPlanner::SaveState() const {
+  absl::StatusOr<std::string> learnt = Save();
+  if (!learnt.ok()) return learnt.status();
+  std::string out;
+  nn::AppendString(&out, kFedMaddpgStateTag);
+  nn::AppendString(&out, rng_.Save());
+  nn::AppendString(&out, *learnt);
+  return out;
+}
+
+absl::Status FedMaddpgPlanner::RestoreState(std::string_view data) {
+  std::string_view in = data;
+  absl::StatusOr<Rng> rng = ReadTaggedRng(&in, kFedMaddpgStateTag);
+  if (!rng.ok()) return rng.status();
+  absl::StatusOr<std::string> learnt = nn::ReadString(&in);
+  if (!learnt.ok()) return learnt.status();
+  if (!in.empty()) return absl::InvalidArgumentError("planner state: trailing bytes");
+  if (absl::Status s = Restore(*learnt); !s.ok()) return s;
+  rng_ = *rng;
+  return absl::OkStatus();
+}
+
 // ---------------------------------------------------------------------------------------------
 // K-means.
 
@@ -267,6 +309,23 @@ absl::StatusOr<std::string> KmeansPlanner::Save() const {
 
 absl::Status KmeansPlanner::Restore(std::string_view) {
   return absl::FailedPreconditionError("K-means learns nothing: it has no state to restore");
+}
+
+absl::StatusOr<std::string> KmeansPlanner::SaveState() const {
+  std::string out;
+  nn::AppendString(&out, kKmeansStateTag);
+  nn::AppendString(&out, rng_.Save());
+  return out;
+}
+
+absl::Status KmeansPlanner::RestoreState(std::string_view data) {
+  std::string_view in = data;
+  absl::StatusOr<Rng> rng = ReadTaggedRng(&in, kKmeansStateTag);
+  if (!rng.ok()) return rng.status();
+  if (!in.empty()) return absl::InvalidArgumentError("planner state: trailing bytes");
+  rng_ = *rng;
+  placement_.reset();  // the next episode places its own targets at t = 0
+  return absl::OkStatus();
 }
 
 }  // namespace scfl::baselines

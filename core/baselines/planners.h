@@ -66,6 +66,13 @@ class CentralPlanner {
   virtual absl::Status Restore(std::string_view data) = 0;
   // Updates taken so far (Fed-MADDPG), 0 otherwise.
   virtual int64_t num_updates() const = 0;
+  // Everything a resumed run needs between two episodes (core/experiment/resume.h): the learnt
+  // state (Save(), for a planner that learns) and the random stream. FailedPrecondition mid-episode
+  // (a transition pending).
+  virtual absl::StatusOr<std::string> SaveState() const = 0;
+  // Restores a SaveState of a planner with the same options, so that it continues exactly as the
+  // saved one would have. InvalidArgument on malformed bytes (nothing changes then).
+  virtual absl::Status RestoreState(std::string_view data) = 0;
 };
 
 // The tag that opens a Fed-MADDPG checkpoint (then FedMaddpg::Save(), then the reward statistics).
@@ -95,6 +102,8 @@ class FedMaddpgPlanner final : public CentralPlanner {
   absl::StatusOr<std::string> Save() const override;
   absl::Status Restore(std::string_view data) override;
   int64_t num_updates() const override { return maddpg_.num_updates(); }
+  absl::StatusOr<std::string> SaveState() const override;
+  absl::Status RestoreState(std::string_view data) override;
   const FedMaddpg& maddpg() const { return maddpg_; }
 
  private:
@@ -128,6 +137,8 @@ class KmeansPlanner final : public CentralPlanner {
   absl::StatusOr<std::string> Save() const override;
   absl::Status Restore(std::string_view data) override;
   int64_t num_updates() const override { return 0; }
+  absl::StatusOr<std::string> SaveState() const override;
+  absl::Status RestoreState(std::string_view data) override;
 
  private:
   struct Placement {  // the targets of one episode

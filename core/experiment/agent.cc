@@ -6,6 +6,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/experiment/run_options.h"
+#include "core/nn/serialize.h"
 #include "core/rl/rollout_buffer.h"
 
 namespace scfl::experiment {
@@ -182,6 +183,63 @@ absl::StatusOr<align::DiagonalFisher> UavAgent::FisherContribution() const {
 void UavAgent::EndInterval() {
   learner_.ClearInterval();
   round_.reset();
+}
+
+namespace {
+constexpr std::string_view kAgentStateTag = "scfl.experiment.UavAgent.state.v1";
+}  // namespace
+
+absl::StatusOr<std::string> UavAgent::SaveState() const {
+  if (pending_.has_value() || round_.has_value()) {
+    return absl::FailedPreconditionError(
+        "agent state: mid-interval (an action pending or advantages set)");
+  }
+  std::string out;
+  nn::AppendString(&out, kAgentStateTag);
+  nn::AppendString(&out, learner_.Save());
+  for (const Rng* r : {&act_rng_, &stage1_rng_, &minibatch_rng_}) nn::AppendString(&out, r->Save());
+  nn::AppendInt(&out, actions_);
+  nn::AppendInt(&out, updates_);
+  return out;
+}
+
+absl::Status UavAgent::RestoreState(std::string_view data) {
+  std::string_view in = data;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return tag.status();
+  if (*tag != kAgentStateTag) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("agent state: a \"%s\" record, expected \"%s\"", *tag, std::string(kAgentStateTag)));
+  }
+  absl::StatusOr<std::string> learner = nn::ReadString(&in);
+  if (!learner.ok()) return learner.status();
+  Rng rngs[3];
+  for (Rng& r : rngs) {
+    absl::StatusOr<std::string> bytes = nn::ReadString(&in);
+    if (!bytes.ok()) return bytes.status();
+    std::optional<Rng> loaded = Rng::Load(*bytes);
+    if (!loaded.has_value()) return absl::InvalidArgumentError("agent state: a malformed random stream");
+    r = *loaded;
+  }
+  absl::StatusOr<int64_t> actions = nn::ReadInt(&in);
+  if (!actions.ok()) return actions.status();
+  absl::StatusOr<int64_t> updates = nn::ReadInt(&in);
+  if (!updates.ok()) return updates.status();
+  if (!in.empty()) return absl::InvalidArgumentError("agent state: trailing bytes");
+  UavLearner restored = learner_;
+  if (absl::Status s = restored.Restore(*learner); !s.ok()) return s;
+  if (restored.num_steps() != 0) {
+    return absl::InvalidArgumentError("agent state: the learner holds an interval's transitions");
+  }
+  learner_ = std::move(restored);
+  act_rng_ = rngs[0];
+  stage1_rng_ = rngs[1];
+  minibatch_rng_ = rngs[2];
+  actions_ = *actions;
+  updates_ = *updates;
+  pending_.reset();
+  round_.reset();
+  return absl::OkStatus();
 }
 
 }  // namespace scfl::experiment

@@ -25,6 +25,8 @@
 
 #include <cstdint>
 #include <optional>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -80,6 +82,14 @@ class UavAgent {
   absl::StatusOr<align::DiagonalFisher> FisherContribution() const;
   // Forgets the interval's transitions and advantages (an action still pending stays pending).
   void EndInterval();
+
+  // The agent's state between two intervals, for a resumed run (core/experiment/resume.h): the
+  // learner (UavLearner::Save: actor, empty interval), the three random streams and the counters.
+  // FailedPrecondition with an action pending or the interval's advantages set.
+  absl::StatusOr<std::string> SaveState() const;
+  // Restores a SaveState of the agent with the same id and options. InvalidArgument on malformed
+  // or mismatching bytes (nothing changes then).
+  absl::Status RestoreState(std::string_view data);
 
   int id() const { return learner_.id(); }
   const UavLearner& learner() const { return learner_; }

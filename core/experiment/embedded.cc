@@ -6,6 +6,7 @@
 #include "core/common/fan_out.h"
 #include "core/experiment/evaluation.h"
 #include "core/experiment/strategy.h"
+#include "core/nn/serialize.h"
 
 namespace scfl::experiment {
 
@@ -124,6 +125,7 @@ class EmbeddedRun::Agents final : public AgentsPort {
     }
     return out;
   }
+  std::vector<UavAgent>& agents() { return agents_; }
   absl::Status EndInterval(const nn::Vector* actor) override {
     if (actor != nullptr) {
       if (absl::Status s = SetActor(*actor); !s.ok()) return s;
@@ -171,6 +173,7 @@ class EmbeddedRun::Server final : public ServerPort {
   absl::StatusOr<std::string> Checkpoint() override { return server_.Save(); }
 
   const GbsServer& server() const { return server_; }
+  GbsServer& mutable_server() { return server_; }
 
  private:
   GbsServer server_;
@@ -216,8 +219,71 @@ absl::StatusOr<std::unique_ptr<EmbeddedRun>> EmbeddedRun::Create(const RunOption
   return run;
 }
 
-absl::Status EmbeddedRun::Run(const LoopHooks& hooks) {
-  return RunLoop(options_, method_, ports_, hooks);
+absl::Status EmbeddedRun::Run(const LoopHooks& hooks, const LoopStart& start) {
+  return RunLoop(options_, method_, ports_, hooks, start);
+}
+
+namespace {
+constexpr std::string_view kRunStateTag = "scfl.experiment.EmbeddedRun.state.v1";
+}  // namespace
+
+absl::StatusOr<std::string> EmbeddedRun::SaveState() const {
+  std::string out;
+  nn::AppendString(&out, kRunStateTag);
+  if (planner_ != nullptr) {
+    absl::StatusOr<std::string> p = planner_->SaveState();
+    if (!p.ok()) return p.status();
+    nn::AppendInt(&out, 0);
+    nn::AppendString(&out, *p);
+    return out;
+  }
+  nn::AppendInt(&out, static_cast<int64_t>(agents_->agents().size()));
+  nn::AppendString(&out, server_->server().Save());
+  for (const UavAgent& a : agents_->agents()) {
+    absl::StatusOr<std::string> s = a.SaveState();
+    if (!s.ok()) return s.status();
+    nn::AppendString(&out, *s);
+  }
+  return out;
+}
+
+absl::Status EmbeddedRun::RestoreState(std::string_view data) {
+  std::string_view in = data;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return tag.status();
+  if (*tag != kRunStateTag) {
+    return absl::InvalidArgumentError(absl::StrCat("run state: a \"", *tag,
+                                                   "\" record, expected \"", std::string(kRunStateTag), "\""));
+  }
+  absl::StatusOr<int64_t> num_agents = nn::ReadInt(&in);
+  if (!num_agents.ok()) return num_agents.status();
+  const int64_t expected = planner_ != nullptr ? 0 : static_cast<int64_t>(agents_->agents().size());
+  if (*num_agents != expected) {
+    return absl::InvalidArgumentError(absl::StrCat("run state: ", *num_agents,
+                                                   " agents, this run has ", expected));
+  }
+  if (planner_ != nullptr) {
+    absl::StatusOr<std::string> p = nn::ReadString(&in);
+    if (!p.ok()) return p.status();
+    if (!in.empty()) return absl::InvalidArgumentError("run state: trailing bytes");
+    return planner_->RestoreState(*p);
+  }
+  absl::StatusOr<std::string> server = nn::ReadString(&in);
+  if (!server.ok()) return server.status();
+  std::vector<std::string> agents;
+  for (int64_t i = 0; i < *num_agents; ++i) {
+    absl::StatusOr<std::string> a = nn::ReadString(&in);
+    if (!a.ok()) return a.status();
+    agents.push_back(*std::move(a));
+  }
+  if (!in.empty()) return absl::InvalidArgumentError("run state: trailing bytes");
+  if (absl::Status s = server_->mutable_server().Restore(*server); !s.ok()) return s;
+  for (size_t i = 0; i < agents.size(); ++i) {
+    if (absl::Status s = agents_->agents()[i].RestoreState(agents[i]); !s.ok()) {
+      return absl::Status(s.code(), absl::StrCat("agent ", i, ": ", s.message()));
+    }
+  }
+  return absl::OkStatus();
 }
 
 absl::StatusOr<std::vector<EpisodeRow>> RunEmbedded(const RunOptions& options,

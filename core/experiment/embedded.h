@@ -10,6 +10,8 @@
 
 #include <memory>
 #include <optional>
+#include <string>
+#include <string_view>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -34,8 +36,19 @@ class EmbeddedRun {
                                                             const MethodSpec& method);
   ~EmbeddedRun();
 
-  // Runs the whole chain (RunLoop) once.
-  absl::Status Run(const LoopHooks& hooks);
+  // Runs the chain (RunLoop) once, from `start` (the chain's start by default).
+  absl::Status Run(const LoopHooks& hooks, const LoopStart& start = {});
+
+  // The state of every component between two episodes, for a resumed run
+  // (core/experiment/resume.h): the GBS (GbsServer::Save) and every agent (UavAgent::SaveState)
+  // of a G-MAPPO method, or the planner (CentralPlanner::SaveState). The env carries nothing
+  // from one episode to the next (every Reset re-seeds it from EpisodeSeed). FailedPrecondition
+  // mid-episode.
+  absl::StatusOr<std::string> SaveState() const;
+  // Restores a SaveState of a run with the same options and method, so that Run from the next
+  // episode continues exactly as the saved run would have. InvalidArgument on malformed or
+  // mismatching bytes (a component may then be left restored: discard the run).
+  absl::Status RestoreState(std::string_view data);
 
   const LoopPorts& ports() const { return ports_; }
   const RunOptions& options() const { return options_; }

@@ -22,12 +22,17 @@ absl::Status Context(const absl::Status& s, const std::string& what) {
 class Loop {
  public:
   Loop(const RunOptions& options, const MethodSpec& method, const LoopPorts& ports,
-       const LoopHooks& hooks)
-      : o_(options), method_(method), ports_(ports), hooks_(hooks) {}
+       const LoopHooks& hooks, const LoopStart& start)
+      : o_(options),
+        method_(method),
+        ports_(ports),
+        hooks_(hooks),
+        first_episode_(start.first_episode),
+        steps_done_(start.steps_done) {}
 
   absl::Status Run() {
     const env::TaskChain& chain = o_.chain;
-    for (int e = 0; e < chain.total_episodes(); ++e) {  // l. 1-2: every task, every episode
+    for (int e = first_episode_; e < chain.total_episodes(); ++e) {  // l. 1-2: every task, every episode
       const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e)];
       EpisodeRow row;
       row.method = method_.name;
@@ -227,6 +232,7 @@ class Loop {
   const MethodSpec& method_;
   const LoopPorts& ports_;
   const LoopHooks& hooks_;
+  int first_episode_ = 0;
   int64_t steps_done_ = 0;  // env steps over the chain, for the schedule (ScheduleAt)
   int steps_in_episode_ = 0;
   nn::Matrix states_;           // state_dim x (interval + 1): the running interval's states
@@ -236,7 +242,13 @@ class Loop {
 }  // namespace
 
 absl::Status RunLoop(const RunOptions& options, const MethodSpec& method, const LoopPorts& ports,
-                     const LoopHooks& hooks) {
+                     const LoopHooks& hooks, const LoopStart& start) {
+  if (start.first_episode < 0 || start.first_episode > options.chain.total_episodes() ||
+      start.steps_done < 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "RunLoop: start at episode ", start.first_episode, " (", start.steps_done,
+        " steps done) is outside the chain of ", options.chain.total_episodes(), " episodes"));
+  }
   if (ports.env == nullptr) return absl::InvalidArgumentError("RunLoop: no env port");
   const bool central = ports.planner != nullptr;
   if (central == (ports.agents != nullptr || ports.server != nullptr) ||
@@ -244,7 +256,7 @@ absl::Status RunLoop(const RunOptions& options, const MethodSpec& method, const 
     return absl::InvalidArgumentError(
         "RunLoop: give either the agents and the server (G-MAPPO) or a planner");
   }
-  Loop loop(options, method, ports, hooks);
+  Loop loop(options, method, ports, hooks, start);
   return loop.Run();
 }
 

@@ -48,11 +48,20 @@ struct LoopHooks {
   std::function<void(int episode, int t)> on_step;
 };
 
-// Runs the whole chain of `options` for `method` on `ports` (the env, and the agents and server of
-// a G-MAPPO method or the planner of a baseline). Errors: the first failing call, with what
-// failed; InvalidArgument for ports that do not fit the method.
+// Where the loop starts: chain episode `first_episode` with `steps_done` env steps behind it (a
+// resumed run, core/experiment/resume.h, whose ports hold the state saved after episode
+// first_episode - 1). The default is the chain's start.
+struct LoopStart {
+  int first_episode = 0;
+  int64_t steps_done = 0;
+};
+
+// Runs the chain of `options` for `method` on `ports` (the env, and the agents and server of a
+// G-MAPPO method or the planner of a baseline), from `start` to its end. Errors: the first failing
+// call, with what failed; InvalidArgument for ports that do not fit the method or a start outside
+// the chain.
 absl::Status RunLoop(const RunOptions& options, const MethodSpec& method, const LoopPorts& ports,
-                     const LoopHooks& hooks);
+                     const LoopHooks& hooks, const LoopStart& start = {});
 
 }  // namespace scfl::experiment
 

@@ -14,6 +14,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "absl/strings/str_join.h"
+#include "core/common/atomic_file.h"
 #include "core/common/version.h"
 #include "core/experiment/config.h"
 
@@ -148,17 +149,15 @@ absl::StatusOr<RunFolder> RunFolder::Create(const std::string& dir, const RunCon
           d, ": cannot create the folder (", ec ? ec.message() : "not a directory", ")"));
     }
   }
+  // A new run never inherits an earlier run's resume state (core/experiment/resume.h).
   {
-    std::ofstream out(f.config_path(), std::ios::binary | std::ios::trunc);
-    if (!out) return IoError(f.config_path(), "write");
-    out << ToYaml(config);
-    out.flush();
-    if (!out) return IoError(f.config_path(), "write");
+    std::error_code ec;
+    std::filesystem::remove(std::filesystem::path(dir) / kResumeStateFile, ec);
   }
+  if (absl::Status s = WriteFileAtomically(f.config_path(), ToYaml(config)); !s.ok()) return s;
   {
     // What built the run: the version and git commit of the binary (core/common/version.h), and
     // when the folder was created (UTC, ISO 8601).
-    const std::string path = dir + "/run.json";
     const std::time_t now = std::time(nullptr);
     char created[32];
     std::strftime(created, sizeof created, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
@@ -168,41 +167,91 @@ absl::StatusOr<RunFolder> RunFolder::Create(const std::string& dir, const RunCon
     j["created"] = created;
     j["method"] = config.method;
     j["seed"] = config.seed;
-    std::ofstream out(path, std::ios::binary | std::ios::trunc);
-    out << j.dump(2) << '\n';
-    out.flush();
-    if (!out) return IoError(path, "write");
+    if (absl::Status s = WriteFileAtomically(dir + "/run.json", j.dump(2) + "\n"); !s.ok()) {
+      return s;
+    }
   }
   f.episodes_ = std::make_unique<std::ofstream>(f.episodes_path(), std::ios::binary | std::ios::trunc);
   if (!*f.episodes_) return IoError(f.episodes_path(), "write");
-  *f.episodes_ << EpisodesCsvHeader() << '\n' << std::flush;
+  const std::string episodes_header = EpisodesCsvHeader() + "\n";
+  *f.episodes_ << episodes_header << std::flush;
   if (!*f.episodes_) return IoError(f.episodes_path(), "write");
+  f.lengths_.episodes = static_cast<int64_t>(episodes_header.size());
   f.rounds_ = std::make_unique<std::ofstream>(f.rounds_path(), std::ios::binary | std::ios::trunc);
   if (!*f.rounds_) return IoError(f.rounds_path(), "write");
   f.evaluations_ =
       std::make_unique<std::ofstream>(f.evaluations_path(), std::ios::binary | std::ios::trunc);
   if (!*f.evaluations_) return IoError(f.evaluations_path(), "write");
-  *f.evaluations_ << EvaluationsCsvHeader() << '\n' << std::flush;
+  const std::string evaluations_header = EvaluationsCsvHeader() + "\n";
+  *f.evaluations_ << evaluations_header << std::flush;
   if (!*f.evaluations_) return IoError(f.evaluations_path(), "write");
+  f.lengths_.evaluations = static_cast<int64_t>(evaluations_header.size());
   return f;
 }
 
+absl::StatusOr<RunFolder> RunFolder::Reopen(const std::string& dir, const RunConfig& config,
+                                            const LogLengths& lengths) {
+  RunFolder f(dir, config.method, config.seed);
+  const std::pair<std::string, int64_t> logs[] = {{f.episodes_path(), lengths.episodes},
+                                                  {f.rounds_path(), lengths.rounds},
+                                                  {f.evaluations_path(), lengths.evaluations}};
+  // Check every log before cutting any.
+  for (const auto& [path, length] : logs) {
+    std::error_code ec;
+    const auto size = std::filesystem::file_size(path, ec);
+    if (ec) return absl::InvalidArgumentError(absl::StrCat(path, ": cannot resume (", ec.message(), ")"));
+    if (static_cast<int64_t>(size) < length) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": has ", size, " bytes, fewer than the ",
+                                                     length, " the resume state recorded"));
+    }
+  }
+  for (const auto& [path, length] : logs) {
+    if (absl::Status s = TruncateFile(path, length); !s.ok()) return s;
+  }
+  f.episodes_ = std::make_unique<std::ofstream>(f.episodes_path(), std::ios::binary | std::ios::app);
+  f.rounds_ = std::make_unique<std::ofstream>(f.rounds_path(), std::ios::binary | std::ios::app);
+  f.evaluations_ =
+      std::make_unique<std::ofstream>(f.evaluations_path(), std::ios::binary | std::ios::app);
+  if (!*f.episodes_) return IoError(f.episodes_path(), "append to");
+  if (!*f.rounds_) return IoError(f.rounds_path(), "append to");
+  if (!*f.evaluations_) return IoError(f.evaluations_path(), "append to");
+  f.lengths_ = lengths;
+  return f;
+}
+
+absl::Status RunFolder::Sync() {
+  for (const auto& [stream, path] : {std::pair{episodes_.get(), episodes_path()},
+                               std::pair{rounds_.get(), rounds_path()},
+                               std::pair{evaluations_.get(), evaluations_path()}}) {
+    stream->flush();
+    if (!*stream) return IoError(path, "write");
+    if (absl::Status s = SyncFile(path); !s.ok()) return s;
+  }
+  return absl::OkStatus();
+}
+
 absl::Status RunFolder::AppendEpisode(const EpisodeRow& row) {
-  *episodes_ << EpisodeCsvLine(row) << '\n' << std::flush;
+  const std::string line = EpisodeCsvLine(row) + "\n";
+  *episodes_ << line << std::flush;
   if (!*episodes_) return IoError(episodes_path(), "append to");
+  lengths_.episodes += static_cast<int64_t>(line.size());
   return absl::OkStatus();
 }
 
 absl::Status RunFolder::AppendRound(int episode, const std::string& phase,
                                     const RoundSummary& summary) {
-  *rounds_ << RoundJsonLine(method_, seed_, episode, phase, summary) << '\n' << std::flush;
+  const std::string line = RoundJsonLine(method_, seed_, episode, phase, summary) + "\n";
+  *rounds_ << line << std::flush;
   if (!*rounds_) return IoError(rounds_path(), "append to");
+  lengths_.rounds += static_cast<int64_t>(line.size());
   return absl::OkStatus();
 }
 
 absl::Status RunFolder::AppendEvaluation(const EvaluationRow& row) {
-  *evaluations_ << EvaluationCsvLine(row) << '\n' << std::flush;
+  const std::string line = EvaluationCsvLine(row) + "\n";
+  *evaluations_ << line << std::flush;
   if (!*evaluations_) return IoError(evaluations_path(), "append to");
+  lengths_.evaluations += static_cast<int64_t>(line.size());
   return absl::OkStatus();
 }
 
@@ -212,13 +261,7 @@ absl::Status RunFolder::WriteCheckpoint(const std::string& task, std::string_vie
     return absl::InvalidArgumentError(absl::StrCat(
         dir_, "/checkpoints: bad task name \"", task, "\" (it must be a plain file name)"));
   }
-  const std::string path = checkpoint_path(task);
-  std::ofstream out(path, std::ios::binary | std::ios::trunc);
-  if (!out) return IoError(path, "write");
-  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-  out.flush();
-  if (!out) return IoError(path, "write");
-  return absl::OkStatus();
+  return WriteFileAtomically(checkpoint_path(task), bytes);
 }
 
 }  // namespace scfl::experiment

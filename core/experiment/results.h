@@ -26,6 +26,7 @@
 #include "core/env/network.h"
 #include "core/env/swarm_env.h"
 #include "core/experiment/gbs_server.h"
+#include "core/experiment/resume.h"
 
 namespace scfl::experiment {
 
@@ -92,7 +93,20 @@ class RunFolder {
   // DIR/config.yaml and starts DIR/episodes.csv (header) and DIR/rounds.jsonl, replacing files of an
   // earlier run in the same folder. The config's method name and seed go into every round line.
   // Errors: InvalidArgument naming the path that could not be created or written, with the reason.
+  // config.yaml and run.json are written atomically (core/common/atomic_file.h).
   static absl::StatusOr<RunFolder> Create(const std::string& dir, const RunConfig& config);
+
+  // Reopens the run folder `dir` of `config` to continue it (a resumed run, core/experiment/
+  // resume.h): cuts episodes.csv, rounds.jsonl and evaluations.csv back to `lengths` and appends
+  // from there; config.yaml, run.json and the checkpoints stay. Errors: InvalidArgument naming a
+  // log that is missing or shorter than its recorded length (the folder is then unchanged).
+  static absl::StatusOr<RunFolder> Reopen(const std::string& dir, const RunConfig& config,
+                                          const LogLengths& lengths);
+
+  // The logs' lengths so far (what has been appended, headers included).
+  const LogLengths& lengths() const { return lengths_; }
+  // Flushes the three logs and fsyncs them (before their lengths are recorded).
+  absl::Status Sync();
 
   // Appends EpisodeCsvLine(row) to episodes.csv. Error: the write failed (names the file).
   absl::Status AppendEpisode(const EpisodeRow& row);
@@ -100,7 +114,7 @@ class RunFolder {
   absl::Status AppendRound(int episode, const std::string& phase, const RoundSummary& summary);
   // Appends EvaluationCsvLine(row) to evaluations.csv (started with its header by Create).
   absl::Status AppendEvaluation(const EvaluationRow& row);
-  // Writes `bytes` to DIR/checkpoints/<task>.ckpt (replacing it). Errors: a task name that is empty,
+  // Writes `bytes` to DIR/checkpoints/<task>.ckpt atomically (replacing it). Errors: a task name that is empty,
   // "." / "..", or contains '/' or '\\' (it must stay inside checkpoints/); the write failed.
   absl::Status WriteCheckpoint(const std::string& task, std::string_view bytes);
 
@@ -123,6 +137,7 @@ class RunFolder {
   std::unique_ptr<std::ofstream> episodes_;
   std::unique_ptr<std::ofstream> rounds_;
   std::unique_ptr<std::ofstream> evaluations_;
+  LogLengths lengths_;
 };
 
 }  // namespace scfl::experiment

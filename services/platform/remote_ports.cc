@@ -435,6 +435,14 @@ class RemotePorts::Planner final : public baselines::CentralPlanner {
     if (!f_->GetStatus(pb::GetFederationStatusRequest(), &status).ok()) return 0;
     return status.maddpg_updates();
   }
+  // Resume (core/experiment/resume.h) is embedded-only: the federation's random stream is not
+  // carried by its Checkpoint RPC.
+  absl::StatusOr<std::string> SaveState() const override {
+    return absl::UnimplementedError("resume state: only the embedded mode saves one");
+  }
+  absl::Status RestoreState(std::string_view) override {
+    return absl::UnimplementedError("resume: only the embedded mode resumes");
+  }
 
  private:
   absl::StatusOr<baselines::PlannerStep> Call(const baselines::SwarmView& view, bool finish) {

@@ -4,6 +4,9 @@
 
 #include <chrono>
 #include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <optional>
 #include <iomanip>
 #include <memory>
 #include <ostream>
@@ -12,7 +15,9 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/common/atomic_file.h"
 #include "core/experiment/config.h"
+#include "core/experiment/resume.h"
 #include "core/experiment/evaluation.h"
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
@@ -150,16 +155,55 @@ class TimedEnv final : public experiment::EnvPort {
 
 }  // namespace
 
+namespace {
+
+// The folder's config.yaml, or "" when it has none.
+std::string ReadText(const std::string& path, bool* ok) {
+  std::ifstream in(path, std::ios::binary);
+  *ok = static_cast<bool>(in);
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+}  // namespace
+
 int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream& err) {
   TuneProcess();
+  const bool resuming = !options.resume_dir.empty();
+  if (resuming && options.overwrite) {
+    err << "scfl run: --resume and --overwrite exclude each other\n";
+    return 2;
+  }
+  if (resuming && !options.out_dir.empty() && options.out_dir != options.resume_dir) {
+    err << "scfl run: --resume " << options.resume_dir << " continues that folder; --out "
+        << options.out_dir << " names another\n";
+    return 2;
+  }
+  if (resuming && options.mode != RunMode::kEmbedded) {
+    err << "scfl run: --resume: only the embedded mode resumes (docs/reliability.md)\n";
+    return 2;
+  }
+  std::string folder_yaml;
+  if (resuming) {
+    bool ok = false;
+    folder_yaml = ReadText(options.resume_dir + "/config.yaml", &ok);
+    if (!ok) {
+      err << "scfl run: --resume " << options.resume_dir
+          << ": holds no run to resume (no config.yaml)\n";
+      return 2;
+    }
+  }
   // 1. The config, checked before anything starts.
+  const std::string config_path =
+      resuming && options.config_path.empty() ? options.resume_dir + "/config.yaml"
+                                              : options.config_path;
   std::vector<std::string> overrides = options.overrides;
   if (options.seed) overrides.push_back(absl::StrCat("run.seed=", *options.seed));
   if (options.method) overrides.push_back(absl::StrCat("run.method=", *options.method));
-  absl::StatusOr<experiment::RunConfig> config =
-      experiment::LoadRunConfig(options.config_path, overrides);
+  absl::StatusOr<experiment::RunConfig> config = experiment::LoadRunConfig(config_path, overrides);
   if (!config.ok()) {
-    err << "scfl run: " << options.config_path << ": " << config.status().message() << "\n";
+    err << "scfl run: " << config_path << ": " << config.status().message() << "\n";
     return 2;
   }
   absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config->method);
@@ -168,9 +212,55 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     return 2;
   }
   const std::string yaml = experiment::ToYaml(*config);
-  const std::string dir = options.out_dir.empty()
-                              ? absl::StrCat("runs/", config->method, "-seed", config->seed)
-                              : options.out_dir;
+  const std::string dir = resuming               ? options.resume_dir
+                          : options.out_dir.empty() ? absl::StrCat("runs/", config->method, "-seed",
+                                                                   config->seed)
+                                                    : options.out_dir;
+  // The run folder: a run in it is never replaced or mixed with another silently.
+  std::optional<experiment::ResumeState> resume;
+  if (resuming) {
+    if (yaml != folder_yaml) {
+      err << "scfl run: --resume " << dir
+          << ": the config given differs from the run's config.yaml (a resumed run continues "
+             "with its own config: drop --config and --set)\n";
+      return 2;
+    }
+    bool ok = false;
+    const std::string bytes = ReadText(dir + "/" + experiment::kResumeStateFile, &ok);
+    if (ok) {
+      absl::StatusOr<experiment::ResumeState> state = experiment::ParseResumeState(bytes);
+      if (!state.ok()) {
+        err << "scfl run: --resume " << dir << ": " << state.status().message() << "\n";
+        return 2;
+      }
+      if (state->config_yaml != yaml) {
+        err << "scfl run: --resume " << dir
+            << ": its resume state was written with another config than its config.yaml\n";
+        return 2;
+      }
+      if (state->next_episode >= config->run.chain.total_episodes()) {
+        out << "scfl run: " << dir << " is complete (" << state->next_episode
+            << " episodes); nothing to resume\n";
+        return 0;
+      }
+      resume = *std::move(state);
+    } else {
+      out << "resume: " << dir << " has no resume state yet; the run starts again from its first "
+          << "episode\n";
+    }
+  } else {
+    std::error_code ec;
+    if (std::filesystem::exists(dir, ec) && !std::filesystem::is_directory(dir, ec)) {
+      err << "scfl run: --out " << dir << ": exists and is not a folder\n";
+      return 2;
+    }
+    std::string found;
+    if (!options.overwrite && experiment::HoldsRun(dir, &found)) {
+      err << "scfl run: --out " << dir << " already holds a run (" << found
+          << "); give --resume " << dir << " to continue it or --overwrite to replace it\n";
+      return 2;
+    }
+  }
   // 2. Metrics, before the run folder is written: a busy --metrics-port changes nothing on disk.
   Metrics metrics;
   std::unique_ptr<MetricsEndpoint> endpoint;
@@ -186,14 +276,6 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     out << "metrics: http://" << options.metrics_host << ":" << endpoint->port() << "/metrics\n"
         << std::flush;
   }
-
-  absl::StatusOr<experiment::RunFolder> folder = experiment::RunFolder::Create(dir, *config);
-  if (!folder.ok()) {
-    err << "scfl run: " << folder.status().message() << "\n";
-    return 2;
-  }
-
-  metrics.SetRun(folder->dir());
 
   // 3. The ports of the loop: the core objects (embedded) or the services' clients.
   const int n = config->run.env.num_uavs;
@@ -211,6 +293,12 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
       return 1;
     }
     embedded = *std::move(e);
+    if (resume.has_value()) {
+      if (absl::Status s = embedded->RestoreState(resume->components); !s.ok()) {
+        err << "scfl run: --resume " << dir << ": " << s.message() << "\n";
+        return 2;
+      }
+    }
     ports = embedded->ports();
     // The env step latency, as the env service records it in the other modes.
     timed_env = std::make_unique<TimedEnv>(ports.env, &metrics);
@@ -246,7 +334,24 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     ports = remote->ports();
   }
 
-  // 4. Run the loop, writing the run folder as it goes.
+  // 4. The run folder, once every check has passed and the ports are up: created (config.yaml,
+  // run.json, the logs' headers) or, resuming, reopened with its logs cut back to the state's.
+  absl::StatusOr<experiment::RunFolder> folder =
+      resume.has_value() ? experiment::RunFolder::Reopen(dir, *config, resume->logs)
+                         : experiment::RunFolder::Create(dir, *config);
+  if (!folder.ok()) {
+    err << "scfl run: " << folder.status().message() << "\n";
+    return 2;
+  }
+  metrics.SetRun(folder->dir());
+  const experiment::LoopStart start_at =
+      resume.has_value() ? experiment::LoopStart{resume->next_episode, resume->steps_done}
+                         : experiment::LoopStart{};
+  if (resume.has_value()) {
+    out << "resume: " << dir << " from episode " << resume->next_episode << "\n" << std::flush;
+  }
+
+  // 5. Run the loop, writing the run folder as it goes.
   const int total = config->run.chain.total_episodes();
   Progress progress(err, options.progress, total);
   int64_t steps = 0;
@@ -268,7 +373,24 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     episode_steps = 0;
     metrics.RecordEpisode(e, rate);
     progress.Episode(e, rate);
-    return folder->AppendEpisode(row);
+    if (absl::Status s = folder->AppendEpisode(row); !s.ok()) return s;
+    // The resume state after every `checkpoint.every_episodes` episodes and the chain's last: the
+    // logs synced first, so the lengths it records are on disk (core/experiment/resume.h).
+    const int every = config->checkpoint.every_episodes;
+    const int next = row.episode + 1;
+    if (embedded == nullptr || every == 0 || (next % every != 0 && next != total)) {
+      return absl::OkStatus();
+    }
+    if (absl::Status s = folder->Sync(); !s.ok()) return s;
+    absl::StatusOr<std::string> components = embedded->SaveState();
+    if (!components.ok()) return components.status();
+    experiment::ResumeState state{.next_episode = next,
+                                  .steps_done = start_at.steps_done + steps,
+                                  .logs = folder->lengths(),
+                                  .config_yaml = yaml,
+                                  .components = *std::move(components)};
+    return WriteFileAtomically(folder->dir() + "/" + experiment::kResumeStateFile,
+                               experiment::SerializeResumeState(state));
   };
   hooks.on_round = [&](int episode, const std::string& phase,
                        const experiment::RoundSummary& r) -> absl::Status {
@@ -289,7 +411,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   }
   // The run's starting point, so that `scfl eval --checkpoint initial` can check its untrained
   // control (the same bytes the federation holds after Configure).
-  if (experiment::Learns(*method)) {
+  if (experiment::Learns(*method) && !resume.has_value()) {
     absl::StatusOr<std::string> initial = experiment::InitialCheckpoint(config->run, *method);
     absl::Status s = initial.ok() ? folder->WriteCheckpoint("initial", *initial) : initial.status();
     if (!s.ok()) {
@@ -321,7 +443,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     }
     return absl::OkStatus();
   };
-  const absl::Status s = experiment::RunLoop(config->run, *method, ports, hooks);
+  const absl::Status s = experiment::RunLoop(config->run, *method, ports, hooks, start_at);
   progress.Finish();
   const double secs = std::chrono::duration<double>(Clock::now() - start).count();
   if (!s.ok()) {

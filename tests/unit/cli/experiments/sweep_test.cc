@@ -90,7 +90,7 @@ TEST(SweepPlan, ExpandsMethodsSeedsAndKeysInOrder) {
                           "env.horizon=5", "--set", "chain.0.users.num_users=20", "--set",
                           "chain.1.users.num_users=20", "--set", "chain.2.users.num_users=20", "--set",
                           "training.epochs=2", "--out", "out/sw/fed_mappo-seed2-num_users=20-epochs=2",
-                          "--no-progress"));
+                          "--overwrite", "--no-progress"));
   EXPECT_EQ(plan->runs[15].expected_episodes, 6);
   EXPECT_THAT(plan->runs[15].resolved_yaml, HasSubstr("num_users: 20"));
 }

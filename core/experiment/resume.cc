@@ -1,0 +1,71 @@
+#include "core/experiment/resume.h"
+
+#include <filesystem>
+#include <system_error>
+
+#include "absl/strings/str_cat.h"
+#include "core/nn/serialize.h"
+
+namespace scfl::experiment {
+namespace {
+
+constexpr std::string_view kTag = "scfl.experiment.ResumeState.v1";
+
+absl::Status Bad(const std::string& what) {
+  return absl::InvalidArgumentError(absl::StrCat("resume state: ", what));
+}
+
+}  // namespace
+
+std::string SerializeResumeState(const ResumeState& s) {
+  std::string out;
+  nn::AppendString(&out, kTag);
+  nn::AppendInt(&out, s.next_episode);
+  nn::AppendInt(&out, s.steps_done);
+  nn::AppendInt(&out, s.logs.episodes);
+  nn::AppendInt(&out, s.logs.rounds);
+  nn::AppendInt(&out, s.logs.evaluations);
+  nn::AppendString(&out, s.config_yaml);
+  nn::AppendString(&out, s.components);
+  return out;
+}
+
+absl::StatusOr<ResumeState> ParseResumeState(std::string_view bytes) {
+  std::string_view in = bytes;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok() || *tag != kTag) return Bad(absl::StrCat("not a ", std::string(kTag), " record"));
+  int64_t v[5];
+  for (int64_t& x : v) {
+    absl::StatusOr<int64_t> i = nn::ReadInt(&in);
+    if (!i.ok()) return Bad(std::string(i.status().message()));
+    if (*i < 0) return Bad(absl::StrCat("a negative count (", *i, ")"));
+    x = *i;
+  }
+  if (v[0] > (int64_t{1} << 30)) return Bad(absl::StrCat("next episode ", v[0], " is out of range"));
+  ResumeState s;
+  s.next_episode = static_cast<int>(v[0]);
+  s.steps_done = v[1];
+  s.logs = LogLengths{v[2], v[3], v[4]};
+  absl::StatusOr<std::string> yaml = nn::ReadString(&in);
+  if (!yaml.ok()) return Bad(std::string(yaml.status().message()));
+  absl::StatusOr<std::string> components = nn::ReadString(&in);
+  if (!components.ok()) return Bad(std::string(components.status().message()));
+  if (!in.empty()) return Bad(absl::StrCat(in.size(), " trailing bytes"));
+  s.config_yaml = *std::move(yaml);
+  s.components = *std::move(components);
+  return s;
+}
+
+bool HoldsRun(const std::string& dir, std::string* what) {
+  for (const char* name : {"config.yaml", "run.json", "episodes.csv", "rounds.jsonl",
+                           "evaluations.csv", "checkpoints"}) {
+    std::error_code ec;
+    if (std::filesystem::exists(std::filesystem::path(dir) / name, ec)) {
+      if (what != nullptr) *what = name;
+      return true;
+    }
+  }
+  return false;
+}
+
+}  // namespace scfl::experiment

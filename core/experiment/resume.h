@@ -1,0 +1,58 @@
+// Resuming a run (`scfl run --resume DIR`): what a run folder records after an episode so that a
+// run killed at any instant continues from its last complete episode and writes exactly the bytes
+// an uninterrupted run writes.
+//
+// After every `checkpoint.every_episodes` episodes (and the chain's last) the run writes
+// DIR/checkpoints/resume.state atomically (core/common/atomic_file.h), after fsync'ing its logs:
+//   - the next chain episode and the env steps done (the loop's position, LoopStart);
+//   - the lengths of episodes.csv, rounds.jsonl and evaluations.csv at that instant: a resumed
+//     run cuts each log back to its length (whatever a killed run appended after the state was
+//     written is redone, bit for bit);
+//   - the resolved config (ToYaml), so a resume with another config is refused;
+//   - the state of every component (EmbeddedRun::SaveState: GBS with actor, critic, both Adam
+//     states, GDPO statistics, anchors, EWC tasks and counters; every agent's actor and random
+//     streams; Fed-MADDPG's networks, replay buffer, statistics and stream; K-means' stream).
+// The env needs nothing: each episode re-seeds it from EpisodeSeed(run seed, episode).
+#ifndef SCFL_CORE_EXPERIMENT_RESUME_H_
+#define SCFL_CORE_EXPERIMENT_RESUME_H_
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "absl/status/status.h"
+#include "absl/status/statusor.h"
+
+namespace scfl::experiment {
+
+// The file, relative to the run folder.
+inline constexpr char kResumeStateFile[] = "checkpoints/resume.state";
+
+// The lengths of a run folder's logs, in bytes.
+struct LogLengths {
+  int64_t episodes = 0;     // episodes.csv
+  int64_t rounds = 0;       // rounds.jsonl
+  int64_t evaluations = 0;  // evaluations.csv
+};
+
+struct ResumeState {
+  int next_episode = 0;     // the first chain episode the resumed run takes
+  int64_t steps_done = 0;   // env steps over the chain before it
+  LogLengths logs;
+  std::string config_yaml;  // ToYaml of the run's config
+  std::string components;   // EmbeddedRun::SaveState()
+};
+
+std::string SerializeResumeState(const ResumeState& state);
+// Errors: InvalidArgument naming what is wrong (another format, a truncated record, a negative
+// episode, step count or length, trailing bytes).
+absl::StatusOr<ResumeState> ParseResumeState(std::string_view bytes);
+
+// Whether `dir` holds (part of) a run: any of config.yaml, run.json, episodes.csv, rounds.jsonl,
+// evaluations.csv or checkpoints/ in it. A missing or empty folder holds none. `what` (optional)
+// gets the first entry found.
+bool HoldsRun(const std::string& dir, std::string* what = nullptr);
+
+}  // namespace scfl::experiment
+
+#endif  // SCFL_CORE_EXPERIMENT_RESUME_H_
