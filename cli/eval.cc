@@ -1,4 +1,5 @@
 #include "cli/eval.h"
+#include "core/common/atomic_file.h"
 
 #include <algorithm>
 #include <filesystem>
@@ -102,10 +103,9 @@ int RunEval(const EvalOptions& o, std::ostream& out, std::ostream& err) {
     out << csv << std::flush;
     return 0;
   }
-  std::ofstream file(o.out_path, std::ios::binary | std::ios::trunc);
-  file << csv;
-  file.flush();
-  if (!file) return fail(1, absl::StrCat("--out: cannot write ", o.out_path));
+  if (absl::Status s = WriteFileAtomically(o.out_path, csv); !s.ok()) {
+    return fail(1, absl::StrCat("--out: ", s.message()));
+  }
   return 0;
 }
 

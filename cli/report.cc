@@ -1,5 +1,7 @@
 #include "cli/report.h"
 
+#include "core/common/atomic_file.h"
+
 #include <unistd.h>
 
 #include <algorithm>
@@ -404,7 +406,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
   fs::create_directories(tidy);
   // runs.csv
   {
-    std::ofstream f(tidy + "/runs.csv");
+    AtomicFileStream f(tidy + "/runs.csv");
     f << "run_id,point,method,seed,status,detail\n";
     for (const RunData& r : runs) {
       std::string d = r.detail;
@@ -415,7 +417,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
   }
   // episodes.csv and convergence.csv
   {
-    std::ofstream f(tidy + "/episodes.csv");
+    AtomicFileStream f(tidy + "/episodes.csv");
     f << "point,method,seed,phase,episode,num_users";
     for (const auto& k : kKpis) f << "," << k;
     f << ",energy_j,violations\n";
@@ -426,7 +428,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
         f << "\n";
       }
     }
-    std::ofstream c(tidy + "/convergence.csv");
+    AtomicFileStream c(tidy + "/convergence.csv");
     c << "point,method,phase,episode,num_users,n";
     for (const auto& k : kKpis) c << "," << k << "_mean," << k << "_ci95";
     c << "\n";
@@ -450,7 +452,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
   }
   // evaluations.csv: per run, after_task, phase, policy.
   {
-    std::ofstream f(tidy + "/evaluations.csv");
+    AtomicFileStream f(tidy + "/evaluations.csv");
     f << "point,method,seed,after_task,phase,policy,episodes";
     for (const auto& k : kKpis) f << "," << k;
     f << "\n";
@@ -509,28 +511,28 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
     }
   }
   {
-    std::ofstream f(tidy + "/cl_matrix.csv");
+    AtomicFileStream f(tidy + "/cl_matrix.csv");
     f << "point,method,kpi,after_task,phase,n,mean,ci95\n";
     for (const auto& [key, i] : cl) {
       const auto& [p, m, k, a, b] = key;
       f << p << "," << m << "," << kKpis[k] << "," << phases[a] << "," << phases[b] << "," << i.n << ","
         << Csv(i.mean) << "," << Csv(i.half) << "\n";
     }
-    std::ofstream s(tidy + "/cl_summary.csv");
+    AtomicFileStream s(tidy + "/cl_summary.csv");
     s << "point,method,kpi,n,bwt_mean,bwt_ci95,forgetting_mean,forgetting_ci95\n";
     for (const auto& [key, bf] : bwt) {
       const auto& [p, m, k] = key;
       s << p << "," << m << "," << kKpis[k] << "," << bf.first.n << "," << Csv(bf.first.mean) << ","
         << Csv(bf.first.half) << "," << Csv(bf.second.mean) << "," << Csv(bf.second.half) << "\n";
     }
-    std::ofstream d(tidy + "/self_degradation.csv");
+    AtomicFileStream d(tidy + "/self_degradation.csv");
     d << "point,variant,M,method,kpi,n,mean,ci95\n";
     for (const auto& [key, i] : selfdeg) {
       const auto& [p, m, k] = key;
       d << p << "," << variant(p) << "," << point_m(p, false) << "," << m << "," << kKpis[k] << "," << i.n << ","
         << Csv(i.mean) << "," << Csv(i.half) << "\n";
     }
-    std::ofstream te(tidy + "/terminal.csv");
+    AtomicFileStream te(tidy + "/terminal.csv");
     te << "point,variant,M,method,kpi,n,mean,ci95\n";
     for (const auto& [key, i] : term) {
       const auto& [p, m, k] = key;
@@ -557,7 +559,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
   std::map<std::tuple<std::string, std::string, std::string, int>, Interval> paired;  // point, measure, method, k
   const bool have_ref = std::find(methods.begin(), methods.end(), o.reference) != methods.end();
   {
-    std::ofstream f(tidy + "/paired.csv");
+    AtomicFileStream f(tidy + "/paired.csv");
     f << "point,measure,method,reference,kpi,n,mean,ci95\n";
     if (have_ref) {
       for (const auto& p : points) {
@@ -786,9 +788,9 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
     md << "\nNo paired table: the reference method " << o.reference << " is not in the sweep.\n";
   }
   {
-    std::ofstream f(dir + "/report.md");
+    AtomicFileStream f(dir + "/report.md");
     f << md.str();
-    if (!f) return fail(1, absl::StrCat("cannot write ", dir, "/report.md"));
+    if (!f || !f.Commit().ok()) return fail(1, absl::StrCat("cannot write ", dir, "/report.md"));
   }
   if (!o.quiet) {
     out << summary.str();

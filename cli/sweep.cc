@@ -1,4 +1,5 @@
 #include "cli/sweep.h"
+#include "core/common/atomic_file.h"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -385,16 +386,7 @@ std::string ManifestJson(const SweepPlan& plan, const std::string& status_json) 
 }
 
 absl::Status WriteManifest(const SweepPlan& plan, const std::string& status_json) {
-  const std::string path = plan.out_dir + "/sweep.json", tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp);
-    f << ManifestJson(plan, status_json);
-    if (!f) return absl::InvalidArgumentError(absl::StrCat("cannot write ", tmp));
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) return absl::InvalidArgumentError(absl::StrCat("cannot write ", path, ": ", ec.message()));
-  return absl::OkStatus();
+  return WriteFileAtomically(plan.out_dir + "/sweep.json", ManifestJson(plan, status_json));
 }
 
 namespace {
@@ -550,7 +542,7 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
     bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
     if (ok) {
       nlohmann::ordered_json m = {{"id", r.id}, {"seconds", secs}, {"args", r.args}};
-      std::ofstream(r.dir + "/" + kMarker) << m.dump() << "\n";
+      (void)WriteFileAtomically(r.dir + "/" + kMarker, m.dump() + "\n");  // checked below
       ok = RunFinished(r, &why);
     } else {
       why = WIFEXITED(status) ? absl::StrCat("exit status ", WEXITSTATUS(status))

@@ -17,6 +17,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "cli/sweep.h"
+#include "core/common/atomic_file.h"
 
 namespace scfl::cli {
 namespace {
@@ -176,12 +177,9 @@ absl::Status EmitK8s(const SweepPlan& plan, const SweepOptions& o) {
   const std::string header = absl::StrCat(
       "# Written by `scfl sweep --emit-k8s` for the sweep folder ", plan.out_dir, " (", plan.runs.size(),
       " runs).\n# kubectl apply -f pvc.yaml -f job.yaml; then scfl report on the claim's folder.\n");
-  std::ofstream jf(o.emit_k8s_dir + "/job.yaml");
-  jf << header << "---\n" << Yaml(config_map) << "\n---\n" << Yaml(job) << "\n";
-  std::ofstream pf(o.emit_k8s_dir + "/pvc.yaml");
-  pf << header << "---\n" << Yaml(pvc) << "\n";
-  if (!jf || !pf) return absl::InvalidArgumentError(absl::StrCat("--emit-k8s ", o.emit_k8s_dir, ": cannot write"));
-  return absl::OkStatus();
+  const std::string job_yaml = absl::StrCat(header, "---\n", Yaml(config_map), "\n---\n", Yaml(job), "\n");
+  if (absl::Status s = WriteFileAtomically(o.emit_k8s_dir + "/job.yaml", job_yaml); !s.ok()) return s;
+  return WriteFileAtomically(o.emit_k8s_dir + "/pvc.yaml", absl::StrCat(header, "---\n", Yaml(pvc), "\n"));
 }
 
 }  // namespace scfl::cli

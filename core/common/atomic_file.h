@@ -9,6 +9,7 @@
 #define SCFL_CORE_COMMON_ATOMIC_FILE_H_
 
 #include <cstdint>
+#include <sstream>
 #include <string>
 #include <string_view>
 
@@ -27,6 +28,29 @@ absl::Status TruncateFile(const std::string& path, int64_t size);
 
 // fsyncs the file at `path` (a log whose lengths are about to be recorded). Errors as above.
 absl::Status SyncFile(const std::string& path);
+
+// A stream for a file written whole in several pieces (reports, manifests): what is streamed into
+// it replaces `path` with WriteFileAtomically at Commit(), or at destruction when Commit() was not
+// called. `!stream` after Commit() (or ok() false) means the write failed; the file is then unchanged.
+class AtomicFileStream : public std::ostringstream {
+ public:
+  explicit AtomicFileStream(std::string path) : path_(std::move(path)) {}
+  ~AtomicFileStream() override {
+    if (!committed_) Commit();
+  }
+  absl::Status Commit() {
+    committed_ = true;
+    status_ = WriteFileAtomically(path_, str());
+    if (!status_.ok()) setstate(std::ios::badbit);
+    return status_;
+  }
+  bool ok() const { return status_.ok(); }
+
+ private:
+  std::string path_;
+  bool committed_ = false;
+  absl::Status status_;
+};
 
 }  // namespace scfl
 

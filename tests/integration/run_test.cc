@@ -231,7 +231,7 @@ TEST(RunTest, BusyMetricsPortIsRefusedBeforeTheRunFolderIsWritten) {
   const int port = ntohs(addr.sin_port);
   std::string out, err;
   const int code = RunToEnd(
-      RunArgs(run, "embedded", {"--method", "static_kmeans", "--metrics-port", std::to_string(port)}),
+      RunArgs(run, "embedded", {"--method", "static_kmeans", "--overwrite", "--metrics-port", std::to_string(port)}),
       TempDir("busyport2"), &out, &err);
   close(fd);
   EXPECT_EQ(code, 2) << err;
