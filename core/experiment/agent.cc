@@ -5,6 +5,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/experiment/bounds.h"
 #include "core/experiment/run_options.h"
 #include "core/nn/serialize.h"
 #include "core/rl/rollout_buffer.h"
@@ -12,10 +13,11 @@
 namespace scfl::experiment {
 
 UavAgent::UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages,
-                   uint64_t seed)
+                   uint64_t seed, int max_interval_steps)
     : learner_(std::move(learner)),
       weights_(std::move(weights)),
       normalize_advantages_(normalize_advantages),
+      max_interval_steps_(max_interval_steps),
       act_rng_(Rng::Stream(seed, "agent").Child(static_cast<uint64_t>(learner_.id()))),
       stage1_rng_(Rng::Stream(seed, "stage1").Child(static_cast<uint64_t>(learner_.id()))),
       minibatch_rng_(Rng::Stream(seed, "minibatch").Child(static_cast<uint64_t>(learner_.id()))) {}
@@ -27,11 +29,14 @@ absl::StatusOr<UavAgent> UavAgent::Create(int id, const RunOptions& options,
   if (id < 0 || id >= n) {
     return absl::InvalidArgumentError(absl::StrFormat("uav_id: %d outside [0, %d)", id, n));
   }
+  if (absl::Status s = CheckBounded(actor_params, kMaxActorParameter, "actor_params"); !s.ok()) {
+    return s;
+  }
   absl::StatusOr<UavLearner> learner =
       UavLearner::Create(id, LearnerOptionsOf(options), method, actor_params);
   if (!learner.ok()) return learner.status();
   return UavAgent(std::move(*learner), nn::Vector(options.env.reward.weights),
-                  options.normalize_advantages, options.seed);
+                  options.normalize_advantages, options.seed, options.interval);
 }
 
 absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_reward, bool done,
@@ -49,6 +54,12 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
     if (round_.has_value()) {
       return absl::FailedPreconditionError(
           "feedback: the interval's advantages are set; call EndInterval before storing steps");
+    }
+    if (learner_.num_steps() >= max_interval_steps_) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "feedback: the interval already holds %d transitions (training.interval); federate it "
+          "and call EndInterval first",
+          learner_.num_steps()));
     }
   }
   if (obs != nullptr && pending_.has_value() && raw_reward == nullptr) {
@@ -102,6 +113,7 @@ absl::StatusOr<int> UavAgent::SetAdvantages(const nn::Matrix& advantages,
                         advantages.cols(), t_count, k));
   }
   if (!advantages.allFinite()) return absl::InvalidArgumentError("advantages: not finite");
+  if (absl::Status s = CheckBounded(advantages, kMaxMagnitude, "advantages"); !s.ok()) return s;
   if (!(schedule.clip_epsilon >= 0.0 && schedule.clip_epsilon < 1.0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("clip_epsilon: %g outside [0, 1)", schedule.clip_epsilon));
@@ -150,7 +162,7 @@ absl::StatusOr<LearnerUpdate> UavAgent::ComputeUpdate(int epoch, int batch,
   // The previous round's broadcast first: a valid actor is applied on its own, even if the update
   // below then fails (SetActor changes nothing on a bad actor).
   if (actor != nullptr) {
-    if (absl::Status s = learner_.SetActor(*actor); !s.ok()) return s;
+    if (absl::Status s = SetActor(*actor); !s.ok()) return s;
   }
   // Draw on copies of the streams; commit them with the result.
   Rng minibatch_rng = minibatch_rng_;
@@ -171,7 +183,11 @@ absl::StatusOr<LearnerUpdate> UavAgent::ComputeUpdate(int epoch, int batch,
   return update;
 }
 
-absl::Status UavAgent::SetActor(const nn::Vector& actor) { return learner_.SetActor(actor); }
+absl::Status UavAgent::SetActor(const nn::Vector& actor) {
+  // Finite but huge weights (1e308) make Act's log-probabilities NaN: bounded (bounds.h).
+  if (absl::Status s = CheckBounded(actor, kMaxActorParameter, "actor_params"); !s.ok()) return s;
+  return learner_.SetActor(actor);
+}
 
 absl::StatusOr<align::DiagonalFisher> UavAgent::FisherContribution() const {
   if (learner_.num_steps() == 0) {

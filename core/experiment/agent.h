@@ -18,7 +18,8 @@
 // Errors: FailedPrecondition out of order (feedback with no action pending, an observation while
 // an action waits for its feedback, feedback while the interval's advantages are set,
 // SetAdvantages with no step, ComputeUpdate before SetAdvantages); InvalidArgument naming the
-// field for a bad value. A refused call changes nothing (random streams included).
+// field for a bad value; FailedPrecondition for feedback beyond training.interval transitions in
+// one interval (the buffer's cap). A refused call changes nothing (random streams included).
 // Thread safety: none; one owner drives it (the service locks around it).
 #ifndef SCFL_CORE_EXPERIMENT_AGENT_H_
 #define SCFL_CORE_EXPERIMENT_AGENT_H_
@@ -113,11 +114,13 @@ class UavAgent {
     std::vector<std::vector<int>> batches;  // the current epoch's minibatches
   };
 
-  UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages, uint64_t seed);
+  UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages, uint64_t seed,
+           int max_interval_steps);
 
   UavLearner learner_;
   nn::Vector weights_;         // env.reward.weights
   bool normalize_advantages_;  // training.normalize_advantages
+  int max_interval_steps_;     // training.interval: the most transitions an interval holds
   Rng act_rng_, stage1_rng_, minibatch_rng_;
   std::optional<Pending> pending_;
   std::optional<Round> round_;

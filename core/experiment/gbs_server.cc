@@ -1,5 +1,7 @@
 #include "core/experiment/gbs_server.h"
 
+#include "core/experiment/bounds.h"
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -158,7 +160,26 @@ absl::StatusOr<align::RewardStats> GbsServer::MergeStats(
       return Invalid(absl::StrFormat("GbsServer::MergeStats: clients[%d] has %d objectives, not %d",
                                      j, clients[j].num_objectives(), options_.num_objectives));
     }
+    // Finite but huge moments overflow the merge (a mean of 1e308 gives Inf): bounded.
+    const align::RewardStats& c = clients[j];
+    if (!(c.count() <= kMaxMagnitude)) {
+      return Invalid(absl::StrFormat("GbsServer::MergeStats: clients[%d].count %g above the bound %g",
+                                     j, c.count(), kMaxMagnitude));
+    }
+    if (absl::Status s = CheckBounded(c.Mean(), kMaxMagnitude,
+                                      absl::StrFormat("GbsServer::MergeStats: clients[%d].mean", j));
+        !s.ok()) {
+      return s;
+    }
+    if (absl::Status s = CheckBounded(c.M2(), kMaxMagnitude * kMaxMagnitude,
+                                      absl::StrFormat("GbsServer::MergeStats: clients[%d].m2", j));
+        !s.ok()) {
+      return s;
+    }
     if (absl::Status s = merged.Merge(clients[j]); !s.ok()) return s;  // parallel Welford
+  }
+  if (!merged.Mean().allFinite() || !merged.M2().allFinite() || !std::isfinite(merged.count())) {
+    return Invalid("GbsServer::MergeStats: the merged statistics overflow; nothing applied");
   }
   global_stats_ = std::move(merged);
   return global_stats_;
@@ -182,6 +203,10 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
         states.rows(), states.cols(), options_.state_dim));
   }
   if (!states.allFinite()) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
+  if (absl::Status s = CheckBounded(states, kMaxMagnitude, "GbsServer::ComputeAdvantages: states");
+      !s.ok()) {
+    return s;
+  }
   const int t_count = static_cast<int>(states.cols()) - 1;
   if (static_cast<int>(rewards.size()) != n) {
     return Invalid(absl::StrFormat(
@@ -195,6 +220,12 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     }
     if (!rewards[i].allFinite()) {
       return Invalid(absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d] has a NaN/Inf", i));
+    }
+    if (absl::Status s = CheckBounded(
+            rewards[i], kMaxMagnitude,
+            absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d]", i));
+        !s.ok()) {
+      return s;
     }
   }
 
@@ -246,7 +277,11 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   }
   out.value_loss_after = nn::ValueLoss(critic.Forward(inputs), targets, nullptr);
   if (!critic.params().allFinite()) {
-    return absl::InternalError("GbsServer::ComputeAdvantages: the critic diverged (NaN/Inf)");
+    // Bounded inputs keep Adam's steps finite; if the critic still diverges, the interval's
+    // inputs did it (nothing is applied): the caller's condition, not a server fault.
+    return absl::FailedPreconditionError(
+        "GbsServer::ComputeAdvantages: the interval's states and rewards made the critic diverge "
+        "(NaN/Inf); nothing applied");
   }
   critic_ = std::move(critic);
   critic_adam_ = std::move(adam);
@@ -273,6 +308,12 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
     if (!u.g.allFinite()) {
       return Invalid(absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d) has a NaN/Inf",
                                      j, u.client_id));
+    }
+    if (absl::Status s = CheckBounded(
+            u.g, kMaxMagnitude,
+            absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d)", j, u.client_id));
+        !s.ok()) {
+      return s;
     }
   }
   absl::StatusOr<std::vector<int>> order = align::SortedClientOrder(updates);
@@ -363,7 +404,8 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
   s.step_norm = dtheta.norm();
   nn::Vector theta_new = theta + dtheta;
   if (!theta_new.allFinite()) {
-    return absl::InternalError("GbsServer::ApplyRound: the actor step is not finite");
+    return absl::FailedPreconditionError(
+        "GbsServer::ApplyRound: the round's gradients give a non-finite actor step; nothing applied");
   }
 
   // Commit.
@@ -384,6 +426,14 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
 absl::StatusOr<TaskEndSummary> GbsServer::EndTask(std::string_view task,
                                                   const std::vector<align::DiagonalFisher>& fishers) {
   if (task.empty()) return Invalid("GbsServer::EndTask: task name is empty");
+  // The memory holds at most one anchor / EWC task per task of the chain (max_tasks).
+  const int stored = std::max(method_.temporal != TemporalMode::kNone ? anchors_.size() : 0,
+                              method_.ewc ? ewc_.num_tasks() : 0);
+  if (options_.max_tasks > 0 && stored >= options_.max_tasks) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "GbsServer::EndTask: task \"%s\": %d tasks already closed, the chain has %d (max_tasks)",
+        std::string(task), stored, options_.max_tasks));
+  }
   const Eigen::Index p = actor_.num_params();
   TaskEndSummary out;
   out.task = std::string(task);

@@ -64,6 +64,8 @@ struct GbsServerOptions {
   GdpoMemory gdpo_memory = GdpoMemory::kRunning;  // memory of the global GDPO statistics
   nn::Scalar gdpo_ema_decay = 0.9;              // beta of kEma, in (0, 1] (unused otherwise)
   uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
+  int max_tasks = 0;                            // cap on the anchors / EWC tasks EndTask stores
+                                                // (the chain's tasks; 0 = no cap)
 };
 
 // Returns OK or InvalidArgument naming the first bad field.
@@ -181,7 +183,8 @@ class GbsServer {
   // the current theta with the Fisher merged from `fishers` (the learners' FisherContribution()).
   // Errors: InvalidArgument for an empty task name, Fishers of the wrong size, or an anchor the
   // memory refuses (zero); FailedPrecondition when Stage 3 has no round to average or EWC gets no
-  // Fisher sample. Nothing changes on error.
+  // Fisher sample, or when max_tasks anchors / EWC tasks are already stored. Nothing changes on
+  // error.
   absl::StatusOr<TaskEndSummary> EndTask(std::string_view task,
                                          const std::vector<align::DiagonalFisher>& fishers = {});
 

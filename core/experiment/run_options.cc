@@ -88,6 +88,7 @@ GbsServerOptions ServerOptionsOf(const RunOptions& o) {
   so.gdpo_memory = o.gdpo_memory;
   so.gdpo_ema_decay = o.gdpo_ema_decay;
   so.seed = o.seed;
+  so.max_tasks = static_cast<int>(o.chain.phases.size());
   return so;
 }
 

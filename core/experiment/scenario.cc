@@ -1,5 +1,7 @@
 #include "core/experiment/scenario.h"
 
+#include <cmath>
+
 #include <set>
 #include <vector>
 
@@ -34,7 +36,7 @@ absl::StatusOr<env::Deployment> ParseScenario(const std::string& text) {
   json doc;
   try {
     doc = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // parse_error, and out_of_range for a number like 1e999
     return Bad(absl::StrCat("malformed JSON: ", absl::StrReplaceAll(e.what(), {{"\n", " "}})));
   }
   if (!doc.is_object()) return Bad("malformed scenario: the top level must be a JSON object");
@@ -51,6 +53,10 @@ absl::StatusOr<env::Deployment> ParseScenario(const std::string& text) {
   if (!doc.contains("uavs")) return Bad("uavs: required");
   const json& uavs = doc["uavs"];
   if (!uavs.is_array()) return Bad("uavs: must be an array of [x, y, h]");
+  if (uavs.size() > static_cast<size_t>(kMaxScenarioUavs)) {
+    return Bad(absl::StrCat("uavs: ", uavs.size(), " UAVs, more than the ", kMaxScenarioUavs,
+                            " a deployment may have (env.num_uavs's range)"));
+  }
   for (size_t i = 0; i < uavs.size(); ++i) {
     auto q = NumberList(uavs[i], absl::StrCat("uavs[", i, "]"), 3);
     if (!q.ok()) return q.status();
@@ -59,6 +65,10 @@ absl::StatusOr<env::Deployment> ParseScenario(const std::string& text) {
   if (!doc.contains("users")) return Bad("users: required");
   const json& users = doc["users"];
   if (!users.is_array()) return Bad("users: must be an array of [x, y]");
+  if (users.size() > static_cast<size_t>(kMaxScenarioUsers)) {
+    return Bad(absl::StrCat("users: ", users.size(), " users, more than the ", kMaxScenarioUsers,
+                            " a deployment may have"));
+  }
   for (size_t u = 0; u < users.size(); ++u) {
     auto p = NumberList(users[u], absl::StrCat("users[", u, "]"), 2);
     if (!p.ok()) return p.status();
@@ -68,6 +78,13 @@ absl::StatusOr<env::Deployment> ParseScenario(const std::string& text) {
     if (!doc.contains(key) || doc[key].is_null()) continue;
     auto list = NumberList(doc[key], key, 0);
     if (!list.ok()) return list.status();
+    // Finite but huge values would overflow the model (P_fly grows with V^4): refused.
+    const double bound = std::string(key) == "shadowing_db" ? kMaxScenarioShadowingDb : kMaxScenarioSpeedMps;
+    for (size_t i = 0; i < list->size(); ++i) {
+      if (!(std::abs((*list)[i]) <= bound)) {
+        return Bad(absl::StrCat(key, "[", i, "]: ", (*list)[i], " is outside [-", bound, ", ", bound, "]"));
+      }
+    }
     (std::string(key) == "shadowing_db" ? d.shadowing_db : d.uav_speeds_mps) = std::move(*list);
     // An explicitly given list must match even when it is empty.
     if (std::string(key) == "shadowing_db" && d.shadowing_db.size() != d.users.size())

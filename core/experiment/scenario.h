@@ -13,6 +13,16 @@ namespace scfl::experiment {
 
 // Parses the scenario JSON of SPEC 7 strictly: unknown keys, wrong types and wrong arities are
 // errors naming the key. Returns InvalidArgument with a one-line message.
+//
+// Bounds (docs/reliability.md, "Bounds"): at most kMaxScenarioUavs UAVs (env.num_uavs's range) and
+// kMaxScenarioUsers users (100x the SPEC's largest M = 140, yet one evaluation stays below ~100 MB);
+// |uav_speeds_mps| <= kMaxScenarioSpeedMps and |shadowing_db| <= kMaxScenarioShadowingDb (finite
+// but huge values would overflow P_fly and the SINR); a number JSON cannot hold as a double
+// (1e999) is malformed JSON.
+inline constexpr int kMaxScenarioUavs = 64;
+inline constexpr int kMaxScenarioUsers = 20000;
+inline constexpr double kMaxScenarioSpeedMps = 1000;
+inline constexpr double kMaxScenarioShadowingDb = 1000;
 absl::StatusOr<env::Deployment> ParseScenario(const std::string& json_text);
 
 // The SPEC 7 output document for a result (keys in the documented order), on one line.
