@@ -185,10 +185,13 @@ TEST(RunTest, RemoteModeDrivesRunningServices) {
   EXPECT_THAT(out, HasSubstr("remote mode"));
   const std::string embedded = RunSmoke("remote_ref", "scfl", "embedded");
   EXPECT_EQ(ReadFile(dir + "/run/episodes.csv"), ReadFile(embedded + "/episodes.csv"));
-  // Too few learners is refused, naming the option.
+  // Too few learners is refused, naming the option, before a run folder is written.
   args.resize(args.size() - 2);  // drop the last --learner-address
+  ASSERT_EQ(args[5], dir + "/run");
+  args[5] = dir + "/run_refused";
   EXPECT_EQ(RunToEnd(args, dir, &out, &err), 1);
   EXPECT_THAT(err, HasSubstr("--learner-address"));
+  EXPECT_FALSE(std::filesystem::exists(dir + "/run_refused"));
 }
 
 TEST(RunTest, BadConfigIsRefusedNamingTheKeyBeforeAnythingStarts) {
