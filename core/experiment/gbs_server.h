@@ -147,6 +147,8 @@ class GbsServer {
   const align::AnchorMemory& anchors() const { return anchors_; }
   const align::Ewc& ewc() const { return ewc_; }
   int64_t num_rounds() const { return num_rounds_; }
+  // Intervals whose advantages were computed (successful ComputeAdvantages calls).
+  int64_t num_intervals() const { return num_critic_fits_; }
 
   // Merges the learners' interval statistics (in the order given) into the global GDPO statistics
   // and returns them (to broadcast for eq. 17). With gdpo_memory kEma the global statistics are

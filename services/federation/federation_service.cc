@@ -5,6 +5,8 @@
 #include <utility>
 
 #include "absl/strings/str_cat.h"
+#include "google/protobuf/io/coded_stream.h"
+#include "google/protobuf/io/zero_copy_stream_impl_lite.h"
 #include "absl/strings/str_format.h"
 #include "core/align/ewc.h"
 #include "core/env/swarm_env.h"
@@ -54,6 +56,61 @@ absl::StatusOr<std::vector<int>> IndexById(const google::protobuf::RepeatedPtrFi
 }
 
 bool Given(const ::scfl::v1::Matrix& m) { return m.rows() != 0 || m.cols() != 0 || m.data_size() != 0; }
+
+using Applied = FederationService::Applied;
+
+std::string Bytes(const google::protobuf::Message& m) {
+  std::string out;
+  google::protobuf::io::StringOutputStream stream(&out);
+  google::protobuf::io::CodedOutputStream coded(&stream);
+  coded.SetSerializationDeterministic(true);
+  m.SerializeToCodedStream(&coded);
+  coded.Trim();
+  return out;
+}
+
+// A byte-identical repeat of the last applied request of an RPC: its response, again.
+template <typename Response>
+bool Replay(const Applied& last, const google::protobuf::Message& request, Response* response) {
+  if (last.id < 0 || last.request != Bytes(request)) return false;
+  response->Clear();
+  return response->ParseFromString(last.response);
+}
+
+void Remember(Applied* last, int64_t id, const google::protobuf::Message& request,
+              const google::protobuf::Message& response) {
+  last->id = id;
+  last->request = Bytes(request);
+  last->response = Bytes(response);
+}
+
+// The id `field` of a request that is not a repeat: missing, or not `next` (stale or ahead).
+// `what` names the counter ("intervals", "rounds"); `last` is the RPC's last applied request.
+absl::Status CheckId(const char* field, bool has, int64_t id, int64_t next, const char* what,
+                     const Applied& last) {
+  if (!has) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%s: missing (every call that changes the federation carries its id; the next is %d)",
+        field, next));
+  }
+  if (id == last.id) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "%s: %d was already applied with another request (a repeat must be identical); nothing "
+        "applied",
+        field, id));
+  }
+  if (id < next) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "%s: %d is stale: %d %s done, the next is %d; nothing applied", field, id, next, what,
+        next));
+  }
+  if (id > next) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "%s: %d is ahead: %d %s done, the next is %d; nothing applied", field, id, next, what,
+        next));
+  }
+  return absl::OkStatus();
+}
 
 }  // namespace
 
@@ -125,6 +182,7 @@ absl::Status FederationService::Join(const pb::JoinRequest& request, pb::JoinRes
   }
   ToProto((*server)->actor_params(), response->mutable_actor_params());
   response->set_round((*server)->num_rounds());
+  response->set_interval((*server)->num_intervals());
   return absl::OkStatus();
 }
 
@@ -133,6 +191,14 @@ absl::Status FederationService::MergeRewardStats(const pb::MergeRewardStatsReque
   absl::MutexLock lock(&mu_);
   absl::StatusOr<experiment::GbsServer*> server = Server();
   if (!server.ok()) return server.status();
+  State& st = *state_;
+  if (Replay(st.merge, request, response)) return absl::OkStatus();
+  const int64_t next = (*server)->num_intervals();
+  if (absl::Status id = CheckId("interval", request.has_interval(), request.interval(), next,
+                                "intervals", st.merge);
+      !id.ok()) {
+    return id;
+  }
   const int n = state_->num_agents;
   absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, true);
   if (!index.ok()) return index.status();
@@ -148,6 +214,7 @@ absl::Status FederationService::MergeRewardStats(const pb::MergeRewardStatsReque
   absl::StatusOr<align::RewardStats> global = (*server)->MergeStats(stats);
   if (!global.ok()) return global.status();
   ToProto(*global, response->mutable_global());
+  Remember(&st.merge, next, request, *response);
   return absl::OkStatus();
 }
 
@@ -156,6 +223,14 @@ absl::Status FederationService::ComputeAdvantages(const pb::ComputeAdvantagesReq
   absl::MutexLock lock(&mu_);
   absl::StatusOr<experiment::GbsServer*> server = Server();
   if (!server.ok()) return server.status();
+  State& st = *state_;
+  if (Replay(st.advantages, request, response)) return absl::OkStatus();
+  const int64_t next = (*server)->num_intervals();
+  if (absl::Status id = CheckId("interval", request.has_interval(), request.interval(), next,
+                                "intervals", st.advantages);
+      !id.ok()) {
+    return id;
+  }
   const int n = state_->num_agents;
   absl::StatusOr<nn::Matrix> states = FromProto(request.states(), "states", state_->state_dim);
   if (!states.ok()) return states.status();
@@ -188,6 +263,7 @@ absl::Status FederationService::ComputeAdvantages(const pb::ComputeAdvantagesReq
   response->set_value_loss_before(adv->value_loss_before);
   response->set_value_loss_after(adv->value_loss_after);
   response->set_critic_steps(adv->critic_steps);
+  Remember(&st.advantages, next, request, *response);
   if (metrics_ != nullptr) {
     metrics_->RecordCriticFit(
         state_->method.name, adv->value_loss_before, adv->value_loss_after,
@@ -202,6 +278,14 @@ absl::Status FederationService::SubmitGradients(const pb::SubmitGradientsRequest
   absl::MutexLock lock(&mu_);
   absl::StatusOr<experiment::GbsServer*> server = Server();
   if (!server.ok()) return server.status();
+  State& st = *state_;
+  if (Replay(st.gradients, request, response)) return absl::OkStatus();
+  const int64_t next = (*server)->num_rounds();
+  if (absl::Status id = CheckId("round", request.has_round(), request.round(), next, "rounds",
+                                st.gradients);
+      !id.ok()) {
+    return id;
+  }
   const int n = state_->num_agents;
   if (request.clients().empty()) {
     return absl::InvalidArgumentError("clients: empty (a round needs at least one gradient)");
@@ -240,6 +324,7 @@ absl::Status FederationService::SubmitGradients(const pb::SubmitGradientsRequest
   if (!round.ok()) return round.status();
   ToProto(round->actor_params, response->mutable_actor_params());
   ToProto(round->summary, response->mutable_summary());
+  Remember(&st.gradients, next, request, *response);
   if (metrics_ != nullptr) metrics_->RecordRound(state_->method.name, response->summary());
   return absl::OkStatus();
 }
@@ -249,6 +334,20 @@ absl::Status FederationService::EndTask(const pb::EndTaskRequest& request,
   absl::MutexLock lock(&mu_);
   absl::StatusOr<experiment::GbsServer*> server = Server();
   if (!server.ok()) return server.status();
+  State& st = *state_;
+  if (Replay(st.end_task, request, response)) return absl::OkStatus();
+  const int64_t done = (*server)->num_intervals();
+  if (absl::Status id = CheckId("interval", request.has_interval(), request.interval(), done,
+                                "intervals", st.end_task);
+      !id.ok()) {
+    return id;
+  }
+  if (st.merge.id == done) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "interval: %d: interval %d has begun (its statistics are merged); a task ends between "
+        "intervals; nothing applied",
+        done, done));
+  }
   const experiment::MethodSpec& method = state_->method;
   if (request.task().empty()) return absl::InvalidArgumentError("task: empty");
   if (!method.ewc && !request.fishers().empty()) {
@@ -290,6 +389,7 @@ absl::Status FederationService::EndTask(const pb::EndTaskRequest& request,
   response->set_ewc_consolidated(end->ewc_consolidated);
   response->set_ewc_tasks(end->ewc_tasks);
   response->set_fisher_samples(end->fisher_samples);
+  Remember(&st.end_task, done, request, *response);
   if (metrics_ != nullptr) metrics_->RecordTaskEnd(method.name, end->num_anchors, end->ewc_tasks);
   return absl::OkStatus();
 }
@@ -306,6 +406,7 @@ absl::Status FederationService::CentralAct(const pb::CentralActRequest& request,
         "method %s is a G-MAPPO method: its UAVs act in their LearnerService, not in CentralAct",
         s.method.name));
   }
+  if (Replay(s.central, request, response)) return absl::OkStatus();
   // Convert what is given (shapes checked here, the rest by the planner).
   const int n = s.num_agents;
   std::optional<nn::Matrix> obs, uav, users, rewards;
@@ -347,6 +448,7 @@ absl::Status FederationService::CentralAct(const pb::CentralActRequest& request,
   if (!step.ok()) return step.status();
   for (int a : step->actions) response->add_actions(a);
   response->set_updated(step->updated);
+  Remember(&s.central, 0, request, *response);
   return absl::OkStatus();
 }
 
@@ -357,8 +459,16 @@ absl::Status FederationService::Checkpoint(const pb::CheckpointRequest& request,
   if (!st.ok()) return st.status();
   State& s = **st;
   if (s.server.has_value()) {
+    const int64_t interval = s.server->num_intervals();
+    if (s.merge.id == interval) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "interval %d is open (its statistics are merged, its advantages not computed): "
+          "checkpoint between intervals",
+          interval));
+    }
     response->set_state(s.server->Save());
     response->set_round(s.server->num_rounds());
+    response->set_interval(interval);
     return absl::OkStatus();
   }
   if (!s.planner->learns()) {
@@ -382,7 +492,10 @@ absl::Status FederationService::Restore(const pb::RestoreRequest& request,
     if (absl::Status r = s.server->Restore(request.state()); !r.ok()) {
       return Prefixed(r, "state: ");
     }
+    // The ids continue from the checkpoint's counters; the repeat cache belongs to the old state.
+    s.merge = s.advantages = s.gradients = s.end_task = s.central = Applied();
     response->set_round(s.server->num_rounds());
+    response->set_interval(s.server->num_intervals());
     return absl::OkStatus();
   }
   if (!s.planner->learns()) {
@@ -390,6 +503,7 @@ absl::Status FederationService::Restore(const pb::RestoreRequest& request,
         "method %s learns nothing: it has no state to restore", s.method.name));
   }
   if (absl::Status r = s.planner->Restore(request.state()); !r.ok()) return Prefixed(r, "state: ");
+  s.central = Applied();
   response->set_round(s.planner->num_updates());
   return absl::OkStatus();
 }
@@ -404,11 +518,18 @@ absl::Status FederationService::GetStatus(const pb::GetFederationStatusRequest& 
   response->set_num_agents(s.num_agents);
   if (s.server.has_value()) {
     response->set_rounds(s.server->num_rounds());
+    response->set_intervals(s.server->num_intervals());
     response->set_num_anchors(s.server->anchors().size());
     response->set_ewc_tasks(s.server->ewc().num_tasks());
   }
   if (s.planner != nullptr) response->set_maddpg_updates(s.planner->num_updates());
   return absl::OkStatus();
+}
+
+std::string FederationService::GbsStateForTesting() {
+  absl::MutexLock lock(&mu_);
+  if (!state_.has_value() || !state_->server.has_value()) return "";
+  return state_->server->Save();
 }
 
 }  // namespace scfl::services

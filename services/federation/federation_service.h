@@ -12,6 +12,18 @@
 // EndTask for the baselines, CentralAct for G-MAPPO, Checkpoint for static K-means) or out of
 // order; InvalidArgument naming the field otherwise. A refused call changes nothing
 // (Checkpoint bytes equal before and after). Thread safety: every method locks one mutex.
+//
+// Round ids (federation.proto): MergeRewardStats, ComputeAdvantages and EndTask carry `interval`
+// (GbsServer::num_intervals() when they are applied), SubmitGradients `round`
+// (GbsServer::num_rounds()). Per RPC the last applied request and its response are kept: a
+// byte-identical repeat gets that response again and changes nothing (no metrics either). Any
+// other id than the next is FailedPrecondition naming the field; a missing one InvalidArgument.
+// Within interval k: MergeRewardStats(k) at most once, then ComputeAdvantages(k) (which makes the
+// intervals done k + 1); EndTask(k + 1) at most once and before MergeRewardStats(k + 1). Both
+// counters are in the GBS checkpoint; Checkpoint is refused while an interval is open (statistics
+// merged, advantages not computed), so a restored federation expects exactly the next ids. The
+// repeat cache itself is not checkpointed: after Restore a repeat of a call made before it is
+// refused as stale.
 #ifndef SCFL_SERVICES_FEDERATION_FEDERATION_SERVICE_H_
 #define SCFL_SERVICES_FEDERATION_FEDERATION_SERVICE_H_
 
@@ -88,6 +100,16 @@ class FederationService final : public FederationApi {
   absl::Status GetStatus(const pb::GetFederationStatusRequest& request,
                          pb::FederationStatus* response) override;
 
+  // The GBS state as Checkpoint returns it, also while an interval is open (tests compare states
+  // with it); "" before Configure or for a baseline.
+  std::string GbsStateForTesting();
+
+  // The last applied request of one RPC and its response (see "Round ids").
+  struct Applied {
+    int64_t id = -1;
+    std::string request, response;
+  };
+
  private:
   struct State {
     experiment::RunConfig config;
@@ -95,6 +117,7 @@ class FederationService final : public FederationApi {
     int num_agents = 0, obs_dim = 0, state_dim = 0;
     std::optional<experiment::GbsServer> server;          // G-MAPPO methods
     std::unique_ptr<baselines::CentralPlanner> planner;   // the baselines (MakePlanner)
+    Applied merge, advantages, gradients, end_task, central;
   };
 
   absl::StatusOr<State*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);

@@ -298,11 +298,15 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
 
 class RemotePorts::Server final : public experiment::ServerPort {
  public:
+  // The federation was just configured: no interval done, no round applied. The ids the calls
+  // carry (federation.proto) follow the counters below, advanced on every applied call, so a
+  // retried call repeats its id and is answered without being applied again.
   explicit Server(FederationApi* federation) : f_(federation) {}
 
   absl::StatusOr<align::RewardStats> MergeStats(
       const std::vector<align::RewardStats>& clients) override {
     pb::MergeRewardStatsRequest request;
+    request.set_interval(interval_);
     for (int i = 0; i < static_cast<int>(clients.size()); ++i) {
       pb::ClientRewardStats* c = request.add_clients();
       c->set_uav_id(i);
@@ -329,8 +333,10 @@ class RemotePorts::Server final : public experiment::ServerPort {
       ToProto(rewards[i], c->mutable_rewards());
     }
     request.set_done(done);
+    request.set_interval(interval_);
     pb::ComputeAdvantagesResponse r;
     if (absl::Status s = f_->ComputeAdvantages(request, &r); !s.ok()) return s;
+    ++interval_;
     if (r.clients_size() != static_cast<int>(rewards.size())) {
       return absl::InternalError(absl::StrCat("federation: ComputeAdvantages returned ",
                                               r.clients_size(), " clients for ", rewards.size()));
@@ -355,6 +361,7 @@ class RemotePorts::Server final : public experiment::ServerPort {
       const std::vector<align::ClientUpdate>& uploads,
       const std::vector<experiment::LocalDiagnostics>& diagnostics) override {
     pb::SubmitGradientsRequest request;
+    request.set_round(round_);
     for (size_t j = 0; j < uploads.size(); ++j) {
       pb::ClientGradient* c = request.add_clients();
       c->set_uav_id(uploads[j].client_id);
@@ -364,6 +371,7 @@ class RemotePorts::Server final : public experiment::ServerPort {
     }
     pb::SubmitGradientsResponse r;
     if (absl::Status s = f_->SubmitGradients(request, &r); !s.ok()) return s;
+    ++round_;
     experiment::RoundResult out;
     if (absl::Status s = Take(FromProto(r.actor_params(), "actor_params"), "federation",
                               &out.actor_params);
@@ -378,6 +386,7 @@ class RemotePorts::Server final : public experiment::ServerPort {
       const std::string& task, const std::vector<align::DiagonalFisher>& fishers) override {
     pb::EndTaskRequest request;
     request.set_task(task);
+    request.set_interval(interval_);
     for (int i = 0; i < static_cast<int>(fishers.size()); ++i) {
       pb::ClientFisher* c = request.add_fishers();
       c->set_uav_id(i);
@@ -404,6 +413,8 @@ class RemotePorts::Server final : public experiment::ServerPort {
 
  private:
   FederationApi* f_;
+  int64_t interval_ = 0;  // intervals done (MergeRewardStats / ComputeAdvantages / EndTask)
+  int64_t round_ = 0;     // rounds applied (SubmitGradients)
 };
 
 // ---------------------------------------------------------------------------------------------

@@ -180,6 +180,7 @@ TEST_F(ServicesRpcTest, FederationAndLearnerRefuseMalformedRequestsAndKeepServin
 
   pb::MergeRewardStatsRequest bad_merge;
   for (int i = 0; i < 2; ++i) bad_merge.add_clients()->set_uav_id(0);  // duplicate ids
+  bad_merge.set_interval(0);
   pb::MergeRewardStatsResponse merged;
   EXPECT_INVALID(Call([&](auto* c) { return fed_stub_->MergeRewardStats(c, bad_merge, &merged); }),
                  "uav_id");
@@ -188,11 +189,13 @@ TEST_F(ServicesRpcTest, FederationAndLearnerRefuseMalformedRequestsAndKeepServin
   bad_adv.mutable_states()->set_rows(3);
   bad_adv.mutable_states()->set_cols(2);
   for (int k = 0; k < 6; ++k) bad_adv.mutable_states()->add_data(0.0);
+  bad_adv.set_interval(0);
   pb::ComputeAdvantagesResponse adv;
   EXPECT_INVALID(Call([&](auto* c) { return fed_stub_->ComputeAdvantages(c, bad_adv, &adv); }),
                  "states");
 
   pb::SubmitGradientsRequest bad_round;
+  bad_round.set_round(0);
   pb::ClientGradient* g = bad_round.add_clients();
   g->set_uav_id(0);
   g->mutable_gradient()->CopyFrom(joined.actor_params());
@@ -203,6 +206,7 @@ TEST_F(ServicesRpcTest, FederationAndLearnerRefuseMalformedRequestsAndKeepServin
                  "gradient");
 
   pb::EndTaskRequest bad_end;
+  bad_end.set_interval(0);
   pb::EndTaskResponse ended;
   EXPECT_INVALID(Call([&](auto* c) { return fed_stub_->EndTask(c, bad_end, &ended); }), "task");
 

@@ -197,10 +197,18 @@ class ServicesRun {
     actions_ = env.actions();
   }
 
+  // The federation's state (also while an interval is open, when the Checkpoint RPC refuses).
   std::string Checkpoint() {
+    if (std::string gbs = fed_.GbsStateForTesting(); !gbs.empty()) return gbs;
     v1::CheckpointResponse c;
     EXPECT_TRUE(fed_.Checkpoint({}, &c).ok());
     return c.state();
+  }
+
+  v1::FederationStatus Status() {
+    v1::FederationStatus status;
+    EXPECT_TRUE(fed_.GetStatus({}, &status).ok());
+    return status;
   }
 
   FederationService& fed() { return fed_; }
@@ -353,6 +361,7 @@ class ConfiguredFederation : public testing::Test {
       c->set_uav_id(i);
       *c->mutable_stats() = local.stats();
     }
+    merge_.set_interval(0);
   }
 
   // Expects `status` to be `code` with a message starting with `field`, and the GBS unchanged.
@@ -363,10 +372,15 @@ class ConfiguredFederation : public testing::Test {
     EXPECT_TRUE(h_->Checkpoint() == before) << "the GBS changed after a refused call: " << status;
   }
 
+  // Merges merge_ as the next interval's statistics and returns that interval's advantages
+  // request (with its id).
   v1::ComputeAdvantagesRequest AdvantagesRequest() {
+    const int64_t interval = h_->Status().intervals();
+    merge_.set_interval(interval);
     v1::MergeRewardStatsResponse global;
     EXPECT_TRUE(h_->fed().MergeRewardStats(merge_, &global).ok());
     v1::ComputeAdvantagesRequest r;
+    r.set_interval(interval);
     ToProto(states_, r.mutable_states());
     for (int i = 0; i < 2; ++i) {
       v1::NormaliseRewardsRequest nr;
@@ -384,6 +398,7 @@ class ConfiguredFederation : public testing::Test {
     v1::ComputeAdvantagesResponse adv;
     EXPECT_TRUE(h_->fed().ComputeAdvantages(AdvantagesRequest(), &adv).ok());
     v1::SubmitGradientsRequest submit;
+    submit.set_round(h_->Status().rounds());
     for (int i = 0; i < 2; ++i) {
       v1::SetAdvantagesRequest r;
       *r.mutable_advantages() = adv.clients(i).advantages();
@@ -474,8 +489,10 @@ TEST_F(ConfiguredFederation, BadGradientsAreRefusedNamingTheField) {
   const std::string before = h_->Checkpoint();
   const auto code = absl::StatusCode::kInvalidArgument;
   v1::SubmitGradientsResponse out;
-  ExpectRefused(h_->fed().SubmitGradients({}, &out), code, "clients: empty", before);
-  v1::SubmitGradientsRequest r = good;
+  v1::SubmitGradientsRequest r;
+  r.set_round(0);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients: empty", before);
+  r = good;
   r.mutable_clients(1)->mutable_gradient()->RemoveLast();
   ExpectRefused(h_->fed().SubmitGradients(r, &out), code, "clients[1].gradient", before);
   r = good;
@@ -510,6 +527,7 @@ TEST_F(ConfiguredFederation, BadGradientsAreRefusedNamingTheField) {
   EXPECT_EQ(out.summary().client_ids(1), 1);
   r = good;
   r.mutable_clients()->RemoveLast();
+  r.set_round(1);
   ASSERT_OK(h_->fed().SubmitGradients(r, &out));
   EXPECT_EQ(out.summary().round(), 1);
   EXPECT_EQ(out.summary().client_ids_size(), 1);
@@ -519,6 +537,7 @@ TEST_F(ConfiguredFederation, BadTaskEndsAreRefusedAndOutOfOrderIsAPrecondition) 
   const std::string before = h_->Checkpoint();
   v1::EndTaskResponse out;
   v1::EndTaskRequest r;
+  r.set_interval(0);
   ExpectRefused(h_->fed().EndTask(r, &out), absl::StatusCode::kInvalidArgument, "task", before);
   r.set_task("urban");
   // Stage 3 needs a round to take the anchor from.
@@ -561,6 +580,7 @@ TEST_F(ConfiguredFederation, EwcFishersAreValidatedAndMergedInIdOrder) {
   EXPECT_EQ(fishers[1].count(), 3);
   v1::EndTaskRequest good;
   good.set_task("urban");
+  good.set_interval(1);
   for (int i = 1; i >= 0; --i) {  // arrival order does not matter
     v1::ClientFisher* f = good.add_fishers();
     f->set_uav_id(fishers[i].uav_id());
@@ -590,6 +610,199 @@ TEST_F(ConfiguredFederation, EwcFishersAreValidatedAndMergedInIdOrder) {
   EXPECT_FALSE(out.anchor_stored());
   EXPECT_EQ(out.ewc_tasks(), 1);
   EXPECT_EQ(out.fisher_samples(), 6);
+}
+
+// --- Round ids ----------------------------------------------------------------------------------
+
+// A repeated SubmitGradients (a retry after a lost reply) gets the same reply and is not applied
+// again; another request under an applied id, an id ahead, a missing id and a stale id are refused
+// naming `round`, the GBS unchanged.
+TEST_F(ConfiguredFederation, RepeatedRoundIsAnsweredIdempotentlyAndOtherIdsAreRefused) {
+  const v1::SubmitGradientsRequest good = GradientsRequest();
+  ASSERT_TRUE(good.has_round());
+  ASSERT_EQ(good.round(), 0);
+  v1::SubmitGradientsResponse first;
+  ASSERT_OK(h_->fed().SubmitGradients(good, &first));
+  const std::string after = h_->Checkpoint();
+  ASSERT_EQ(h_->Status().rounds(), 1);
+
+  v1::SubmitGradientsResponse again;
+  ASSERT_OK(h_->fed().SubmitGradients(good, &again));
+  EXPECT_EQ(again.SerializeAsString(), first.SerializeAsString());
+  EXPECT_TRUE(h_->Checkpoint() == after) << "a repeated round was applied again";
+  EXPECT_EQ(h_->Status().rounds(), 1);
+
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  v1::SubmitGradientsResponse out;
+  v1::SubmitGradientsRequest r = good;
+  r.mutable_clients(0)->set_gradient(0, r.clients(0).gradient(0) + 1.0);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), pre,
+                "round: 0 was already applied with another request", after);
+  r = good;
+  r.set_round(5);
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), pre, "round: 5 is ahead: 1 rounds done",
+                after);
+  r = good;
+  r.clear_round();
+  ExpectRefused(h_->fed().SubmitGradients(r, &out), absl::StatusCode::kInvalidArgument,
+                "round: missing", after);
+
+  // The next round goes through; the first one is now stale, even byte for byte.
+  r = good;
+  r.set_round(1);
+  ASSERT_OK(h_->fed().SubmitGradients(r, &out));
+  EXPECT_EQ(out.summary().round(), 1);
+  const std::string two = h_->Checkpoint();
+  ExpectRefused(h_->fed().SubmitGradients(good, &out), pre, "round: 0 is stale: 2 rounds done",
+                two);
+  EXPECT_EQ(h_->Status().rounds(), 2);
+}
+
+// The interval's calls: a repeated MergeRewardStats / ComputeAdvantages / EndTask gets the same
+// reply with the statistics, the critic and the anchors unchanged; ids out of step are refused
+// naming `interval`; no checkpoint while an interval is open.
+TEST_F(ConfiguredFederation, RepeatedIntervalCallsAreIdempotentAndOutOfStepIdsAreRefused) {
+  const auto pre = absl::StatusCode::kFailedPrecondition;
+  const std::string fresh = h_->Checkpoint();
+  v1::MergeRewardStatsResponse merged, out_merge;
+  v1::MergeRewardStatsRequest m = merge_;
+  m.set_interval(1);
+  ExpectRefused(h_->fed().MergeRewardStats(m, &out_merge), pre, "interval: 1 is ahead", fresh);
+  m.clear_interval();
+  ExpectRefused(h_->fed().MergeRewardStats(m, &out_merge), absl::StatusCode::kInvalidArgument,
+                "interval: missing", fresh);
+
+  ASSERT_OK(h_->fed().MergeRewardStats(merge_, &merged));
+  const std::string after_merge = h_->Checkpoint();
+  ASSERT_OK(h_->fed().MergeRewardStats(merge_, &out_merge));
+  EXPECT_EQ(out_merge.SerializeAsString(), merged.SerializeAsString());
+  EXPECT_TRUE(h_->Checkpoint() == after_merge) << "repeated statistics were merged twice";
+  EXPECT_EQ(merged.global().count(), 2 * 3);
+  m = merge_;
+  m.mutable_clients(0)->mutable_stats()->set_mean(0, 0.5);
+  ExpectRefused(h_->fed().MergeRewardStats(m, &out_merge), pre,
+                "interval: 0 was already applied with another request", after_merge);
+  // The interval is open: no checkpoint, no task end.
+  v1::CheckpointResponse ckpt;
+  const absl::Status open = h_->fed().Checkpoint({}, &ckpt);
+  EXPECT_EQ(open.code(), pre) << open;
+  EXPECT_THAT(std::string(open.message()), HasSubstr("interval 0 is open"));
+  v1::EndTaskRequest end;
+  end.set_task("urban");
+  end.set_interval(0);
+  v1::EndTaskResponse ended;
+  ExpectRefused(h_->fed().EndTask(end, &ended), pre, "interval: 0: interval 0 has begun",
+                after_merge);
+
+  // ComputeAdvantages of interval 0 (the helper merges again: a repeat, answered as before).
+  const v1::ComputeAdvantagesRequest adv = AdvantagesRequest();
+  ASSERT_EQ(adv.interval(), 0);
+  EXPECT_TRUE(h_->Checkpoint() == after_merge);
+  v1::ComputeAdvantagesResponse a1, a2;
+  ASSERT_OK(h_->fed().ComputeAdvantages(adv, &a1));
+  const std::string after_adv = h_->Checkpoint();
+  ASSERT_EQ(h_->Status().intervals(), 1);
+  ASSERT_OK(h_->fed().ComputeAdvantages(adv, &a2));
+  EXPECT_EQ(a2.SerializeAsString(), a1.SerializeAsString());
+  EXPECT_TRUE(h_->Checkpoint() == after_adv) << "the critic was fitted twice on one interval";
+  EXPECT_EQ(h_->Status().intervals(), 1);
+  v1::ComputeAdvantagesRequest other = adv;
+  other.set_done(!adv.done());
+  ExpectRefused(h_->fed().ComputeAdvantages(other, &a2), pre,
+                "interval: 0 was already applied with another request", after_adv);
+  other = adv;
+  other.set_interval(3);
+  ExpectRefused(h_->fed().ComputeAdvantages(other, &a2), pre, "interval: 3 is ahead", after_adv);
+  ASSERT_OK(h_->fed().Checkpoint({}, &ckpt));  // between intervals again
+  EXPECT_EQ(ckpt.interval(), 1);
+  EXPECT_EQ(ckpt.round(), 0);
+
+  // A round, then the task's end at 1 interval done: once.
+  v1::SubmitGradientsRequest round;
+  round.set_round(0);
+  for (int i = 0; i < 2; ++i) {
+    v1::SetAdvantagesRequest r;
+    *r.mutable_advantages() = a1.clients(i).advantages();
+    r.set_clip_epsilon(0.2);
+    r.set_entropy_coef(0.05);
+    r.set_minibatch(8);
+    v1::SetAdvantagesResponse resp;
+    ASSERT_OK(h_->learner(i).SetAdvantages(r, &resp));
+    v1::ComputeUpdateResponse u;
+    ASSERT_OK(h_->learner(i).ComputeUpdate({}, &u));
+    v1::ClientGradient* c = round.add_clients();
+    c->set_uav_id(i);
+    *c->mutable_gradient() = u.gradient();
+    c->set_num_samples(u.num_samples());
+  }
+  v1::SubmitGradientsResponse applied;
+  ASSERT_OK(h_->fed().SubmitGradients(round, &applied));
+  const std::string before_end = h_->Checkpoint();
+  end.set_interval(0);
+  ExpectRefused(h_->fed().EndTask(end, &ended), pre, "interval: 0 is stale", before_end);
+  end.set_interval(2);
+  ExpectRefused(h_->fed().EndTask(end, &ended), pre, "interval: 2 is ahead", before_end);
+  end.set_interval(1);
+  ASSERT_OK(h_->fed().EndTask(end, &ended));
+  EXPECT_TRUE(ended.anchor_stored());
+  EXPECT_EQ(ended.num_anchors(), 1);
+  const std::string after_end = h_->Checkpoint();
+  v1::EndTaskResponse ended_again;
+  ASSERT_OK(h_->fed().EndTask(end, &ended_again));
+  EXPECT_EQ(ended_again.SerializeAsString(), ended.SerializeAsString());
+  EXPECT_TRUE(h_->Checkpoint() == after_end) << "a repeated task end stored a second anchor";
+  EXPECT_EQ(h_->Status().num_anchors(), 1);
+  v1::EndTaskRequest rural = end;
+  rural.set_task("rural");
+  ExpectRefused(h_->fed().EndTask(rural, &ended_again), pre,
+                "interval: 1 was already applied with another request", after_end);
+}
+
+// A federation restored from a checkpoint expects exactly the ids after it: the round applied
+// before the checkpoint is refused as stale (not doubled), the next one goes through (not lost).
+TEST_F(ConfiguredFederation, RestoredFederationContinuesTheIdsOfItsCheckpoint) {
+  const v1::SubmitGradientsRequest first = GradientsRequest();
+  v1::SubmitGradientsResponse out;
+  ASSERT_OK(h_->fed().SubmitGradients(first, &out));
+  v1::CheckpointResponse saved;
+  ASSERT_OK(h_->fed().Checkpoint({}, &saved));
+  EXPECT_EQ(saved.round(), 1);
+  EXPECT_EQ(saved.interval(), 1);
+
+  // A new federation process: configured with the same run, restored from the checkpoint.
+  FederationService restarted(nullptr);
+  v1::ConfigureFederationRequest configure;
+  configure.mutable_config()->set_yaml(yaml_);
+  v1::ConfigureFederationResponse configured;
+  ASSERT_OK(restarted.Configure(configure, &configured));
+  v1::RestoreRequest restore;
+  restore.set_state(saved.state());
+  v1::RestoreResponse restored;
+  ASSERT_OK(restarted.Restore(restore, &restored));
+  EXPECT_EQ(restored.round(), 1);
+  EXPECT_EQ(restored.interval(), 1);
+  v1::JoinRequest join;
+  v1::JoinResponse joined;
+  ASSERT_OK(restarted.Join(join, &joined));
+  EXPECT_EQ(joined.round(), 1);
+  EXPECT_EQ(joined.interval(), 1);
+
+  const absl::Status doubled = restarted.SubmitGradients(first, &out);
+  EXPECT_EQ(doubled.code(), absl::StatusCode::kFailedPrecondition) << doubled;
+  EXPECT_THAT(std::string(doubled.message()), StartsWith("round: 0 is stale: 1 rounds done"));
+  EXPECT_TRUE(restarted.GbsStateForTesting() == saved.state());
+  v1::MergeRewardStatsRequest stale = merge_;
+  stale.set_interval(0);
+  v1::MergeRewardStatsResponse merged;
+  EXPECT_EQ(restarted.MergeRewardStats(stale, &merged).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_TRUE(restarted.GbsStateForTesting() == saved.state());
+
+  v1::SubmitGradientsRequest next = first;
+  next.set_round(1);
+  ASSERT_OK(restarted.SubmitGradients(next, &out));
+  EXPECT_EQ(out.summary().round(), 1);
+  stale.set_interval(1);
+  ASSERT_OK(restarted.MergeRewardStats(stale, &merged));
 }
 
 TEST(FederationServiceTest, EveryCallBeforeConfigureIsAPrecondition) {
@@ -625,6 +838,7 @@ TEST_F(ConfiguredFederation, CheckpointRestoreRoundTripsAndRefusesGarbage) {
   // Another round changes the GBS; restoring brings the saved one back bit for bit.
   v1::SubmitGradientsRequest again;
   *again.add_clients() = GradientsRequest().clients(0);
+  again.set_round(1);
   ASSERT_OK(h_->fed().SubmitGradients(again, &round));
   EXPECT_FALSE(h_->Checkpoint() == saved.state());
   const std::string after = h_->Checkpoint();
@@ -787,6 +1001,32 @@ TEST(FederationServiceTest, CentralActRefusalsNameTheFieldAndChangeNothing) {
   expect(m.Request(6, false), code, "t: 6");
   ASSERT_OK(m.fed.CentralAct(m.Request(4, false), &out));
   EXPECT_EQ(out.actions_size(), 2);
+}
+
+// A repeated CentralAct step (a retry after a lost reply) gets the same actions and stores no
+// second transition: the run continued from it equals one that sent the step once.
+TEST(FederationServiceTest, RepeatedCentralActStepIsAnsweredIdempotently) {
+  MaddpgFixture m, once;
+  m.Start(3);
+  once.Start(3);
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
+  v1::CentralActResponse first, again;
+  ASSERT_OK(m.fed.CentralAct(m.Request(3, true), &first));
+  ASSERT_OK(m.fed.CentralAct(m.Request(3, true), &again));
+  EXPECT_EQ(again.SerializeAsString(), first.SerializeAsString());
+  for (MaddpgFixture* f : {&m, &once}) {
+    v1::CentralActResponse a;
+    if (f == &once) ASSERT_OK(f->fed.CentralAct(f->Request(3, true), &a));
+    if (f == &m) a = first;
+    ASSERT_TRUE(f->env.Step(std::vector<int>(a.actions().begin(), a.actions().end())).ok());
+    v1::CentralActRequest fb = f->Request(4, true);
+    fb.set_feedback_only(true);
+    ASSERT_OK(f->fed.CentralAct(fb, &a));
+  }
+  v1::CheckpointResponse a, b;
+  ASSERT_OK(m.fed.Checkpoint({}, &a));
+  ASSERT_OK(once.fed.Checkpoint({}, &b));
+  EXPECT_TRUE(a.state() == b.state());
 }
 
 TEST(FederationServiceTest, MaddpgCheckpointRoundTrips) {
