@@ -357,6 +357,41 @@ void Metrics::RecordRpc(std::string_view service, std::string_view rpc, double s
               {"code", absl::StatusCodeToString(code)}})
         .Increment();
   }
+  UpdateHealth(service, code);
+}
+
+static bool IsServerFault(absl::StatusCode code) {
+  return code == absl::StatusCode::kInternal || code == absl::StatusCode::kResourceExhausted ||
+         code == absl::StatusCode::kDataLoss || code == absl::StatusCode::kUnknown;
+}
+
+void Metrics::UpdateHealth(std::string_view service, absl::StatusCode code) {
+  const bool fault = IsServerFault(code);
+  if (!fault && code != absl::StatusCode::kOk) return;
+  const std::string name = FullServiceName(service);
+  absl::MutexLock lock(&health_mu_);
+  bool& faulted = faulted_[name];
+  if (faulted == fault) return;
+  faulted = fault;
+  for (const auto& [id, sink] : health_sinks_) sink(name, !fault);
+}
+
+int Metrics::AddHealthSink(HealthSink sink) {
+  absl::MutexLock lock(&health_mu_);
+  const int id = next_sink_++;
+  health_sinks_.emplace(id, std::move(sink));
+  return id;
+}
+
+void Metrics::RemoveHealthSink(int id) {
+  absl::MutexLock lock(&health_mu_);
+  health_sinks_.erase(id);
+}
+
+bool Metrics::Serving(std::string_view service) const {
+  absl::MutexLock lock(&health_mu_);
+  auto it = faulted_.find(FullServiceName(service));
+  return it == faulted_.end() || !it->second;
 }
 
 std::string Metrics::Serialize() const {

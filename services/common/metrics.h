@@ -9,6 +9,8 @@
 #ifndef SCFL_SERVICES_COMMON_METRICS_H_
 #define SCFL_SERVICES_COMMON_METRICS_H_
 
+#include <functional>
+#include <map>
 #include <memory>
 #include <string>
 #include <string_view>
@@ -16,6 +18,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/synchronization/mutex.h"
 #include "prometheus/registry.h"
 #include "scfl/v1/common.pb.h"
 
@@ -56,13 +59,31 @@ class Metrics {
   void RecordRpc(std::string_view service, std::string_view rpc, double seconds,
                  absl::StatusCode code);
 
+  // Health (services/common/server.h). A service that answers a call with a server-side fault
+  // (INTERNAL, RESOURCE_EXHAUSTED, DATA_LOSS, UNKNOWN: the service, not the request, failed) cannot
+  // serve: RecordRpc then calls every sink with (full service name, false), and with (name, true)
+  // at that service's next OK call. Client faults (INVALID_ARGUMENT, FAILED_PRECONDITION, ...)
+  // change nothing. A sink is called under a lock (transitions arrive in order; it must not call
+  // back into Metrics). AddHealthSink returns an id for RemoveHealthSink, after which the sink is
+  // never called again.
+  using HealthSink = std::function<void(const std::string& service, bool serving)>;
+  int AddHealthSink(HealthSink sink);
+  void RemoveHealthSink(int id);
+  // Whether `service` (either name form) is serving by the rule above (true until a fault).
+  bool Serving(std::string_view service) const;
+
   // The text exposition of the registry (what /metrics returns), for tests and `scfl run`.
   std::string Serialize() const;
 
  private:
   struct Families;
+  void UpdateHealth(std::string_view service, absl::StatusCode code);
   std::shared_ptr<prometheus::Registry> registry_;
   std::unique_ptr<Families> families_;
+  mutable absl::Mutex health_mu_;
+  std::map<int, HealthSink> health_sinks_ ABSL_GUARDED_BY(health_mu_);
+  std::map<std::string, bool> faulted_ ABSL_GUARDED_BY(health_mu_);  // full name -> faulted
+  int next_sink_ = 0 ABSL_GUARDED_BY(health_mu_);
 };
 
 }  // namespace scfl::services

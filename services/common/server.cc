@@ -13,7 +13,9 @@
 #include <cerrno>
 #include <cstring>
 #include <cstdio>
+#include <algorithm>
 #include <atomic>
+#include <set>
 #include <exception>
 #include <iostream>
 #include <thread>
@@ -163,6 +165,10 @@ std::string RunningServer::address() const {
 void RunningServer::Shutdown(std::chrono::milliseconds grace) {
   if (shut_down_) return;
   shut_down_ = true;
+  if (health_metrics_ != nullptr) {  // first: no call finishing below may flip a name back
+    health_metrics_->RemoveHealthSink(health_sink_);
+    health_metrics_ = nullptr;
+  }
   if (server_) {
     if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
       health->SetServingStatus(false);
@@ -283,6 +289,25 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
       if (name.rfind("grpc.", 0) != 0) health->SetServingStatus(name, true);
     }
     health->SetServingStatus(true);
+    if (metrics != nullptr) {
+      // Server-side faults make the service NOT_SERVING until its next OK call (Metrics).
+      auto faulted = std::make_shared<std::set<std::string>>();
+      running->health_sink_ = metrics->AddHealthSink(
+          [health, service_names, faulted](const std::string& name, bool serving) {
+            if (std::find(service_names->begin(), service_names->end(), name) ==
+                service_names->end()) {
+              return;  // another server's service (one registry, several servers)
+            }
+            if (serving) {
+              faulted->erase(name);
+            } else {
+              faulted->insert(name);
+            }
+            health->SetServingStatus(name, serving);
+            health->SetServingStatus("", faulted->empty());
+          });
+      running->health_metrics_ = metrics;
+    }
   }
   return running;
 }

@@ -36,7 +36,10 @@ struct ServeOptions {
 // metrics_port until SIGTERM or SIGINT, then shuts down gracefully (in-flight calls get up to 5 s).
 // Health checking (grpc.health.v1.Health/Check) answers SERVING for the server as a whole ("") and
 // for the full name of every service served ("scfl.v1.EnvService", ...), NOT_SERVING once shutting
-// down, NOT_FOUND for any other name. Prints one line "NAME listening on HOST:PORT metrics on PORT"
+// down, NOT_FOUND for any other name. With `metrics`, a service is also NOT_SERVING from a call it
+// answered with a server-side fault (INTERNAL, RESOURCE_EXHAUSTED, DATA_LOSS, UNKNOWN, e.g. out of
+// memory) until its next OK call (Metrics::AddHealthSink), and the server as a whole ("") is
+// SERVING only while all of its services are. Unconfigured is SERVING: Configure is a call it serves. Prints one line "NAME listening on HOST:PORT metrics on PORT"
 // to stdout (flushed) once serving, so a launcher can read the ports chosen. Returns the process exit code
 // (0 after a clean shutdown, 1 if it could not listen, with the reason on stderr).
 int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Service*>& services,
@@ -108,6 +111,8 @@ class RunningServer {
   int metrics_port_ = -1;
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<MetricsEndpoint> metrics_;
+  Metrics* health_metrics_ = nullptr;  // the registry whose health sink health_sink_ is
+  int health_sink_ = -1;
   bool shut_down_ = false;
 };
 

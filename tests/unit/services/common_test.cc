@@ -21,6 +21,7 @@
 #include "services/common/metrics.h"
 #include "services/common/server.h"
 #include "services/env/env_service.h"
+#include "services/federation/federation_service.h"
 #include "tests/integration/process_util.h"
 
 namespace scfl::services {
@@ -584,6 +585,79 @@ TEST(StartServer, HealthAnswersSERVINGForEachServiceName) {
   absl::StatusOr<std::string> unknown = CheckHealth(address, "scfl.v1.Nope", timeout);
   EXPECT_EQ(unknown.status().code(), absl::StatusCode::kNotFound) << unknown.status();
   EXPECT_THAT(std::string(unknown.status().message()), HasSubstr("scfl.v1.Nope"));
+  (*s)->Shutdown();
+  EXPECT_NE(CheckHealth(address, "scfl.v1.EnvService", std::chrono::milliseconds(300))
+                .value_or("error"),
+            "SERVING");
+}
+
+// An EnvApi whose Configure answers `next` (the rest is never called here).
+class ScriptedEnv final : public EnvApi {
+ public:
+  absl::Status next;
+  absl::Status Configure(const pb::ConfigureEnvRequest&, pb::ConfigureEnvResponse*) override {
+    return next;
+  }
+  absl::Status Reset(const pb::ResetRequest&, pb::ResetResponse*) override { return next; }
+  absl::Status Step(const pb::StepRequest&, pb::StepResponse*) override { return next; }
+  absl::Status GetState(const pb::GetStateRequest&, pb::GetStateResponse*) override { return next; }
+  absl::Status GetSteps(const pb::GetStepsRequest&, pb::GetStepsResponse*) override { return next; }
+  absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest&,
+                                  pb::EvaluateDeploymentResponse*) override {
+    return next;
+  }
+};
+
+// A service that answered a call with a server-side fault (here RESOURCE_EXHAUSTED, what an
+// allocation failure under a memory cap gives) is NOT_SERVING, and so is the server as a whole,
+// until its next OK call; a client fault (INVALID_ARGUMENT) changes nothing either way; another
+// server (another service) sharing the registry keeps serving.
+TEST(StartServer, HealthIsNotServingAfterAServerSideFaultUntilTheNextOkCall) {
+  Metrics m;
+  ScriptedEnv impl;
+  EnvGrpcService env(&impl, &m);
+  absl::StatusOr<std::unique_ptr<RunningServer>> s =
+      StartServer({"t", "127.0.0.1:0", -1}, {&env}, &m);
+  ASSERT_TRUE(s.ok()) << s.status();
+  FederationService fed(nullptr);
+  FederationGrpcService fed_grpc(&fed, &m);
+  absl::StatusOr<std::unique_ptr<RunningServer>> other =
+      StartServer({"t", "127.0.0.1:0", -1}, {&fed_grpc}, &m);
+  ASSERT_TRUE(other.ok()) << other.status();
+  const std::string address = (*s)->address();
+  const auto timeout = std::chrono::seconds(5);
+  auto health = [&](const std::string& at, const std::string& service) {
+    return CheckHealth(at, service, timeout).value_or("error");
+  };
+  std::unique_ptr<pb::EnvService::Stub> stub = pb::EnvService::NewStub(
+      grpc::CreateChannel(address, grpc::InsecureChannelCredentials()));
+  auto configure = [&](absl::Status answer) {
+    impl.next = std::move(answer);
+    grpc::ClientContext context;
+    SetDeadline(&context, timeout);
+    pb::ConfigureEnvResponse response;
+    return stub->Configure(&context, pb::ConfigureEnvRequest(), &response).error_code();
+  };
+  ASSERT_EQ(health(address, "scfl.v1.EnvService"), "SERVING");
+  EXPECT_EQ(configure(absl::InvalidArgumentError("config: bad")), grpc::INVALID_ARGUMENT);
+  EXPECT_EQ(health(address, "scfl.v1.EnvService"), "SERVING");
+  EXPECT_EQ(configure(absl::ResourceExhaustedError("out of memory")), grpc::RESOURCE_EXHAUSTED);
+  EXPECT_EQ(health(address, "scfl.v1.EnvService"), "NOT_SERVING");
+  EXPECT_EQ(health(address, ""), "NOT_SERVING");
+  EXPECT_FALSE(m.Serving("EnvService"));
+  EXPECT_EQ(health((*other)->address(), "scfl.v1.FederationService"), "SERVING");
+  EXPECT_EQ(health((*other)->address(), ""), "SERVING");
+  EXPECT_EQ(configure(absl::InvalidArgumentError("config: bad")), grpc::INVALID_ARGUMENT);
+  EXPECT_EQ(health(address, "scfl.v1.EnvService"), "NOT_SERVING");
+  EXPECT_EQ(configure(absl::OkStatus()), grpc::OK);
+  EXPECT_EQ(health(address, "scfl.v1.EnvService"), "SERVING");
+  EXPECT_EQ(health(address, ""), "SERVING");
+  EXPECT_EQ(configure(absl::InternalError("bug")), grpc::INTERNAL);
+  EXPECT_EQ(health(address, ""), "NOT_SERVING");
+  // Shut down: NOT_SERVING whatever a finishing call answers (the sink is removed first).
+  (*other)->Shutdown();
+  EXPECT_EQ(configure(absl::OkStatus()), grpc::OK);
+  EXPECT_EQ(health(address, "scfl.v1.EnvService"), "SERVING");
   (*s)->Shutdown();
   EXPECT_NE(CheckHealth(address, "scfl.v1.EnvService", std::chrono::milliseconds(300))
                 .value_or("error"),
