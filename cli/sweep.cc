@@ -1,4 +1,5 @@
 #include "cli/sweep.h"
+#include "core/common/atomic_file.h"
 
 #include <fcntl.h>
 #include <signal.h>
@@ -334,7 +335,9 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
           run.args.push_back("--set");
           run.args.push_back(s);
         }
-        run.args.insert(run.args.end(), {"--out", run.dir, "--no-progress"});
+        // An unfinished run's folder is redone from its start (scfl run refuses a folder that
+        // holds a run without --overwrite).
+        run.args.insert(run.args.end(), {"--out", run.dir, "--overwrite", "--no-progress"});
         plan.runs.push_back(std::move(run));
       }
     }
@@ -383,16 +386,7 @@ std::string ManifestJson(const SweepPlan& plan, const std::string& status_json) 
 }
 
 absl::Status WriteManifest(const SweepPlan& plan, const std::string& status_json) {
-  const std::string path = plan.out_dir + "/sweep.json", tmp = path + ".tmp";
-  {
-    std::ofstream f(tmp);
-    f << ManifestJson(plan, status_json);
-    if (!f) return absl::InvalidArgumentError(absl::StrCat("cannot write ", tmp));
-  }
-  std::error_code ec;
-  fs::rename(tmp, path, ec);
-  if (ec) return absl::InvalidArgumentError(absl::StrCat("cannot write ", path, ": ", ec.message()));
-  return absl::OkStatus();
+  return WriteFileAtomically(plan.out_dir + "/sweep.json", ManifestJson(plan, status_json));
 }
 
 namespace {
@@ -548,7 +542,7 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
     bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
     if (ok) {
       nlohmann::ordered_json m = {{"id", r.id}, {"seconds", secs}, {"args", r.args}};
-      std::ofstream(r.dir + "/" + kMarker) << m.dump() << "\n";
+      (void)WriteFileAtomically(r.dir + "/" + kMarker, m.dump() + "\n");  // checked below
       ok = RunFinished(r, &why);
     } else {
       why = WIFEXITED(status) ? absl::StrCat("exit status ", WEXITSTATUS(status))

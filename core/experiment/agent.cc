@@ -5,16 +5,19 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "core/experiment/bounds.h"
 #include "core/experiment/run_options.h"
+#include "core/nn/serialize.h"
 #include "core/rl/rollout_buffer.h"
 
 namespace scfl::experiment {
 
 UavAgent::UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages,
-                   uint64_t seed)
+                   uint64_t seed, int max_interval_steps)
     : learner_(std::move(learner)),
       weights_(std::move(weights)),
       normalize_advantages_(normalize_advantages),
+      max_interval_steps_(max_interval_steps),
       act_rng_(Rng::Stream(seed, "agent").Child(static_cast<uint64_t>(learner_.id()))),
       stage1_rng_(Rng::Stream(seed, "stage1").Child(static_cast<uint64_t>(learner_.id()))),
       minibatch_rng_(Rng::Stream(seed, "minibatch").Child(static_cast<uint64_t>(learner_.id()))) {}
@@ -26,11 +29,14 @@ absl::StatusOr<UavAgent> UavAgent::Create(int id, const RunOptions& options,
   if (id < 0 || id >= n) {
     return absl::InvalidArgumentError(absl::StrFormat("uav_id: %d outside [0, %d)", id, n));
   }
+  if (absl::Status s = CheckBounded(actor_params, kMaxActorParameter, "actor_params"); !s.ok()) {
+    return s;
+  }
   absl::StatusOr<UavLearner> learner =
       UavLearner::Create(id, LearnerOptionsOf(options), method, actor_params);
   if (!learner.ok()) return learner.status();
   return UavAgent(std::move(*learner), options.env.reward.weights.cast<nn::Scalar>(),
-                  options.normalize_advantages, options.seed);
+                  options.normalize_advantages, options.seed, options.interval);
 }
 
 absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_reward, bool done,
@@ -48,6 +54,12 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
     if (round_.has_value()) {
       return absl::FailedPreconditionError(
           "feedback: the interval's advantages are set; call EndInterval before storing steps");
+    }
+    if (learner_.num_steps() >= max_interval_steps_) {
+      return absl::FailedPreconditionError(absl::StrFormat(
+          "feedback: the interval already holds %d transitions (training.interval); federate it "
+          "and call EndInterval first",
+          learner_.num_steps()));
     }
   }
   if (obs != nullptr && pending_.has_value() && raw_reward == nullptr) {
@@ -101,6 +113,7 @@ absl::StatusOr<int> UavAgent::SetAdvantages(const nn::Matrix& advantages,
                         advantages.cols(), t_count, k));
   }
   if (!advantages.allFinite()) return absl::InvalidArgumentError("advantages: not finite");
+  if (absl::Status s = CheckBounded(advantages, kMaxMagnitude, "advantages"); !s.ok()) return s;
   if (!(schedule.clip_epsilon >= 0.0 && schedule.clip_epsilon < 1.0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("clip_epsilon: %g outside [0, 1)", schedule.clip_epsilon));
@@ -149,7 +162,7 @@ absl::StatusOr<LearnerUpdate> UavAgent::ComputeUpdate(int epoch, int batch,
   // The previous round's broadcast first: a valid actor is applied on its own, even if the update
   // below then fails (SetActor changes nothing on a bad actor).
   if (actor != nullptr) {
-    if (absl::Status s = learner_.SetActor(*actor); !s.ok()) return s;
+    if (absl::Status s = SetActor(*actor); !s.ok()) return s;
   }
   // Draw on copies of the streams; commit them with the result.
   Rng minibatch_rng = minibatch_rng_;
@@ -170,7 +183,11 @@ absl::StatusOr<LearnerUpdate> UavAgent::ComputeUpdate(int epoch, int batch,
   return update;
 }
 
-absl::Status UavAgent::SetActor(const nn::Vector& actor) { return learner_.SetActor(actor); }
+absl::Status UavAgent::SetActor(const nn::Vector& actor) {
+  // Finite but huge weights (1e308) make Act's log-probabilities NaN: bounded (bounds.h).
+  if (absl::Status s = CheckBounded(actor, kMaxActorParameter, "actor_params"); !s.ok()) return s;
+  return learner_.SetActor(actor);
+}
 
 absl::StatusOr<align::DiagonalFisher> UavAgent::FisherContribution() const {
   if (learner_.num_steps() == 0) {
@@ -182,6 +199,63 @@ absl::StatusOr<align::DiagonalFisher> UavAgent::FisherContribution() const {
 void UavAgent::EndInterval() {
   learner_.ClearInterval();
   round_.reset();
+}
+
+namespace {
+constexpr std::string_view kAgentStateTag = "scfl.experiment.UavAgent.state.v1";
+}  // namespace
+
+absl::StatusOr<std::string> UavAgent::SaveState() const {
+  if (pending_.has_value() || round_.has_value()) {
+    return absl::FailedPreconditionError(
+        "agent state: mid-interval (an action pending or advantages set)");
+  }
+  std::string out;
+  nn::AppendString(&out, kAgentStateTag);
+  nn::AppendString(&out, learner_.Save());
+  for (const Rng* r : {&act_rng_, &stage1_rng_, &minibatch_rng_}) nn::AppendString(&out, r->Save());
+  nn::AppendInt(&out, actions_);
+  nn::AppendInt(&out, updates_);
+  return out;
+}
+
+absl::Status UavAgent::RestoreState(std::string_view data) {
+  std::string_view in = data;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return tag.status();
+  if (*tag != kAgentStateTag) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("agent state: a \"%s\" record, expected \"%s\"", *tag, std::string(kAgentStateTag)));
+  }
+  absl::StatusOr<std::string> learner = nn::ReadString(&in);
+  if (!learner.ok()) return learner.status();
+  Rng rngs[3];
+  for (Rng& r : rngs) {
+    absl::StatusOr<std::string> bytes = nn::ReadString(&in);
+    if (!bytes.ok()) return bytes.status();
+    std::optional<Rng> loaded = Rng::Load(*bytes);
+    if (!loaded.has_value()) return absl::InvalidArgumentError("agent state: a malformed random stream");
+    r = *loaded;
+  }
+  absl::StatusOr<int64_t> actions = nn::ReadInt(&in);
+  if (!actions.ok()) return actions.status();
+  absl::StatusOr<int64_t> updates = nn::ReadInt(&in);
+  if (!updates.ok()) return updates.status();
+  if (!in.empty()) return absl::InvalidArgumentError("agent state: trailing bytes");
+  UavLearner restored = learner_;
+  if (absl::Status s = restored.Restore(*learner); !s.ok()) return s;
+  if (restored.num_steps() != 0) {
+    return absl::InvalidArgumentError("agent state: the learner holds an interval's transitions");
+  }
+  learner_ = std::move(restored);
+  act_rng_ = rngs[0];
+  stage1_rng_ = rngs[1];
+  minibatch_rng_ = rngs[2];
+  actions_ = *actions;
+  updates_ = *updates;
+  pending_.reset();
+  round_.reset();
+  return absl::OkStatus();
 }
 
 }  // namespace scfl::experiment
