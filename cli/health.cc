@@ -9,8 +9,21 @@ namespace scfl::cli {
 
 int RunHealth(const HealthOptions& options, std::ostream& out, std::ostream& err) {
   const auto timeout = std::chrono::milliseconds(static_cast<int64_t>(options.timeout_s * 1000));
+  std::shared_ptr<grpc::ChannelCredentials> credentials;
+  if (!options.tls.empty()) {
+    services::ClientSecurity security;
+    security.insecure = false;
+    security.tls = options.tls;
+    absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> c =
+        services::MakeChannelCredentials(security);
+    if (!c.ok()) {
+      err << "scfl health: " << c.status().message() << "\n";
+      return 2;
+    }
+    credentials = *c;
+  }
   absl::StatusOr<std::string> status =
-      services::CheckHealth(options.address, options.service, timeout);
+      services::CheckHealth(options.address, options.service, timeout, credentials);
   if (!status.ok()) {
     err << "scfl health: " << absl::StatusCodeToString(status.status().code()) << ": "
         << status.status().message() << "\n";

@@ -14,6 +14,7 @@
 #include "services/common/server.h"
 #include "cli/report.h"
 #include "cli/sweep.h"
+#include "services/common/service_main.h"
 #include "services/platform/run.h"
 
 int main(int argc, char** argv) {
@@ -69,6 +70,13 @@ int main(int argc, char** argv) {
   auto* method_opt = run_cmd->add_option("--method", method, "Method of the registry (same as --set run.method=NAME)");
   run_cmd->add_option("--set", run.overrides, "Override a config key: key=value (repeatable), e.g. training.epochs=5");
   run_cmd->add_flag("--no-progress", no_progress, "No progress line");
+  // Security and bounds (services/common/security.h, channel_options.h).
+  scfl::services::AddSecurityOptions(*run_cmd, &run.tls, &run.insecure);
+  run_cmd->add_option("--token-file", run.token_file,
+                      "remote mode: file holding the driver's bearer token");
+  run_cmd->add_option("--max-message-bytes", run.max_message_bytes,
+                      "Largest gRPC message (default: the largest legal message of the config)")
+      ->check(CLI::Range(int64_t{1024}, int64_t{INT32_MAX}));
   double final_scrape_wait_s = 0;
   run_cmd->add_option("--final-scrape-wait", final_scrape_wait_s,
                       "With --metrics-port: at the end, wait up to this many seconds for one more "
@@ -90,6 +98,8 @@ int main(int argc, char** argv) {
                          "Service name, e.g. scfl.v1.EnvService (default: the whole server)");
   health_cmd->add_option("--timeout", health.timeout_s, "Seconds to wait for the answer")
       ->check(CLI::Range(0.001, 3600.0));
+  bool health_insecure = false;  // the default without TLS files; accepted for symmetry
+  scfl::services::AddSecurityOptions(*health_cmd, &health.tls, &health_insecure);
 
   if (const int code = scfl::cli::CheckUsage(app, argc, argv, std::cerr); code >= 0) return code;
   try {

@@ -36,7 +36,8 @@ scfl_service(federation)
 file(GLOB platform_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/platform/*.cc)
 if(platform_srcs AND TARGET scfl_env_service AND TARGET scfl_learner_service
    AND TARGET scfl_federation_service)
+  find_package(OpenSSL REQUIRED)  # the throw-away credentials of a distributed run
   add_library(scfl_platform STATIC ${platform_srcs})
   target_link_libraries(scfl_platform PUBLIC scfl_env_service scfl_learner_service
-                        scfl_federation_service)
+                        scfl_federation_service OpenSSL::Crypto)
 endif()

@@ -87,11 +87,12 @@ absl::Status WaitConnected(const std::shared_ptr<grpc::Channel>& channel, const 
       absl::StrCat(name, ": not reachable within ", timeout.count(), " ms"));
 }
 
-std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address) {
+std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address,
+                                           const ChannelConfig& config) {
   grpc::ChannelArguments args;
-  args.SetMaxReceiveMessageSize(-1);
-  args.SetMaxSendMessageSize(-1);
-  return grpc::CreateCustomChannel(address, grpc::InsecureChannelCredentials(), args);
+  ApplyClientLimits(config.limits, &args);
+  return grpc::CreateCustomChannel(
+      address, config.credentials ? config.credentials : grpc::InsecureChannelCredentials(), args);
 }
 
 // --- EnvClient ---------------------------------------------------------------------------------

@@ -18,6 +18,7 @@
 #include "scfl/v1/federation.grpc.pb.h"
 #include "scfl/v1/learner.grpc.pb.h"
 #include "services/common/api.h"
+#include "services/common/channel_options.h"
 
 namespace scfl::services {
 
@@ -30,9 +31,17 @@ struct ClientTimeouts {
 absl::Status WaitConnected(const std::shared_ptr<grpc::Channel>& channel, const std::string& name,
                            std::chrono::milliseconds timeout);
 
-// A channel to host:port with the platform's settings (unlimited message sizes: an actor is
-// ~22k doubles, a checkpoint several MB).
-std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address);
+// How a process's channels are made: the credentials (MakeChannelCredentials of its
+// ClientSecurity, built once; nullptr = plaintext) and the bounds (services/common/channel_options.h).
+struct ChannelConfig {
+  std::shared_ptr<grpc::ChannelCredentials> credentials;
+  ChannelLimits limits;
+};
+
+// A channel to host:port (or unix:PATH) with `config`'s credentials, message-size bound and
+// keepalive. The default config is plaintext with the default bounds (in-process tests).
+std::shared_ptr<grpc::Channel> MakeChannel(const std::string& address,
+                                           const ChannelConfig& config = {});
 
 template <typename Request, typename Response>
 class StreamCall;  // one bidi stream, request -> response (clients.cc)

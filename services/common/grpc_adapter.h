@@ -12,7 +12,9 @@
 #include "absl/strings/str_cat.h"
 #include "grpcpp/grpcpp.h"
 #include "grpcpp/support/sync_stream.h"
+#include "services/common/channel_options.h"
 #include "services/common/metrics.h"
+#include "services/common/security.h"
 #include "services/common/server.h"
 
 namespace scfl::services {
@@ -35,13 +37,19 @@ grpc::Status ForwardRpc(Metrics* metrics, std::string_view service, std::string_
 
 // A bidirectional stream of one response per request: every request read is answered with
 // call(request, &response) (each recorded as one RPC) until the client closes the stream; an
-// error ends the stream with that status, a client gone mid-write with CANCELLED.
+// error ends the stream with that status, a client gone mid-write with CANCELLED. The stream is
+// watched by StreamWatchdog::Global(): one that neither sends nor receives a message for its idle
+// timeout is cancelled (the handler's thread is then free for other callers).
 template <typename Request, typename Response, typename Call>
 grpc::Status ServeStream(Metrics* metrics, std::string_view service, std::string_view rpc,
+                         grpc::ServerContext* context,
                          grpc::ServerReaderWriter<Response, Request>* stream, Call&& call) {
   Request request;
   Response response;
+  const std::unique_ptr<StreamWatchdog::Registration> watch =
+      StreamWatchdog::Global().Watch(context);
   while (stream->Read(&request)) {
+    watch->Touch();
     response.Clear();
     const grpc::Status s =
         ForwardRpc(metrics, service, rpc, [&] { return call(request, &response); });
@@ -50,6 +58,12 @@ grpc::Status ServeStream(Metrics* metrics, std::string_view service, std::string
       return grpc::Status(grpc::StatusCode::CANCELLED,
                           std::string(rpc) + ": the client closed the stream");
     }
+    watch->Touch();
+  }
+  if (context->IsCancelled()) {
+    return grpc::Status(grpc::StatusCode::CANCELLED,
+                        absl::StrCat(std::string(rpc), ": stream cancelled (peer gone, or idle for more than ",
+                                     StreamWatchdog::Global().idle_timeout().count(), " ms)"));
   }
   return grpc::Status::OK;
 }

@@ -115,6 +115,16 @@ class ServiceNamesOption : public grpc::ServerBuilderOption {
   std::shared_ptr<std::vector<std::string>> names_;
 };
 
+// Adds server reflection to one builder (InitProtoReflectionServerBuilderPlugin would add it to
+// every server of the process).
+class ReflectionOption : public grpc::ServerBuilderOption {
+ public:
+  void UpdateArguments(grpc::ChannelArguments*) override {}
+  void UpdatePlugins(std::vector<std::unique_ptr<grpc::ServerBuilderPlugin>>* plugins) override {
+    plugins->push_back(std::make_unique<grpc::reflection::ProtoServerReflectionPlugin>());
+  }
+};
+
 // Serves a registry and counts the collections (= /metrics requests: the exposer collects once per
 // request), so that an endpoint can wait for one more scrape before it goes.
 class ScrapeCounter : public prometheus::Collectable {
@@ -251,24 +261,30 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
                      options.metrics_port));
   }
 
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
+      MakeServerCredentials(options.security);
+  if (!credentials.ok()) return credentials.status();
+
   if (options.metrics_port >= 0) {
     absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint =
-        MetricsEndpoint::Start(running->host_, options.metrics_port, metrics);
+        MetricsEndpoint::Start(options.metrics_host, options.metrics_port, metrics);
     if (!endpoint.ok()) return endpoint.status();
     running->metrics_port_ = (*endpoint)->port();
     running->metrics_ = *std::move(endpoint);
   }
 
   grpc::EnableDefaultHealthCheckService(true);
-  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
+  if (options.reflection) {
+    // The plugin is process-wide once initialised; added to this builder only.
+    builder.SetOption(std::make_unique<ReflectionOption>());
+  }
   auto service_names = std::make_shared<std::vector<std::string>>();
   builder.SetOption(std::make_unique<ServiceNamesOption>(service_names));
-  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &running->port_);
+  builder.AddListeningPort(options.listen, *credentials, &running->port_);
   for (grpc::Service* service : services) builder.RegisterService(service);
-  // Unlimited message sizes (an actor is ~22k doubles, a checkpoint several MB).
-  builder.SetMaxReceiveMessageSize(-1);
-  builder.SetMaxSendMessageSize(-1);
+  ApplyServerLimits(options.limits, &builder);
+  StreamWatchdog::Global().SetIdleTimeout(options.limits.stream_idle_timeout);
   running->server_ = builder.BuildAndStart();
   if (running->server_ == nullptr || (running->unix_.empty() && running->port_ == 0)) {
     running->server_.reset();
@@ -327,9 +343,10 @@ int ServeUntilSignal(const ServeOptions& options, const std::vector<grpc::Servic
 }
 
 absl::StatusOr<std::string> CheckHealth(const std::string& address, const std::string& service,
-                                        std::chrono::milliseconds timeout) {
-  std::shared_ptr<grpc::Channel> channel =
-      grpc::CreateChannel(address, grpc::InsecureChannelCredentials());
+                                        std::chrono::milliseconds timeout,
+                                        std::shared_ptr<grpc::ChannelCredentials> credentials) {
+  std::shared_ptr<grpc::Channel> channel = grpc::CreateChannel(
+      address, credentials ? credentials : grpc::InsecureChannelCredentials());
   std::unique_ptr<grpc::health::v1::Health::Stub> stub = grpc::health::v1::Health::NewStub(channel);
   grpc::ClientContext context;
   SetDeadline(&context, timeout);

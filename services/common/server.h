@@ -11,7 +11,9 @@
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
 #include "grpcpp/grpcpp.h"
+#include "services/common/channel_options.h"
 #include "services/common/metrics.h"
+#include "services/common/security.h"
 
 namespace scfl::services {
 
@@ -28,12 +30,17 @@ void TuneProcess();
 
 struct ServeOptions {
   std::string name;          // "scfl-env", ... (logs)
-  std::string listen;        // host:port (port 0 picks a free one) or unix:PATH
+  std::string listen = "127.0.0.1:0";  // host:port (port 0 picks a free one) or unix:PATH
   int metrics_port = -1;     // -1: no exposer; 0: a free port; else that port
+  std::string metrics_host = "127.0.0.1";  // the exposer's address (loopback unless told)
+  ServerSecurity security;   // default: plaintext (in-process tests); the binaries fail closed
+  ChannelLimits limits;      // message size, keepalive, streams (channel_options.h)
+  bool reflection = false;   // gRPC server reflection (--reflection)
 };
 
-// Serves `services` (plus gRPC health checking and server reflection) and the metrics registry on
-// metrics_port until SIGTERM or SIGINT, then shuts down gracefully (in-flight calls get up to 5 s).
+// Serves `services` (plus gRPC health checking and, with options.reflection, server reflection)
+// with options.security's credentials and options.limits' bounds, and the metrics registry on
+// metrics_host:metrics_port, until SIGTERM or SIGINT, then shuts down gracefully (in-flight calls get up to 5 s).
 // Health checking (grpc.health.v1.Health/Check) answers SERVING for the server as a whole ("") and
 // for the full name of every service served ("scfl.v1.EnvService", ...), NOT_SERVING once shutting
 // down, NOT_FOUND for any other name. Prints one line "NAME listening on HOST:PORT metrics on PORT"
@@ -76,9 +83,11 @@ class MetricsEndpoint {
 // grpc.health.v1.Health/Check of `service` ("" = the server as a whole) at `address`, with a
 // deadline of `timeout`: the status name ("SERVING", "NOT_SERVING", ...) of the answer, or the
 // RPC's error (e.g. NotFound for a service the server does not know, Unavailable when nothing
-// answers). `scfl health` and the container HEALTHCHECKs use it.
-absl::StatusOr<std::string> CheckHealth(const std::string& address, const std::string& service,
-                                        std::chrono::milliseconds timeout);
+// answers). `scfl health` and the container HEALTHCHECKs use it. `credentials` nullptr: plaintext
+// (a TLS server needs the client's certificate, no token).
+absl::StatusOr<std::string> CheckHealth(
+    const std::string& address, const std::string& service, std::chrono::milliseconds timeout,
+    std::shared_ptr<grpc::ChannelCredentials> credentials = nullptr);
 
 // The serving half of ServeUntilSignal without the signal handling and the stdout line, for
 // tests and for hosts that own their lifetime: the same builder, health service, reflection and
@@ -112,7 +121,8 @@ class RunningServer {
 };
 
 // Starts serving as described above. Errors: InvalidArgument for a malformed listen address or a
-// metrics_port < -1; Unavailable when the address or the metrics port cannot be bound.
+// metrics_port < -1; the errors of MakeServerCredentials (a missing TLS flag or file, a bad token
+// table); Unavailable when the address or the metrics port cannot be bound.
 absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
     const ServeOptions& options, const std::vector<grpc::Service*>& services, Metrics* metrics);
 

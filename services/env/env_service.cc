@@ -270,43 +270,63 @@ absl::Status EnvService::EvaluateDeployment(const pb::EvaluateDeploymentRequest&
 
 EnvGrpcService::EnvGrpcService(EnvApi* impl, Metrics* metrics) : impl_(impl), metrics_(metrics) {}
 
-grpc::Status EnvGrpcService::Configure(grpc::ServerContext*, const pb::ConfigureEnvRequest* request,
+grpc::Status EnvGrpcService::Configure(grpc::ServerContext* context, const pb::ConfigureEnvRequest* request,
                                        pb::ConfigureEnvResponse* response) {
   return ForwardRpc(metrics_, "EnvService", "Configure",
-                    [&] { return impl_->Configure(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "Configure"); !s.ok()) return s;
+                      return impl_->Configure(*request, response);
+                    });
 }
 
-grpc::Status EnvGrpcService::Reset(grpc::ServerContext*, const pb::ResetRequest* request,
+grpc::Status EnvGrpcService::Reset(grpc::ServerContext* context, const pb::ResetRequest* request,
                                    pb::ResetResponse* response) {
   return ForwardRpc(metrics_, "EnvService", "Reset",
-                    [&] { return impl_->Reset(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "Reset"); !s.ok()) return s;
+                      return impl_->Reset(*request, response);
+                    });
 }
 
 grpc::Status EnvGrpcService::Step(
-    grpc::ServerContext*, grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) {
-  return ServeStream(metrics_, "EnvService", "Step", stream,
+    grpc::ServerContext* context, grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) {
+  return ServeStream(metrics_, "EnvService", "Step", context, stream,
                      [&](const pb::StepRequest& request, pb::StepResponse* response) {
+                       std::vector<int> ids;
+                       for (const pb::UavAction& a : request.actions()) ids.push_back(a.uav_id());
+                       if (absl::Status s = RequireSelfOrDriver(*context, "Step", ids); !s.ok()) {
+                         return s;
+                       }
                        return impl_->Step(request, response);
                      });
 }
 
-grpc::Status EnvGrpcService::GetState(grpc::ServerContext*, const pb::GetStateRequest* request,
+grpc::Status EnvGrpcService::GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,
                                       pb::GetStateResponse* response) {
   return ForwardRpc(metrics_, "EnvService", "GetState",
-                    [&] { return impl_->GetState(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireAnyCaller(*context); !s.ok()) return s;
+                      return impl_->GetState(*request, response);
+                    });
 }
 
-grpc::Status EnvGrpcService::GetSteps(grpc::ServerContext*, const pb::GetStepsRequest* request,
+grpc::Status EnvGrpcService::GetSteps(grpc::ServerContext* context, const pb::GetStepsRequest* request,
                                       pb::GetStepsResponse* response) {
   return ForwardRpc(metrics_, "EnvService", "GetSteps",
-                    [&] { return impl_->GetSteps(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireAnyCaller(*context); !s.ok()) return s;
+                      return impl_->GetSteps(*request, response);
+                    });
 }
 
-grpc::Status EnvGrpcService::EvaluateDeployment(grpc::ServerContext*,
+grpc::Status EnvGrpcService::EvaluateDeployment(grpc::ServerContext* context,
                                                 const pb::EvaluateDeploymentRequest* request,
                                                 pb::EvaluateDeploymentResponse* response) {
   return ForwardRpc(metrics_, "EnvService", "EvaluateDeployment",
-                    [&] { return impl_->EvaluateDeployment(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireAnyCaller(*context); !s.ok()) return s;
+                      return impl_->EvaluateDeployment(*request, response);
+                    });
 }
 
 }  // namespace scfl::services

@@ -24,7 +24,8 @@ int main(int argc, char** argv) {
                  ->check(CLI::PositiveNumber);
            },
        .start = [&](Metrics* metrics,
-                    const std::optional<std::string>& yaml) -> absl::StatusOr<Served> {
+                    const std::optional<std::string>& yaml,
+                    const ChannelConfig&) -> absl::StatusOr<Served> {
          auto service = std::make_shared<EnvService>(metrics, absl::Seconds(step_timeout_s));
          if (yaml.has_value()) {
            scfl::v1::ConfigureEnvRequest request;

@@ -8,78 +8,114 @@ namespace {
 
 constexpr const char* kService = "FederationService";  // the label EnvService uses too
 
+// The UAV ids a request speaks for (a learner may only speak for its own).
+template <typename Clients>
+std::vector<int> ClientIds(const Clients& clients) {
+  std::vector<int> ids;
+  for (const auto& c : clients) ids.push_back(c.uav_id());
+  return ids;
+}
+
 }  // namespace
 
 FederationGrpcService::FederationGrpcService(FederationApi* api, Metrics* metrics)
     : api_(api), metrics_(metrics) {}
 
-grpc::Status FederationGrpcService::Configure(grpc::ServerContext*,
+grpc::Status FederationGrpcService::Configure(grpc::ServerContext* context,
                                               const pb::ConfigureFederationRequest* request,
                                               pb::ConfigureFederationResponse* response) {
   return ForwardRpc(metrics_, kService, "Configure",
-                    [&] { return api_->Configure(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "Configure"); !s.ok()) return s;
+                      return api_->Configure(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::Join(grpc::ServerContext*, const pb::JoinRequest* request,
+grpc::Status FederationGrpcService::Join(grpc::ServerContext* context, const pb::JoinRequest* request,
                                          pb::JoinResponse* response) {
   return ForwardRpc(metrics_, kService, "Join",
-                    [&] { return api_->Join(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireSelfOrDriver(*context, "Join", {request->uav_id()}); !s.ok()) return s;
+                      return api_->Join(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::MergeRewardStats(grpc::ServerContext*,
+grpc::Status FederationGrpcService::MergeRewardStats(grpc::ServerContext* context,
                                                      const pb::MergeRewardStatsRequest* request,
                                                      pb::MergeRewardStatsResponse* response) {
   return ForwardRpc(metrics_, kService, "MergeRewardStats",
-                    [&] { return api_->MergeRewardStats(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireSelfOrDriver(*context, "MergeRewardStats", ClientIds(request->clients())); !s.ok()) return s;
+                      return api_->MergeRewardStats(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::ComputeAdvantages(grpc::ServerContext*,
+grpc::Status FederationGrpcService::ComputeAdvantages(grpc::ServerContext* context,
                                                       const pb::ComputeAdvantagesRequest* request,
                                                       pb::ComputeAdvantagesResponse* response) {
   return ForwardRpc(metrics_, kService, "ComputeAdvantages",
-                    [&] { return api_->ComputeAdvantages(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "ComputeAdvantages"); !s.ok()) return s;
+                      return api_->ComputeAdvantages(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::SubmitGradients(grpc::ServerContext*,
+grpc::Status FederationGrpcService::SubmitGradients(grpc::ServerContext* context,
                                                     const pb::SubmitGradientsRequest* request,
                                                     pb::SubmitGradientsResponse* response) {
   return ForwardRpc(metrics_, kService, "SubmitGradients",
-                    [&] { return api_->SubmitGradients(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireSelfOrDriver(*context, "SubmitGradients", ClientIds(request->clients())); !s.ok()) return s;
+                      return api_->SubmitGradients(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::EndTask(grpc::ServerContext*, const pb::EndTaskRequest* request,
+grpc::Status FederationGrpcService::EndTask(grpc::ServerContext* context, const pb::EndTaskRequest* request,
                                             pb::EndTaskResponse* response) {
   return ForwardRpc(metrics_, kService, "EndTask",
-                    [&] { return api_->EndTask(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "EndTask"); !s.ok()) return s;
+                      return api_->EndTask(*request, response);
+                    });
 }
 
 grpc::Status FederationGrpcService::CentralAct(
-    grpc::ServerContext*,
+    grpc::ServerContext* context,
     grpc::ServerReaderWriter<pb::CentralActResponse, pb::CentralActRequest>* stream) {
-  return ServeStream(metrics_, kService, "CentralAct", stream,
+  return ServeStream(metrics_, kService, "CentralAct", context, stream,
                      [&](const pb::CentralActRequest& request, pb::CentralActResponse* response) {
+                       if (absl::Status s = RequireDriver(*context, "CentralAct"); !s.ok()) return s;
                        return api_->CentralAct(request, response);
                      });
 }
 
-grpc::Status FederationGrpcService::Checkpoint(grpc::ServerContext*,
+grpc::Status FederationGrpcService::Checkpoint(grpc::ServerContext* context,
                                                const pb::CheckpointRequest* request,
                                                pb::CheckpointResponse* response) {
   return ForwardRpc(metrics_, kService, "Checkpoint",
-                    [&] { return api_->Checkpoint(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "Checkpoint"); !s.ok()) return s;
+                      return api_->Checkpoint(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::Restore(grpc::ServerContext*, const pb::RestoreRequest* request,
+grpc::Status FederationGrpcService::Restore(grpc::ServerContext* context, const pb::RestoreRequest* request,
                                             pb::RestoreResponse* response) {
   return ForwardRpc(metrics_, kService, "Restore",
-                    [&] { return api_->Restore(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "Restore"); !s.ok()) return s;
+                      return api_->Restore(*request, response);
+                    });
 }
 
-grpc::Status FederationGrpcService::GetStatus(grpc::ServerContext*,
+grpc::Status FederationGrpcService::GetStatus(grpc::ServerContext* context,
                                               const pb::GetFederationStatusRequest* request,
                                               pb::FederationStatus* response) {
   return ForwardRpc(metrics_, kService, "GetStatus",
-                    [&] { return api_->GetStatus(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireAnyCaller(*context); !s.ok()) return s;
+                      return api_->GetStatus(*request, response);
+                    });
 }
 
 }  // namespace scfl::services

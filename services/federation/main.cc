@@ -16,7 +16,8 @@ int main(int argc, char** argv) {
        .config_help = "Run config YAML to configure the GBS with at start",
        .add_options = {},
        .start = [](Metrics* metrics,
-                   const std::optional<std::string>& yaml) -> absl::StatusOr<Served> {
+                   const std::optional<std::string>& yaml,
+                    const ChannelConfig&) -> absl::StatusOr<Served> {
          auto service = std::make_shared<FederationService>(metrics);
          if (yaml.has_value()) {
            scfl::v1::ConfigureFederationRequest request;

@@ -12,79 +12,110 @@ constexpr const char* kService = "LearnerService";  // the label EnvService uses
 LearnerGrpcService::LearnerGrpcService(LearnerApi* api, Metrics* metrics)
     : api_(api), metrics_(metrics) {}
 
-grpc::Status LearnerGrpcService::Configure(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::Configure(grpc::ServerContext* context,
                                            const pb::ConfigureLearnerRequest* request,
                                            pb::ConfigureLearnerResponse* response) {
   return ForwardRpc(metrics_, kService, "Configure",
-                    [&] { return api_->Configure(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "Configure"); !s.ok()) return s;
+                      return api_->Configure(*request, response);
+                    });
 }
 
 grpc::Status LearnerGrpcService::Act(
-    grpc::ServerContext*, grpc::ServerReaderWriter<pb::ActResponse, pb::ActRequest>* stream) {
-  return ServeStream(metrics_, kService, "Act", stream,
+    grpc::ServerContext* context, grpc::ServerReaderWriter<pb::ActResponse, pb::ActRequest>* stream) {
+  return ServeStream(metrics_, kService, "Act", context, stream,
                      [&](const pb::ActRequest& request, pb::ActResponse* response) {
+                       if (absl::Status s = RequireDriver(*context, "Act"); !s.ok()) return s;
                        return api_->Act(request, response);
                      });
 }
 
-grpc::Status LearnerGrpcService::RunSteps(grpc::ServerContext*, const pb::RunStepsRequest* request,
+grpc::Status LearnerGrpcService::RunSteps(grpc::ServerContext* context, const pb::RunStepsRequest* request,
                                           pb::RunStepsResponse* response) {
   return ForwardRpc(metrics_, kService, "RunSteps",
-                    [&] { return api_->RunSteps(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "RunSteps"); !s.ok()) return s;
+                      return api_->RunSteps(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::GetRewardStats(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::GetRewardStats(grpc::ServerContext* context,
                                                 const pb::GetRewardStatsRequest* request,
                                                 pb::GetRewardStatsResponse* response) {
   return ForwardRpc(metrics_, kService, "GetRewardStats",
-                    [&] { return api_->GetRewardStats(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "GetRewardStats"); !s.ok()) return s;
+                      return api_->GetRewardStats(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::NormaliseRewards(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::NormaliseRewards(grpc::ServerContext* context,
                                                   const pb::NormaliseRewardsRequest* request,
                                                   pb::NormaliseRewardsResponse* response) {
   return ForwardRpc(metrics_, kService, "NormaliseRewards",
-                    [&] { return api_->NormaliseRewards(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "NormaliseRewards"); !s.ok()) return s;
+                      return api_->NormaliseRewards(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::SetAdvantages(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::SetAdvantages(grpc::ServerContext* context,
                                                const pb::SetAdvantagesRequest* request,
                                                pb::SetAdvantagesResponse* response) {
   return ForwardRpc(metrics_, kService, "SetAdvantages",
-                    [&] { return api_->SetAdvantages(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "SetAdvantages"); !s.ok()) return s;
+                      return api_->SetAdvantages(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::ComputeUpdate(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::ComputeUpdate(grpc::ServerContext* context,
                                                const pb::ComputeUpdateRequest* request,
                                                pb::ComputeUpdateResponse* response) {
   return ForwardRpc(metrics_, kService, "ComputeUpdate",
-                    [&] { return api_->ComputeUpdate(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "ComputeUpdate"); !s.ok()) return s;
+                      return api_->ComputeUpdate(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::SetActor(grpc::ServerContext*, const pb::SetActorRequest* request,
+grpc::Status LearnerGrpcService::SetActor(grpc::ServerContext* context, const pb::SetActorRequest* request,
                                           pb::SetActorResponse* response) {
   return ForwardRpc(metrics_, kService, "SetActor",
-                    [&] { return api_->SetActor(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "SetActor"); !s.ok()) return s;
+                      return api_->SetActor(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::GetFisher(grpc::ServerContext*, const pb::GetFisherRequest* request,
+grpc::Status LearnerGrpcService::GetFisher(grpc::ServerContext* context, const pb::GetFisherRequest* request,
                                            pb::GetFisherResponse* response) {
   return ForwardRpc(metrics_, kService, "GetFisher",
-                    [&] { return api_->GetFisher(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "GetFisher"); !s.ok()) return s;
+                      return api_->GetFisher(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::EndInterval(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::EndInterval(grpc::ServerContext* context,
                                              const pb::EndIntervalRequest* request,
                                              pb::EndIntervalResponse* response) {
   return ForwardRpc(metrics_, kService, "EndInterval",
-                    [&] { return api_->EndInterval(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireDriver(*context, "EndInterval"); !s.ok()) return s;
+                      return api_->EndInterval(*request, response);
+                    });
 }
 
-grpc::Status LearnerGrpcService::GetStatus(grpc::ServerContext*,
+grpc::Status LearnerGrpcService::GetStatus(grpc::ServerContext* context,
                                            const pb::GetLearnerStatusRequest* request,
                                            pb::LearnerStatus* response) {
   return ForwardRpc(metrics_, kService, "GetStatus",
-                    [&] { return api_->GetStatus(*request, response); });
+                    [&] {
+                      if (absl::Status s = RequireAnyCaller(*context); !s.ok()) return s;
+                      return api_->GetStatus(*request, response);
+                    });
 }
 
 }  // namespace scfl::services

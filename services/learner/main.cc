@@ -30,10 +30,15 @@ int main(int argc, char** argv) {
                             "host:port of the run's scfl-env as this host reaches it (RunSteps); "
                             "default: the address the driver configures");
            },
-       .start = [&](Metrics* metrics,
-                    const std::optional<std::string>& yaml) -> absl::StatusOr<Served> {
-         auto service = std::make_shared<LearnerService>(metrics, LearnerService::EnvConnector{},
-                                                         env_address);
+       .makes_calls = true,
+       .start = [&](Metrics* metrics, const std::optional<std::string>& yaml,
+                    const ChannelConfig& outgoing) -> absl::StatusOr<Served> {
+         // RunSteps reaches the env with this learner's certificate and token.
+         LearnerService::EnvConnector connect =
+             [outgoing](const std::string& address) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
+           return std::make_unique<EnvClient>(MakeChannel(address, outgoing), "env at " + address);
+         };
+         auto service = std::make_shared<LearnerService>(metrics, std::move(connect), env_address);
          if (yaml.has_value()) {
            absl::StatusOr<scfl::experiment::RunConfig> config =
                scfl::experiment::ParseRunConfig(*yaml);

@@ -24,7 +24,9 @@
 #include "core/experiment/strategy.h"
 #include "services/common/clients.h"
 #include "services/platform/remote_ports.h"
+#include "services/platform/dev_credentials.h"
 #include "services/platform/launcher.h"
+#include "services/common/channel_options.h"
 #include "services/platform/progress.h"
 
 namespace scfl::services {
@@ -61,8 +63,9 @@ struct Distributed {
 // A channel to a service once it is reachable; DeadlineExceeded naming it after `wait`.
 absl::StatusOr<std::shared_ptr<grpc::Channel>> Connect(const std::string& name,
                                                        const std::string& address,
+                                                       const ChannelConfig& config,
                                                        std::chrono::milliseconds wait) {
-  std::shared_ptr<grpc::Channel> channel = MakeChannel(address);
+  std::shared_ptr<grpc::Channel> channel = MakeChannel(address, config);
   if (absl::Status s = WaitConnected(channel, name + " at " + address, wait); !s.ok()) return s;
   return channel;
 }
@@ -70,7 +73,8 @@ absl::StatusOr<std::shared_ptr<grpc::Channel>> Connect(const std::string& name,
 constexpr std::chrono::milliseconds kRemoteWait{30'000};
 
 // Connects the clients to services already running at the given addresses.
-absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, Distributed* d) {
+absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, const ChannelConfig& config,
+                           Distributed* d) {
   if (o.env_address.empty() || o.federation_address.empty()) {
     return absl::InvalidArgumentError("remote mode needs --env-address and --federation-address");
   }
@@ -80,17 +84,17 @@ absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, Distribut
                                                    o.learner_addresses.size()));
   }
   absl::StatusOr<std::shared_ptr<grpc::Channel>> env =
-      Connect("env", o.env_address, kRemoteWait);
+      Connect("env", o.env_address, config, kRemoteWait);
   if (!env.ok()) return env.status();
   d->env = std::make_unique<EnvClient>(*env, "env at " + o.env_address);
   absl::StatusOr<std::shared_ptr<grpc::Channel>> fed =
-      Connect("federation", o.federation_address, kRemoteWait);
+      Connect("federation", o.federation_address, config, kRemoteWait);
   if (!fed.ok()) return fed.status();
   d->federation = std::make_unique<FederationClient>(*fed, "federation at " + o.federation_address);
   for (int i = 0; i < num_learners; ++i) {
     const std::string name = absl::StrCat("learner ", i);
     absl::StatusOr<std::shared_ptr<grpc::Channel>> l =
-        Connect(name, o.learner_addresses[i], kRemoteWait);
+        Connect(name, o.learner_addresses[i], config, kRemoteWait);
     if (!l.ok()) return l.status();
     d->learners.push_back(
         std::make_unique<LearnerClient>(*l, name + " at " + o.learner_addresses[i]));
@@ -98,11 +102,28 @@ absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, Distribut
   return absl::OkStatus();
 }
 
-absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Distributed* d) {
-  const std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--metrics-port", "0"};
+// Starts the services on loopback: with the run's throw-away credentials `creds` (mutual TLS, the
+// token table; each learner its own token) or, when creds is null, plaintext (--insecure).
+absl::Status StartDistributed(const std::string& bin_dir, int num_learners,
+                              const DevCredentials* creds, const ChannelConfig& config,
+                              Distributed* d) {
+  std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--metrics-port", "0",
+                                   "--max-message-bytes",
+                                   std::to_string(config.limits.max_message_bytes)};
+  if (creds != nullptr) {
+    args.insert(args.end(), {"--tls-cert", creds->tls().cert, "--tls-key", creds->tls().key,
+                             "--tls-ca", creds->tls().ca, "--tokens", creds->tokens_path()});
+  } else {
+    args.push_back("--insecure");
+  }
+  int learner = 0;
   auto start = [&](const std::string& name, const std::string& binary) -> absl::Status {
+    std::vector<std::string> own = args;
+    if (binary == "scfl-learner" && creds != nullptr) {
+      own.insert(own.end(), {"--token-file", creds->learner_token_path(learner++)});
+    }
     absl::StatusOr<std::unique_ptr<ServiceProcess>> p =
-        ServiceProcess::Start(name, bin_dir + "/" + binary, args);
+        ServiceProcess::Start(name, bin_dir + "/" + binary, own);
     if (!p.ok()) return p.status();
     d->processes.push_back(*std::move(p));
     return absl::OkStatus();
@@ -115,7 +136,7 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Dist
   for (size_t k = 0; k < d->processes.size(); ++k) {
     const ServiceProcess& p = *d->processes[k];
     absl::StatusOr<std::shared_ptr<grpc::Channel>> channel =
-        Connect(p.name(), p.address(), std::chrono::milliseconds(10'000));
+        Connect(p.name(), p.address(), config, std::chrono::milliseconds(10'000));
     if (!channel.ok()) return channel.status();
     const std::string name = absl::StrCat(p.name(), " at ", p.address());
     if (k == 0) {
@@ -127,6 +148,56 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners, Dist
     }
   }
   return absl::OkStatus();
+}
+
+// How the driver reaches the services: the message bound (--max-message-bytes, else derived from
+// the config) and the credentials: a distributed run's throw-away ones (created into *creds) unless
+// --insecure; in remote mode the given certificate and token unless --insecure.
+absl::StatusOr<ChannelConfig> DriverChannel(const PlatformOptions& o,
+                                            const experiment::RunConfig& config,
+                                            const experiment::MethodSpec& method,
+                                            std::unique_ptr<DevCredentials>* creds) {
+  ChannelConfig channel;
+  if (o.max_message_bytes > 0) {
+    channel.limits.max_message_bytes = o.max_message_bytes;
+  } else {
+    absl::StatusOr<int64_t> bytes = MaxMessageBytes(config);
+    if (!bytes.ok()) return bytes.status();
+    channel.limits.max_message_bytes = *bytes;
+  }
+  ClientSecurity security;
+  security.insecure = o.insecure;
+  if (o.insecure && (!o.tls.empty() || !o.token_file.empty())) {
+    return absl::InvalidArgumentError("--insecure cannot be combined with --tls-* or --token-file");
+  }
+  if (!o.insecure && o.mode == RunMode::kDistributed) {
+    if (!o.tls.empty() || !o.token_file.empty()) {
+      return absl::InvalidArgumentError(
+          "distributed mode makes its own credentials: --tls-* and --token-file are for --mode "
+          "remote");
+    }
+    absl::StatusOr<std::unique_ptr<DevCredentials>> c =
+        DevCredentials::Create(experiment::UsesAgents(method) ? config.run.env.num_uavs : 0);
+    if (!c.ok()) return c.status();
+    *creds = *std::move(c);
+    security.tls = (*creds)->tls();
+    security.token = (*creds)->driver_token();
+  } else if (!o.insecure) {
+    security.tls = o.tls;
+    if (o.token_file.empty()) {
+      return absl::InvalidArgumentError(
+          "remote mode needs --token-file (the driver's token) with --tls-cert, --tls-key and "
+          "--tls-ca, or --insecure");
+    }
+    absl::StatusOr<std::string> token = ReadTokenFile(o.token_file);
+    if (!token.ok()) return token.status();
+    security.token = *token;
+  }
+  absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> credentials =
+      MakeChannelCredentials(security);
+  if (!credentials.ok()) return credentials.status();
+  channel.credentials = *credentials;
+  return channel;
 }
 
 // The embedded env port with the step latency recorded (Metrics::RecordEnvStep), as the env
@@ -168,6 +239,18 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     return 2;
   }
   const std::string yaml = experiment::ToYaml(*config);
+  // The transport: the message bound of this config, and the driver's credentials (checked
+  // before anything is written or started).
+  std::unique_ptr<DevCredentials> creds;
+  ChannelConfig channel;
+  if (options.mode != RunMode::kEmbedded) {
+    absl::StatusOr<ChannelConfig> c = DriverChannel(options, *config, *method, &creds);
+    if (!c.ok()) {
+      err << "scfl run: " << c.status().message() << "\n";
+      return 2;
+    }
+    channel = *std::move(c);
+  }
   const std::string dir = options.out_dir.empty()
                               ? absl::StrCat("runs/", config->method, "-seed", config->seed)
                               : options.out_dir;
@@ -218,8 +301,9 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   } else {
     const std::string bin_dir = options.bin_dir.empty() ? ExecutableDir() : options.bin_dir;
     const absl::Status s = options.mode == RunMode::kRemote
-                               ? ConnectRemote(options, agents ? n : 0, &distributed)
-                               : StartDistributed(bin_dir, agents ? n : 0, &distributed);
+                               ? ConnectRemote(options, agents ? n : 0, channel, &distributed)
+                               : StartDistributed(bin_dir, agents ? n : 0, creds.get(), channel,
+                                                  &distributed);
     if (!s.ok()) {
       err << "scfl run: starting the services: " << s.message() << distributed.Casualties()
           << "\n";

@@ -15,6 +15,8 @@
 #include <string>
 #include <vector>
 
+#include "services/common/security.h"
+
 namespace scfl::services {
 
 enum class RunMode { kEmbedded, kDistributed, kRemote };
@@ -33,6 +35,13 @@ struct PlatformOptions {
   // kRemote: host:port of each service (one learner per UAV, in UAV order).
   std::string env_address, federation_address;
   std::vector<std::string> learner_addresses;
+  // Security (services/common/security.h). kDistributed: TLS by default with throw-away
+  // credentials of the run (DevCredentials), or plaintext with `insecure`. kRemote: the driver's
+  // certificate and token (tls and token_file, required) or `insecure`.
+  TlsFiles tls;
+  std::string token_file;  // kRemote: the driver's bearer token
+  bool insecure = false;
+  int64_t max_message_bytes = 0;  // 0: MaxMessageBytes of the config (channel_options.h)
 };
 
 // Runs and returns the process exit code: 0 done, 2 a refused config or option (one line naming

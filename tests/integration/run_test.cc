@@ -10,6 +10,7 @@
 
 #include "core/experiment/evaluation.h"
 #include "core/experiment/method.h"
+#include "services/platform/dev_credentials.h"
 #include "services/platform/launcher.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
@@ -158,23 +159,37 @@ TEST(RunTest, EveryMethodMatchesAcrossModes) {
 }
 
 // Remote mode: services started by someone else (as in deploy/docker-compose.yml), one of them on
-// a Unix socket, give the embedded episodes.
+// a Unix socket, give the embedded episodes — over mutual TLS with per-learner tokens.
 TEST(RunTest, RemoteModeDrivesRunningServices) {
-  auto start = [](const std::string& name, const std::string& bin, const std::string& listen) {
+  absl::StatusOr<std::unique_ptr<services::DevCredentials>> creds =
+      services::DevCredentials::Create(4);
+  ASSERT_TRUE(creds.ok()) << creds.status();
+  const services::TlsFiles& tls = (*creds)->tls();
+  const std::vector<std::string> tls_args = {"--tls-cert", tls.cert, "--tls-key", tls.key,
+                                             "--tls-ca", tls.ca};
+  auto start = [&](const std::string& name, const std::string& bin, const std::string& listen,
+                   std::vector<std::string> extra) {
+    std::vector<std::string> args = {"--listen", listen, "--tokens", (*creds)->tokens_path()};
+    args.insert(args.end(), tls_args.begin(), tls_args.end());
+    args.insert(args.end(), extra.begin(), extra.end());
     absl::StatusOr<std::unique_ptr<services::ServiceProcess>> p =
-        services::ServiceProcess::Start(name, Bin(bin), {"--listen", listen});
+        services::ServiceProcess::Start(name, Bin(bin), args);
     EXPECT_TRUE(p.ok()) << p.status();
     return p.ok() ? *std::move(p) : nullptr;
   };
   const std::string dir = TempDir("remote");
-  auto env = start("env", "scfl-env", "unix:" + dir + "/env.sock");
-  auto fed = start("federation", "scfl-federation", "127.0.0.1:0");
+  WriteFile(dir + "/driver.token", (*creds)->driver_token() + "\n");
+  auto env = start("env", "scfl-env", "unix:" + dir + "/env.sock", {});
+  auto fed = start("federation", "scfl-federation", "127.0.0.1:0", {});
   std::vector<std::unique_ptr<services::ServiceProcess>> learners;
   std::vector<std::string> args = RunArgs(dir + "/run", "remote",
                                           {"--env-address", env ? env->address() : "",
-                                           "--federation-address", fed ? fed->address() : ""});
+                                           "--federation-address", fed ? fed->address() : "",
+                                           "--token-file", dir + "/driver.token"});
+  args.insert(args.end(), tls_args.begin(), tls_args.end());
   for (int i = 0; i < 4; ++i) {
-    learners.push_back(start("learner", "scfl-learner", "127.0.0.1:0"));
+    learners.push_back(start("learner", "scfl-learner", "127.0.0.1:0",
+                             {"--token-file", (*creds)->learner_token_path(i)}));
     ASSERT_TRUE(learners.back());
     args.push_back("--learner-address");
     args.push_back(learners.back()->address());

@@ -31,7 +31,8 @@ constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
 std::unique_ptr<services::ServiceProcess> Start(const std::string& name, const std::string& bin) {
   absl::StatusOr<std::unique_ptr<services::ServiceProcess>> p = services::ServiceProcess::Start(
-      name, Bin(bin), {"--listen", "127.0.0.1:0", "--metrics-port", "0"});
+      name, Bin(bin),
+      {"--listen", "127.0.0.1:0", "--metrics-port", "0", "--insecure", "--reflection"});
   EXPECT_TRUE(p.ok()) << p.status();
   return p.ok() ? *std::move(p) : nullptr;
 }
