@@ -36,7 +36,9 @@ USER scfl
 WORKDIR /opt/scfl
 # Each service listens on 0.0.0.0:50051 and exposes /metrics on 9100 (see docker-compose.yml).
 EXPOSE 50051 9100
-# grpc.health.v1 of the server on 50051 (compose names the service: --service scfl.v1.EnvService).
+# grpc.health.v1 of the server on 50051 (compose names the service: --service scfl.v1.EnvService,
+# and gives the TLS files). A TLS service needs the client certificate: set SCFL_HEALTH_ARGS to
+# "--tls-cert /certs/NAME.pem --tls-key /certs/NAME.key --tls-ca /certs/ca.pem".
 HEALTHCHECK --interval=5s --timeout=3s --start-period=5s --retries=3 \
-  CMD ["scfl", "health", "127.0.0.1:50051", "--timeout", "2"]
+  CMD scfl health 127.0.0.1:50051 --timeout 2 $SCFL_HEALTH_ARGS
 CMD ["scfl", "--help"]

@@ -7,12 +7,21 @@
 #   SCFL_UID=$(id -u) SCFL_GID=$(id -g) docker compose -f deploy/docker-compose.yml up --build \
 #       --exit-code-from driver     # the stack stops when the driver is done, with its status
 #
+# Every gRPC link is mutual TLS with per-learner tokens (docs/reliability.md, "Security"): make the
+# development credentials first, into deploy/certs (mounted read-only at /certs):
+#
+#   scripts/dev-certs.sh deploy/certs   # CA, a certificate per service, the token table
+#
+# The files are 0600 and owned by you, so the services run as SCFL_UID/SCFL_GID too. Only the
+# metrics endpoints (9100) are plain HTTP, for Prometheus on the compose network.
 # The driver starts only once every service answers its gRPC health check (scfl health), and
 # Grafana once Prometheus is ready. tests/deploy/compose_local_test.py starts this same topology
 # as local processes from the commands below (parsed from this file), so keep them runnable.
 x-service: &service
   image: scfl:0.1.0
   restart: unless-stopped
+  user: "${SCFL_UID:-10001}:${SCFL_GID:-10001}"
+  volumes: ["./certs:/certs:ro"]
   healthcheck: &health
     test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--timeout", "2"]
     interval: 5s
@@ -27,28 +36,68 @@ services:
       context: ..
       dockerfile: deploy/Dockerfile
       args: {SCFL_GIT_COMMIT: "${SCFL_GIT_COMMIT:-unknown}"}
-    command: ["scfl-env", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
+    command: ["scfl-env", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
+              "--tls-cert", "/certs/env.pem", "--tls-key", "/certs/env.key", "--tls-ca", "/certs/ca.pem",
+              "--tokens", "/certs/tokens"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.EnvService",
-             "--timeout", "2"]
+             "--timeout", "2", "--tls-cert", "/certs/env.pem", "--tls-key", "/certs/env.key",
+             "--tls-ca", "/certs/ca.pem"]
   federation:
     <<: *service
-    command: ["scfl-federation", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
+    command: ["scfl-federation", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
+              "--tls-cert", "/certs/federation.pem", "--tls-key", "/certs/federation.key", "--tls-ca", "/certs/ca.pem",
+              "--tokens", "/certs/tokens"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.FederationService",
-             "--timeout", "2"]
-  learner-0: &learner
+             "--timeout", "2", "--tls-cert", "/certs/federation.pem", "--tls-key", "/certs/federation.key",
+             "--tls-ca", "/certs/ca.pem"]
+  learner-0:
     <<: *service
-    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-port", "9100"]
+    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
+              "--tls-cert", "/certs/learner-0.pem", "--tls-key", "/certs/learner-0.key", "--tls-ca", "/certs/ca.pem",
+              "--tokens", "/certs/tokens", "--token-file",
+              "/certs/learner-0.token"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
-             "--timeout", "2"]
-  learner-1: *learner
-  learner-2: *learner
-  learner-3: *learner
+             "--timeout", "2", "--tls-cert", "/certs/learner-0.pem", "--tls-key", "/certs/learner-0.key",
+             "--tls-ca", "/certs/ca.pem"]
+  learner-1:
+    <<: *service
+    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
+              "--tls-cert", "/certs/learner-1.pem", "--tls-key", "/certs/learner-1.key", "--tls-ca", "/certs/ca.pem",
+              "--tokens", "/certs/tokens", "--token-file",
+              "/certs/learner-1.token"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
+             "--timeout", "2", "--tls-cert", "/certs/learner-1.pem", "--tls-key", "/certs/learner-1.key",
+             "--tls-ca", "/certs/ca.pem"]
+  learner-2:
+    <<: *service
+    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
+              "--tls-cert", "/certs/learner-2.pem", "--tls-key", "/certs/learner-2.key", "--tls-ca", "/certs/ca.pem",
+              "--tokens", "/certs/tokens", "--token-file",
+              "/certs/learner-2.token"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
+             "--timeout", "2", "--tls-cert", "/certs/learner-2.pem", "--tls-key", "/certs/learner-2.key",
+             "--tls-ca", "/certs/ca.pem"]
+  learner-3:
+    <<: *service
+    command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
+              "--tls-cert", "/certs/learner-3.pem", "--tls-key", "/certs/learner-3.key", "--tls-ca", "/certs/ca.pem",
+              "--tokens", "/certs/tokens", "--token-file",
+              "/certs/learner-3.token"]
+    healthcheck:
+      <<: *health
+      test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
+             "--timeout", "2", "--tls-cert", "/certs/learner-3.pem", "--tls-key", "/certs/learner-3.key",
+             "--tls-ca", "/certs/ca.pem"]
   driver:
     image: scfl:0.1.0
     restart: "no"
@@ -66,9 +115,11 @@ services:
               "--learner-address", "learner-0:50051", "--learner-address", "learner-1:50051",
               "--learner-address", "learner-2:50051", "--learner-address", "learner-3:50051",
               "--metrics-host", "0.0.0.0", "--metrics-port", "9100", "--final-scrape-wait", "15",
-              "--out", "/runs/quick-scfl", "--no-progress"]
+              "--out", "/runs/quick-scfl", "--no-progress",
+              "--tls-cert", "/certs/driver.pem", "--tls-key", "/certs/driver.key",
+              "--tls-ca", "/certs/ca.pem", "--token-file", "/certs/driver.token"]
     healthcheck: {disable: true}
-    volumes: ["../runs:/runs"]
+    volumes: ["../runs:/runs", "./certs:/certs:ro"]
   prometheus:
     image: prom/prometheus:v2.42.0
     command: ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus"]

@@ -3,7 +3,8 @@
 Every service whose command is an SCFL binary is started on loopback from its compose `command`
 (the binary from the build tree; `0.0.0.0:50051` and `--metrics-port 9100` become free loopback
 ports; a peer's `NAME:50051` becomes NAME's address; `/runs` a temporary folder; relative paths
-resolve against the source tree, which the image copies to its WORKDIR), its compose healthcheck is
+resolve against the source tree, which the image copies to its WORKDIR; `/certs` a folder made by
+scripts/dev-certs.sh), its compose healthcheck is
 run the same way until it passes, and `depends_on: condition: service_healthy` is honoured before
 the driver starts. deploy/prometheus.yml becomes a loopback config with the same jobs and labels.
 So the compose file and what the tests run cannot drift apart.
@@ -48,6 +49,10 @@ class Topology:
         self.driver_metrics_port = None
         self.runs = os.path.join(tmp, "runs")
         os.makedirs(self.runs, exist_ok=True)
+        # The credentials the compose file mounts at /certs, made as deploy/README.md says.
+        self.certs = os.path.join(tmp, "certs")
+        subprocess.run([os.path.join(source, "scripts", "dev-certs.sh"), self.certs],
+                       check=True, capture_output=True)
 
     # The compose names of the SCFL services and the driver, in file order.
     def scfl_services(self):
@@ -75,6 +80,8 @@ class Topology:
                 a = "127.0.0.1"
             elif a.startswith("/runs/"):
                 a = os.path.join(self.runs, a[len("/runs/"):])
+            elif a.startswith("/certs/"):
+                a = os.path.join(self.certs, a[len("/certs/"):])
             out.append(a)
         return out
 

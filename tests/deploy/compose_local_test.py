@@ -54,8 +54,16 @@ class ComposeFileTest(unittest.TestCase):
         self.assertEqual(len(grpc_services), 6)
         names = {"scfl-env": "scfl.v1.EnvService", "scfl-federation": "scfl.v1.FederationService",
                  "scfl-learner": "scfl.v1.LearnerService"}
+        for n in grpc_services + [driver]:
+            # Mutual TLS by default (docs/reliability.md): certificates, and tokens for callers.
+            command = self.services[n]["command"]
+            self.assertNotIn("--insecure", command, n)
+            for flag in ("--tls-cert", "--tls-key", "--tls-ca"):
+                self.assertIn(flag, command, n)
+            self.assertIn("--tokens" if n != driver else "--token-file", command, n)
         for n in grpc_services:
             test = self.services[n]["healthcheck"]["test"]
+            self.assertIn("--tls-cert", test, n)
             self.assertEqual(test[:3], ["CMD", "scfl", "health"], n)
             self.assertIn(names[self.services[n]["command"][0]], test, n)
             self.assertEqual(self.services[driver]["depends_on"][n],

@@ -146,7 +146,15 @@ class DashboardTest(unittest.TestCase):
             self.assertTrue(wait_for(services_scraped, 30), "prometheus never scraped the services")
             start = time.time()
             # One failing call, so that the errors panel has a series.
-            with scfl_client.EnvClient(topo.ports["env"][0]) as env:
+            # (Over mutual TLS with the driver's credentials, as every compose link.)
+            address = topo.ports["env"][0]
+            with open(os.path.join(topo.certs, "driver.token")) as f:
+                token = f.read().strip()
+            channel = scfl_client.tls_channel(
+                address, ca=os.path.join(topo.certs, "ca.pem"),
+                cert=os.path.join(topo.certs, "driver.pem"),
+                key=os.path.join(topo.certs, "driver.key"), token=token)
+            with scfl_client.EnvClient(address, channel=channel) as env:
                 with self.assertRaises(scfl_client.ServiceError):
                     env.evaluate_deployment("{\"environment\": \"urban\"")
             argv = topo.start_driver()

@@ -33,7 +33,7 @@ class PythonClientTest(unittest.TestCase):
     @classmethod
     def setUpClass(cls):
         cls.tmp = tempfile.mkdtemp(prefix="scfl_pyclient_")
-        cls.env = Service([os.path.join(BIN, "scfl-env"), "--listen", "127.0.0.1:0"], "env",
+        cls.env = Service([os.path.join(BIN, "scfl-env"), "--listen", "127.0.0.1:0", "--insecure"], "env",
                           cls.tmp)
 
     @classmethod

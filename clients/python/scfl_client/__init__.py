@@ -18,6 +18,7 @@ from .client import (  # noqa: E402
     LearnerClient,
     ServiceError,
     check_health,
+    tls_channel,
 )
 from .parallel_env import ScflParallelEnv  # noqa: E402
 
@@ -28,4 +29,5 @@ __all__ = [
     "ScflParallelEnv",
     "ServiceError",
     "check_health",
+    "tls_channel",
 ]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import queue
-from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Union
+from typing import Any, Iterable, Iterator, Mapping, Optional, Sequence, Tuple, Union
 
 import grpc
 
@@ -34,6 +34,22 @@ class ServiceError(RuntimeError):
         self.code = error.code()
         self.details = error.details()
         super().__init__(f"{where}: {rpc}: {self.code.name}: {self.details}")
+
+
+def tls_channel(address: str, ca: str, cert: str, key: str, token: Optional[str] = None,
+                options: Sequence[Tuple[str, Any]] = ()) -> grpc.Channel:
+    """A mutual-TLS channel to a service started with --tls-cert/--tls-key/--tls-ca (PEM file
+    paths: the CA the service chains to, this client's certificate and key) that sends `token`
+    (the caller's bearer token, e.g. scripts/dev-certs.sh's driver.token) on every call. Pass it
+    as `channel=` to EnvClient & co."""
+    def read(path: str) -> bytes:
+        with open(path, "rb") as f:
+            return f.read()
+    creds = grpc.ssl_channel_credentials(root_certificates=read(ca), private_key=read(key),
+                                         certificate_chain=read(cert))
+    if token:
+        creds = grpc.composite_channel_credentials(creds, grpc.access_token_call_credentials(token))
+    return grpc.secure_channel(address, creds, options=list(options))
 
 
 def check_health(address: str, service: str = "", timeout: float = 5.0) -> str:
