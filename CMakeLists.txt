@@ -13,6 +13,8 @@ endif()
 
 # -march=native speeds up the Eigen kernels; switch it off for portable binaries (docker images).
 option(SCFL_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
+# libFuzzer harnesses (tests/fuzz, docs/reliability.md): needs clang; the `fuzz` preset sets it up.
+option(SCFL_FUZZ "Build the fuzz harnesses with libFuzzer (clang, ASan, UBSan)" OFF)
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(SCFL_NATIVE)
   add_compile_options(-march=native)

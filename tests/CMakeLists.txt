@@ -117,3 +117,8 @@ if(experiments_test_srcs AND TARGET scfl_cli)
                    ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/scfl)
   set_tests_properties(Experiments.KilledSweepResumesToTheSameReport PROPERTIES LABELS experiments)
 endif()
+
+# Fuzz harnesses (tests/fuzz), label `fuzz`: replay builds here, libFuzzer ones with -DSCFL_FUZZ=ON.
+if(TARGET scfl_platform)
+  add_subdirectory(fuzz)
+endif()

@@ -1,0 +1,39 @@
+# Fuzz harnesses (tests/fuzz/*_fuzz.cc, docs/reliability.md "Fuzzing"), label `fuzz`.
+#  - Main build (g++): NAME_replay = the harness + standalone_main.cc: its seeds and a bounded count
+#    of random mutations, seconds per harness (ctest -L fuzz).
+#  - -DSCFL_FUZZ=ON with clang (the `fuzz` preset, build-fuzz/): fuzz_NAME = the harness with
+#    libFuzzer, ASan and UBSan; ctest -L fuzz runs each 20,000 iterations from its seeds, and
+#    scripts/fuzz.sh runs 1,000,000 each.
+set(SCFL_FUZZ_HARNESSES convert env_requests federation_requests learner_requests scenario_json
+    config_yaml)
+set(SCFL_FUZZ_RUNS 20000 CACHE STRING "libFuzzer iterations per harness in ctest (SCFL_FUZZ)")
+set(SCFL_FUZZ_REPLAY_RUNS 3000 CACHE STRING "Mutations per harness in ctest (main build)")
+add_custom_target(fuzz_all)
+foreach(h ${SCFL_FUZZ_HARNESSES})
+  if(SCFL_FUZZ)
+    set(target fuzz_${h})
+    add_executable(${target} ${CMAKE_CURRENT_SOURCE_DIR}/${h}_fuzz.cc)
+    target_link_options(${target} PRIVATE -fsanitize=fuzzer)
+    target_compile_definitions(${target} PRIVATE SCFL_LIBFUZZER)
+  else()
+    set(target fuzz_${h}_replay)
+    add_executable(${target} ${CMAKE_CURRENT_SOURCE_DIR}/${h}_fuzz.cc
+                   ${CMAKE_CURRENT_SOURCE_DIR}/standalone_main.cc)
+  endif()
+  target_link_libraries(${target} PRIVATE scfl_platform nlohmann_json::nlohmann_json)
+  target_compile_definitions(${target} PRIVATE SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(fuzz_all ${target})
+  if(SCFL_FUZZ)
+    # The corpus starts from the harness's own seeds (FuzzSeeds, LLVMFuzzerInitialize).
+    set(corpus ${CMAKE_CURRENT_BINARY_DIR}/corpus/${h})
+    add_test(NAME Fuzz.${h}
+             COMMAND ${CMAKE_COMMAND} -E env ASAN_OPTIONS=detect_leaks=0
+                     $<TARGET_FILE:${target}> -runs=${SCFL_FUZZ_RUNS} -max_len=65536
+                     -timeout=10 -rss_limit_mb=4096 ${corpus})
+    set_tests_properties(Fuzz.${h} PROPERTIES LABELS fuzz TIMEOUT 600)
+    file(MAKE_DIRECTORY ${corpus})
+  else()
+    add_test(NAME Fuzz.${h}.Replay COMMAND ${target} --runs ${SCFL_FUZZ_REPLAY_RUNS})
+    set_tests_properties(Fuzz.${h}.Replay PROPERTIES LABELS fuzz TIMEOUT 300)
+  endif()
+endforeach()
