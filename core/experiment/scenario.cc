@@ -34,7 +34,7 @@ absl::StatusOr<env::Deployment> ParseScenario(const std::string& text) {
   json doc;
   try {
     doc = json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {
     return Bad(absl::StrCat("malformed JSON: ", absl::StrReplaceAll(e.what(), {{"\n", " "}})));
   }
   if (!doc.is_object()) return Bad("malformed scenario: the top level must be a JSON object");

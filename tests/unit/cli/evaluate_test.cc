@@ -94,6 +94,16 @@ TEST(Evaluate, BadInputIsRefusedWithOneLineNamingTheProblem) {
                 "uav_speeds_mps[0]");
 }
 
+// Found by the scenario_json fuzz harness (docs/reliability.md): a number beyond double's range
+// made nlohmann throw out_of_range past the parser's catch, which killed `scfl evaluate` and, in
+// EvaluateDeployment, the scfl-env process.
+TEST(Evaluate, ANumberBeyondDoublesRangeIsRefusedNotThrown) {
+  ExpectRefused(R"({"environment": "urban", "uavs": [[1e3000, 0, 100]], "users": [[0, 0]]})",
+                "number overflow");
+  ExpectRefused(R"({"environment": "urban", "uavs": [], "users": [[-1e400, 0]]})",
+                "malformed JSON");
+}
+
 TEST(Evaluate, BinaryReadsStdinAndExitsNonZeroOnBadInput) {
   const std::string bin = std::string(SCFL_BIN_DIR) + "/scfl";
   const std::string ok_cmd = "echo '{\"environment\":\"urban\",\"uavs\":[[1500,1500,100]],\"users\":[[1500,1500]]}' | " +
