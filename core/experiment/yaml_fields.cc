@@ -1,8 +1,11 @@
 #include "core/experiment/yaml_fields.h"
 
 #include <algorithm>
+#include <sstream>
 
 #include "absl/strings/str_split.h"
+#include "yaml-cpp/eventhandler.h"
+#include "yaml-cpp/parser.h"
 
 namespace scfl::experiment::yaml_fields {
 namespace {
@@ -27,16 +30,41 @@ YAML::Node Child(const YAML::Node& n, const std::string& seg) {
   return YAML::Node(YAML::NodeType::Undefined);
 }
 
+// Counts documents and builds nothing (ParseYaml's bounded document count).
+class IgnoreEvents final : public YAML::EventHandler {
+ public:
+  void OnDocumentStart(const YAML::Mark&) override {}
+  void OnDocumentEnd() override {}
+  void OnNull(const YAML::Mark&, YAML::anchor_t) override {}
+  void OnAlias(const YAML::Mark&, YAML::anchor_t) override {}
+  void OnScalar(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                const std::string&) override {}
+  void OnSequenceStart(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                       YAML::EmitterStyle::value) override {}
+  void OnSequenceEnd() override {}
+  void OnMapStart(const YAML::Mark&, const std::string&, YAML::anchor_t,
+                  YAML::EmitterStyle::value) override {}
+  void OnMapEnd() override {}
+};
+
 }  // namespace
 
 absl::StatusOr<YAML::Node> ParseYaml(std::string_view text) {
   try {
-    std::vector<YAML::Node> docs = YAML::LoadAll(std::string(text));
-    if (docs.size() > 1) {
+    // At most two documents are looked at: YAML::LoadAll never ends on some inputs (Debian's
+    // yaml-cpp 0.7 yields an empty document forever for a stray ',' at the top level, growing
+    // a vector until memory runs out; found by tests/fuzz/config_yaml_fuzz.cc).
+    std::stringstream in{std::string(text)};
+    YAML::Parser parser(in);
+    IgnoreEvents ignore;
+    int docs = 0;
+    while (docs < 2 && parser.HandleNextDocument(ignore)) ++docs;
+    if (docs > 1) {
       return absl::InvalidArgumentError(
-          absl::StrCat("the text holds ", docs.size(), " YAML documents; expected one"));
+          "the text holds 2 YAML documents or more (or a stray ',' at the top level); "
+          "expected one");
     }
-    return docs.empty() ? YAML::Node(YAML::NodeType::Null) : docs[0];
+    return docs == 0 ? YAML::Node(YAML::NodeType::Null) : YAML::Load(std::string(text));
   } catch (const YAML::ParserException& e) {
     return absl::InvalidArgumentError(absl::StrCat("YAML syntax error at line ", e.mark.line + 1,
                                                    ", column ", e.mark.column + 1, ": ", e.msg));

@@ -234,6 +234,18 @@ TEST(ConfigTest, SyntaxErrorsNameTheLine) {
   EXPECT_THAT(ErrorOf("a: 1\n---\nb: 2\n"), HasSubstr("2 YAML documents"));
 }
 
+// Found by tests/fuzz/config_yaml_fuzz.cc: yaml-cpp's LoadAll never ends on a stray top-level ','
+// (it yields empty documents until memory runs out: std::bad_alloc, or the OOM killer on a
+// service that got it in a Configure). It is refused in bounded time and memory instead.
+TEST(ConfigTest, AStrayTopLevelCommaIsRefusedNotLoopedOn) {
+  for (const std::string text : {",", ", a", ",0.80..0.users.num_users=40\nrun: {method: x}"}) {
+    EXPECT_THAT(ErrorOf(text), HasSubstr("expected one")) << text;
+  }
+  // A single document still parses, a comment-only text is the empty config.
+  EXPECT_TRUE(ParseRunConfig("run: {method: fed_mappo}\n").ok());
+  EXPECT_TRUE(ParseRunConfig("# nothing\n").ok());
+}
+
 // ---------------------------------------------------------------------------------------------
 // --set overrides
 
