@@ -3,3 +3,15 @@ file(GLOB bench_srcs CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*_bench.cc)
 add_executable(scfl-bench ${bench_srcs})
 target_link_libraries(scfl-bench PRIVATE scfl_experiment scfl_platform benchmark::benchmark_main)
 target_compile_definitions(scfl-bench PRIVATE SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# scfl-load: 64 concurrent learner clients against one scfl-federation (docs/reliability.md, "Load");
+# its short version is the ctest Load.SixtyFourLearnersEveryRoundCompletes (label `load`).
+add_executable(scfl-load load_main.cc)
+target_link_libraries(scfl-load PRIVATE scfl_platform)
+target_compile_definitions(scfl-load PRIVATE SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(scfl-load scfl-federation)
+if(BUILD_TESTING)
+  add_test(NAME Load.SixtyFourLearnersEveryRoundCompletes
+           COMMAND scfl-load --learners 64 --rounds 3 --stalled 4 --idle-timeout 2)
+  set_tests_properties(Load.SixtyFourLearnersEveryRoundCompletes PROPERTIES LABELS load TIMEOUT 300)
+endif()
