@@ -15,3 +15,14 @@ if(BUILD_TESTING)
            COMMAND scfl-load --learners 64 --rounds 3 --stalled 4 --idle-timeout 2)
   set_tests_properties(Load.SixtyFourLearnersEveryRoundCompletes PROPERTIES LABELS load TIMEOUT 300)
 endif()
+
+# scfl-rpc-mutate: random and mutated requests to every RPC of the live services over TLS
+# (docs/reliability.md, "Fuzzing"); the short version is a ctest (label `fuzz`).
+add_executable(scfl-rpc-mutate rpc_mutation_main.cc)
+target_link_libraries(scfl-rpc-mutate PRIVATE scfl_platform)
+target_compile_definitions(scfl-rpc-mutate PRIVATE SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(scfl-rpc-mutate scfl-env scfl-federation scfl-learner)
+if(BUILD_TESTING)
+  add_test(NAME Fuzz.LiveServicesRandomAndMutatedRequests COMMAND scfl-rpc-mutate --requests 24)
+  set_tests_properties(Fuzz.LiveServicesRandomAndMutatedRequests PROPERTIES LABELS fuzz TIMEOUT 600)
+endif()
