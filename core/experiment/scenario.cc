@@ -6,6 +6,7 @@
 #include <nlohmann/json.hpp>
 
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_replace.h"
 
 namespace scfl::experiment {
@@ -14,6 +15,23 @@ namespace {
 using nlohmann::json;
 
 absl::Status Bad(const std::string& msg) { return absl::InvalidArgumentError(msg); }
+
+// The same status with control characters escaped (\n, \xHH): a refusal is one line even when it
+// quotes a string of the scenario that holds a newline (found by tests/fuzz/scenario_json_fuzz.cc).
+absl::Status OneLine(const absl::Status& s) {
+  std::string out;
+  for (const char c : s.message()) {
+    const auto u = static_cast<unsigned char>(c);
+    if (c == '\n') {
+      out += "\\n";
+    } else if (u < 0x20 || u == 0x7f) {
+      out += absl::StrCat("\\x", absl::Hex(u, absl::kZeroPad2));
+    } else {
+      out += c;
+    }
+  }
+  return absl::Status(s.code(), out);
+}
 
 absl::StatusOr<std::vector<double>> NumberList(const json& v, const std::string& key, size_t arity) {
   if (!v.is_array()) return Bad(absl::StrCat(key, ": must be an array"));
@@ -102,10 +120,10 @@ std::string ResultToJson(const env::DeploymentResult& r) {
 
 absl::StatusOr<std::string> EvaluateScenarioJson(const std::string& json_text) {
   absl::StatusOr<env::Deployment> scenario = ParseScenario(json_text);
-  if (!scenario.ok()) return scenario.status();
+  if (!scenario.ok()) return OneLine(scenario.status());
   absl::StatusOr<env::DeploymentResult> result =
       env::EvaluateDeployment(*scenario, env::SwarmConfig{});
-  if (!result.ok()) return result.status();
+  if (!result.ok()) return OneLine(result.status());
   return ResultToJson(*result);
 }
 

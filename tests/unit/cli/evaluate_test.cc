@@ -104,6 +104,15 @@ TEST(Evaluate, ANumberBeyondDoublesRangeIsRefusedNotThrown) {
                 "malformed JSON");
 }
 
+// Found by the scenario_json fuzz harness: a string holding a newline, quoted in the refusal,
+// made it span two lines.
+TEST(Evaluate, ARefusalQuotingANewlineStaysOneLine) {
+  const Outcome o = RunCli(R"({"environment": "dense\nurban", "uavs": [], "users": [[0, 0]]})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.err.find("dense\\nurban"), std::string::npos) << o.err;
+  EXPECT_EQ(o.err.find('\n'), o.err.size() - 1) << o.err;  // the one line's own end
+}
+
 TEST(Evaluate, BinaryReadsStdinAndExitsNonZeroOnBadInput) {
   const std::string bin = std::string(SCFL_BIN_DIR) + "/scfl";
   const std::string ok_cmd = "echo '{\"environment\":\"urban\",\"uavs\":[[1500,1500,100]],\"users\":[[1500,1500]]}' | " +
