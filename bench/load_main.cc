@@ -229,10 +229,11 @@ int main(int argc, char** argv) {
   }
   for (int fd : stuck_sockets) close(fd);
 
-  std::vector<double> all;
+  std::vector<double> all, warm;  // warm: without each learner's first round (TLS handshake)
   int total = 0, failed = 0;
   for (int i = 0; i < o.learners; ++i) {
     all.insert(all.end(), latencies[i].begin(), latencies[i].end());
+    if (latencies[i].size() > 1) warm.insert(warm.end(), latencies[i].begin() + 1, latencies[i].end());
     total += completed[i];
     if (!errors[i].empty()) {
       ++failed;
@@ -244,11 +245,13 @@ int main(int argc, char** argv) {
       "%d stuck clients (%zu streams, %zu raw connections)\n"
       "rounds completed: %d / %d (%d learners failed) in %.1f s, %.1f rounds/s\n"
       "round latency (Join + SubmitGradients), ms: p50 %.1f  p90 %.1f  p99 %.1f  max %.1f\n"
+      "  without each learner's first round (connection + TLS handshake): p50 %.1f  p99 %.1f\n"
       "federation RSS: %.1f MiB at start, %.1f MiB peak, %.1f MiB at end\n"
       "stuck streams cancelled by the server's idle timeout (%d s): %d / %zu\n",
       o.learners, o.rounds, o.stalled, stuck_streams.size(), stuck_sockets.size(), total,
       o.learners * o.rounds, failed, wall_s, total / wall_s, Percentile(all, 0.5),
-      Percentile(all, 0.9), Percentile(all, 0.99), Percentile(all, 1.0), rss_start_kb / 1024.0,
+      Percentile(all, 0.9), Percentile(all, 0.99), Percentile(all, 1.0), Percentile(warm, 0.5),
+      Percentile(warm, 0.99), rss_start_kb / 1024.0,
       rss_peak_kb / 1024.0, rss_end_kb / 1024.0, o.idle_timeout_s, cancelled, stuck_streams.size());
   const bool ok = total == o.learners * o.rounds && cancelled == static_cast<int>(stuck_streams.size());
   return ok ? 0 : 1;
