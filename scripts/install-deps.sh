@@ -11,6 +11,8 @@ PACKAGES=(
   libgtest-dev libgmock-dev googletest libbenchmark-dev
   prometheus python3-matplotlib
   python3-grpcio python3-protobuf python3-yaml docker-compose
+  openssl libssl-dev            # mutual TLS: scripts/dev-certs.sh, scfl run's throw-away credentials
+  clang libclang-rt-dev         # the libFuzzer harnesses (cmake --preset fuzz, scripts/fuzz.sh)
 )
 
 # The Kubernetes API schemas for the manifest test of `scfl sweep --emit-k8s` (tests/unit/cli/experiments):
