@@ -2,8 +2,8 @@
 // requests: a G-MAPPO federation (scfl, configs/smoke.yaml: N = 4, K = 5) for Join,
 // MergeRewardStats, ComputeAdvantages, SubmitGradients, EndTask, Restore (the checkpoint parser)
 // and GetStatus, and a static K-means one for CentralAct. Selector byte: the RPC. Properties: no
-// crash, only documented codes, and a refused call changes nothing (Checkpoint bytes before ==
-// after), as the header promises.
+// crash, only documented codes, and a refused call changes nothing (status before == after, and
+// the Checkpoint bytes on every 8th input), as the header promises.
 #include <fstream>
 #include <sstream>
 
@@ -56,16 +56,30 @@ const std::string& Initial() {
   return *s;
 }
 
+std::string Status(FederationService& f) {
+  pb::FederationStatus s;
+  f.GetStatus({}, &s).IgnoreError();
+  return s.SerializeAsString();
+}
+
+// The whole checkpoint is compared on every 8th input (its serialisation costs more than most
+// calls); the status (rounds, anchors, EWC tasks) on every one.
 template <typename Request, typename Response, typename Rpc>
 void Run(FederationService& f, const std::string& body, const char* name, Rpc rpc,
          bool check_unchanged = true) {
+  static int count = 0;
   Request req;
   if (!req.ParseFromString(body)) return;
-  const std::string before = check_unchanged ? Ckpt(f) : "";
+  const bool full = check_unchanged && ++count % 8 == 0;
+  const std::string before = full ? Ckpt(f) : "";
+  const std::string status = check_unchanged ? Status(f) : "";
   Response resp;
   const absl::Status s = (f.*rpc)(req, &resp);
   RequireDocumentedCode(s, name);
-  if (!s.ok() && check_unchanged) Require(Ckpt(f) == before, name);
+  if (!s.ok() && check_unchanged) {
+    Require(Status(f) == status, name);
+    if (full) Require(Ckpt(f) == before, name);
+  }
 }
 
 }  // namespace
@@ -73,11 +87,29 @@ void Run(FederationService& f, const std::string& body, const char* name, Rpc rp
 extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static int count = 0;
   FederationService& gbs = Gbs();
-  // Every 256 inputs back to the start, so accepted rounds do not drift the state for good.
+  Initial();  // taken before the first fuzzed call
+  // Every 256 inputs: whatever state the accepted calls built, its checkpoint restores; then back
+  // to the start, so accepted rounds do not drift the state for good.
   if (++count % 256 == 0) {
     pb::RestoreRequest r;
-    r.set_state(Initial());
     pb::RestoreResponse rr;
+    r.set_state(Ckpt(gbs));
+    const absl::Status current = gbs.Restore(r, &rr);
+    // Known, handed to issue 10 (huge numbers in request validation; docs/reliability.md): finite
+    // but huge reward statistics (|mean| ~ 1e308) are accepted by MergeRewardStats and overflow
+    // the merged GDPO statistics to Inf, which Restore then refuses. Counted, not a crash here.
+    static int known = 0;
+    const bool overflow = !current.ok() &&
+                          std::string(current.message()).find("NaN or Inf") != std::string::npos;
+    if (overflow && known++ == 0) {
+      std::fprintf(stderr, "known issue (reported once): Restore(Checkpoint()): %s\n",
+                   std::string(current.message()).c_str());
+    }
+    if (!current.ok() && !overflow) {
+      std::fprintf(stderr, "Restore(Checkpoint()): %s\n", std::string(current.message()).c_str());
+    }
+    Require(current.ok() || overflow, "a checkpoint of the current state does not restore");
+    r.set_state(Initial());
     Require(gbs.Restore(r, &rr).ok(), "restore of the initial checkpoint");
   }
   const scfl::fuzz::Input in = scfl::fuzz::Split(data, size);
