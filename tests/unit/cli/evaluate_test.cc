@@ -94,6 +94,25 @@ TEST(Evaluate, BadInputIsRefusedWithOneLineNamingTheProblem) {
                 "uav_speeds_mps[0]");
 }
 
+// Found by the scenario_json fuzz harness (docs/reliability.md): a number beyond double's range
+// made nlohmann throw out_of_range past the parser's catch, which killed `scfl evaluate` and, in
+// EvaluateDeployment, the scfl-env process.
+TEST(Evaluate, ANumberBeyondDoublesRangeIsRefusedNotThrown) {
+  ExpectRefused(R"({"environment": "urban", "uavs": [[1e3000, 0, 100]], "users": [[0, 0]]})",
+                "number overflow");
+  ExpectRefused(R"({"environment": "urban", "uavs": [], "users": [[-1e400, 0]]})",
+                "malformed JSON");
+}
+
+// Found by the scenario_json fuzz harness: a string holding a newline, quoted in the refusal,
+// made it span two lines.
+TEST(Evaluate, ARefusalQuotingANewlineStaysOneLine) {
+  const Outcome o = RunCli(R"({"environment": "dense\nurban", "uavs": [], "users": [[0, 0]]})");
+  EXPECT_EQ(o.code, 2);
+  EXPECT_NE(o.err.find("dense\\nurban"), std::string::npos) << o.err;
+  EXPECT_EQ(o.err.find('\n'), o.err.size() - 1) << o.err;  // the one line's own end
+}
+
 TEST(Evaluate, BinaryReadsStdinAndExitsNonZeroOnBadInput) {
   const std::string bin = std::string(SCFL_BIN_DIR) + "/scfl";
   const std::string ok_cmd = "echo '{\"environment\":\"urban\",\"uavs\":[[1500,1500,100]],\"users\":[[1500,1500]]}' | " +
