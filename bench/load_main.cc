@@ -178,6 +178,7 @@ int main(int argc, char** argv) {
   std::vector<std::vector<double>> latencies(o.learners);
   std::vector<int> completed(o.learners, 0);
   std::vector<std::string> errors(o.learners);
+  std::vector<int> retries(o.learners, 0);  // stale round ids answered FAILED_PRECONDITION
   std::atomic<int> ready{0};
   const Clock::time_point start = Clock::now();
   std::vector<std::thread> threads;
@@ -194,8 +195,12 @@ int main(int argc, char** argv) {
         join.set_uav_id(i);
         pb::JoinResponse actor;
         grpc::Status s = stub->Join(&join_ctx, join, &actor);
-        if (s.ok()) {
+        // Each learner's submission is a round of its own, numbered by the round id the
+        // federation expects (issue 10); a learner that lost the race to another learner's round
+        // (FAILED_PRECONDITION: stale id) joins again and retries, as an optimistic client would.
+        for (int attempt = 0; s.ok() && attempt < 10000; ++attempt) {
           pb::SubmitGradientsRequest round;
+          round.set_round(actor.round());
           pb::ClientGradient* g = round.add_clients();
           g->set_uav_id(i);
           g->set_num_samples(10);
@@ -206,6 +211,11 @@ int main(int argc, char** argv) {
           submit_ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
           pb::SubmitGradientsResponse applied;
           s = stub->SubmitGradients(&submit_ctx, round, &applied);
+          if (s.error_code() != grpc::StatusCode::FAILED_PRECONDITION) break;
+          retries[i] += 1;
+          grpc::ClientContext rejoin_ctx;
+          rejoin_ctx.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(120));
+          s = stub->Join(&rejoin_ctx, join, &actor);
         }
         if (!s.ok()) {
           errors[i] = absl::StrCat("round ", r, ": ", s.error_code(), " ", s.error_message());
@@ -230,8 +240,9 @@ int main(int argc, char** argv) {
   for (int fd : stuck_sockets) close(fd);
 
   std::vector<double> all, warm;  // warm: without each learner's first round (TLS handshake)
-  int total = 0, failed = 0;
+  int total = 0, failed = 0, stale = 0;
   for (int i = 0; i < o.learners; ++i) {
+    stale += retries[i];
     all.insert(all.end(), latencies[i].begin(), latencies[i].end());
     if (latencies[i].size() > 1) warm.insert(warm.end(), latencies[i].begin() + 1, latencies[i].end());
     total += completed[i];
@@ -247,12 +258,13 @@ int main(int argc, char** argv) {
       "round latency (Join + SubmitGradients), ms: p50 %.1f  p90 %.1f  p99 %.1f  max %.1f\n"
       "  without each learner's first round (connection + TLS handshake): p50 %.1f  p99 %.1f\n"
       "federation RSS: %.1f MiB at start, %.1f MiB peak, %.1f MiB at end\n"
-      "stuck streams cancelled by the server's idle timeout (%d s): %d / %zu\n",
+      "stuck streams cancelled by the server's idle timeout (%d s): %d / %zu\n"
+      "submissions retried after losing a round to another learner (stale round id): %d\n",
       o.learners, o.rounds, o.stalled, stuck_streams.size(), stuck_sockets.size(), total,
       o.learners * o.rounds, failed, wall_s, total / wall_s, Percentile(all, 0.5),
       Percentile(all, 0.9), Percentile(all, 0.99), Percentile(all, 1.0), Percentile(warm, 0.5),
       Percentile(warm, 0.99), rss_start_kb / 1024.0,
-      rss_peak_kb / 1024.0, rss_end_kb / 1024.0, o.idle_timeout_s, cancelled, stuck_streams.size());
+      rss_peak_kb / 1024.0, rss_end_kb / 1024.0, o.idle_timeout_s, cancelled, stuck_streams.size(), stale);
   const bool ok = total == o.learners * o.rounds && cancelled == static_cast<int>(stuck_streams.size());
   return ok ? 0 : 1;
 }

@@ -5,6 +5,8 @@
 #include <iterator>
 #include <set>
 #include <sstream>
+#include <string>
+#include <tuple>
 
 #include "absl/strings/ascii.h"
 #include "absl/strings/numbers.h"
@@ -167,25 +169,51 @@ grpc::Status TokenAuthProcessor::Process(const InputMetadata& auth_metadata,
   return grpc::Status::OK;
 }
 
+namespace {
+
+// The three PEM files of one side of a mutual-TLS connection, each flag checked and read (its
+// contents never logged).
+struct TlsPem {
+  std::string cert, key, ca;
+};
+
+absl::Status NeedTlsFlags(const TlsFiles& tls, const char* cert_role, const char* ca_role) {
+  if (absl::Status s = NeedFlag(tls.cert, "--tls-cert", cert_role); !s.ok()) return s;
+  if (absl::Status s = NeedFlag(tls.key, "--tls-key", "its private key"); !s.ok()) return s;
+  return NeedFlag(tls.ca, "--tls-ca", ca_role);
+}
+
+absl::StatusOr<TlsPem> ReadTls(const TlsFiles& tls, const char* cert_role, const char* ca_role) {
+  if (absl::Status s = NeedTlsFlags(tls, cert_role, ca_role); !s.ok()) return s;
+  TlsPem pem;
+  for (auto [path, flag, out] : {std::tuple{&tls.cert, "--tls-cert", &pem.cert},
+                                 std::tuple{&tls.key, "--tls-key", &pem.key},
+                                 std::tuple{&tls.ca, "--tls-ca", &pem.ca}}) {
+    absl::StatusOr<std::string> bytes = ReadSecretFile(*path);
+    if (!bytes.ok()) return absl::NotFoundError(absl::StrCat(flag, ": ", bytes.status().message()));
+    *out = *std::move(bytes);
+  }
+  return pem;
+}
+
+}  // namespace
+
 absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerCredentials(
     const ServerSecurity& security) {
   if (security.insecure) return grpc::InsecureServerCredentials();
-  if (absl::Status s = NeedFlag(security.tls.cert, "--tls-cert", "this service's certificate"); !s.ok()) return s;
-  if (absl::Status s = NeedFlag(security.tls.key, "--tls-key", "its private key"); !s.ok()) return s;
-  if (absl::Status s = NeedFlag(security.tls.ca, "--tls-ca", "the CA its clients chain to"); !s.ok()) return s;
+  // Every flag is checked before any file is read.
+  constexpr const char* kCertRole = "this service's certificate";
+  constexpr const char* kCaRole = "the CA its clients chain to";
+  if (absl::Status s = NeedTlsFlags(security.tls, kCertRole, kCaRole); !s.ok()) return s;
   if (absl::Status s = NeedFlag(security.tokens_path, "--tokens", "the callers' token table"); !s.ok()) return s;
-  absl::StatusOr<std::string> cert = ReadSecretFile(security.tls.cert);
-  if (!cert.ok()) return absl::NotFoundError(absl::StrCat("--tls-cert: ", cert.status().message()));
-  absl::StatusOr<std::string> key = ReadSecretFile(security.tls.key);
-  if (!key.ok()) return absl::NotFoundError(absl::StrCat("--tls-key: ", key.status().message()));
-  absl::StatusOr<std::string> ca = ReadSecretFile(security.tls.ca);
-  if (!ca.ok()) return absl::NotFoundError(absl::StrCat("--tls-ca: ", ca.status().message()));
+  absl::StatusOr<TlsPem> pem = ReadTls(security.tls, kCertRole, kCaRole);
+  if (!pem.ok()) return pem.status();
   absl::StatusOr<TokenTable> table = TokenTable::Load(security.tokens_path);
   if (!table.ok()) return table.status();
   grpc::SslServerCredentialsOptions options(
       GRPC_SSL_REQUEST_AND_REQUIRE_CLIENT_CERTIFICATE_AND_VERIFY);
-  options.pem_root_certs = *ca;
-  options.pem_key_cert_pairs.push_back({*key, *cert});
+  options.pem_root_certs = pem->ca;
+  options.pem_key_cert_pairs.push_back({pem->key, pem->cert});
   std::shared_ptr<grpc::ServerCredentials> creds = grpc::SslServerCredentials(options);
   creds->SetAuthMetadataProcessor(std::make_shared<TokenAuthProcessor>(*std::move(table)));
   return creds;
@@ -194,19 +222,13 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerCredentials(
 absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> MakeChannelCredentials(
     const ClientSecurity& security) {
   if (security.insecure) return grpc::InsecureChannelCredentials();
-  if (absl::Status s = NeedFlag(security.tls.cert, "--tls-cert", "the client's certificate"); !s.ok()) return s;
-  if (absl::Status s = NeedFlag(security.tls.key, "--tls-key", "its private key"); !s.ok()) return s;
-  if (absl::Status s = NeedFlag(security.tls.ca, "--tls-ca", "the CA the servers chain to"); !s.ok()) return s;
-  absl::StatusOr<std::string> cert = ReadSecretFile(security.tls.cert);
-  if (!cert.ok()) return absl::NotFoundError(absl::StrCat("--tls-cert: ", cert.status().message()));
-  absl::StatusOr<std::string> key = ReadSecretFile(security.tls.key);
-  if (!key.ok()) return absl::NotFoundError(absl::StrCat("--tls-key: ", key.status().message()));
-  absl::StatusOr<std::string> ca = ReadSecretFile(security.tls.ca);
-  if (!ca.ok()) return absl::NotFoundError(absl::StrCat("--tls-ca: ", ca.status().message()));
+  absl::StatusOr<TlsPem> pem =
+      ReadTls(security.tls, "the client's certificate", "the CA the servers chain to");
+  if (!pem.ok()) return pem.status();
   grpc::SslCredentialsOptions options;
-  options.pem_root_certs = *ca;
-  options.pem_private_key = *key;
-  options.pem_cert_chain = *cert;
+  options.pem_root_certs = pem->ca;
+  options.pem_private_key = pem->key;
+  options.pem_cert_chain = pem->cert;
   std::shared_ptr<grpc::ChannelCredentials> channel = grpc::SslCredentials(options);
   if (security.token.empty()) return channel;
   return grpc::CompositeChannelCredentials(channel, grpc::AccessTokenCredentials(security.token));

@@ -140,7 +140,7 @@ TEST(RunFolderTest, AnEmptyOrFolderConfigIsRefusedByScflAndEveryService) {
     EXPECT_THAT(err, HasSubstr(config));
     EXPECT_FALSE(fs::exists(dir + "/run"));
     for (const char* service : {"scfl-env", "scfl-federation", "scfl-learner"}) {
-      EXPECT_EQ(RunToEnd({Bin(service), "--config", config}, dir, &out, &err), 2) << service;
+      EXPECT_EQ(RunToEnd({Bin(service), "--insecure", "--config", config}, dir, &out, &err), 2) << service;
       EXPECT_THAT(err, ::testing::AnyOf(HasSubstr("the config file is empty"),
                                         HasSubstr("is a directory")))
           << service;

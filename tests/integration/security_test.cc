@@ -130,6 +130,7 @@ TEST_F(SecurityTest, NoTokenOrAnotherLearnersTokenIsRefusedAndTheCheckpointIsUnc
                 return driver_->Join(c, j, &joined);
               }).ok());
   pb::SubmitGradientsRequest round;
+  round.set_round(joined.round());  // the round's id (issue 10): the next one
   pb::ClientGradient* g = round.add_clients();
   g->set_uav_id(0);
   g->set_num_samples(8);
