@@ -1,6 +1,10 @@
 // Numeric types of the learning stack. Networks, gradients and the alignment stages all use these
 // aliases, so the scalar type is one line to change. Double precision keeps finite-difference checks
 // and the projection guarantees of Stage 3 (a . u >= -1e-9 |a||u|) exact; see docs/architecture.md.
+// The environment's values, reward statistics and diagnostics are double whatever Scalar is, and
+// are cast where they enter a network. With Scalar = float the tree builds and runs (paper.yaml
+// ~19 s, docs/performance.md), but the finite-difference tests are written for double: the switch
+// waits for their double-precision check path.
 #ifndef SCFL_CORE_NN_TYPES_H_
 #define SCFL_CORE_NN_TYPES_H_
 
