@@ -84,12 +84,9 @@ std::string Config(int n) {
 
 std::shared_ptr<grpc::Channel> Channel(const std::string& address, const scfl::services::TlsFiles& tls,
                                        const std::string& token) {
-  scfl::services::ClientSecurity security;
-  security.insecure = false;
-  security.tls = tls;
-  security.token = token;
   scfl::services::ChannelConfig config;
-  config.credentials = *scfl::services::MakeChannelCredentials(security);
+  config.credentials =
+      *scfl::services::MakeChannelCredentials(scfl::services::MutualTlsClient(tls, token));
   // Each learner its own connection, as separate learner processes would have.
   grpc::ChannelArguments args;
   scfl::services::ApplyClientLimits(config.limits, &args);

@@ -270,12 +270,9 @@ int main(int argc, char** argv) {
   start("learner", "scfl-learner", {"--token-file", (*creds)->learner_token_path(0)});
 
   auto channel = [&](const std::string& address, const std::string& token) {
-    scfl::services::ClientSecurity security;
-    security.insecure = false;
-    security.tls = tls;
-    security.token = token;
     scfl::services::ChannelConfig config;
-    config.credentials = *scfl::services::MakeChannelCredentials(security);
+    config.credentials =
+        *scfl::services::MakeChannelCredentials(scfl::services::MutualTlsClient(tls, token));
     return scfl::services::MakeChannel(address, config);
   };
   auto stubs_for = [&](const std::string& token) {
@@ -487,9 +484,7 @@ int main(int argc, char** argv) {
       std::cerr << name << " " << how << "\n";
       continue;
     }
-    scfl::services::ClientSecurity cert;
-    cert.insecure = false;
-    cert.tls = tls;
+    const scfl::services::ClientSecurity cert = scfl::services::MutualTlsClient(tls);
     const auto health = scfl::services::CheckHealth(p->address(), "", std::chrono::seconds(10),
                                                      *scfl::services::MakeChannelCredentials(cert));
     if (!health.ok() || *health != "SERVING") {

@@ -11,11 +11,8 @@ int RunHealth(const HealthOptions& options, std::ostream& out, std::ostream& err
   const auto timeout = std::chrono::milliseconds(static_cast<int64_t>(options.timeout_s * 1000));
   std::shared_ptr<grpc::ChannelCredentials> credentials;
   if (!options.tls.empty()) {
-    services::ClientSecurity security;
-    security.insecure = false;
-    security.tls = options.tls;
     absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> c =
-        services::MakeChannelCredentials(security);
+        services::MakeChannelCredentials(services::MutualTlsClient(options.tls));
     if (!c.ok()) {
       err << "scfl health: " << c.status().message() << "\n";
       return 2;

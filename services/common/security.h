@@ -23,6 +23,7 @@
 #include <optional>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -52,6 +53,11 @@ struct ClientSecurity {
   TlsFiles tls;              // required unless insecure
   std::string token;         // the bearer token sent on every call ("" = none: health only)
 };
+
+// A client over mutual TLS with these files, sending `token` ("" = none).
+inline ClientSecurity MutualTlsClient(const TlsFiles& tls, std::string token = "") {
+  return ClientSecurity{.insecure = false, .tls = tls, .token = std::move(token)};
+}
 
 // The principal a token stands for.
 struct Principal {

@@ -38,9 +38,8 @@ std::vector<std::string> TlsArgs(const services::DevCredentials& c) {
 // A channel to `address` over mutual TLS with `token` ("" = none), or plaintext.
 std::shared_ptr<grpc::Channel> Channel(const std::string& address, const services::TlsFiles* tls,
                                        const std::string& token) {
-  services::ClientSecurity security;
-  security.insecure = tls == nullptr;
-  if (tls != nullptr) security.tls = *tls;
+  services::ClientSecurity security;  // plaintext unless tls is given
+  if (tls != nullptr) security = services::MutualTlsClient(*tls, token);
   security.token = token;
   absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> creds =
       services::MakeChannelCredentials(security);
