@@ -15,6 +15,16 @@ endif()
 option(SCFL_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
 # libFuzzer harnesses (tests/fuzz, docs/reliability.md): needs clang; the `fuzz` preset sets it up.
 option(SCFL_FUZZ "Build the fuzz harnesses with libFuzzer (clang, ASan, UBSan)" OFF)
+# The networks' scalar (core/nn/types.h): float32 by default (SPEC: networks may use float32; the
+# network model and KPIs stay double). `double` builds the same tree in double precision, which
+# the finite-difference and identity tests check to tight tolerances (the `double` preset, ctest).
+set(SCFL_SCALAR "float" CACHE STRING "Scalar type of the neural networks: float or double")
+set_property(CACHE SCFL_SCALAR PROPERTY STRINGS float double)
+if(SCFL_SCALAR STREQUAL "double")
+  add_compile_definitions(SCFL_SCALAR_DOUBLE=1)
+elseif(NOT SCFL_SCALAR STREQUAL "float")
+  message(FATAL_ERROR "SCFL_SCALAR must be float or double, not '${SCFL_SCALAR}'")
+endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
 if(SCFL_NATIVE)
   add_compile_options(-march=native)

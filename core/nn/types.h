@@ -1,10 +1,10 @@
-// Numeric types of the learning stack. Networks, gradients and the alignment stages all use these
-// aliases, so the scalar type is one line to change. Double precision keeps finite-difference checks
-// and the projection guarantees of Stage 3 (a . u >= -1e-9 |a||u|) exact; see docs/architecture.md.
-// The environment's values, reward statistics and diagnostics are double whatever Scalar is, and
-// are cast where they enter a network. With Scalar = float the tree builds and runs (paper.yaml
-// ~19 s, docs/performance.md), but the finite-difference tests are written for double: the switch
-// waits for their double-precision check path.
+// Numeric types of the learning stack. Networks, gradients, Adam moments, anchors and Fisher use
+// these aliases. Scalar is float32 by default (SPEC: neural networks may use float32; issue 13:
+// a paper run's GEMMs and tanh are about twice as fast); a build with -DSCFL_SCALAR=double (the
+// `double` CMake preset) makes the same code double precision, in which the finite-difference and
+// identity tests run to tight tolerances (tests/unit/tolerance.h states both sets). The
+// environment's values, reward statistics, diagnostics and checkpoints are double whatever
+// Scalar is, and are cast where they enter a network (docs/architecture.md).
 #ifndef SCFL_CORE_NN_TYPES_H_
 #define SCFL_CORE_NN_TYPES_H_
 
@@ -12,7 +12,11 @@
 
 namespace scfl::nn {
 
+#ifdef SCFL_SCALAR_DOUBLE
 using Scalar = double;
+#else
+using Scalar = float;
+#endif
 // Column vectors; a flat parameter or gradient vector is a Vector.
 using Vector = Eigen::Matrix<Scalar, Eigen::Dynamic, 1>;
 // Column-major matrices; a batch is a Matrix with one sample per column (features x batch).

@@ -19,8 +19,9 @@ namespace {
 // The dimension a selector asks for: -1 (any) or a small size.
 int Dim(uint8_t b) { return b < 32 ? -1 : b % 24; }
 
-bool SameBits(const double* a, const double* b, size_t n) {
-  return n == 0 || std::memcmp(a, b, n * sizeof(double)) == 0;
+template <typename T>
+bool SameBits(const T* a, const T* b, size_t n) {
+  return n == 0 || std::memcmp(a, b, n * sizeof(T)) == 0;
 }
 
 }  // namespace
@@ -48,10 +49,13 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       if (!v.ParseFromString(body)) return 0;
       absl::StatusOr<scfl::nn::Vector> x = svc::FromProto(v.actor_params(), "v", Dim(a));
       if (!x.ok()) return 0;
+      // Network scalar -> double -> network scalar is exact (float32 values are doubles).
       google::protobuf::RepeatedField<double> back;
       svc::ToProto(*x, &back);
-      Require(back.size() == v.actor_params_size() &&
-                  SameBits(back.data(), v.actor_params().data(), back.size()),
+      Require(back.size() == v.actor_params_size(), "Vector round trip size");
+      absl::StatusOr<scfl::nn::Vector> y = svc::FromProto(back, "v", Dim(a));
+      Require(y.ok() && y->size() == x->size() &&
+                  SameBits(x->data(), y->data(), static_cast<size_t>(x->size())),
               "Vector round trip");
       break;
     }

@@ -36,7 +36,7 @@ GbsServer Server(const RunConfig& c) {
 TEST(BoundsTest, MergeStatsRefusesAHugeMeanAndKeepsItsStatistics) {
   const RunConfig c = Smoke();
   GbsServer server = Server(c);
-  nn::Vector mean = nn::Vector::Constant(5, 0.5), m2 = nn::Vector::Constant(5, 1.0);
+  Eigen::VectorXd mean = Eigen::VectorXd::Constant(5, 0.5), m2 = Eigen::VectorXd::Constant(5, 1.0);
   ASSERT_TRUE(server.MergeStats({*align::RewardStats::FromMoments(10, mean, m2)}).ok());
   const std::string before = server.Save();
   mean[2] = 1e308;  // finite: it passed the finiteness checks and left Inf in the merge
