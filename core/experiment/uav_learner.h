@@ -49,8 +49,8 @@ struct Action {
 
 // The per-round hyperparameters (annealed by the caller: rl::ClipEpsilon, rl::EntropyCoefficient).
 struct UpdateOptions {
-  nn::Scalar clip_epsilon = 0.2;     // eps of the clipped surrogate, in [0, 1)
-  nn::Scalar entropy_coef = 0.05;    // c_ent, finite
+  double clip_epsilon = 0.2;     // eps of the clipped surrogate, in [0, 1)
+  double entropy_coef = 0.05;    // c_ent, finite
   nn::Vector weights;                // w (K): the objective weights of SwarmConfig.reward
   bool normalize_advantages = true;  // per-objective minibatch normalisation (rl::PpoOptions)
 };

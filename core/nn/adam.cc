@@ -13,13 +13,18 @@ Adam::Adam(Eigen::Index n, AdamOptions options)
 Vector Adam::Step(const Vector& grad) {
   SCFL_NN_CHECK(grad.size() == m_.size(), "Adam::Step: grad.size() != size()");
   ++t_;
-  const Scalar b1 = options_.beta1;
-  const Scalar b2 = options_.beta2;
-  m_ = b1 * m_ + (1.0 - b1) * grad;
-  v_ = b2 * v_ + (1.0 - b2) * grad.cwiseAbs2();
-  const Scalar c1 = 1.0 - std::pow(b1, static_cast<Scalar>(t_));  // bias corrections
-  const Scalar c2 = 1.0 - std::pow(b2, static_cast<Scalar>(t_));
-  return (-options_.lr * (m_.array() / c1) / ((v_.array() / c2).sqrt() + options_.eps)).matrix();
+  // The step's scalars in double: in float32, 1 - beta2^t loses digits to cancellation.
+  const double b1 = options_.beta1;
+  const double b2 = options_.beta2;
+  const double c1 = 1.0 - std::pow(b1, static_cast<double>(t_));  // bias corrections
+  const double c2 = 1.0 - std::pow(b2, static_cast<double>(t_));
+  m_ = static_cast<Scalar>(b1) * m_ + static_cast<Scalar>(1.0 - b1) * grad;
+  v_ = static_cast<Scalar>(b2) * v_ + static_cast<Scalar>(1.0 - b2) * grad.cwiseAbs2();
+  // -lr m_hat / (sqrt(v_hat) + eps) with m_hat = m / c1, sqrt(v_hat) = sqrt(v) / sqrt(c2).
+  const Scalar scale = static_cast<Scalar>(-options_.lr / c1);
+  const Scalar inv_sqrt_c2 = static_cast<Scalar>(1.0 / std::sqrt(c2));
+  const Scalar eps = static_cast<Scalar>(options_.eps);
+  return (scale * m_.array() / (v_.array().sqrt() * inv_sqrt_c2 + eps)).matrix();
 }
 
 absl::Status Adam::Restore(const Vector& m, const Vector& v, int64_t t) {

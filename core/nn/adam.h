@@ -12,10 +12,12 @@
 namespace scfl::nn {
 
 struct AdamOptions {
-  Scalar lr = 1e-3;     // step size alpha
-  Scalar beta1 = 0.9;   // decay of the first moment m
-  Scalar beta2 = 0.999; // decay of the second moment v
-  Scalar eps = 1e-8;    // added to sqrt(v_hat)
+  // Hyperparameters in double whatever Scalar is: in float32, 0.999f is 0.99900001 and 1 - beta2
+  // would be off by 1.3e-5 relative.
+  double lr = 1e-3;     // step size alpha
+  double beta1 = 0.9;   // decay of the first moment m
+  double beta2 = 0.999; // decay of the second moment v
+  double eps = 1e-8;    // added to sqrt(v_hat)
 };
 
 class Adam {

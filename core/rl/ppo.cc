@@ -64,7 +64,7 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
   const Eigen::Index b_count = batch.obs.cols();
   const Eigen::Index k_count = weights.size();
   const Scalar inv_b = Scalar{1} / static_cast<Scalar>(b_count);
-  const Scalar eps = options.clip_epsilon;
+  const Scalar eps = static_cast<Scalar>(options.clip_epsilon);
 
   ws->logits = actor.Forward(batch.obs, &ws->cache);  // actions x B
   ws->log_pi = nn::LogSoftmax(ws->logits);
@@ -79,7 +79,7 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
       adv.col(k).array() -= mean;
       const Scalar std =
           b_count > 1 ? std::sqrt(adv.col(k).squaredNorm() / static_cast<Scalar>(b_count - 1)) : 0;
-      adv.col(k) /= std + options.advantage_eps;
+      adv.col(k) /= std + static_cast<Scalar>(options.advantage_eps);
     }
   }
 
@@ -114,7 +114,8 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
   diag->entropy = nn::Entropy(ws->logits).mean();
   if (options.entropy_coef != 0) {
     // d(-c_ent mean_b H_b) / d logits.
-    ws->entropy_upstream = (-options.entropy_coef * inv_b) * nn::DEntropyDLogits(ws->logits);
+    ws->entropy_upstream =
+        static_cast<Scalar>(-options.entropy_coef * inv_b) * nn::DEntropyDLogits(ws->logits);
   } else {
     ws->entropy_upstream.setZero(ws->logits.rows(), ws->logits.cols());
   }

@@ -28,13 +28,13 @@
 namespace scfl::rl {
 
 struct PpoOptions {
-  nn::Scalar clip_epsilon = 0.2;   // eps of clip(ratio, 1 - eps, 1 + eps); see ClipEpsilon()
-  nn::Scalar entropy_coef = 0.05;  // c_ent of L_H = -c_ent * mean_b H_b; see EntropyCoefficient()
+  double clip_epsilon = 0.2;   // eps of clip(ratio, 1 - eps, 1 + eps); see ClipEpsilon()
+  double entropy_coef = 0.05;  // c_ent of L_H = -c_ent * mean_b H_b; see EntropyCoefficient()
   // MAPPO-style per-objective advantage normalisation inside the minibatch:
   // A(:, k) <- (A(:, k) - mean_b A(:, k)) / (std_b A(:, k) + advantage_eps), std with the B - 1
   // (unbiased) denominator as torch.std; a minibatch of one sample gets zero advantages.
   bool normalize_advantages = true;
-  nn::Scalar advantage_eps = 1e-8;
+  double advantage_eps = 1e-8;
 };
 
 // One minibatch of one agent's transitions.

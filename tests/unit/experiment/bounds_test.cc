@@ -61,7 +61,7 @@ TEST(BoundsTest, ApplyRoundRefusesAHugeGradientAndComputeAdvantagesHugeRewards) 
   align::ClientUpdate u;
   u.client_id = 1;
   u.g = nn::Vector::Zero(server.actor().num_params());
-  u.g[7] = -1e300;
+  u.g[7] = -1e30;  // finite in float32 too (its squares are not), far beyond the 1e15 bound
   u.num_samples = 10;
   absl::StatusOr<RoundResult> r = server.ApplyRound({u});
   EXPECT_EQ(r.status().code(), absl::StatusCode::kInvalidArgument);
@@ -70,12 +70,12 @@ TEST(BoundsTest, ApplyRoundRefusesAHugeGradientAndComputeAdvantagesHugeRewards) 
   const int n = c.run.env.num_uavs;
   nn::Matrix states = nn::Matrix::Zero(server.options().state_dim, 3);
   std::vector<nn::Matrix> rewards(n, nn::Matrix::Zero(2, 5));
-  rewards[3](1, 4) = 1e200;
+  rewards[3](1, 4) = 1e30;
   absl::StatusOr<AdvantageSummary> a = server.ComputeAdvantages(states, rewards, false);
   EXPECT_EQ(a.status().code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(a.status().message(), HasSubstr("rewards[3]: entry"));
   rewards[3](1, 4) = 0;
-  states(0, 0) = 1e300;
+  states(0, 0) = 1e30;
   a = server.ComputeAdvantages(states, rewards, false);
   EXPECT_THAT(a.status().message(), HasSubstr("states: entry 0"));
   EXPECT_EQ(server.Save(), before);
@@ -108,7 +108,7 @@ TEST(BoundsTest, AnAgentRefusesAHugeActorAndAnIntervalBeyondItsCap) {
   absl::StatusOr<UavAgent> agent = UavAgent::Create(0, c.run, method, server.actor_params());
   ASSERT_TRUE(agent.ok());
   nn::Vector huge = server.actor_params();
-  huge[3] = 1e308;  // finite; Act then returned NaN log-probabilities
+  huge[3] = 1e30;  // finite (in float32 too); Act then returned NaN log-probabilities
   absl::Status s = agent->SetActor(huge);
   EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
   EXPECT_THAT(s.message(), HasSubstr("actor_params: entry 3"));
@@ -129,7 +129,7 @@ TEST(BoundsTest, AnAgentRefusesAHugeActorAndAnIntervalBeyondItsCap) {
   EXPECT_EQ(agent->num_steps(), c.run.interval);
   EXPECT_EQ(agent->actions(), actions);
   // Huge advantages are refused too, naming the field.
-  absl::StatusOr<int> b = agent->SetAdvantages(nn::Matrix::Constant(c.run.interval, 5, 1e200),
+  absl::StatusOr<int> b = agent->SetAdvantages(nn::Matrix::Constant(c.run.interval, 5, 1e30),
                                                rl::RoundSchedule{}, 4);
   EXPECT_THAT(b.status().message(), HasSubstr("advantages: entry 0"));
 }

@@ -14,9 +14,14 @@
 #include "core/env/task_chain.h"
 #include "core/experiment/uav_learner.h"
 #include "core/rl/gae.h"
+#include "tests/unit/tolerance.h"
 
 namespace scfl::experiment {
 namespace {
+
+// Stage 2's normalised weights: exact to 1e-12 with double networks; in float32 they are float
+// cosines and a float division (a few eps of O(1) values), so 1e-7.
+constexpr double kWeightTol = testing::Tol(1e-12, 1e-7);
 
 using ::testing::HasSubstr;
 
@@ -145,7 +150,10 @@ class TinySystem {
 void ExpectAnchorsRespected(const RoundSummary& s) {
   ASSERT_EQ(s.anchor_dot_after.size(), s.anchor_norms.size());
   for (size_t j = 0; j < s.anchor_dot_after.size(); ++j) {
-    EXPECT_GE(s.anchor_dot_after[j], -1e-9 * s.anchor_norms[j] * s.update_norm_after) << j;
+    // float32: a . u of the projected update is a float dot product (eps 6e-8 per term of
+    // sum |a_i u_i| <= |a||u|); measured ~2e-9 |a||u|, held to 1e-6.
+    EXPECT_GE(s.anchor_dot_after[j],
+              -testing::Tol(1e-9, 1e-6) * s.anchor_norms[j] * s.update_norm_after) << j;
   }
 }
 
@@ -208,7 +216,7 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
   EXPECT_TRUE(sys.server_->actor_params() == r.actor_params);
   EXPECT_EQ(r.summary.client_ids, (std::vector<int>{0, 1}));
   EXPECT_EQ(r.summary.weights.size(), 2u);
-  EXPECT_NEAR(r.summary.weights[0] + r.summary.weights[1], 1.0, 1e-12);
+  EXPECT_NEAR(r.summary.weights[0] + r.summary.weights[1], 1.0, kWeightTol);
   EXPECT_EQ(r.summary.cosines.size(), 2u);
   EXPECT_EQ(r.summary.conflicts_resolved.size(), 2u);
   // The learners' diagnostics, per client in id order, are the ones given.
@@ -235,7 +243,9 @@ TEST(GbsServerTest, FullRoundOnATinyEnv) {
   for (int k = 0; k < kK; ++k) EXPECT_LE(adv->explained_variance[k], 1.0) << k;
   EXPECT_TRUE(r.summary.anchor_dot_after.empty());  // no anchor yet
   // Adam's first step has |dtheta_j| = lr for every j with g_j != 0.
-  EXPECT_LE((r.actor_params - before).cwiseAbs().maxCoeff(), 1e-4 * (1 + 1e-9));
+  // (float32: plus the rounding of theta + dtheta, eps x max |theta|.)
+  const double rounding = testing::kFloat32 ? 1.2e-7 * before.cwiseAbs().maxCoeff() : 0.0;
+  EXPECT_LE((r.actor_params - before).cwiseAbs().maxCoeff(), 1e-4 * (1 + 1e-9) + rounding);
 
   // Task end: the anchor is the mean g_agg of this interval's round(s).
   auto end = sys.server_->EndTask("urban");
@@ -322,8 +332,8 @@ TEST(GbsServerTest, StageChoicesChangeBehaviour) {
   const nn::Vector g_avg = 0.5 * (ups[0].g + ups[1].g);                        // eq. 19
   const double w0 = std::max<double>(0.01, align::Cosine(ups[1].g, g_avg));   // eq. 20, id 0
   const double w1 = std::max<double>(0.01, align::Cosine(ups[0].g, g_avg));   // id 1
-  EXPECT_NEAR(a->summary.weights[0], w0 / (w0 + w1), 1e-12);                  // eq. 21
-  EXPECT_NEAR(a->summary.weights[1], w1 / (w0 + w1), 1e-12);
+  EXPECT_NEAR(a->summary.weights[0], w0 / (w0 + w1), kWeightTol);             // eq. 21
+  EXPECT_NEAR(a->summary.weights[1], w1 / (w0 + w1), kWeightTol);
 
   // scfl_no_local_moo never projects locally; scfl does on the same interval.
   TinySystem moo("scfl", 5), no_moo("scfl_no_local_moo", 5);

@@ -21,6 +21,7 @@
 #include "core/rl/schedules.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/unit/tolerance.h"
 
 namespace scfl::experiment {
 namespace {
@@ -489,7 +490,10 @@ TEST(NormalizeAdvantagesTest, FalseGivesTheRawSurrogateGradient) {
   absl::StatusOr<rl::PpoGradients> g =
       rl::ObjectiveWiseGradients(l->actor(), *mb, nn::Vector::Constant(1, 1.0), ppo);
   ASSERT_TRUE(g.ok());
-  EXPECT_LT((raw2->upload.g - g->objective_grads.col(0)).norm(), 1e-12 * raw2->upload.g.norm());
+  // float32: the learner's Gram path and the explicit gradient sum the same terms in another
+  // order (~10 roundings, eps 6e-8), so 2e-6 relative; 1e-12 with double networks.
+  EXPECT_LT((raw2->upload.g - g->objective_grads.col(0)).norm(),
+            testing::Tol(1e-12, 2e-6) * raw2->upload.g.norm());
 }
 
 }  // namespace

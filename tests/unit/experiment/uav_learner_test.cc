@@ -9,9 +9,15 @@
 #include "core/experiment/networks.h"
 #include "core/nn/categorical.h"
 #include "core/rl/ppo.h"
+#include "tests/unit/tolerance.h"
 
 namespace scfl::experiment {
 namespace {
+
+// Two computations of the same sums in another order (the Gram path and the explicit one, a mean in
+// float32 and in double): 1e-12 with double networks; in float32 ~10 roundings of O(1) values
+// (eps 6e-8) over a few hundred terms, so 2e-6 (a wrong term is O(1e-1) or more off).
+constexpr double kSameSumsTol = testing::Tol(1e-12, 2e-6);
 
 using ::testing::HasSubstr;
 
@@ -136,7 +142,7 @@ TEST(UavLearnerTest, RewardStatsAndEq17Normalisation) {
   const align::RewardStats local = learner->LocalRewardStats();
   EXPECT_EQ(local.count(), 30);
   for (int k = 0; k < kK; ++k) {
-    EXPECT_NEAR(local.Mean()[k], raw.col(k).mean(), 1e-12);
+    EXPECT_NEAR(local.Mean()[k], raw.col(k).mean(), kSameSumsTol);
   }
   // Global statistics with a known mean and population std: mu = 1, nu = 2 for every objective
   // (two samples -1 and 3).
@@ -151,7 +157,7 @@ TEST(UavLearnerTest, RewardStatsAndEq17Normalisation) {
   ASSERT_EQ(z->cols(), kK);
   for (int t = 0; t < 30; ++t)
     for (int k = 0; k < kK; ++k)
-      EXPECT_NEAR((*z)(t, k), (raw(t, k) - 1.0) / (2.0 + 1e-8), 1e-12);  // eq. 17
+      EXPECT_NEAR((*z)(t, k), (raw(t, k) - 1.0) / (2.0 + 1e-8), kSameSumsTol);  // eq. 17
   EXPECT_EQ(learner->NormalisedRewards(align::RewardStats(kK)).status().code(),
             absl::StatusCode::kFailedPrecondition);
   EXPECT_EQ(learner->NormalisedRewards(align::RewardStats(3)).status().code(),
@@ -189,7 +195,7 @@ TEST(UavLearnerTest, WeightedSumEqualsScalarisedGradientWithoutNormalisation) {
   EXPECT_EQ(gv->diagnostics.objective_grad_norms.size(), kK);
   EXPECT_EQ(gs->diagnostics.objective_grad_norms.size(), 1);
   ASSERT_EQ(gv->upload.g.size(), gs->upload.g.size());
-  EXPECT_LT((gv->upload.g - gs->upload.g).norm(), 1e-12 * (1.0 + gs->upload.g.norm()));
+  EXPECT_LT((gv->upload.g - gs->upload.g).norm(), kSameSumsTol * (1.0 + gs->upload.g.norm()));
   EXPECT_GT(gs->upload.g.norm(), 1e-6);
   EXPECT_EQ(gv->upload.client_id, 1);
   EXPECT_EQ(gv->upload.num_samples, 40);
@@ -219,7 +225,7 @@ TEST(UavLearnerTest, PairwiseProjectionResolvesOpposedObjectives) {
   Rng same(2);
   auto stage1 = align::ResolveConflicts(g->objective_grads, same);
   ASSERT_TRUE(stage1.ok());
-  EXPECT_LT((u->upload.g - stage1->g).norm(), 1e-12 * (1.0 + stage1->g.norm()));
+  EXPECT_LT((u->upload.g - stage1->g).norm(), kSameSumsTol * (1.0 + stage1->g.norm()));
   EXPECT_NEAR(u->diagnostics.grad_norm, u->upload.g.norm(), 1e-12);
   // The projected sum differs from the plain weighted sum.
   EXPECT_GT((stage1->g - g->objective_grads.rowwise().sum()).norm(), 1e-9);
@@ -246,7 +252,7 @@ TEST(UavLearnerTest, EntropyGradientIsAddedOnce) {
   ASSERT_TRUE(g.ok());
   EXPECT_GT(g->entropy_grad.norm(), 1e-8);
   EXPECT_LT((with->upload.g - without->upload.g - g->entropy_grad).norm(),
-            1e-12 * (1.0 + with->upload.g.norm()));
+            kSameSumsTol * (1.0 + with->upload.g.norm()));
 }
 
 TEST(UavLearnerTest, ComputeUpdateRefusesBadInputs) {
@@ -303,7 +309,7 @@ TEST(UavLearnerTest, FisherIsTheMeanSquaredLogProbGradient) {
   const nn::Vector expected = sum_sq / 70.0;
   auto mean = fisher->Mean();
   ASSERT_TRUE(mean.ok());
-  EXPECT_LT((*mean - expected).norm(), 1e-12 * (1.0 + expected.norm()));
+  EXPECT_LT((*mean - expected).norm(), kSameSumsTol * (1.0 + expected.norm()));
   EXPECT_GT(expected.norm(), 1e-6);
 }
 

@@ -15,6 +15,10 @@ using testing::Flatten;
 using testing::RelativeError;
 using testing::Unflatten;
 
+// Finite differences of sums of log-probabilities / entropies (|f| ~ 5): in float32 the rounding
+// term eps |f| / h is ~1e-4 of the gradient, so 1e-3 norm-wise; a wrong derivative is O(1) off.
+constexpr double kFdTol = testing::Tol(1e-8, 1e-3);
+
 Matrix RandomLogits(int actions, int batch, Rng& rng) {
   Matrix m(actions, batch);
   for (Eigen::Index i = 0; i < m.size(); ++i) m(i) = 2.0 * rng.Normal();
@@ -30,23 +34,23 @@ TEST(CategoricalTest, LogSoftmaxColumnsSumToOneInProbabilitySpace) {
   const Matrix log_p = LogSoftmax(logits);
   ASSERT_TRUE(log_p.allFinite());
   for (Eigen::Index b = 0; b < logits.cols(); ++b) {
-    EXPECT_NEAR(log_p.col(b).array().exp().sum(), 1.0, 1e-14) << "column " << b;
+    EXPECT_NEAR(log_p.col(b).array().exp().sum(), 1.0, testing::Tol(1e-14, 5e-7)) << "column " << b;  // 7 terms, each rounded
   }
-  EXPECT_NEAR(log_p(1, 3), -std::log1p(std::exp(-1.0)), 1e-14);
-  EXPECT_NEAR(log_p(0, 4), -std::log(7.0), 1e-14);
+  EXPECT_NEAR(log_p(1, 3), -std::log1p(std::exp(-1.0)), testing::Tol(1e-14, 1e-7));
+  EXPECT_NEAR(log_p(0, 4), -std::log(7.0), testing::Tol(1e-14, 2e-7));
 }
 
 TEST(CategoricalTest, EntropyOfUniformIsLogN) {
   const Matrix logits = Matrix::Constant(7, 2, 0.3);
   const Vector h = Entropy(logits);
-  EXPECT_NEAR(h(0), std::log(7.0), 1e-14);
-  EXPECT_NEAR(h(1), std::log(7.0), 1e-14);
+  EXPECT_NEAR(h(0), std::log(7.0), testing::Tol(1e-14, 2e-7));
+  EXPECT_NEAR(h(1), std::log(7.0), testing::Tol(1e-14, 2e-7));
 }
 
 TEST(CategoricalTest, EntropyIgnoresImpossibleActions) {
   Matrix logits(3, 1);
   logits << 0.0, 0.0, -std::numeric_limits<Scalar>::infinity();
-  EXPECT_NEAR(Entropy(logits)(0), std::log(2.0), 1e-14);
+  EXPECT_NEAR(Entropy(logits)(0), std::log(2.0), testing::Tol(1e-14, 1e-7));
   const Matrix d = DEntropyDLogits(logits);
   EXPECT_TRUE(d.allFinite());
 }
@@ -59,10 +63,10 @@ TEST(CategoricalTest, LogProbGradientMatchesFiniteDifferences) {
   const Vector r = RandomLogits(batch, 1, rng);  // L = sum_b r_b log pi(a_b)
   const Matrix analytic = DLogProbDLogits(logits, actions) * r.asDiagonal();
   auto f = [&](const Vector& z) { return r.dot(LogProb(Unflatten(z, n, batch), actions)); };
-  EXPECT_LT(RelativeError(Flatten(analytic), FiniteDifference(f, Flatten(logits))), 1e-8);
+  EXPECT_LT(RelativeError(Flatten(analytic), FiniteDifference(f, Flatten(logits))), kFdTol);
   // Value: log pi(a) = z_a - logsumexp(z).
   const Scalar lse = std::log(logits.col(1).array().exp().sum());
-  EXPECT_NEAR(LogProb(logits, actions)(1), logits(6, 1) - lse, 1e-13);
+  EXPECT_NEAR(LogProb(logits, actions)(1), logits(6, 1) - lse, testing::Tol(1e-13, 5e-7));
 }
 
 TEST(CategoricalTest, EntropyGradientMatchesFiniteDifferences) {
@@ -72,7 +76,7 @@ TEST(CategoricalTest, EntropyGradientMatchesFiniteDifferences) {
   const Vector r = RandomLogits(batch, 1, rng);
   const Matrix analytic = DEntropyDLogits(logits) * r.asDiagonal();
   auto f = [&](const Vector& z) { return r.dot(Entropy(Unflatten(z, n, batch))); };
-  EXPECT_LT(RelativeError(Flatten(analytic), FiniteDifference(f, Flatten(logits))), 1e-8);
+  EXPECT_LT(RelativeError(Flatten(analytic), FiniteDifference(f, Flatten(logits))), kFdTol);
 }
 
 // Seeded chi-square goodness of fit of Sample against softmax: 7 actions (6 degrees of freedom),

@@ -6,13 +6,20 @@
 #include <functional>
 
 #include "core/nn/types.h"
+#include "tests/unit/tolerance.h"
 
 namespace scfl::nn::testing {
 
-// Returns the central-difference gradient of f at x with step h (double precision: truncation error
-// O(h^2 f''') ~ 1e-10 and rounding error O(eps |f| / h) ~ 1e-11 for h = 1e-5 and |f| ~ 1).
+// The per-scalar tolerances (tests/unit/tolerance.h), reachable as testing::Tol in scfl::nn.
+using scfl::testing::kFdStep;
+using scfl::testing::kFloat32;
+using scfl::testing::Tol;
+
+// Returns the central-difference gradient of f at x with step h (default scfl::testing::kFdStep: in
+// double, truncation O(h^2 f''') ~ 1e-10 and rounding O(eps |f| / h) ~ 1e-11 for h = 1e-5 and
+// |f| ~ 1; in float32, h = 3e-3 gives ~1e-5 + 2e-5 |f|).
 inline Vector FiniteDifference(const std::function<Scalar(const Vector&)>& f, const Vector& x,
-                               Scalar h = 1e-5) {
+                               Scalar h = static_cast<Scalar>(scfl::testing::kFdStep)) {
   Vector g(x.size());
   Vector xp = x;
   for (Eigen::Index i = 0; i < x.size(); ++i) {

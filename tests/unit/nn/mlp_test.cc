@@ -46,7 +46,7 @@ TEST(MlpTest, ParamLayoutIsWeightsThenBiasLayerByLayer) {
   x << 0.3, -1.0, 0.8, 0.5;
   const Matrix h = ((w1 * x).colwise() + b1).array().tanh().matrix();
   const Matrix expected = (w2 * h).colwise() + b2;
-  EXPECT_LT((mlp.Forward(x) - expected).norm(), 1e-14);
+  EXPECT_LT((mlp.Forward(x) - expected).norm(), testing::Tol(1e-14, 1e-6));
 }
 
 TEST(MlpTest, InitIsOrthogonalWithGainsAndZeroBias) {
@@ -57,9 +57,12 @@ TEST(MlpTest, InitIsOrthogonalWithGainsAndZeroBias) {
   const Matrix w1 = Eigen::Map<const Matrix>(p.data(), 8, 6);         // out > in: W^T W = 2 I
   const Matrix w2 = Eigen::Map<const Matrix>(p.data() + 56, 8, 8);    // square
   const Matrix w3 = Eigen::Map<const Matrix>(p.data() + 56 + 72, 3, 8);  // out < in: W W^T = g^2 I
-  EXPECT_LT((w1.transpose() * w1 - 2.0 * Matrix::Identity(6, 6)).norm(), 1e-12);
-  EXPECT_LT((w2.transpose() * w2 - 2.0 * Matrix::Identity(8, 8)).norm(), 1e-12);
-  EXPECT_LT((w3 * w3.transpose() - gain * gain * Matrix::Identity(3, 3)).norm(), 1e-14);
+  // float32: the orthogonal factor is rounded entry by entry (relative eps = 6e-8), so W^T W is
+  // off by ~eps x gain^2 x sqrt(n) per entry: ~1e-6 in norm for gain^2 = 2, ~1e-10 for gain 0.01.
+  EXPECT_LT((w1.transpose() * w1 - 2.0 * Matrix::Identity(6, 6)).norm(), testing::Tol(1e-12, 5e-6));
+  EXPECT_LT((w2.transpose() * w2 - 2.0 * Matrix::Identity(8, 8)).norm(), testing::Tol(1e-12, 5e-6));
+  EXPECT_LT((w3 * w3.transpose() - gain * gain * Matrix::Identity(3, 3)).norm(),
+            testing::Tol(1e-14, 2e-10));
   EXPECT_EQ(p.segment(48, 8).squaredNorm(), 0.0);
   EXPECT_EQ(p.segment(56 + 64, 8).squaredNorm(), 0.0);
   EXPECT_EQ(p.tail(3).squaredNorm(), 0.0);
@@ -118,14 +121,24 @@ TEST_P(MlpGradientTest, BackwardMatchesFiniteDifferences) {
     return (r.array() * probe.Forward(x).array()).sum();
   };
   const Vector fd = FiniteDifference(loss_of_params, p);
-  EXPECT_LT(RelativeError(grad, fd), 1e-6);
-  EXPECT_LT(MaxElementError(grad, fd), 1e-5);
+  // float32 (h = kFdStep = 3e-3): the difference quotient is good to ~eps |f| / h ~ 1e-4 of the
+  // gradient's scale, so 1e-3 norm-wise and 2e-2 per entry above 5 % of the largest entry. ReLU's
+  // kinks lie within h of some pre-activations, where the quotient is off in the entries involved:
+  // norm-wise 3e-2 and no entry check for it in float32 (the double build checks every entry of
+  // both activations at h = 1e-5).
+  const bool relu = activation == Activation::kRelu;
+  const double norm_tol = testing::Tol(1e-6, relu ? 3e-2 : 1e-3);
+  EXPECT_LT(RelativeError(grad, fd), norm_tol);
+  if (!(testing::kFloat32 && relu)) {
+    const Scalar floor = testing::kFloat32 ? 0.05 * grad.cwiseAbs().maxCoeff() : 1e-6;
+    EXPECT_LT(MaxElementError(grad, fd, floor), testing::Tol(1e-5, 2e-2));
+  }
 
   auto loss_of_input = [&](const Vector& xv) {
     return (r.array() * mlp.Forward(Unflatten(xv, input, batch)).array()).sum();
   };
   const Vector fd_x = FiniteDifference(loss_of_input, Flatten(x));
-  EXPECT_LT(RelativeError(Flatten(dx), fd_x), 1e-6);
+  EXPECT_LT(RelativeError(Flatten(dx), fd_x), norm_tol);
 }
 
 INSTANTIATE_TEST_SUITE_P(
@@ -149,7 +162,8 @@ TEST(MlpTest, BackwardAccumulates) {
   mlp.Backward(cache, dy, &fresh);
   Vector acc = Vector::Ones(mlp.num_params());
   mlp.Backward(cache, dy, &acc);
-  EXPECT_LT((acc - Vector::Ones(mlp.num_params()) - fresh).norm(), 1e-13);
+  // float32: adding to 1 rounds each O(1) entry (eps 6e-8; 26 parameters -> ~3e-7 in norm).
+  EXPECT_LT((acc - Vector::Ones(mlp.num_params()) - fresh).norm(), testing::Tol(1e-13, 1e-6));
 }
 
 TEST(MlpTest, BackwardWeightedEqualsOneBackwardPerColumn) {
@@ -169,7 +183,8 @@ TEST(MlpTest, BackwardWeightedEqualsOneBackwardPerColumn) {
     for (int k = 0; k < k_count; ++k) {
       Vector expected = Vector::Zero(mlp.num_params());
       mlp.Backward(cache, dy * w.col(k).asDiagonal(), &expected);
-      EXPECT_LT(RelativeError(grads.col(k), expected), 1e-13) << "objective " << k;
+      // float32: the same sums in another order (one GEMM vs one per column), ~10 eps.
+      EXPECT_LT(RelativeError(grads.col(k), expected), testing::Tol(1e-13, 1e-6)) << "objective " << k;
     }
   }
 }
@@ -201,7 +216,9 @@ TEST(MlpTest, PerSampleGradientGramIsTheGramMatrixOfPerSampleGradients) {
     mlp.PerSampleGradientGram(&cache, &gram);
     ASSERT_EQ(gram.rows(), batch);
     ASSERT_EQ(gram.cols(), batch);
-    EXPECT_LT((gram - expected).cwiseAbs().maxCoeff() / expected.cwiseAbs().maxCoeff(), 1e-13);
+    // float32: dot products of ~150 terms formed in another order: ~sqrt(150) eps ~ 1e-6.
+    const double gram_tol = testing::Tol(1e-13, 5e-6);
+    EXPECT_LT((gram - expected).cwiseAbs().maxCoeff() / expected.cwiseAbs().maxCoeff(), gram_tol);
     // The weighted form: W^T gram W = the Gram matrix of BackwardWeighted's K columns.
     const Matrix w = RandomMatrix(batch, 3, rng);
     Matrix grads;
@@ -209,7 +226,7 @@ TEST(MlpTest, PerSampleGradientGramIsTheGramMatrixOfPerSampleGradients) {
     const Matrix weighted = grads.transpose() * grads;
     EXPECT_LT((w.transpose() * gram * w - weighted).cwiseAbs().maxCoeff() /
                   weighted.cwiseAbs().maxCoeff(),
-              1e-13);
+              gram_tol);
   }
 }
 

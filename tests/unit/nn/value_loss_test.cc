@@ -17,7 +17,7 @@ TEST(ValueLossTest, AnalyticalValue) {
   EXPECT_DOUBLE_EQ(ValueLoss(v, t, &dv), 3.5);
   Matrix expected(2, 2);
   expected << 0.5, 0.0, 1.0, 1.5;
-  EXPECT_LT((dv - expected).norm(), 1e-15);
+  EXPECT_LT((dv - expected).norm(), testing::Tol(1e-15, 1e-7));
 }
 
 TEST(ValueLossTest, GradientMatchesFiniteDifferences) {
@@ -32,7 +32,9 @@ TEST(ValueLossTest, GradientMatchesFiniteDifferences) {
   ValueLoss(v, t, &dv);
   auto f = [&](const Vector& x) { return ValueLoss(testing::Unflatten(x, k, batch), t, nullptr); };
   const Vector fd = testing::FiniteDifference(f, testing::Flatten(v));
-  EXPECT_LT(testing::RelativeError(testing::Flatten(dv), fd), 1e-8);
+  // The loss is quadratic (no truncation error); in float32 the rounding of the loss, ~eps x 35
+  // terms of O(1), over 2h = 6e-3 gives ~3e-4 of the gradient, so 2e-3.
+  EXPECT_LT(testing::RelativeError(testing::Flatten(dv), fd), testing::Tol(1e-8, 2e-3));
 }
 
 }  // namespace

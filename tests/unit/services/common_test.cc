@@ -43,13 +43,13 @@ constexpr double kInf = std::numeric_limits<double>::infinity();
 
 TEST(ConvertMatrix, RoundTripIsBitExactAndColumnMajor) {
   nn::Matrix m(3, 2);
-  m << 1.0, -2.5, 1e-300, 0.1, 3.0, -0.0;
+  m << 1.0, -2.5, 1e-30, 0.1, 3.0, -0.0;  // 1e-30 and 0.1: inexact in binary, float32 or double
   pb::Matrix p;
   ToProto(m, &p);
   EXPECT_EQ(p.rows(), 3);
   EXPECT_EQ(p.cols(), 2);
   ASSERT_EQ(p.data_size(), 6);
-  EXPECT_EQ(p.data(1), 1e-300);  // (1, 0): column-major
+  EXPECT_EQ(p.data(1), static_cast<double>(nn::Scalar{1e-30}));  // (1, 0): column-major
   EXPECT_EQ(p.data(3), -2.5);    // (0, 1)
   absl::StatusOr<nn::Matrix> back = FromProto(p, "m", 3, 2);
   ASSERT_TRUE(back.ok()) << back.status();
