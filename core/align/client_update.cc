@@ -5,6 +5,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_format.h"
+#include "core/nn/fast_math.h"
 
 namespace scfl::align {
 
@@ -22,7 +23,7 @@ absl::StatusOr<std::vector<int>> SortedClientOrder(const std::vector<ClientUpdat
           absl::StrFormat("aggregation: client %d gradient has %d entries, expected %d",
                           c.client_id, c.g.size(), p));
     }
-    if (!c.g.allFinite()) {
+    if (!nn::AllFinite(c.g)) {
       return absl::InvalidArgumentError(
           absl::StrFormat("aggregation: client %d gradient has a NaN or Inf entry", c.client_id));
     }

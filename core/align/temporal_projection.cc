@@ -1,4 +1,5 @@
 #include "core/align/temporal_projection.h"
+#include "core/nn/fast_math.h"
 
 #include <algorithm>
 #include <cmath>
@@ -185,7 +186,7 @@ absl::StatusOr<ProjectionSummary> ProjectUpdate(const AnchorMemory& memory, cons
     return absl::InvalidArgumentError(absl::StrFormat(
         "ProjectUpdate: update has %d entries, anchors have %d", u.size(), memory.dimension()));
   }
-  if (!u.allFinite()) {
+  if (!nn::AllFinite(u)) {
     return absl::InvalidArgumentError("ProjectUpdate: update has a NaN or Inf entry");
   }
   if (options.mode == ProjectionMode::kSoft && !(options.beta >= 0.0 && options.beta <= 1.0)) {

@@ -15,6 +15,7 @@
 
 #include "absl/status/status.h"
 #include "absl/strings/str_format.h"
+#include "core/nn/fast_math.h"
 #include "core/nn/types.h"
 
 namespace scfl::experiment {
@@ -26,6 +27,7 @@ inline constexpr double kMaxActorParameter = 1e6;
 // vector or matrix) above `bound` in magnitude (NaN included).
 template <class M>
 absl::Status CheckBounded(const M& m, double bound, const std::string& field) {
+  if (nn::MaxAbs(m) <= bound) return absl::OkStatus();  // the common case: one vectorised pass
   const auto* data = m.data();
   for (Eigen::Index i = 0; i < m.size(); ++i) {
     const double v = static_cast<double>(data[i]);

@@ -17,6 +17,7 @@
 #include "core/nn/value_loss.h"
 #include "core/rl/gae.h"
 #include "core/rl/rollout_buffer.h"
+#include "core/nn/fast_math.h"
 
 namespace scfl::experiment {
 namespace {
@@ -178,7 +179,8 @@ absl::StatusOr<align::RewardStats> GbsServer::MergeStats(
     }
     if (absl::Status s = merged.Merge(clients[j]); !s.ok()) return s;  // parallel Welford
   }
-  if (!merged.Mean().allFinite() || !merged.M2().allFinite() || !std::isfinite(merged.count())) {
+  if (!nn::AllFinite(merged.Mean()) || !nn::AllFinite(merged.M2()) ||
+      !std::isfinite(merged.count())) {
     return Invalid("GbsServer::MergeStats: the merged statistics overflow; nothing applied");
   }
   global_stats_ = std::move(merged);
@@ -202,7 +204,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
         "(>= 2)",
         states.rows(), states.cols(), options_.state_dim));
   }
-  if (!states.allFinite()) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
+  if (!nn::AllFinite(states)) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
   if (absl::Status s = CheckBounded(states, kMaxMagnitude, "GbsServer::ComputeAdvantages: states");
       !s.ok()) {
     return s;
@@ -276,7 +278,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     }
   }
   out.value_loss_after = nn::ValueLoss(critic.Forward(inputs), targets, nullptr);
-  if (!critic.params().allFinite()) {
+  if (!nn::AllFinite(critic.params())) {
     // Bounded inputs keep Adam's steps finite; if the critic still diverges, the interval's
     // inputs did it (nothing is applied): the caller's condition, not a server fault.
     return absl::FailedPreconditionError(
@@ -305,7 +307,7 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
           "GbsServer::ApplyRound: updates[%d].g (client %d) has %d entries, the actor has %d", j,
           u.client_id, u.g.size(), p));
     }
-    if (!u.g.allFinite()) {
+    if (!nn::AllFinite(u.g)) {
       return Invalid(absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d) has a NaN/Inf",
                                      j, u.client_id));
     }
@@ -403,7 +405,7 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
   }
   s.step_norm = dtheta.norm();
   nn::Vector theta_new = theta + dtheta;
-  if (!theta_new.allFinite()) {
+  if (!nn::AllFinite(theta_new)) {
     return absl::FailedPreconditionError(
         "GbsServer::ApplyRound: the round's gradients give a non-finite actor step; nothing applied");
   }
@@ -552,7 +554,7 @@ absl::Status GbsServer::Restore(std::string_view data) {
     if (!v.ok()) return fail(v.status().message());
     absl::StatusOr<int64_t> t = nn::ReadInt(&in);
     if (!t.ok()) return fail(t.status().message());
-    if (params->size() != net.num_params() || !params->allFinite()) {
+    if (params->size() != net.num_params() || !nn::AllFinite(*params)) {
       return fail("network parameters of the wrong size or not finite");
     }
     nn::Adam restored(adam.size(), adam.options());
@@ -588,7 +590,7 @@ absl::Status GbsServer::Restore(std::string_view data) {
   }
   absl::StatusOr<nn::Vector> g_sum = nn::ReadVector(&in);
   if (!g_sum.ok()) return fail(g_sum.status().message());
-  if (g_sum->size() != actor_.num_params() || !g_sum->allFinite()) {
+  if (g_sum->size() != actor_.num_params() || !nn::AllFinite(*g_sum)) {
     return fail("anchor accumulator of the wrong size or not finite");
   }
   absl::StatusOr<int64_t> rounds = nn::ReadInt(&in);

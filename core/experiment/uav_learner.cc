@@ -9,6 +9,7 @@
 #include "absl/strings/str_format.h"
 #include "core/experiment/networks.h"
 #include "core/nn/categorical.h"
+#include "core/nn/fast_math.h"
 #include "core/nn/serialize.h"
 #include "core/rl/ppo.h"
 
@@ -18,17 +19,12 @@ namespace {
 constexpr std::string_view kCheckpointTag = "scfl.experiment.UavLearner.v1";
 constexpr int kFisherChunk = 64;  // samples per batched backward pass of FisherContribution
 
-template <typename Derived>
-bool AllFinite(const Eigen::MatrixBase<Derived>& x) {
-  return x.allFinite();
-}
-
 absl::Status CheckParams(const nn::Mlp& actor, const nn::Vector& params, const char* field) {
   if (params.size() != actor.num_params()) {
     return absl::InvalidArgumentError(absl::StrFormat("%s: %d parameters, the actor has %d", field,
                                                       params.size(), actor.num_params()));
   }
-  if (!AllFinite(params)) {
+  if (!nn::AllFinite(params)) {
     return absl::InvalidArgumentError(absl::StrFormat("%s: has a NaN/Inf entry", field));
   }
   return absl::OkStatus();
@@ -90,7 +86,7 @@ absl::StatusOr<Action> UavLearner::Act(const Eigen::Ref<const nn::Vector>& obs, 
     return absl::InvalidArgumentError(absl::StrFormat("UavLearner::Act: obs has %d entries, not %d",
                                                       obs.size(), options_.obs_dim));
   }
-  if (!obs.allFinite()) return absl::InvalidArgumentError("UavLearner::Act: obs has a NaN/Inf");
+  if (!nn::AllFinite(obs)) return absl::InvalidArgumentError("UavLearner::Act: obs has a NaN/Inf");
   const nn::Matrix logits = actor_.Forward(nn::Matrix(obs));
   Action a;
   a.action = greedy ? nn::Greedy(logits.col(0)) : nn::Sample(logits.col(0), rng);
@@ -150,10 +146,10 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
         "UavLearner::ComputeUpdate: advantages is %d x %d, expected T x K = %d x %d",
         advantages.rows(), advantages.cols(), t_count, k_count));
   }
-  if (!advantages.allFinite()) {
+  if (!nn::AllFinite(advantages)) {
     return absl::InvalidArgumentError("UavLearner::ComputeUpdate: advantages has a NaN/Inf entry");
   }
-  if (options.weights.size() != k_count || !options.weights.allFinite()) {
+  if (options.weights.size() != k_count || !nn::AllFinite(options.weights)) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "UavLearner::ComputeUpdate: weights must be %d finite values (got %d)", k_count,
         options.weights.size()));
@@ -209,7 +205,7 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   out.upload.client_id = id_;
   rl::CombinedGradient(actor_, stage1->coefficients, &ppo_workspace_, &out.upload.g);
   out.upload.num_samples = static_cast<int64_t>(indices.size());
-  if (!out.upload.g.allFinite()) {
+  if (!nn::AllFinite(out.upload.g)) {
     return absl::InternalError("UavLearner::ComputeUpdate: the gradient is not finite");
   }
   LocalDiagnostics& d = out.diagnostics;
