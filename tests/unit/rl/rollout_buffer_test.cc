@@ -32,7 +32,7 @@ TEST(RolloutBufferTest, StoresStepsAndExtractsMatrices) {
   ASSERT_EQ(rewards.cols(), 5);
   EXPECT_EQ(rewards(2, 1), 20);
   EXPECT_EQ(rewards(3, 4), 9);
-  EXPECT_EQ(buf.LogProbs()(3), -0.1 * 3);
+  EXPECT_EQ(buf.LogProbs()(3), static_cast<nn::Scalar>(-0.1 * 3));  // stored as given, in Scalar
   EXPECT_EQ(buf.actions(), (std::vector<int>{0, 1, 0, 1}));
   EXPECT_EQ(buf.dones(), (std::vector<bool>{false, false, false, true}));
   buf.Clear();
