@@ -7,6 +7,7 @@
 
 #include "core/nn/categorical.h"
 #include "tests/unit/nn/gradient_check.h"
+#include "tests/unit/tolerance.h"
 
 namespace scfl::rl {
 namespace {
@@ -18,6 +19,8 @@ using nn::Scalar;
 using nn::Vector;
 using nn::testing::FiniteDifference;
 using nn::testing::RelativeError;
+using scfl::testing::kFdStep;
+using scfl::testing::Tol;
 
 constexpr int kObs = 6, kActions = 5, kBatch = 24, kK = 3;
 constexpr Scalar kEps = 0.2;
@@ -113,9 +116,24 @@ TEST_P(PpoGradientTest, EveryObjectiveColumnMatchesFiniteDifferencesOfItsLoss) {
       probe.set_params(theta);
       return ReferenceLoss(probe, mb, adv, w(k), k);
     };
-    const Vector fd = FiniteDifference(loss, actor.params());
-    EXPECT_LT(RelativeError(g->objective_grads.col(k), fd), 1e-6) << "objective " << k;
-    EXPECT_NEAR(g->diagnostics.loss(k), ReferenceLoss(actor, mb, adv, w(k), k), 1e-13);
+    // F = w_k mean_b |ratio_b A_bk|, the size of the terms the loss sums (it may cancel to less).
+    Scalar term_scale = 0;
+    for (int b = 0; b < kBatch; ++b) {
+      term_scale += std::abs(std::exp(logp(b) - mb.old_log_probs(b)) * adv(b, k));
+    }
+    term_scale *= w(k) / kBatch;
+    // float32: 3e-3. The loss carries rounding noise df ~ eps F per evaluation (eps = 6e-8;
+    // F <= 2 |g| for these objectives), so a central difference is off by ~df / h and the P = 381
+    // components together by sqrt(P) eps F / (h |g|) <= 20 * 6e-8 * 2 / 3e-3 = 8e-4 relative;
+    // with ReLU a step of 3e-3 also crosses a few pre-activation kinks, which costs 1.4e-3 at this
+    // h (the same in the double build, so not rounding). A lost weight w_k or a sign is off by
+    // O(1), keeping the clipped samples in the gradient by > 0.3.
+    const Vector fd = FiniteDifference(loss, actor.params(), kFdStep);
+    EXPECT_LT(RelativeError(g->objective_grads.col(k), fd), Tol(1e-6, 3e-3)) << "objective " << k;
+    // float32: 16 eps F: each term is a few roundings of exp, min and clip off, the mean of
+    // B = 24 adds ~sqrt(B) eps.
+    EXPECT_NEAR(g->diagnostics.loss(k), ReferenceLoss(actor, mb, adv, w(k), k),
+                Tol(1e-13, 16 * 6e-8 * term_scale));
     EXPECT_NEAR(g->diagnostics.surrogate(k), -g->diagnostics.loss(k) / w(k), 1e-13);
   }
 
@@ -123,7 +141,13 @@ TEST_P(PpoGradientTest, EveryObjectiveColumnMatchesFiniteDifferencesOfItsLoss) {
     probe.set_params(theta);
     return -options.entropy_coef * nn::Entropy(probe.Forward(mb.obs)).mean();
   };
-  EXPECT_LT(RelativeError(g->entropy_grad, FiniteDifference(entropy_loss, actor.params())), 1e-6);
+  // float32: 6e-3. The entropy of a near-uniform policy is large next to its gradient
+  // (|L_H| = 0.045, |g| = 0.006 with tanh, 0.013 with ReLU), so the rounding noise eps |L_H| / h
+  // over sqrt(P) components gives sqrt(P) eps |L_H| / (h |g|) = 3e-3 with tanh, and 1.4e-3 plus
+  // the 2.6e-3 of the ReLU kinks (as in double at this h) with ReLU. A lost c_ent or a sign is off
+  // by O(1).
+  EXPECT_LT(RelativeError(g->entropy_grad, FiniteDifference(entropy_loss, actor.params(), kFdStep)),
+            Tol(1e-6, 6e-3));
 }
 
 INSTANTIATE_TEST_SUITE_P(ActivationsAndNormalisation, PpoGradientTest,
@@ -172,7 +196,11 @@ TEST(PpoTest, AtRatioOneEqualsVanillaPolicyGradient) {
     Vector expected = Vector::Zero(actor.num_params());
     const Vector scale = (-w(k) / kBatch) * mb.advantages.col(k);
     actor.Backward(cache, dlogp * scale.asDiagonal(), &expected);
-    EXPECT_LT(RelativeError(g->objective_grads.col(k), expected), 1e-12) << "objective " << k;
+    // float32: 1e-6 (16 eps): two float backward passes summing the same B = 24 per-sample terms
+    // in different orders (a weighted GEMM against a diagonal-scaled upstream), a few roundings per
+    // layer each; a lost w_k, 1 / B or sign is off by O(1).
+    EXPECT_LT(RelativeError(g->objective_grads.col(k), expected), Tol(1e-12, 1e-6))
+        << "objective " << k;
   }
   EXPECT_EQ(g->entropy_grad.squaredNorm(), 0.0);
   EXPECT_NEAR(g->diagnostics.approx_kl, 0.0, 1e-15);
@@ -189,7 +217,11 @@ TEST(PpoTest, NormalisationMakesGradientsInvariantToAdvantageShiftAndScale) {
   mb.advantages.col(1) = 7.0 * mb.advantages.col(1).array() + 3.0;
   absl::StatusOr<PpoGradients> g2 = ObjectiveWiseGradients(actor, mb, w, options);
   ASSERT_TRUE(g1.ok() && g2.ok());
-  EXPECT_LT(RelativeError(g1->objective_grads.col(1), g2->objective_grads.col(1)), 1e-13);
+  // float32: 1e-6 (16 eps). The normalised advantages of 7 A + 3 differ from those of A by the
+  // rounding of the shifted values, mean and std (a few eps relative to (|A| + |mean|) / std, here
+  // O(1)); without normalisation the gradient would be 7x, off by 6.
+  EXPECT_LT(RelativeError(g1->objective_grads.col(1), g2->objective_grads.col(1)),
+            Tol(1e-13, 1e-6));
   EXPECT_EQ(g1->objective_grads.col(0), g2->objective_grads.col(0));
 }
 
@@ -230,7 +262,11 @@ TEST(PpoTest, GramAndCombinedGradientMatchTheExplicitObjectiveGradients) {
       ASSERT_EQ(gram.rows(), kK);
       ASSERT_EQ(gram.cols(), kK);
       const Scalar scale = reference_gram.diagonal().maxCoeff();
-      EXPECT_LE((gram - reference_gram).cwiseAbs().maxCoeff(), 1e-12 * scale) << "B = " << batch;
+      // float32: 2e-6 scale: an inner product of two P = 381 float vectors rounds to ~sqrt(P) eps
+      // = 1.2e-6 of |g_k| |g_j| <= scale; the per-sample path sums B^2 Gram terms instead.
+      // Dropping a layer's bias term (the + 1 of x_b . x_c + 1) is off by several percent.
+      EXPECT_LE((gram - reference_gram).cwiseAbs().maxCoeff(), Tol(1e-12, 2e-6) * scale)
+          << "B = " << batch;
       EXPECT_EQ(diag.entropy, explicit_grads->diagnostics.entropy);
       EXPECT_EQ(diag.surrogate, explicit_grads->diagnostics.surrogate);
 
@@ -238,7 +274,9 @@ TEST(PpoTest, GramAndCombinedGradientMatchTheExplicitObjectiveGradients) {
       Vector combined;
       CombinedGradient(actor, c, &ws, &combined);
       const Vector expected = g * c + explicit_grads->entropy_grad;
-      EXPECT_LE((combined - expected).norm(), 1e-12 * expected.norm())
+      // float32: 1e-6 (16 eps): one backward pass with the combined per-sample weights against the
+      // sum of K explicit columns, the B <= 60 sample terms summed in a different order.
+      EXPECT_LE((combined - expected).norm(), Tol(1e-12, 1e-6) * expected.norm())
           << "B = " << batch << ", c_ent = " << entropy_coef;
       // Phase 2 reads the workspace without consuming it.
       Vector again;
