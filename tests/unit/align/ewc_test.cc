@@ -6,6 +6,8 @@
 #include <gtest/gtest.h>
 
 #include "tests/unit/align/test_vectors.h"
+#include "tests/unit/nn/gradient_check.h"
+#include "tests/unit/tolerance.h"
 
 namespace scfl::align {
 namespace {
@@ -97,13 +99,21 @@ TEST(EwcTest, GradientMatchesFiniteDifferences) {
   const Vector theta = RandomVector(rng, p);
   absl::StatusOr<Vector> grad = ewc.Gradient(theta);
   ASSERT_TRUE(grad.ok()) << grad.status();
-  const Scalar h = 1e-5;
+  const double h = scfl::testing::kFdStep;
+  const double penalty = *ewc.Penalty(theta);
+  // The penalty is quadratic, so a central difference has no truncation error: only rounding is
+  // left. float32: the penalty (~3e2 here) is a float sum of 2 P = 120 terms, rounded to
+  // ~4 eps |penalty| (eps = 6e-8), which the difference over 2 h turns into 4 eps |penalty| / h
+  // = 2.3e-2 absolute; theta_i +- h rounds too, making the step off by eps |theta_i| / h relative.
+  // The components are 0.07..30, so lambda instead of lambda / 2 or a lost task is off by far more.
+  const Vector fd = nn::testing::FiniteDifference([&](const Vector& x) { return *ewc.Penalty(x); },
+                                                  theta, h);
   for (Eigen::Index i = 0; i < p; ++i) {
-    Vector plus = theta, minus = theta;
-    plus(i) += h;
-    minus(i) -= h;
-    const Scalar fd = (*ewc.Penalty(plus) - *ewc.Penalty(minus)) / (2.0 * h);
-    EXPECT_NEAR((*grad)(i), fd, 1e-6 * std::max<double>(1.0, std::abs(fd))) << "parameter " << i;
+    const double tol_float =
+        4 * 6e-8 * penalty / h + 6e-8 * (std::abs(theta(i)) + h) / h * std::abs(fd(i));
+    EXPECT_NEAR((*grad)(i), fd(i),
+                scfl::testing::Tol(1e-6 * std::max<double>(1.0, std::abs(fd(i))), tol_float))
+        << "parameter " << i;
   }
 }
 
