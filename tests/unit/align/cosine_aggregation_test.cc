@@ -14,6 +14,7 @@ namespace {
 using testing::BitEqual;
 using testing::RandomVector;
 using testing::Vec2;
+using scfl::testing::Tol;
 
 TEST(CosineAggregationTest, IdenticalClientsGetEqualWeights) {
   Rng rng(31);
@@ -43,11 +44,16 @@ TEST(CosineAggregationTest, OpposedClientGetsTheFloor) {
   const Scalar delta = 0.01;
   absl::StatusOr<Aggregate> a = CosineAggregate(clients, {.delta = delta});
   ASSERT_TRUE(a.ok()) << a.status();
-  EXPECT_NEAR(a->cosines[2], -1.0, 1e-14);
-  EXPECT_NEAR(a->weights[2] / a->weights[0], delta, 1e-14);  // omega_2 = delta before normalising
-  EXPECT_NEAR(a->weights[0], 1.0 / (3.0 + delta), 1e-14);
-  EXPECT_NEAR(a->weights[2], delta / (3.0 + delta), 1e-14);
-  EXPECT_LE((a->g_agg - (3.0 - delta) / (3.0 + delta) * g).norm(), 1e-13 * g.norm());
+  // float32: 16 eps = 1e-6 relative (eps = 6e-8). A cosine is a dot product and two norms over
+  // P = 300 floats, each summed to a few eps, and the weights and g_agg a few roundings more
+  // (g_avg = g / 2 is exact); the floor not applied or not normalised is off by > 1e-2.
+  const double rel = Tol(0, 1e-6);
+  EXPECT_NEAR(a->cosines[2], -1.0, Tol(1e-14, rel));
+  // omega_2 = delta before normalising
+  EXPECT_NEAR(a->weights[2] / a->weights[0], delta, Tol(1e-14, rel * delta));
+  EXPECT_NEAR(a->weights[0], 1.0 / (3.0 + delta), Tol(1e-14, rel / 3));
+  EXPECT_NEAR(a->weights[2], delta / (3.0 + delta), Tol(1e-14, rel * delta / 3));
+  EXPECT_LE((a->g_agg - (3.0 - delta) / (3.0 + delta) * g).norm(), Tol(1e-13, rel) * g.norm());
 }
 
 TEST(CosineAggregationTest, HandComputedTwoDimensionalCase) {
@@ -59,15 +65,21 @@ TEST(CosineAggregationTest, HandComputedTwoDimensionalCase) {
   absl::StatusOr<Aggregate> a = CosineAggregate(clients);
   ASSERT_TRUE(a.ok()) << a.status();
   EXPECT_EQ(a->client_ids, (std::vector<int>{2, 7, 9}));
-  const Scalar c = 1.0 / std::sqrt(2.0);
-  const Scalar sum = 2.0 * c + 0.01;
-  EXPECT_NEAR(a->cosines[0], c, 1e-15);
-  EXPECT_NEAR(a->cosines[1], c, 1e-15);
-  EXPECT_NEAR(a->cosines[2], -c, 1e-15);
-  EXPECT_NEAR(a->weights[0], c / sum, 1e-15);
-  EXPECT_NEAR(a->weights[2], 0.01 / sum, 1e-15);
-  EXPECT_NEAR(a->g_agg(0), (2.0 * c - 0.01) / sum, 1e-15);
-  EXPECT_NEAR(a->g_agg(1), c / sum, 1e-15);
+  // The exact values, in double (delta is the default's 0.01 as Scalar). float32: 8 eps
+  // (eps = 6e-8) relative to each value: two-dimensional dot products and norms, a sum of three
+  // weights and the divisions round a few times each; a cosine without the norms or a weight not
+  // normalised is off by > 1e-2.
+  const double c = 1.0 / std::sqrt(2.0);
+  const double delta = Scalar{0.01};
+  const double sum = 2.0 * c + delta;
+  const auto tol = [](double x) { return Tol(1e-15, 8 * 6e-8 * std::abs(x)); };
+  EXPECT_NEAR(a->cosines[0], c, tol(c));
+  EXPECT_NEAR(a->cosines[1], c, tol(c));
+  EXPECT_NEAR(a->cosines[2], -c, tol(c));
+  EXPECT_NEAR(a->weights[0], c / sum, tol(c / sum));
+  EXPECT_NEAR(a->weights[2], delta / sum, tol(delta / sum));
+  EXPECT_NEAR(a->g_agg(0), (2.0 * c - delta) / sum, tol((2.0 * c - delta) / sum));
+  EXPECT_NEAR(a->g_agg(1), c / sum, tol(c / sum));
 }
 
 TEST(CosineAggregationTest, ArrivalOrderChangesNothing) {
@@ -101,8 +113,10 @@ TEST(CosineAggregationTest, DegenerateCases) {
     absl::StatusOr<Aggregate> a = CosineAggregate(clients);
     ASSERT_TRUE(a.ok()) << a.status();
     EXPECT_EQ(a->cosines[1], 0.0);
-    EXPECT_NEAR(a->weights[1], delta / (1.0 + delta), 1e-15);
-    EXPECT_NEAR(a->g_agg(0), 1.0 / (1.0 + delta), 1e-15);
+    // float32: 8 eps (eps = 6e-8) relative, the two-dimensional cosine, sum and divisions
+    // rounding a few times (delta as Scalar, the references in double from it).
+    EXPECT_NEAR(a->weights[1], delta / (1.0 + delta), Tol(1e-15, 8 * 6e-8 * delta));
+    EXPECT_NEAR(a->g_agg(0), 1.0 / (1.0 + delta), Tol(1e-15, 8 * 6e-8));
   }
   // Exactly cancelling clients: g_avg = 0, equal weights, g_agg = g_avg = 0.
   {

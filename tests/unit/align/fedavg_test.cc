@@ -20,7 +20,7 @@ TEST(FedAvgTest, PlainMean) {
   absl::StatusOr<Aggregate> a = FedAvg(clients);
   ASSERT_TRUE(a.ok()) << a.status();
   EXPECT_EQ(a->client_ids, (std::vector<int>{0, 1, 2}));
-  for (Scalar w : a->weights) EXPECT_DOUBLE_EQ(w, 1.0 / 3.0);
+  for (Scalar w : a->weights) EXPECT_SCALAR_EQ(w, 1.0 / 3.0);
   EXPECT_TRUE(a->cosines.empty());
   EXPECT_NEAR(a->g_agg(0), -1.0, 1e-15);
   EXPECT_NEAR(a->g_agg(1), 3.0, 1e-15);

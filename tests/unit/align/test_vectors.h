@@ -4,8 +4,19 @@
 
 #include <cstring>
 
+#include <gtest/gtest.h>
+
 #include "core/common/random.h"
 #include "core/nn/types.h"
+#include "tests/unit/tolerance.h"
+
+// Equal to 4 ulps of nn::Scalar: EXPECT_DOUBLE_EQ in the double build, EXPECT_FLOAT_EQ with
+// float32 networks (where 1 / 3 itself is only 1 / 3 to 1e-8).
+#define EXPECT_SCALAR_EQ(a, b)                                    \
+  do {                                                            \
+    if constexpr (scfl::testing::kFloat32) EXPECT_FLOAT_EQ(a, b); \
+    else EXPECT_DOUBLE_EQ(a, b);                                  \
+  } while (false)
 
 namespace scfl::align::testing {
 
