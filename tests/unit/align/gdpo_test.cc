@@ -17,6 +17,12 @@ namespace {
 using testing::BitEqual;
 using testing::RandomMatrix;
 using testing::RandomVector;
+using scfl::testing::Tol;
+
+// float32: the rounding of a float dot product of P terms relative to |a| |b|, sqrt(P) eps with
+// eps = 6e-8: the terms' roundings add up like a random walk (P eps is the never-reached worst
+// case). A projection is a dot product, a division and an axpy, so its residual carries this.
+double DotRounding(Eigen::Index p) { return std::sqrt(static_cast<double>(p)) * 6e-8; }
 
 // K = 5 objective gradients g_k = z_k + c_k d sharing a direction d with signs (+ - + - +), so
 // every pair of opposite sign conflicts (6 of the 10 pairs).
@@ -60,12 +66,17 @@ TEST(ResolveConflictsTest, TwoObjectivesBecomeOrthogonal) {
   EXPECT_EQ(s->num_conflicting_pairs, 1);
   EXPECT_EQ(s->num_projections, 2);
   EXPECT_EQ(s->last_projected_on, (std::vector<int>{1, 0}));
+  // float32: 2 DotRounding(P) = 3.8e-6: the projection coefficient's dot products and this
+  // check's own; an unprojected copy keeps its cosine of ~-0.4.
   for (int k = 0; k < 2; ++k) {
     const Vector pk = Projected(g, *s).col(k);
     const Vector gj = g.col(1 - k);
-    EXPECT_LE(std::abs(pk.dot(gj)), 1e-12 * pk.norm() * gj.norm()) << "k = " << k;
+    EXPECT_LE(std::abs(pk.dot(gj)), Tol(1e-12, 2 * DotRounding(1000)) * pk.norm() * gj.norm())
+        << "k = " << k;
   }
-  EXPECT_LE((s->g - (Projected(g, *s).col(0) + Projected(g, *s).col(1))).norm(), 1e-12 * s->g.norm());
+  // float32: 16 eps = 1e-6, two float products (g times the 2 x 2 projection) and a sum per entry.
+  EXPECT_LE((s->g - (Projected(g, *s).col(0) + Projected(g, *s).col(1))).norm(),
+            Tol(1e-12, 1e-6) * s->g.norm());
 }
 
 TEST(ResolveConflictsTest, EpsilonLeavesTheKnownResidual) {
@@ -78,7 +89,12 @@ TEST(ResolveConflictsTest, EpsilonLeavesTheKnownResidual) {
   absl::StatusOr<ConflictSummary> s = ResolveConflicts(g, rng);
   ASSERT_TRUE(s.ok()) << s.status();
   const Scalar expected = d * kGdpoEpsilon / (g.col(1).squaredNorm() + kGdpoEpsilon);
-  EXPECT_NEAR(Projected(g, *s).col(0).dot(g.col(1)), expected, 1e-6 * std::abs(expected));
+  // float32: DotRounding(P) |g_0| |g_1| absolute (~2e-12, 4e-4 of the residual): the residual is
+  // what the projection leaves of d, 0.3% of it, so it carries the rounding of the P = 200 term
+  // dot products at the size of d, not of the residual; eps = 0 (no residual) is off by 100%.
+  EXPECT_NEAR(Projected(g, *s).col(0).dot(g.col(1)), expected,
+              Tol(1e-6 * std::abs(expected),
+                  DotRounding(200) * g.col(0).norm() * g.col(1).norm()));
 }
 
 TEST(ResolveConflictsTest, FiveObjectivesOrthogonalToLastProjection) {
@@ -94,7 +110,9 @@ TEST(ResolveConflictsTest, FiveObjectivesOrthogonalToLastProjection) {
       ASSERT_GE(j, 0) << "objective " << k << " conflicts with some other one";
       ASSERT_NE(j, k);
       const Vector pk = Projected(g, *s).col(k);
-      EXPECT_LE(std::abs(pk.dot(g.col(j))), 1e-12 * pk.norm() * g.col(j).norm())
+      // float32: 2 DotRounding(P), as in TwoObjectivesBecomeOrthogonal.
+      EXPECT_LE(std::abs(pk.dot(g.col(j))),
+                Tol(1e-12, 2 * DotRounding(1000)) * pk.norm() * g.col(j).norm())
           << "trial " << trial << " k " << k << " j " << j;
     }
   }
@@ -114,8 +132,12 @@ TEST(ResolveConflictsTest, PermutationIsFreshAndApplied) {
     ASSERT_EQ(sorted, (std::vector<int>{0, 1, 2, 3, 4})) << "order must be a permutation";
     orders.insert(s->order);
     // The reported order is the one applied: an independent PCGrad with it gives the same g_i.
+    // float32: 2 DotRounding(P) = 2e-6: ResolveConflicts projects with Gram-matrix coefficients,
+    // the reference on the P-vectors, each projection's coefficient rounded as a P-term dot product
+    // on both sides; another order than the reported one changes g_i by > 1e-2.
     const Vector ref = ReferencePcGrad(g, s->order, kGdpoEpsilon);
-    EXPECT_LE((s->g - ref).norm(), 1e-12 * ref.norm()) << "call " << call;
+    EXPECT_LE((s->g - ref).norm(), Tol(1e-12, 2 * DotRounding(300)) * ref.norm())
+        << "call " << call;
     results.push_back(s->g);
   }
   EXPECT_GT(orders.size(), 1u);
@@ -149,7 +171,8 @@ TEST(ResolveConflictsTest, AblationSumsConflictingGradientsUnprojected) {
   EXPECT_EQ(s->num_conflicting_pairs, 6);  // still diagnosed
   EXPECT_EQ(s->num_projections, 0);
   EXPECT_TRUE(s->order.empty());
-  EXPECT_LE((s->g - g.rowwise().sum()).norm(), 1e-12 * s->g.norm());
+  // float32: 16 eps = 1e-6, five terms summed per entry in another order.
+  EXPECT_LE((s->g - g.rowwise().sum()).norm(), Tol(1e-12, 1e-6) * s->g.norm());
 }
 
 TEST(ResolveConflictsTest, HandMadeTwoDimensionalExample) {
@@ -163,15 +186,16 @@ TEST(ResolveConflictsTest, HandMadeTwoDimensionalExample) {
   Rng rng(18);
   absl::StatusOr<ConflictSummary> s = ResolveConflicts(g, rng, {.epsilon = 0.0});
   ASSERT_TRUE(s.ok()) << s.status();
-  EXPECT_DOUBLE_EQ(Projected(g, *s)(0, 0), 0.5);
-  EXPECT_DOUBLE_EQ(Projected(g, *s)(1, 0), 0.5);
-  EXPECT_DOUBLE_EQ(Projected(g, *s)(0, 1), 0.0);
-  EXPECT_DOUBLE_EQ(Projected(g, *s)(1, 1), 1.0);
-  EXPECT_DOUBLE_EQ(s->g(0), 0.5);
-  EXPECT_DOUBLE_EQ(s->g(1), 1.5);
-  EXPECT_DOUBLE_EQ(s->cosine_before(0, 1), -1.0 / std::sqrt(2.0));
-  EXPECT_DOUBLE_EQ(s->cosine_before(1, 0), -1.0 / std::sqrt(2.0));
-  EXPECT_DOUBLE_EQ(s->cosine_before(0, 0), 1.0);
+  // To 4 ulps of Scalar (the cosines are 1 / sqrt(2) only to rounding).
+  EXPECT_SCALAR_EQ(Projected(g, *s)(0, 0), 0.5);
+  EXPECT_SCALAR_EQ(Projected(g, *s)(1, 0), 0.5);
+  EXPECT_SCALAR_EQ(Projected(g, *s)(0, 1), 0.0);
+  EXPECT_SCALAR_EQ(Projected(g, *s)(1, 1), 1.0);
+  EXPECT_SCALAR_EQ(s->g(0), 0.5);
+  EXPECT_SCALAR_EQ(s->g(1), 1.5);
+  EXPECT_SCALAR_EQ(s->cosine_before(0, 1), -1.0 / std::sqrt(2.0));
+  EXPECT_SCALAR_EQ(s->cosine_before(1, 0), -1.0 / std::sqrt(2.0));
+  EXPECT_SCALAR_EQ(s->cosine_before(0, 0), 1.0);
   // The default eps moves the answer by O(eps) only.
   absl::StatusOr<ConflictSummary> d = ResolveConflicts(g, rng);
   ASSERT_TRUE(d.ok());
@@ -192,9 +216,11 @@ TEST(ResolveConflictsTest, GramSpaceAgreesWithTheDirectProjectionsToRounding) {
     EXPECT_EQ(direct->order, gram->order);
     EXPECT_EQ(direct->num_projections, gram->num_projections);
     EXPECT_EQ(direct->last_projected_on, gram->last_projected_on);
+    // float32: 2 DotRounding(P) = 5.4e-6, as in PermutationIsFreshAndApplied.
+    const double tol = Tol(1e-12, 2 * DotRounding(2000));
     const Vector ref = ReferencePcGrad(g, direct->order, kGdpoEpsilon);
-    EXPECT_LE((direct->g - ref).norm(), 1e-12 * ref.norm()) << "trial " << trial;
-    EXPECT_LE((g * gram->coefficients - ref).norm(), 1e-12 * ref.norm()) << "trial " << trial;
+    EXPECT_LE((direct->g - ref).norm(), tol * ref.norm()) << "trial " << trial;
+    EXPECT_LE((g * gram->coefficients - ref).norm(), tol * ref.norm()) << "trial " << trial;
     EXPECT_TRUE(gram->g.size() == 0) << "the Gram-space form never forms a P-vector";
   }
 }
