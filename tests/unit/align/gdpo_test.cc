@@ -15,14 +15,10 @@ namespace scfl::align {
 namespace {
 
 using testing::BitEqual;
+using testing::DotRounding;
 using testing::RandomMatrix;
 using testing::RandomVector;
 using scfl::testing::Tol;
-
-// float32: the rounding of a float dot product of P terms relative to |a| |b|, sqrt(P) eps with
-// eps = 6e-8: the terms' roundings add up like a random walk (P eps is the never-reached worst
-// case). A projection is a dot product, a division and an axpy, so its residual carries this.
-double DotRounding(Eigen::Index p) { return std::sqrt(static_cast<double>(p)) * 6e-8; }
 
 // K = 5 objective gradients g_k = z_k + c_k d sharing a direction d with signs (+ - + - +), so
 // every pair of opposite sign conflicts (6 of the 10 pairs).

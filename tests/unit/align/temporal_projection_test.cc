@@ -13,6 +13,8 @@ namespace scfl::align {
 namespace {
 
 using testing::BitEqual;
+using testing::DotRounding;
+using scfl::testing::Tol;
 using testing::RandomVector;
 using testing::Vec2;
 
@@ -42,10 +44,15 @@ TEST(TemporalProjectionTest, SequentialRemovesTheConflictWithOneAnchor) {
     const ProjectionSummary s = Project(memory, u, ProjectionMode::kSequential);
     EXPECT_EQ(s.num_projections, 1);
     const Scalar dot = a_stored.dot(s.u);
-    EXPECT_GE(dot, -1e-9 * a_stored.norm() * u.norm());
-    EXPECT_LE(std::abs(dot), 1e-12 * a_stored.norm() * u.norm());  // eq. 22 makes it orthogonal
-    // The change is the component along a, of length |a . u| / |a|.
-    EXPECT_NEAR((s.u - u).norm(), -a_stored.dot(u) / a_stored.norm(), 1e-10 * u.norm());
+    // float32: 2 DotRounding(P) = 3.8e-6 of |a| |u| (P = 1000): the residual carries the rounding
+    // of the coefficient's a . u and of this check's a . u'; unprojected, a . u is -0.57 |a| |u|.
+    const double scale = a_stored.norm() * u.norm();
+    EXPECT_GE(dot, -Tol(1e-9, 2 * DotRounding(1000)) * scale);
+    EXPECT_LE(std::abs(dot), Tol(1e-12, 2 * DotRounding(1000)) * scale);  // eq. 22: orthogonal
+    // The change is the component along a, of length |a . u| / |a|. float32: DotRounding(P) |u|,
+    // the rounding of a . u divided by |a|.
+    EXPECT_NEAR((s.u - u).norm(), -a_stored.dot(u) / a_stored.norm(),
+                Tol(1e-10, DotRounding(1000)) * u.norm());
     ASSERT_EQ(s.dot_before.size(), 1u);
     EXPECT_DOUBLE_EQ(s.dot_before[0], a_stored.dot(u));
     EXPECT_DOUBLE_EQ(s.dot_after[0], dot);
@@ -87,15 +94,22 @@ TEST(TemporalProjectionTest, ExactSatisfiesEveryConstraintInHighDimension) {
     ASSERT_EQ(s.multipliers.size(), 5u);
     const Vector v = Eigen::Map<const Vector>(s.multipliers.data(), 5);
     const Vector w = a.transpose() * s.u;
+    // float32: the constraints to 2 DotRounding(P) = 3.8e-6 of |a_j| |u| (P = 1000), as in
+    // SequentialRemovesTheConflictWithOneAnchor; without the projection they are violated by
+    // ~0.4 |a_j| |u|.
+    const double feasible = Tol(1e-9, 2 * DotRounding(p));
     for (int j = 0; j < 5; ++j) {
       const Scalar scale = a.col(j).norm() * u.norm();
-      EXPECT_GE(w(j), -1e-9 * scale) << "trial " << trial << " anchor " << j;    // primal feasible
-      EXPECT_GE(v(j), 0.0);                                                      // dual feasible
-      EXPECT_LE(std::abs(v(j) * w(j)), 1e-9 * scale * std::abs(v(j)) + 1e-300);  // slackness
+      // Primal feasible, dual feasible, complementary slackness.
+      EXPECT_GE(w(j), -feasible * scale) << "trial " << trial << " anchor " << j;
+      EXPECT_GE(v(j), 0.0);
+      EXPECT_LE(std::abs(v(j) * w(j)), feasible * scale * std::abs(v(j)) + 1e-300);
       EXPECT_DOUBLE_EQ(s.dot_after[j], w(j));
     }
     // Stationarity: u' - u = A v. With the three above, u' is THE minimiser (convex QP, KKT).
-    EXPECT_LE((s.u - u - a * v).norm(), 1e-12 * u.norm());
+    // float32: 2 DotRounding(P) = 3.8e-6: u' is formed as a Gram-Schmidt residual and v by a
+    // triangular solve, each from P-term dot products; the sequential answer is off by > 0.15.
+    EXPECT_LE((s.u - u - a * v).norm(), Tol(1e-12, 2 * DotRounding(p)) * u.norm());
     total_active += s.num_projections;
   }
   EXPECT_GT(total_active, 20) << "the cases should exercise more than one active anchor";
@@ -103,23 +117,25 @@ TEST(TemporalProjectionTest, ExactSatisfiesEveryConstraintInHighDimension) {
 
 // The projection onto the cone {x : A^T x >= 0} is the projection onto the subspace
 // {x : a_j . x = 0, j in S} of some subset S, and every such projection that is feasible is a
-// candidate; so the feasible candidate nearest u is the exact answer.
-Vector BruteForceConeProjection(const Matrix& a, const Vector& u) {
+// candidate; so the feasible candidate nearest u is the exact answer. Computed in double from the
+// network-precision inputs whatever Scalar is, so that its feasibility test to 1e-12 decides
+// between the candidates (a float32 candidate misses its constraints by ~1e-7 |a| |u|).
+Eigen::VectorXd BruteForceConeProjection(const Eigen::MatrixXd& a, const Eigen::VectorXd& u) {
   const int m = static_cast<int>(a.cols());
-  Vector best = Vector::Zero(u.size());
-  Scalar best_dist = u.norm();  // x = 0 is always feasible
+  Eigen::VectorXd best = Eigen::VectorXd::Zero(u.size());
+  double best_dist = u.norm();  // x = 0 is always feasible
   for (int mask = 0; mask < (1 << m); ++mask) {
     std::vector<int> idx;
     for (int j = 0; j < m; ++j) {
       if (mask & (1 << j)) idx.push_back(j);
     }
-    Vector x = u;
+    Eigen::VectorXd x = u;
     if (!idx.empty()) {
-      Matrix a_s(a.rows(), static_cast<Eigen::Index>(idx.size()));
+      Eigen::MatrixXd a_s(a.rows(), static_cast<Eigen::Index>(idx.size()));
       for (size_t q = 0; q < idx.size(); ++q) a_s.col(q) = a.col(idx[q]);
       x = u - a_s * a_s.completeOrthogonalDecomposition().solve(u);
     }
-    const Vector w = a.transpose() * x;
+    const Eigen::VectorXd w = a.transpose() * x;
     bool feasible = true;
     for (int j = 0; j < m; ++j) feasible &= w(j) >= -1e-12 * a.col(j).norm() * u.norm();
     if (feasible && (x - u).norm() < best_dist) {
@@ -145,9 +161,13 @@ TEST(TemporalProjectionTest, ExactMatchesBruteForceInLowDimension) {
     }
     const Vector u = RandomVector(rng, p) - rng.Uniform(0.0, 2.0) * base;
     const AnchorMemory memory = MemoryOf(anchors);
-    const Vector expected = BruteForceConeProjection(memory.AsMatrix(), u);
+    const Eigen::VectorXd expected =
+        BruteForceConeProjection(memory.AsMatrix().cast<double>(), u.cast<double>());
     const ProjectionSummary s = Project(memory, u, ProjectionMode::kExact);
-    EXPECT_LE((s.u - expected).norm(), 1e-9 * u.norm())
+    // float32: 16 eps = 1e-6 (eps = 6e-8). With P <= 4 every dot product and Gram-Schmidt step
+    // rounds to a few eps of |a| |u|; every other candidate (another active set) is >= 1.8e-3 |u|
+    // away on these cases.
+    EXPECT_LE((s.u.cast<double>() - expected).norm(), Tol(1e-9, 1e-6) * u.norm())
         << "trial " << trial << " p " << p << " m " << m;
   }
 }
@@ -158,14 +178,17 @@ TEST(TemporalProjectionTest, ExactIsTheMinimiserOfAKnownTwoDimensionalCase) {
   const AnchorMemory memory = MemoryOf({Vec2(1, 0), Vec2(1, -1)});
   const Vector u = Vec2(-1, 2);
   const ProjectionSummary exact = Project(memory, u, ProjectionMode::kExact);
-  EXPECT_NEAR(exact.u(0), 0.5, 1e-14);
-  EXPECT_NEAR(exact.u(1), 0.5, 1e-14);
+  // float32: 8 eps = 5e-7 (eps = 6e-8): a few roundings of two-term products and of the
+  // normalisation by |a_2| = sqrt(2); the sequential answer is 0.5 away.
+  const double tol = Tol(1e-14, 8 * 6e-8);
+  EXPECT_NEAR(exact.u(0), 0.5, tol);
+  EXPECT_NEAR(exact.u(1), 0.5, tol);
   EXPECT_EQ(exact.num_projections, 1);
-  EXPECT_NEAR(exact.multipliers[0], 0.0, 1e-14);
-  EXPECT_NEAR(exact.multipliers[1], 1.5, 1e-14);
+  EXPECT_NEAR(exact.multipliers[0], 0.0, tol);
+  EXPECT_NEAR(exact.multipliers[1], 1.5, 1.5 * tol);
   const ProjectionSummary seq = Project(memory, u, ProjectionMode::kSequential);
-  EXPECT_NEAR(seq.u(0), 1.0, 1e-14);
-  EXPECT_NEAR(seq.u(1), 1.0, 1e-14);
+  EXPECT_NEAR(seq.u(0), 1.0, tol);
+  EXPECT_NEAR(seq.u(1), 1.0, tol);
   EXPECT_LT((exact.u - u).norm(), (seq.u - u).norm());
 }
 
@@ -195,7 +218,9 @@ TEST(TemporalProjectionTest, ExactEqualsSequentialForOneAnchor) {
   const AnchorMemory memory = MemoryOf({a});
   const Vector seq = Project(memory, u, ProjectionMode::kSequential).u;
   const Vector exact = Project(memory, u, ProjectionMode::kExact).u;
-  EXPECT_LE((seq - exact).norm(), 1e-12 * u.norm());
+  // float32: 2 DotRounding(P) = 2.1e-6 (P = 300): eq. 22 and the Gram-Schmidt residual each round
+  // a . u; without projection they would differ by |a . u| / |a| ~ 0.7 |u|.
+  EXPECT_LE((seq - exact).norm(), Tol(1e-12, 2 * DotRounding(300)) * u.norm());
 }
 
 TEST(TemporalProjectionTest, SoftScalesTheRemovedComponent) {
@@ -206,7 +231,12 @@ TEST(TemporalProjectionTest, SoftScalesTheRemovedComponent) {
   EXPECT_TRUE(BitEqual(Project(memory, u, ProjectionMode::kSoft, 1.0).u,
                        Project(memory, u, ProjectionMode::kSequential).u));
   const ProjectionSummary half = Project(memory, u, ProjectionMode::kSoft, 0.5);
-  EXPECT_NEAR(half.dot_after[0], 0.5 * half.dot_before[0], 1e-12 * std::abs(half.dot_before[0]));
+  // float32: 2 DotRounding(P) |a| |u| (P = 300): a . u' = d - 0.5 d cancels half of d, so it
+  // carries the rounding of the two dot products at the size of |a| |u| (|d| = 0.7 |a| |u|);
+  // beta = 1 or 0 would be off by 0.5 |d|.
+  EXPECT_NEAR(half.dot_after[0], 0.5 * half.dot_before[0],
+              Tol(1e-12 * std::abs(half.dot_before[0]),
+                  2 * DotRounding(300) * a.norm() * u.norm()));
   const ProjectionSummary off = Project(memory, u, ProjectionMode::kSoft, 0.0);
   EXPECT_TRUE(BitEqual(off.u, u));
   EXPECT_EQ(off.num_projections, 0);
@@ -223,7 +253,11 @@ TEST(TemporalProjectionTest, AdamStepConventionProtectsTheStepTaken) {
   ASSERT_GT(a_stored.dot(dtheta), 0.0);
   const ProjectionSummary s = Project(memory, -dtheta / lr, ProjectionMode::kSequential);
   const Vector applied = -lr * s.u;
-  EXPECT_LE(std::abs(a_stored.dot(applied)), 1e-12 * a_stored.norm() * dtheta.norm());
+  // float32: 2 DotRounding(P) = 2.4e-6 (P = 400), the residual of eq. 22 as in
+  // SequentialRemovesTheConflictWithOneAnchor (the factors -1 / lr and -lr round once each); the
+  // unprojected step has a . dtheta = 0.45 |a| |dtheta|.
+  EXPECT_LE(std::abs(a_stored.dot(applied)),
+            Tol(1e-12, 2 * DotRounding(400)) * a_stored.norm() * dtheta.norm());
 }
 
 TEST(TemporalProjectionTest, RejectsBadInput) {

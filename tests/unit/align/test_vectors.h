@@ -2,6 +2,7 @@
 #ifndef SCFL_TESTS_UNIT_ALIGN_TEST_VECTORS_H_
 #define SCFL_TESTS_UNIT_ALIGN_TEST_VECTORS_H_
 
+#include <cmath>
 #include <cstring>
 
 #include <gtest/gtest.h>
@@ -32,6 +33,12 @@ inline nn::Matrix RandomMatrix(Rng& rng, Eigen::Index p, Eigen::Index k) {
 inline nn::Vector RandomVector(Rng& rng, Eigen::Index p) { return RandomMatrix(rng, p, 1); }
 
 inline nn::Vector Vec2(nn::Scalar x, nn::Scalar y) { return (nn::Vector(2) << x, y).finished(); }
+
+// float32 tolerances: the rounding of a float dot product of P terms relative to |a| |b|,
+// sqrt(P) eps with eps = 6e-8 (the terms' roundings add up like a random walk; P eps is the
+// never-reached worst case). A projection is a dot product, a division and an axpy, so the
+// residual a . u' it leaves carries this.
+inline double DotRounding(Eigen::Index p) { return std::sqrt(static_cast<double>(p)) * 6e-8; }
 
 // True when both have the same shape and the same bits in every entry.
 template <typename A, typename B>
