@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 #include <vector>
 
 #include <Eigen/Core>
@@ -30,7 +31,11 @@ int ProjectInOrder(const Matrix& a, const Vector& sq_norms, Scalar beta, Vector*
 
 // A passive anchor whose component orthogonal to the earlier passive ones is below this fraction
 // of its norm is numerically dependent on them: it gets s_j = 0 and adds no basis direction.
-constexpr Scalar kRankTolerance = 1e-13;
+// Gram-Schmidt twice leaves a dependent anchor a residual of a few ulps of its norm: ~1e-15 in
+// double, up to ~5e-6 in float32 (seen for P = 3..21767). In float32 1e-13 took that rounding
+// noise for a new direction (huge multipliers, wrong projections, no convergence), so there the
+// threshold is 1e-5: nearer-parallel anchors count as dependent.
+constexpr Scalar kRankTolerance = std::is_same_v<Scalar, double> ? 1e-13 : 1e-5;
 
 // Buffers of the active-set method.
 struct Workspace {

@@ -54,9 +54,10 @@ struct ProjectionSummary {
 
 // Returns the projection of the update `u` against every anchor of `memory` (unchanged when the
 // memory is empty or nothing conflicts). kExact returns the minimiser to rounding, with
-// a_j . u' >= -1e-12 |a_j| |u| for every j (u' is formed as the residual of an orthogonal
-// projection, so this holds however ill-conditioned the active anchors are; stress-tested with
-// duplicated, opposite, nearly parallel and 1e+-15-scaled anchors, more anchors than dimensions).
+// a_j . u' >= -1e-12 |a_j| |u| for every j (float32 networks: to the rounding of a float dot
+// product, ~sqrt(P) 6e-8; u' is formed as the residual of an orthogonal projection, so this
+// holds however ill-conditioned the active anchors are; stress-tested with duplicated, opposite,
+// nearly parallel and 1e+-15-scaled anchors, more anchors than dimensions).
 // Thread-safe (kExact keeps its work buffers per thread, (m + 2) P doubles, between calls).
 // Errors: InvalidArgument when u is empty, has a NaN/Inf entry, its size differs from
 // memory.dimension() (non-empty memory) or beta is outside [0, 1]; Internal if the active-set

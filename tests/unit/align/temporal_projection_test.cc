@@ -172,6 +172,49 @@ TEST(TemporalProjectionTest, ExactMatchesBruteForceInLowDimension) {
   }
 }
 
+TEST(TemporalProjectionTest, ExactHandlesNumericallyDependentAnchors) {
+  // Duplicated and opposite anchors (exactly, as stored), and more anchors than dimensions:
+  // anchors that Gram-Schmidt leaves only a rounding residual of must count as dependent (in
+  // float32 that residual is ~1e-7 |a|, not ~1e-16 |a|), or their noise becomes a basis
+  // direction: wrong answers (off by O(|u|)) and no convergence. Checked against the double brute
+  // force for P <= 4 and on feasibility for P = 200. (Combinations of earlier anchors would be
+  // rounded to float32, so only nearly dependent: ill-conditioned even in double.)
+  Rng rng(58);
+  for (int trial = 0; trial < 300; ++trial) {
+    const bool small = trial % 2 == 0;
+    const Eigen::Index p = small ? 2 + static_cast<Eigen::Index>(rng.UniformInt(3)) : 200;
+    const int m = 2 + static_cast<int>(rng.UniformInt(5));
+    const Vector base = RandomVector(rng, p);
+    std::vector<Vector> anchors = {base + rng.Uniform(0.01, 1.0) * RandomVector(rng, p)};
+    for (int j = 1; j < m; ++j) {
+      const Vector earlier = anchors[rng.UniformInt(j)];
+      switch (rng.UniformInt(3)) {
+        case 0: anchors.push_back(earlier); break;   // duplicate
+        case 1: anchors.push_back(-earlier); break;  // opposite
+        default: anchors.push_back(base + rng.Uniform(0.01, 1.0) * RandomVector(rng, p));
+      }
+    }
+    const Vector u = RandomVector(rng, p) - rng.Uniform(0.0, 2.0) * base;
+    const AnchorMemory memory = MemoryOf(anchors);
+    absl::StatusOr<ProjectionSummary> s =
+        ProjectUpdate(memory, u, {.mode = ProjectionMode::kExact});
+    ASSERT_TRUE(s.ok()) << s.status() << " trial " << trial;
+    const Matrix& a = memory.AsMatrix();
+    const Vector w = a.transpose() * s->u;
+    for (int j = 0; j < m; ++j) {
+      // float32: 2 DotRounding(P), as in ExactSatisfiesEveryConstraintInHighDimension.
+      EXPECT_GE(w(j), -Tol(1e-9, 2 * DotRounding(p)) * a.col(j).norm() * u.norm())
+          << "trial " << trial << " anchor " << j;
+    }
+    if (small) {
+      const Eigen::VectorXd expected = BruteForceConeProjection(a.cast<double>(), u.cast<double>());
+      // float32: 16 eps, as in ExactMatchesBruteForceInLowDimension.
+      EXPECT_LE((s->u.cast<double>() - expected).norm(), Tol(1e-9, 1e-6) * u.norm())
+          << "trial " << trial << " p " << p << " m " << m;
+    }
+  }
+}
+
 TEST(TemporalProjectionTest, ExactIsTheMinimiserOfAKnownTwoDimensionalCase) {
   // Cone {x >= 0, x >= y}; u = (-1, 2) violates both. Its projection is (0.5, 0.5) (onto the ray
   // x = y), with only a2 active: u' = u + 1.5 a2. The paper's sequential scheme gives (1, 1).
