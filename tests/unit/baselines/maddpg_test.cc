@@ -6,6 +6,7 @@
 
 #include "core/nn/categorical.h"
 #include "tests/unit/nn/gradient_check.h"
+#include "tests/unit/tolerance.h"
 #include "gtest/gtest.h"
 
 namespace scfl::baselines {
@@ -16,6 +17,7 @@ using nn::Mlp;
 using nn::MlpSpec;
 using nn::Scalar;
 using nn::Vector;
+using scfl::testing::Tol;
 
 constexpr int kAgents = 3, kObs = 3, kState = 4, kActions = 4, kBatch = 6;
 
@@ -52,10 +54,12 @@ Mlp Critic(Rng& rng) {
   return Mlp(MlpSpec{.input = kState + kAgents * kActions, .hidden = {8, 6}, .output = 1}, rng);
 }
 
-// Central differences (the shared helper of the learning tests), step 1e-6.
+// Central differences (the shared helper of the learning tests), step 1e-6 in double and
+// kFdStep = 3e-3 in float32 (tests/unit/tolerance.h).
+constexpr double kStep = scfl::testing::kFloat32 ? scfl::testing::kFdStep : 1e-6;
 template <typename F>
 Vector NumericalGradient(F f, const Vector& p) {
-  return nn::testing::FiniteDifference(f, p, 1e-6);
+  return nn::testing::FiniteDifference(f, p, kStep);
 }
 
 TEST(MaddpgLossTest, CriticGradientMatchesFiniteDifferences) {
@@ -73,7 +77,11 @@ TEST(MaddpgLossTest, CriticGradientMatchesFiniteDifferences) {
       },
       p0);
   ASSERT_GT(analytic.gradient.norm(), 1e-3);
-  EXPECT_LT((analytic.gradient - numeric).norm(), 1e-6 * analytic.gradient.norm());
+  // float32: 1e-3. The loss (1.18) carries rounding noise of a few eps (eps = 6e-8), so the
+  // P = 197 central differences are off by sqrt(P) eps |L| / (h |g|) = 14 * 6e-8 * 1.18 /
+  // (3e-3 * 2.0) = 1.7e-4 together, times a few for the forward pass (truncation at this h is
+  // 3e-6, seen in double). A lost factor 2 of the squared error, or a sign, is off by O(1).
+  EXPECT_LT((analytic.gradient - numeric).norm(), Tol(1e-6, 1e-3) * analytic.gradient.norm());
 }
 
 TEST(MaddpgLossTest, ActorGradientMatchesFiniteDifferencesWithFixedGumbelNoise) {
@@ -93,7 +101,11 @@ TEST(MaddpgLossTest, ActorGradientMatchesFiniteDifferencesWithFixedGumbelNoise) 
         p0);
     actor.set_params(p0);
     ASSERT_GT(analytic.gradient.norm(), 1e-3) << "agent " << agent;
-    EXPECT_LT((analytic.gradient - numeric).norm(), 1e-6 * analytic.gradient.norm())
+    // float32: 3e-3. As for the critic with P = 114: sqrt(P) eps F / (h |g|), F ~ 0.3 the size of
+    // the critic values the loss averages (|L| = 0.30, 0.19, 0.03 over the agents: it cancels)
+    // and |g| down to 0.07: 10.7 * 6e-8 * 0.3 / (3e-3 * 0.07) = 9e-4 (truncation: 5e-6, seen in
+    // double). A sign or a lost 1 / temperature (0.7) is off by > 0.3.
+    EXPECT_LT((analytic.gradient - numeric).norm(), Tol(1e-6, 3e-3) * analytic.gradient.norm())
         << "agent " << agent;
   }
 }
@@ -111,8 +123,14 @@ TEST(MaddpgLossTest, GumbelSoftmaxBackwardMatchesFiniteDifferences) {
   const Matrix y = GumbelSoftmax(z, g, temperature);
   const Matrix analytic = GumbelSoftmaxBackward(y, w, temperature);
   const Vector numeric = NumericalGradient(loss, Eigen::Map<const Vector>(z.data(), z.size()));
-  EXPECT_LT((Eigen::Map<const Vector>(analytic.data(), analytic.size()) - numeric).norm(), 1e-8);
-  for (int b = 0; b < 4; ++b) EXPECT_NEAR(y.col(b).sum(), 1.0, 1e-12);
+  // float32: 4 sqrt(n) eps S / h (n = 20 logits, eps = 6e-8): each evaluation of the loss rounds
+  // to ~4 eps of S = sum |w y| and the central difference divides that by 2 h; the analytic
+  // gradient has norm ~0.8, so a lost 1 / temperature (0.6) is off by > 0.3.
+  const double s = (w.array() * y.array()).abs().sum();
+  EXPECT_LT((Eigen::Map<const Vector>(analytic.data(), analytic.size()) - numeric).norm(),
+            Tol(1e-8, 4 * std::sqrt(20.0) * 6e-8 * s / kStep));
+  // float32: 8 eps: five probabilities, each exp(.) / sum rounded a few times, and their sum.
+  for (int b = 0; b < 4; ++b) EXPECT_NEAR(y.col(b).sum(), 1.0, Tol(1e-12, 8 * 6e-8));
 }
 
 TEST(MaddpgLossTest, GumbelMaxSamplesTheSoftmax) {
@@ -159,7 +177,10 @@ TEST(MaddpgLossTest, CriticTargetsBootstrapFromTheTargetActorsGreedyActions) {
     }
     const Scalar q_next = target_critic.Forward(x)(0, 0);
     const Scalar expected = batch.reward(b) + gamma * (1.0 - batch.done(b)) * q_next;
-    EXPECT_NEAR(y(b), expected, 1e-12) << "sample " << b;
+    // float32: 1e-6 (16 eps, |y| <= ~3): the targets come from one batched forward pass, the
+    // reference from one column at a time, whose sums of <= 16 terms per layer round in another
+    // order; bootstrapping from another action or without gamma is off by > 1e-2.
+    EXPECT_NEAR(y(b), expected, Tol(1e-12, 1e-6)) << "sample " << b;
     if (batch.done(b) == 1.0) {
       EXPECT_EQ(y(b), batch.reward(b));
     }
@@ -291,11 +312,19 @@ TEST(FedMaddpgTest, UpdateIsCriticStepFedAvgActorStepAndPolyakTargets) {
   nn::Adam actor_adam(before.actor().num_params(), {.lr = o.actor_lr});
   const Vector critic_new = before.critic().params() + critic_adam.Step(critic.gradient);
   const Vector actor_new = before.actor().params() + actor_adam.Step(g_mean);
+  // The critic step is the same float computation as Update's, so it holds to 1e-12 in both
+  // builds. The actor step is not: Update averages the agents' gradients with align::FedAvg
+  // (adding float(1/3) g_i), g_mean above adds g_i / 3, so the two means differ by an ulp and a
+  // parameter can round to the neighbouring float after the step. float32: 2 ulps of each
+  // parameter, 2 * 2^-23 |theta| = 2.4e-7 |theta| (~1e-6) norm-wise; Adam's first step is
+  // lr sign(g), so a step with another sign pattern (one agent's gradient instead of the mean)
+  // moves parameters by 2 lr = 2e-4.
   EXPECT_LT((learner->critic().params() - critic_new).norm(), 1e-12);
-  EXPECT_LT((learner->actor().params() - actor_new).norm(), 1e-12);
+  EXPECT_LT((learner->actor().params() - actor_new).norm(), Tol(1e-12, 2.4e-7 * actor_new.norm()));
   const Vector target_actor = 0.75 * before.target_actor().params() + 0.25 * actor_new;
   const Vector target_critic = 0.75 * before.target_critic().params() + 0.25 * critic_new;
-  EXPECT_LT((learner->target_actor().params() - target_actor).norm(), 1e-12);
+  EXPECT_LT((learner->target_actor().params() - target_actor).norm(),
+            Tol(1e-12, 2.4e-7 * target_actor.norm()));
   EXPECT_LT((learner->target_critic().params() - target_critic).norm(), 1e-12);
   EXPECT_NEAR(d->critic_loss, critic.loss, 1e-12);
   EXPECT_NEAR(d->actor_loss, actor_loss, 1e-12);
