@@ -228,7 +228,7 @@ TEST(TemporalProjectionTest, ExactIsTheMinimiserOfAKnownTwoDimensionalCase) {
   EXPECT_NEAR(exact.u(1), 0.5, tol);
   EXPECT_EQ(exact.num_projections, 1);
   EXPECT_NEAR(exact.multipliers[0], 0.0, tol);
-  EXPECT_NEAR(exact.multipliers[1], 1.5, 1.5 * tol);
+  EXPECT_NEAR(exact.multipliers[1], 1.5, Tol(1e-14, 1.5 * 8 * 6e-8));  // relative to 1.5
   const ProjectionSummary seq = Project(memory, u, ProjectionMode::kSequential);
   EXPECT_NEAR(seq.u(0), 1.0, tol);
   EXPECT_NEAR(seq.u(1), 1.0, tol);
