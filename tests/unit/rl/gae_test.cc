@@ -29,10 +29,10 @@ TEST(GaeTest, LambdaOneGivesDiscountedReturnMinusValue) {
       VectorGae(r, v, std::vector<bool>(t_count, false), {.gamma = gamma, .lambda = 1.0});
   ASSERT_TRUE(gae.ok()) << gae.status();
   // The reference is summed in double from the network-precision inputs, so only VectorGae's own
-  // rounding counts. float32: 1e-5. Each of the T = 7 backward steps rounds delta and A (|r|, |V|
-  // <= 3, |A| <= 6 here) by ~4 eps 6 = 1.4e-6 (eps = 6e-8), and an earlier step's error is carried
-  // on times gamma, so at most 1.4e-6 (1 + 0.9 + ... + 0.9^6) = 7.3e-6. A wrong discount power or
-  // a lost bootstrap is off by > 0.1.
+  // rounding counts. float32: 1e-5. Each of the T = 7 backward steps rounds delta and A
+  // (|r|, |V| < 3.6, |A| < 5.5 here) by ~4 eps 6 = 1.4e-6 (eps = 6e-8), and an earlier step's
+  // error is carried on times gamma, so at most 1.4e-6 (1 + 0.9 + ... + 0.9^6) = 7.3e-6. A wrong
+  // discount power or a lost bootstrap is off by > 0.1.
   const double tol = scfl::testing::Tol(1e-12, 1e-5);
   for (int k = 0; k < k_count; ++k) {
     for (int t = 0; t < t_count; ++t) {
