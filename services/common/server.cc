@@ -29,6 +29,8 @@
 #include "grpcpp/impl/server_builder_option.h"
 #include "grpcpp/impl/server_builder_plugin.h"
 #include "grpcpp/impl/server_initializer.h"
+#include "grpcpp/support/server_interceptor.h"
+#include "google/protobuf/descriptor.h"
 #include "prometheus/collectable.h"
 #include "prometheus/exposer.h"
 
@@ -150,7 +152,83 @@ class ScrapeCounter : public prometheus::Collectable {
 
 std::atomic<int64_t> g_final_scrape_wait_ms{0};
 
+// "/scfl.v1.EnvService/Reset" -> the request type's full name ("scfl.v1.ResetRequest"), or "" for
+// a method the generated descriptor pool does not know.
+std::string RequestTypeOf(std::string_view method) {
+  if (!method.empty() && method.front() == '/') method.remove_prefix(1);
+  const size_t slash = method.find('/');
+  if (slash == std::string_view::npos) return "";
+  const google::protobuf::ServiceDescriptor* service =
+      google::protobuf::DescriptorPool::generated_pool()->FindServiceByName(
+          std::string(method.substr(0, slash)));
+  const google::protobuf::MethodDescriptor* m =
+      service == nullptr ? nullptr : service->FindMethodByName(std::string(method.substr(slash + 1)));
+  return m == nullptr ? "" : m->input_type()->full_name();
+}
+
+// On a call whose request gRPC parses before the handler (unary, server streaming): when the parse
+// failed (no message after POST_RECV_MESSAGE) and the call is about to end with gRPC's INTERNAL,
+// the status becomes UnparseableRequest and the call is recorded as the RPC's INVALID_ARGUMENT.
+// Every other status (RESOURCE_EXHAUSTED at the thread cap, UNIMPLEMENTED, ...) passes unchanged.
+class UnparseableRequestInterceptor final : public grpc::experimental::Interceptor {
+ public:
+  UnparseableRequestInterceptor(std::string method, Metrics* metrics)
+      : method_(std::move(method)), metrics_(metrics) {}
+
+  void Intercept(grpc::experimental::InterceptorBatchMethods* methods) override {
+    using grpc::experimental::InterceptionHookPoints;
+    if (methods->QueryInterceptionHookPoint(InterceptionHookPoints::POST_RECV_MESSAGE) &&
+        methods->GetRecvMessage() == nullptr) {
+      unparsed_ = true;
+    }
+    if (unparsed_ && methods->QueryInterceptionHookPoint(InterceptionHookPoints::PRE_SEND_STATUS) &&
+        methods->GetSendStatus().error_code() == grpc::StatusCode::INTERNAL) {
+      methods->ModifySendStatus(UnparseableRequest(method_, RequestTypeOf(method_)));
+      if (metrics_ != nullptr) {
+        const std::string_view name = std::string_view(method_).substr(1);  // "scfl.v1.X/Rpc"
+        const size_t slash = name.find('/');
+        metrics_->RecordRpc(name.substr(0, slash), name.substr(slash + 1), 0.0,
+                            absl::StatusCode::kInvalidArgument);
+      }
+    }
+    methods->Proceed();
+  }
+
+ private:
+  const std::string method_;  // "/scfl.v1.EnvService/Reset"
+  Metrics* const metrics_;
+  bool unparsed_ = false;
+};
+
+class UnparseableRequestInterceptorFactory final
+    : public grpc::experimental::ServerInterceptorFactoryInterface {
+ public:
+  explicit UnparseableRequestInterceptorFactory(Metrics* metrics) : metrics_(metrics) {}
+  grpc::experimental::Interceptor* CreateServerInterceptor(
+      grpc::experimental::ServerRpcInfo* info) override {
+    using Type = grpc::experimental::ServerRpcInfo::Type;
+    const std::string_view method = info->method() == nullptr ? "" : info->method();
+    if ((info->type() != Type::UNARY && info->type() != Type::SERVER_STREAMING) ||
+        method.size() < 2 || method.front() != '/' || method.find('/', 1) == std::string_view::npos) {
+      return nullptr;  // streams parse their own messages (ServeStream)
+    }
+    return new UnparseableRequestInterceptor(std::string(method), metrics_);
+  }
+
+ private:
+  Metrics* const metrics_;
+};
+
 }  // namespace
+
+grpc::Status UnparseableRequest(std::string_view method, std::string_view type,
+                                std::string_view detail) {
+  if (!method.empty() && method.front() == '/') method.remove_prefix(1);
+  std::string message = absl::StrCat(std::string(method), ": request is not a valid ",
+                                     type.empty() ? "request message" : std::string(type));
+  if (!detail.empty()) absl::StrAppend(&message, " (", std::string(detail), ")");
+  return grpc::Status(grpc::StatusCode::INVALID_ARGUMENT, message);
+}
 
 grpc::Status ToGrpc(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
@@ -290,6 +368,11 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   builder.AddListeningPort(options.listen, *credentials, &running->port_);
   for (grpc::Service* service : services) builder.RegisterService(service);
   ApplyServerLimits(options.limits, &builder);
+  {
+    std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
+    creators.push_back(std::make_unique<UnparseableRequestInterceptorFactory>(metrics));
+    builder.experimental().SetInterceptorCreators(std::move(creators));
+  }
   StreamWatchdog::Global().SetIdleTimeout(options.limits.stream_idle_timeout);
   running->server_ = builder.BuildAndStart();
   if (running->server_ == nullptr || (running->unix_.empty() && running->port_ == 0)) {

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "absl/status/status.h"
@@ -20,6 +21,15 @@ namespace scfl::services {
 // absl::Status <-> grpc::Status (same code, same message).
 grpc::Status ToGrpc(const absl::Status& status);
 absl::Status FromGrpc(const grpc::Status& status);
+
+// The refusal of a request whose bytes do not parse as its RPC's request type: INVALID_ARGUMENT
+// "scfl.v1.LearnerService/RunSteps: request is not a valid scfl.v1.RunStepsRequest", with
+// " (DETAIL)" when `detail` is given. `method` is the RPC's full name (a leading '/', as gRPC
+// spells it, is dropped). Unary requests get it from StartServer's servers (gRPC parses them before
+// any handler runs and would answer INTERNAL with an empty message), stream messages from
+// ServeStream (grpc_adapter.h).
+grpc::Status UnparseableRequest(std::string_view method, std::string_view type,
+                                std::string_view detail = "");
 
 // Sets a deadline of `timeout` from now on a client call (every client call has one).
 void SetDeadline(grpc::ClientContext* context, std::chrono::milliseconds timeout);
@@ -41,6 +51,9 @@ struct ServeOptions {
 // Serves `services` (plus gRPC health checking and, with options.reflection, server reflection)
 // with options.security's credentials and options.limits' bounds, and the metrics registry on
 // metrics_host:metrics_port, until SIGTERM or SIGINT, then shuts down gracefully (in-flight calls get up to 5 s).
+// A unary request that does not parse is answered with UnparseableRequest (INVALID_ARGUMENT naming
+// the RPC and the type) instead of gRPC's INTERNAL with an empty message; with `metrics` it is
+// recorded as that RPC's INVALID_ARGUMENT (a client fault: health is unchanged).
 // Health checking (grpc.health.v1.Health/Check) answers SERVING for the server as a whole ("") and
 // for the full name of every service served ("scfl.v1.EnvService", ...), NOT_SERVING once shutting
 // down, NOT_FOUND for any other name. With `metrics`, a service is also NOT_SERVING from a call it

@@ -268,7 +268,9 @@ absl::Status EnvService::EvaluateDeployment(const pb::EvaluateDeploymentRequest&
 // ---------------------------------------------------------------------------------------------
 // The gRPC adapter.
 
-EnvGrpcService::EnvGrpcService(EnvApi* impl, Metrics* metrics) : impl_(impl), metrics_(metrics) {}
+EnvGrpcService::EnvGrpcService(EnvApi* impl, Metrics* metrics) : impl_(impl), metrics_(metrics) {
+  ServeRawStream("Step", &EnvGrpcService::Step);
+}
 
 grpc::Status EnvGrpcService::Configure(grpc::ServerContext* context, const pb::ConfigureEnvRequest* request,
                                        pb::ConfigureEnvResponse* response) {
@@ -288,17 +290,17 @@ grpc::Status EnvGrpcService::Reset(grpc::ServerContext* context, const pb::Reset
                     });
 }
 
-grpc::Status EnvGrpcService::Step(
-    grpc::ServerContext* context, grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) {
-  return ServeStream(metrics_, "EnvService", "Step", context, stream,
-                     [&](const pb::StepRequest& request, pb::StepResponse* response) {
-                       std::vector<int> ids;
-                       for (const pb::UavAction& a : request.actions()) ids.push_back(a.uav_id());
-                       if (absl::Status s = RequireSelfOrDriver(*context, "Step", ids); !s.ok()) {
-                         return s;
-                       }
-                       return impl_->Step(request, response);
-                     });
+grpc::Status EnvGrpcService::Step(grpc::ServerContext* context, RawStream* stream) {
+  return ServeStream<pb::StepRequest, pb::StepResponse>(
+      metrics_, "EnvService", "Step", context, stream,
+      [&](const pb::StepRequest& request, pb::StepResponse* response) {
+        std::vector<int> ids;
+        for (const pb::UavAction& a : request.actions()) ids.push_back(a.uav_id());
+        if (absl::Status s = RequireSelfOrDriver(*context, "Step", ids); !s.ok()) {
+          return s;
+        }
+        return impl_->Step(request, response);
+      });
 }
 
 grpc::Status EnvGrpcService::GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,

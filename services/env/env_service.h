@@ -28,6 +28,7 @@
 #include "core/experiment/results.h"
 #include "scfl/v1/env.grpc.pb.h"
 #include "services/common/api.h"
+#include "services/common/grpc_adapter.h"
 #include "services/common/metrics.h"
 
 namespace scfl::services {
@@ -96,7 +97,7 @@ class EnvService final : public EnvApi {
 // Metrics::RecordRpc("EnvService", method, seconds, code); for the Step stream one record per
 // message. Step reads a request, calls the class, writes the response, until the client closes;
 // an error ends the stream with that status.
-class EnvGrpcService final : public ::scfl::v1::EnvService::Service {
+class EnvGrpcService final : public RawStreamService<::scfl::v1::EnvService> {
  public:
   // Neither pointer is owned; `metrics` may be nullptr.
   EnvGrpcService(EnvApi* impl, Metrics* metrics);
@@ -105,8 +106,8 @@ class EnvGrpcService final : public ::scfl::v1::EnvService::Service {
                          pb::ConfigureEnvResponse* response) override;
   grpc::Status Reset(grpc::ServerContext* context, const pb::ResetRequest* request,
                      pb::ResetResponse* response) override;
-  grpc::Status Step(grpc::ServerContext* context,
-                    grpc::ServerReaderWriter<pb::StepResponse, pb::StepRequest>* stream) override;
+  // Served raw (ServeRawStream): a message that is not a StepRequest is INVALID_ARGUMENT.
+  grpc::Status Step(grpc::ServerContext* context, RawStream* stream);
   grpc::Status GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,
                         pb::GetStateResponse* response) override;
   grpc::Status GetSteps(grpc::ServerContext* context, const pb::GetStepsRequest* request,

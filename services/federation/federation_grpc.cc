@@ -19,7 +19,9 @@ std::vector<int> ClientIds(const Clients& clients) {
 }  // namespace
 
 FederationGrpcService::FederationGrpcService(FederationApi* api, Metrics* metrics)
-    : api_(api), metrics_(metrics) {}
+    : api_(api), metrics_(metrics) {
+  ServeRawStream("CentralAct", &FederationGrpcService::CentralAct);
+}
 
 grpc::Status FederationGrpcService::Configure(grpc::ServerContext* context,
                                               const pb::ConfigureFederationRequest* request,
@@ -79,14 +81,13 @@ grpc::Status FederationGrpcService::EndTask(grpc::ServerContext* context, const 
                     });
 }
 
-grpc::Status FederationGrpcService::CentralAct(
-    grpc::ServerContext* context,
-    grpc::ServerReaderWriter<pb::CentralActResponse, pb::CentralActRequest>* stream) {
-  return ServeStream(metrics_, kService, "CentralAct", context, stream,
-                     [&](const pb::CentralActRequest& request, pb::CentralActResponse* response) {
-                       if (absl::Status s = RequireDriver(*context, "CentralAct"); !s.ok()) return s;
-                       return api_->CentralAct(request, response);
-                     });
+grpc::Status FederationGrpcService::CentralAct(grpc::ServerContext* context, RawStream* stream) {
+  return ServeStream<pb::CentralActRequest, pb::CentralActResponse>(
+      metrics_, kService, "CentralAct", context, stream,
+      [&](const pb::CentralActRequest& request, pb::CentralActResponse* response) {
+        if (absl::Status s = RequireDriver(*context, "CentralAct"); !s.ok()) return s;
+        return api_->CentralAct(request, response);
+      });
 }
 
 grpc::Status FederationGrpcService::Checkpoint(grpc::ServerContext* context,

@@ -45,6 +45,7 @@
 #include "core/nn/types.h"
 #include "scfl/v1/federation.grpc.pb.h"
 #include "services/common/api.h"
+#include "services/common/grpc_adapter.h"
 #include "services/common/metrics.h"
 
 namespace scfl::services {
@@ -132,7 +133,7 @@ class FederationService final : public FederationApi {
 // (each CentralAct message) with Metrics::RecordRpc("FederationService", method, seconds,
 // code). The CentralAct stream answers every request until the client closes it; an error ends it
 // with that status. `metrics` may be nullptr.
-class FederationGrpcService final : public ::scfl::v1::FederationService::Service {
+class FederationGrpcService final : public RawStreamService<::scfl::v1::FederationService> {
  public:
   FederationGrpcService(FederationApi* api, Metrics* metrics);
 
@@ -151,9 +152,8 @@ class FederationGrpcService final : public ::scfl::v1::FederationService::Servic
                                pb::SubmitGradientsResponse* response) override;
   grpc::Status EndTask(grpc::ServerContext* context, const pb::EndTaskRequest* request,
                        pb::EndTaskResponse* response) override;
-  grpc::Status CentralAct(
-      grpc::ServerContext* context,
-      grpc::ServerReaderWriter<pb::CentralActResponse, pb::CentralActRequest>* stream) override;
+  // Served raw (ServeRawStream): a message that is not a CentralActRequest is INVALID_ARGUMENT.
+  grpc::Status CentralAct(grpc::ServerContext* context, RawStream* stream);
   grpc::Status Checkpoint(grpc::ServerContext* context, const pb::CheckpointRequest* request,
                           pb::CheckpointResponse* response) override;
   grpc::Status Restore(grpc::ServerContext* context, const pb::RestoreRequest* request,

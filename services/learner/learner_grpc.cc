@@ -10,7 +10,9 @@ constexpr const char* kService = "LearnerService";  // the label EnvService uses
 }  // namespace
 
 LearnerGrpcService::LearnerGrpcService(LearnerApi* api, Metrics* metrics)
-    : api_(api), metrics_(metrics) {}
+    : api_(api), metrics_(metrics) {
+  ServeRawStream("Act", &LearnerGrpcService::Act);
+}
 
 grpc::Status LearnerGrpcService::Configure(grpc::ServerContext* context,
                                            const pb::ConfigureLearnerRequest* request,
@@ -22,13 +24,13 @@ grpc::Status LearnerGrpcService::Configure(grpc::ServerContext* context,
                     });
 }
 
-grpc::Status LearnerGrpcService::Act(
-    grpc::ServerContext* context, grpc::ServerReaderWriter<pb::ActResponse, pb::ActRequest>* stream) {
-  return ServeStream(metrics_, kService, "Act", context, stream,
-                     [&](const pb::ActRequest& request, pb::ActResponse* response) {
-                       if (absl::Status s = RequireDriver(*context, "Act"); !s.ok()) return s;
-                       return api_->Act(request, response);
-                     });
+grpc::Status LearnerGrpcService::Act(grpc::ServerContext* context, RawStream* stream) {
+  return ServeStream<pb::ActRequest, pb::ActResponse>(
+      metrics_, kService, "Act", context, stream,
+      [&](const pb::ActRequest& request, pb::ActResponse* response) {
+        if (absl::Status s = RequireDriver(*context, "Act"); !s.ok()) return s;
+        return api_->Act(request, response);
+      });
 }
 
 grpc::Status LearnerGrpcService::RunSteps(grpc::ServerContext* context, const pb::RunStepsRequest* request,

@@ -36,6 +36,7 @@
 #include "core/nn/types.h"
 #include "scfl/v1/learner.grpc.pb.h"
 #include "services/common/api.h"
+#include "services/common/grpc_adapter.h"
 #include "services/common/metrics.h"
 
 namespace scfl::services {
@@ -125,14 +126,14 @@ class LearnerService final : public LearnerApi {
 // (each Act message) with Metrics::RecordRpc("LearnerService", method, seconds, code).
 // The Act stream answers every request until the client closes it; an error ends it with that
 // status. `metrics` may be nullptr.
-class LearnerGrpcService final : public ::scfl::v1::LearnerService::Service {
+class LearnerGrpcService final : public RawStreamService<::scfl::v1::LearnerService> {
  public:
   LearnerGrpcService(LearnerApi* api, Metrics* metrics);
 
   grpc::Status Configure(grpc::ServerContext* context, const pb::ConfigureLearnerRequest* request,
                          pb::ConfigureLearnerResponse* response) override;
-  grpc::Status Act(grpc::ServerContext* context,
-                   grpc::ServerReaderWriter<pb::ActResponse, pb::ActRequest>* stream) override;
+  // Served raw (ServeRawStream): a message that is not an ActRequest is INVALID_ARGUMENT.
+  grpc::Status Act(grpc::ServerContext* context, RawStream* stream);
   grpc::Status RunSteps(grpc::ServerContext* context, const pb::RunStepsRequest* request,
                         pb::RunStepsResponse* response) override;
   grpc::Status GetRewardStats(grpc::ServerContext* context, const pb::GetRewardStatsRequest* request,
