@@ -2,12 +2,15 @@
 // docs/reliability.md "Fuzzing"): scfl-env, scfl-federation and one scfl-learner started as
 // processes over mutual TLS, configured from configs/smoke.yaml, then per RPC --requests requests:
 // half mutated from a valid one (protobuf reflection: fields set to 0, -1, extremes, NaN, Inf,
-// huge or empty strings, repeated fields shrunk, grown or emptied, sub-messages recursed), half
-// random messages built from nothing; one in eight is sent with a learner's token instead of the
-// driver's. Counted per RPC: requests, each status code, wrong codes (UNKNOWN, INTERNAL,
-// UNIMPLEMENTED, DATA_LOSS, CANCELLED, UNAVAILABLE: a bug or a dead service), hangs (a call that
-// reaches the client's 20 s deadline) and crashes (a service process that ended). Every 16
-// requests the service is configured afresh so that the state stays meaningful.
+// huge or empty strings, repeated fields shrunk, grown or emptied, sub-messages recursed), three
+// in eight random messages built from nothing, one in eight raw bytes (a valid request's
+// serialisation with bits flipped, bytes set, inserted or cut, or random bytes; sent through
+// grpc::GenericStub, so that it need not parse); one in eight is sent with a learner's token
+// instead of the driver's. Counted per RPC: requests, each status code, wrong codes (UNKNOWN,
+// INTERNAL, UNIMPLEMENTED, DATA_LOSS, CANCELLED, UNAVAILABLE: a bug or a dead service; and a
+// stream that ends OK without answering its message, counted as UNKNOWN: a message dropped),
+// hangs (a call that reaches the client's 20 s deadline) and crashes (a service process that
+// ended). Every 16 requests the service is configured afresh so that the state stays meaningful.
 //
 //   scfl-rpc-mutate [--requests 200] [--seed 1] [--bin DIR]
 // Exit 0 when there was no wrong code, no hang and no crash.
@@ -27,6 +30,7 @@
 #include "google/protobuf/descriptor.h"
 #include "google/protobuf/message.h"
 #include "google/protobuf/reflection.h"
+#include "grpcpp/generic/generic_stub.h"
 #include "grpcpp/grpcpp.h"
 #include "scfl/v1/env.grpc.pb.h"
 #include "scfl/v1/federation.grpc.pb.h"
@@ -122,6 +126,25 @@ class Mutator {
     }
   }
 
+  // A few byte-level edits of `bytes` (or, one time in eight, random bytes instead).
+  std::string MutateBytes(std::string bytes) {
+    if (Coin(8) || bytes.empty()) {
+      bytes.assign(1 + rng_() % 64, '\0');
+      for (char& c : bytes) c = static_cast<char>(rng_());
+      return bytes;
+    }
+    for (int k = 0, edits = 1 + static_cast<int>(rng_() % 4); k < edits && !bytes.empty(); ++k) {
+      const size_t at = rng_() % bytes.size();
+      switch (rng_() % 4) {
+        case 0: bytes[at] = static_cast<char>(bytes[at] ^ (1 << (rng_() % 8))); break;
+        case 1: bytes[at] = static_cast<char>(rng_()); break;
+        case 2: bytes.insert(at, 1 + rng_() % 8, static_cast<char>(rng_())); break;
+        default: bytes.resize(at); break;
+      }
+    }
+    return bytes;
+  }
+
   // Mutates some fields of `m` (every field with probability 1 / one_in).
   void Mutate(gp::Message* m, int one_in = 3) {
     const gp::Descriptor* d = m->GetDescriptor();
@@ -173,6 +196,7 @@ struct Stubs {
   std::unique_ptr<pb::EnvService::Stub> env;
   std::unique_ptr<pb::FederationService::Stub> fed;
   std::unique_ptr<pb::LearnerService::Stub> learner;
+  std::map<std::string, std::shared_ptr<grpc::Channel>> channels;  // "env", ... (raw calls)
 };
 
 using Caller = std::function<grpc::Status(Stubs&, grpc::ClientContext*, const gp::Message&)>;
@@ -183,6 +207,56 @@ struct Rpc {
   std::unique_ptr<gp::Message> valid;  // a valid request (the mutation seed)
   Caller call;
 };
+
+grpc::Status DroppedMessage() {
+  return grpc::Status(grpc::StatusCode::UNKNOWN, "the stream ended OK without answering its message");
+}
+
+grpc::ByteBuffer ToByteBuffer(const std::string& bytes) {
+  grpc::Slice slice(bytes);
+  return grpc::ByteBuffer(&slice, 1);
+}
+
+// `bytes` as the request of `rpc` ("EnvService.Step"), whatever they are: the one request of a
+// unary call, or the one message of a stream (then half-closed and read to its end).
+grpc::Status CallRaw(const Rpc& rpc, Stubs& s, grpc::ClientContext* c, const std::string& bytes) {
+  std::string method = "/scfl.v1." + rpc.name;
+  method[method.rfind('.')] = '/';
+  const gp::MethodDescriptor* m =
+      gp::DescriptorPool::generated_pool()->FindMethodByName("scfl.v1." + rpc.name);
+  grpc::GenericStub stub(s.channels.at(rpc.service));
+  grpc::CompletionQueue cq;
+  void* tag = nullptr;
+  bool ok = false;
+  grpc::Status status;
+  if (m == nullptr || !m->client_streaming()) {
+    auto call = stub.PrepareUnaryCall(c, method, ToByteBuffer(bytes), &cq);
+    call->StartCall();
+    grpc::ByteBuffer response;
+    call->Finish(&response, &status, &tag);
+    cq.Next(&tag, &ok);
+  } else {
+    auto call = stub.PrepareCall(c, method, &cq);
+    call->StartCall(&tag);
+    cq.Next(&tag, &ok);
+    call->Write(ToByteBuffer(bytes), &tag);
+    cq.Next(&tag, &ok);
+    call->WritesDone(&tag);
+    cq.Next(&tag, &ok);
+    grpc::ByteBuffer response;
+    int responses = 0;
+    for (call->Read(&response, &tag); cq.Next(&tag, &ok) && ok; call->Read(&response, &tag)) {
+      ++responses;
+    }
+    call->Finish(&status, &tag);
+    cq.Next(&tag, &ok);
+    if (status.ok() && responses == 0) status = DroppedMessage();
+  }
+  cq.Shutdown();
+  while (cq.Next(&tag, &ok)) {
+  }
+  return status;
+}
 
 template <typename Req, typename Resp, typename StubT>
 Caller Unary(std::unique_ptr<StubT> Stubs::*which,
@@ -200,9 +274,10 @@ Caller Stream(std::unique_ptr<StubT> Stubs::*which, Open open) {
     stream->Write(static_cast<const Req&>(m));
     stream->WritesDone();
     Resp resp;
-    while (stream->Read(&resp)) {
-    }
-    return stream->Finish();
+    int responses = 0;
+    while (stream->Read(&resp)) ++responses;
+    const grpc::Status status = stream->Finish();
+    return status.ok() && responses == 0 ? DroppedMessage() : status;
   };
 }
 
@@ -280,6 +355,9 @@ int main(int argc, char** argv) {
     s.env = pb::EnvService::NewStub(channel(procs["env"]->address(), token));
     s.fed = pb::FederationService::NewStub(channel(procs["federation"]->address(), token));
     s.learner = pb::LearnerService::NewStub(channel(procs["learner"]->address(), token));
+    for (const char* name : {"env", "federation", "learner"}) {
+      s.channels[name] = channel(procs[name]->address(), token);
+    }
     return s;
   };
   Stubs driver = stubs_for((*creds)->driver_token());
@@ -447,17 +525,20 @@ int main(int argc, char** argv) {
         break;
       }
       std::unique_ptr<gp::Message> req(rpc.valid->New());
+      const bool raw = n % 8 == 5;
       if (n % 2 == 0) {
         req->CopyFrom(*rpc.valid);
         mutate.Mutate(req.get());
-      } else {
+      } else if (!raw) {
         mutate.Mutate(req.get(), 2);  // a random message from nothing
       }
       Stubs& who = n % 8 == 7 ? learner1 : driver;
       grpc::ClientContext context;
       context.set_deadline(std::chrono::system_clock::now() + kDeadline);
       const Clock::time_point t0 = Clock::now();
-      const grpc::Status s = rpc.call(who, &context, *req);
+      const grpc::Status s =
+          raw ? CallRaw(rpc, who, &context, mutate.MutateBytes(rpc.valid->SerializeAsString()))
+              : rpc.call(who, &context, *req);
       const bool hang = Clock::now() - t0 >= kDeadline;
       ++codes[CodeName(s.error_code())];
       if (hang) {
