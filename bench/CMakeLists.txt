@@ -26,3 +26,10 @@ if(BUILD_TESTING)
   add_test(NAME Fuzz.LiveServicesRandomAndMutatedRequests COMMAND scfl-rpc-mutate --requests 24)
   set_tests_properties(Fuzz.LiveServicesRandomAndMutatedRequests PROPERTIES LABELS fuzz TIMEOUT 600)
 endif()
+
+# scfl-hostile: peak memory and threads of each service under the hostile cases of issue 10
+# (docs/reliability.md, "Bounds"); scripts/hostile-bounds.sh runs it with scfl-rpc-mutate and scfl-load.
+add_executable(scfl-hostile hostile_main.cc)
+target_link_libraries(scfl-hostile PRIVATE scfl_platform)
+target_compile_definitions(scfl-hostile PRIVATE SCFL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(scfl-hostile scfl-env scfl-federation scfl-learner)

@@ -9,9 +9,9 @@
 // TLS handshake. Meanwhile every learner i, on its own channel with its own token, does --rounds
 // rounds of Join(i) -> SubmitGradients(its own gradient) (one federated round each). It prints
 // every learner's completed rounds, p50 / p90 / p99 / max round latency, the federation's peak and
-// final RSS (/proc/PID/status VmHWM / VmRSS) and whether the stuck streams were cancelled by the
-// server's idle timeout. Exit 0 only when every round of every learner completed and every stuck
-// stream ended with the server's CANCELLED.
+// final RSS (/proc/PID/status VmHWM / VmRSS) and threads (sampled every 10 ms), and whether the
+// stuck streams were cancelled by the server's idle timeout. Exit 0 only when every round of every
+// learner completed and every stuck stream ended with the server's CANCELLED.
 #include <arpa/inet.h>
 #include <netinet/in.h>
 #include <sys/socket.h>
@@ -31,6 +31,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "bench/proc_sampler.h"
 #include "grpcpp/grpcpp.h"
 #include "scfl/v1/federation.grpc.pb.h"
 #include "services/common/clients.h"
@@ -50,15 +51,6 @@ struct Options {
   int idle_timeout_s = 5;
   std::string bin_dir;
 };
-
-long ProcStatusKb(pid_t pid, const std::string& key) {
-  std::ifstream in(absl::StrCat("/proc/", pid, "/status"));
-  std::string line;
-  while (std::getline(in, line)) {
-    if (line.rfind(key + ":", 0) == 0) return std::stol(line.substr(key.size() + 1));
-  }
-  return -1;
-}
 
 std::string ReadAll(const std::string& path) {
   std::ifstream in(path);
@@ -143,7 +135,9 @@ int main(int argc, char** argv) {
   }
   const std::string address = (*fed)->address();
   const pid_t pid = (*fed)->pid();
-  const long rss_start_kb = ProcStatusKb(pid, "VmRSS");
+  const long rss_start_kb = scfl::bench::ProcStatus(pid, "VmRSS");
+  const long threads_start = scfl::bench::ProcStatus(pid, "Threads");
+  scfl::bench::ProcSampler sampler({pid});
 
   // The stuck clients.
   std::vector<std::unique_ptr<grpc::ClientContext>> stuck_contexts;
@@ -225,8 +219,10 @@ int main(int argc, char** argv) {
   }
   for (std::thread& t : threads) t.join();
   const double wall_s = std::chrono::duration<double>(Clock::now() - start).count();
-  const long rss_peak_kb = ProcStatusKb(pid, "VmHWM");
-  const long rss_end_kb = ProcStatusKb(pid, "VmRSS");
+  const scfl::bench::ProcSampler::Peak peak = sampler.Get(pid);
+  const long rss_peak_kb = peak.hwm_kb;
+  const long rss_end_kb = scfl::bench::ProcStatus(pid, "VmRSS");
+  const long threads_end = scfl::bench::ProcStatus(pid, "Threads");
 
   // The stuck streams end with the server's CANCELLED once idle for --idle-timeout.
   int cancelled = 0;
@@ -255,13 +251,15 @@ int main(int argc, char** argv) {
       "round latency (Join + SubmitGradients), ms: p50 %.1f  p90 %.1f  p99 %.1f  max %.1f\n"
       "  without each learner's first round (connection + TLS handshake): p50 %.1f  p99 %.1f\n"
       "federation RSS: %.1f MiB at start, %.1f MiB peak, %.1f MiB at end\n"
+      "federation threads: %d at start, %d peak, %d at end\n"
       "stuck streams cancelled by the server's idle timeout (%d s): %d / %zu\n"
       "submissions retried after losing a round to another learner (stale round id): %d\n",
       o.learners, o.rounds, o.stalled, stuck_streams.size(), stuck_sockets.size(), total,
       o.learners * o.rounds, failed, wall_s, total / wall_s, Percentile(all, 0.5),
       Percentile(all, 0.9), Percentile(all, 0.99), Percentile(all, 1.0), Percentile(warm, 0.5),
       Percentile(warm, 0.99), rss_start_kb / 1024.0,
-      rss_peak_kb / 1024.0, rss_end_kb / 1024.0, o.idle_timeout_s, cancelled, stuck_streams.size(), stale);
+      rss_peak_kb / 1024.0, rss_end_kb / 1024.0, threads_start, peak.threads, threads_end,
+      o.idle_timeout_s, cancelled, stuck_streams.size(), stale);
   const bool ok = total == o.learners * o.rounds && cancelled == static_cast<int>(stuck_streams.size());
   return ok ? 0 : 1;
 }

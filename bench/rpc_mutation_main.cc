@@ -11,6 +11,7 @@
 // stream that ends OK without answering its message, counted as UNKNOWN: a message dropped),
 // hangs (a call that reaches the client's 20 s deadline) and crashes (a service process that
 // ended). Every 16 requests the service is configured afresh so that the state stays meaningful.
+// At the end it prints each service's peak RSS (VmHWM) and peak threads (sampled every 10 ms).
 //
 //   scfl-rpc-mutate [--requests 200] [--seed 1] [--bin DIR]
 // Exit 0 when there was no wrong code, no hang and no crash.
@@ -27,6 +28,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "bench/proc_sampler.h"
 #include "google/protobuf/descriptor.h"
 #include "google/protobuf/message.h"
 #include "google/protobuf/reflection.h"
@@ -512,6 +514,10 @@ int main(int argc, char** argv) {
   }
 
   Mutator mutate(seed);
+  scfl::bench::ProcSampler sampler(
+      {procs["env"]->pid(), procs["federation"]->pid(), procs["learner"]->pid()});
+  std::map<std::string, long> rss_start;
+  for (auto& [name, p] : procs) rss_start[name] = scfl::bench::ProcStatus(p->pid(), "VmRSS");
   int wrong_total = 0, hangs_total = 0, crashes = 0;
   long sent_total = 0;
   std::cout << "| RPC | requests | codes | wrong codes | hangs |\n|---|---|---|---|---|\n";
@@ -559,6 +565,12 @@ int main(int argc, char** argv) {
     sent_total += requests;
   }
   for (auto& [name, p] : procs) {
+    const scfl::bench::ProcSampler::Peak peak = sampler.Get(p->pid());
+    std::cout << absl::StrFormat("%s: RSS %.1f MiB at start, %.1f MiB peak (VmHWM), %.1f MiB at end; "
+                                 "threads %d peak, %d at end\n",
+                                 name, rss_start[name] / 1024.0, peak.hwm_kb / 1024.0,
+                                 scfl::bench::ProcStatus(p->pid(), "VmRSS") / 1024.0, peak.threads,
+                                 scfl::bench::ProcStatus(p->pid(), "Threads"));
     const std::string how = p->ExitDescription();
     if (!how.empty()) {
       ++crashes;
