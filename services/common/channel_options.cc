@@ -72,6 +72,11 @@ void ApplyClientLimits(const ChannelLimits& limits, grpc::ChannelArguments* args
   args->SetInt(GRPC_ARG_HTTP2_MAX_PINGS_WITHOUT_DATA, 0);
 }
 
+int64_t ServerMemoryQuotaBytes(const ChannelLimits& limits) {
+  if (limits.max_buffered_bytes > 0) return limits.max_buffered_bytes;
+  return std::max<int64_t>(256ll << 20, 2 * limits.max_message_bytes + (64ll << 20));
+}
+
 void ApplyServerLimits(const ChannelLimits& limits, grpc::ServerBuilder* builder) {
   const int bytes = static_cast<int>(std::min<int64_t>(limits.max_message_bytes, INT32_MAX));
   builder->SetMaxReceiveMessageSize(bytes);
@@ -87,6 +92,7 @@ void ApplyServerLimits(const ChannelLimits& limits, grpc::ServerBuilder* builder
   builder->AddChannelArgument(GRPC_ARG_MAX_CONCURRENT_STREAMS, limits.max_streams_per_connection);
   grpc::ResourceQuota quota("scfl");
   quota.SetMaxThreads(limits.max_threads);
+  quota.Resize(static_cast<size_t>(ServerMemoryQuotaBytes(limits)));
   builder->SetResourceQuota(quota);
 }
 
@@ -109,9 +115,13 @@ StreamWatchdog::StreamWatchdog() {
 }
 
 std::unique_ptr<StreamWatchdog::Registration> StreamWatchdog::Watch(grpc::ServerContext* context) {
+  absl::MutexLock lock(&mu_);
+  if (static_cast<int64_t>(entries_.size()) >= max_streams_.load()) {
+    refused_.fetch_add(1);
+    return nullptr;
+  }
   auto r = std::make_unique<Registration>();
   r->owner_ = this;
-  absl::MutexLock lock(&mu_);
   entries_.emplace_back();
   r->it_ = std::prev(entries_.end());
   r->it_->context = context;
@@ -120,6 +130,11 @@ std::unique_ptr<StreamWatchdog::Registration> StreamWatchdog::Watch(grpc::Server
 }
 
 void StreamWatchdog::Registration::Touch() { it_->last_ms = NowMs(); }
+
+int StreamWatchdog::open() {
+  absl::MutexLock lock(&mu_);
+  return static_cast<int>(entries_.size());
+}
 
 StreamWatchdog::Registration::~Registration() {
   if (owner_ == nullptr) return;

@@ -87,7 +87,9 @@ class RawStreamService : public Grpc::Service {
 // "scfl.v1.SERVICE/RPC: request is not a valid scfl.v1.TYPE (message N of the stream)" (recorded
 // as the RPC's INVALID_ARGUMENT; nothing of it applied, the messages before it answered). The
 // stream is watched by StreamWatchdog::Global(): one that neither sends nor receives a message for
-// its idle timeout is cancelled (the handler's thread is then free for other callers).
+// its idle timeout is cancelled (the handler's thread is then free for other callers), and one
+// beyond its cap of open streams is refused at once with RESOURCE_EXHAUSTED (not recorded: like
+// gRPC's own refusal at the thread cap, it is not the service failing).
 template <typename Request, typename Response, typename Call>
 grpc::Status ServeStream(Metrics* metrics, std::string_view service, std::string_view rpc,
                          grpc::ServerContext* context, RawStream* stream, Call&& call) {
@@ -96,6 +98,13 @@ grpc::Status ServeStream(Metrics* metrics, std::string_view service, std::string
   Response response;
   const std::unique_ptr<StreamWatchdog::Registration> watch =
       StreamWatchdog::Global().Watch(context);
+  if (watch == nullptr) {
+    return grpc::Status(
+        grpc::StatusCode::RESOURCE_EXHAUSTED,
+        absl::StrCat(std::string(rpc), ": ", StreamWatchdog::Global().max_streams(),
+                     " streams are open, the most this process serves at once "
+                     "(--max-open-streams); retry later"));
+  }
   for (int64_t n = 1; stream->Read(&bytes); ++n) {
     watch->Touch();
     if (!grpc::SerializationTraits<Request>::Deserialize(&bytes, &request).ok()) {

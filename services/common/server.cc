@@ -374,6 +374,7 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
     builder.experimental().SetInterceptorCreators(std::move(creators));
   }
   StreamWatchdog::Global().SetIdleTimeout(options.limits.stream_idle_timeout);
+  StreamWatchdog::Global().SetMaxStreams(options.limits.max_open_streams);
   running->server_ = builder.BuildAndStart();
   if (running->server_ == nullptr || (running->unix_.empty() && running->port_ == 0)) {
     running->server_.reset();

@@ -52,6 +52,14 @@ int ServiceMain(int argc, char** argv, const ServiceMainSpec& spec) {
   app.add_option("--max-streams", options.limits.max_streams_per_connection,
                  "Concurrent streams per client connection")
       ->check(CLI::Range(1, 1 << 16));
+  app.add_option("--max-open-streams", options.limits.max_open_streams,
+                 "Bidirectional streams served at once (the rest of the handler threads stay for "
+                 "unary calls)")
+      ->check(CLI::Range(1, options.limits.max_threads - 1));
+  app.add_option("--max-buffered-bytes", options.limits.max_buffered_bytes,
+                 "gRPC memory quota of the server (default: 2 x the message bound + 64 MiB, at "
+                 "least 256 MiB)")
+      ->check(CLI::Range(int64_t{1} << 20, int64_t{1} << 40));
   app.add_flag("--reflection", options.reflection, "Serve gRPC server reflection (off by default)");
   if (spec.add_options) spec.add_options(app);
   try {

@@ -1,13 +1,15 @@
 // The one main of the three service binaries (scfl-env, scfl-learner, scfl-federation):
 //   NAME (--tls-cert F --tls-key F --tls-ca F --tokens F | --insecure) [--listen HOST:PORT]
 //        [--metrics-port P] [--metrics-host H] [--config FILE] [--max-message-bytes B]
-//        [--stream-idle-timeout S] [--max-streams N] [--reflection] [--version] [the binary's own]
+//        [--stream-idle-timeout S] [--max-streams N] [--max-open-streams N]
+//        [--max-buffered-bytes B] [--reflection] [--version] [the binary's own]
 // Security fails closed (services/common/security.h): a service starts only with the TLS files
 // and a token table, or with an explicit --insecure (plaintext, no authentication; a warning on
 // stderr). --listen defaults to 127.0.0.1:0 (loopback; port 0: a free port); --metrics-port -1
 // (the default) serves no metrics, 0 a free port, on --metrics-host (default 127.0.0.1).
 // --max-message-bytes defaults to MaxMessageBytes of --config's run when given, else
-// kDefaultMaxMessageBytes (channel_options.h). --config configures the service from that YAML run
+// kDefaultMaxMessageBytes (channel_options.h; the stream and memory bounds are explained there).
+// --config configures the service from that YAML run
 // config before serving. A usage error, a missing or unreadable TLS / token file, an unreadable
 // config file or a refused config prints one line "NAME: problem" and exits 2. Once serving it prints "NAME listening on HOST:PORT metrics on
 // PORT"; SIGTERM / SIGINT shut it down gracefully (exit 0). See ServeUntilSignal.

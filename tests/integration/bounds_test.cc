@@ -3,6 +3,7 @@
 // cancelled without blocking the other callers.
 #include <signal.h>
 
+#include <fstream>
 #include <memory>
 #include <string>
 #include <thread>
@@ -80,6 +81,45 @@ TEST(BoundsTest, AMessageAboveTheConfigsBoundIsRefusedAndTheLargestLegalOnePasse
   EXPECT_EQ(Call([&](grpc::ClientContext* c) { return small_stub->Restore(c, restore, &restored); })
                 .error_code(),
             grpc::StatusCode::RESOURCE_EXHAUSTED);
+}
+
+// The kernel's peak RSS of a process (VmHWM, kB), -1 if unknown.
+long PeakRssKb(pid_t pid) {
+  std::ifstream in("/proc/" + std::to_string(pid) + "/status");
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.rfind("VmHWM:", 0) == 0) return std::stol(line.substr(6));
+  }
+  return -1;
+}
+
+// gRPC 1.51 checks the message bound only once a message has fully arrived, so without a memory
+// quota a 200 MB request to a 4 MB bound is buffered whole (the server's RSS grows by 200 MB)
+// before it is refused. With the quota (here 32 MiB) the transport cancels the stream once the
+// quota is full: refused with RESOURCE_EXHAUSTED, the server's peak RSS far below the message.
+TEST(BoundsTest, AnOversizedRequestIsCancelledBeforeItIsBufferedWhole) {
+  auto fed = StartFederation({"--max-buffered-bytes", std::to_string(32 << 20)});
+  ASSERT_TRUE(fed);
+  const long before_kb = PeakRssKb(fed->pid());
+  ASSERT_GT(before_kb, 0);
+  auto stub = UnboundedStub(fed->address());
+  pb::SubmitGradientsRequest round;
+  round.set_round(0);
+  pb::ClientGradient* g = round.add_clients();
+  g->set_uav_id(0);
+  g->set_num_samples(10);
+  g->mutable_gradient()->Resize(25'000'000, 1e-3);  // 200 MB
+  pb::SubmitGradientsResponse applied;
+  const grpc::Status s =
+      Call([&](grpc::ClientContext* c) { return stub->SubmitGradients(c, round, &applied); },
+           std::chrono::seconds(120));
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << s.error_message();
+  const long peak_kb = PeakRssKb(fed->pid());
+  EXPECT_LT(peak_kb - before_kb, 100 * 1024)
+      << "the federation's RSS grew from " << before_kb << " kB to " << peak_kb << " kB";
+  pb::FederationStatus status;
+  EXPECT_TRUE(Call([&](grpc::ClientContext* c) { return stub->GetStatus(c, {}, &status); }).ok());
+  EXPECT_EQ(status.rounds(), 0);
 }
 
 TEST(BoundsTest, AStoppedServerFailsTheCallWellBeforeItsDeadline) {

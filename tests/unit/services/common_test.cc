@@ -664,6 +664,85 @@ TEST(StartServer, HealthIsNotServingAfterAServerSideFaultUntilTheNextOkCall) {
             "SERVING");
 }
 
+// An open stream holds a handler thread until it ends or idles out, so a process serves at most
+// max_open_streams streams at once and refuses one more at once (RESOURCE_EXHAUSTED naming the
+// cap): while idle streams are held, unary calls still find a thread. (Without the cap, idle
+// streams take every thread and a unary call is RESOURCE_EXHAUSTED until their idle timeout.)
+TEST(StartServer, StreamsBeyondTheCapAreRefusedAtOnceAndUnaryCallsStillGetAThread) {
+  Metrics m;
+  FederationService fed(&m);
+  FederationGrpcService fed_grpc(&fed, &m);
+  ServeOptions options;
+  options.name = "t";
+  options.metrics_port = -1;
+  options.limits.max_threads = 8;
+  options.limits.max_open_streams = 3;
+  absl::StatusOr<std::unique_ptr<RunningServer>> s = StartServer(options, {&fed_grpc}, &m);
+  ASSERT_TRUE(s.ok()) << s.status();
+  std::unique_ptr<pb::FederationService::Stub> stub = pb::FederationService::NewStub(
+      grpc::CreateChannel((*s)->address(), grpc::InsecureChannelCredentials()));
+  StreamWatchdog& watchdog = StreamWatchdog::Global();
+  ASSERT_EQ(watchdog.open(), 0);
+  // Twelve streams that never send, opened one by one: each is either held or refused before the
+  // next is opened (waits bounded by 30 s; no timing is asserted).
+  constexpr int kStreams = 12;
+  std::vector<std::unique_ptr<grpc::ClientContext>> contexts;
+  std::vector<std::unique_ptr<grpc::ClientReaderWriter<pb::CentralActRequest, pb::CentralActResponse>>>
+      streams;
+  const int64_t refused_before = watchdog.refused();
+  for (int i = 0; i < kStreams; ++i) {
+    contexts.push_back(std::make_unique<grpc::ClientContext>());
+    SetDeadline(contexts.back().get(), std::chrono::seconds(120));
+    streams.push_back(stub->CentralAct(contexts.back().get()));
+    const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+    while (watchdog.open() + (watchdog.refused() - refused_before) < i + 1 &&
+           std::chrono::steady_clock::now() < until) {
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+    ASSERT_EQ(watchdog.open() + (watchdog.refused() - refused_before), i + 1)
+        << "stream " << i << " reached no handler (every thread taken)";
+  }
+  EXPECT_EQ(watchdog.open(), 3);
+  EXPECT_EQ(watchdog.refused() - refused_before, kStreams - 3);
+  // A unary call is served while the three streams are held.
+  {
+    grpc::ClientContext context;
+    SetDeadline(&context, std::chrono::seconds(10));
+    pb::FederationStatus status;
+    const grpc::Status answered = stub->GetStatus(&context, {}, &status);
+    EXPECT_TRUE(answered.ok()) << answered.error_code() << " " << answered.error_message();
+  }
+  // The refused streams ended RESOURCE_EXHAUSTED naming the cap; the held ones end OK when their
+  // client closes them.
+  int refused = 0;
+  for (int i = 0; i < kStreams; ++i) {
+    streams[i]->WritesDone();
+    const grpc::Status ended = streams[i]->Finish();
+    if (ended.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED) {
+      ++refused;
+      EXPECT_THAT(ended.error_message(), HasSubstr("CentralAct: 3 streams are open"));
+    } else {
+      EXPECT_TRUE(ended.ok()) << ended.error_code() << " " << ended.error_message();
+    }
+  }
+  EXPECT_EQ(refused, kStreams - 3);
+  const auto until = std::chrono::steady_clock::now() + std::chrono::seconds(30);
+  while (watchdog.open() > 0 && std::chrono::steady_clock::now() < until) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_EQ(watchdog.open(), 0);
+}
+
+TEST(ServerMemoryQuota, IsTwoLargestMessagesPlus64MiBAndAtLeast256MiB) {
+  ChannelLimits limits;
+  limits.max_message_bytes = 64ll << 20;
+  EXPECT_EQ(ServerMemoryQuotaBytes(limits), 256ll << 20);  // 2 x 64 + 64 MiB is less
+  limits.max_message_bytes = 200ll << 20;
+  EXPECT_EQ(ServerMemoryQuotaBytes(limits), 464ll << 20);
+  limits.max_buffered_bytes = 32ll << 20;
+  EXPECT_EQ(ServerMemoryQuotaBytes(limits), 32ll << 20);
+}
+
 // With a final-scrape wait, an endpoint that is being scraped waits (up to the wait) for one more
 // scrape before it goes; one that nobody scrapes goes at once.
 TEST(MetricsEndpoint, WaitsForAFinalScrapeOnlyWhenScraped) {
