@@ -10,10 +10,13 @@
 //               every stream reaches the server), opened and never written, held --hold seconds;
 //               during the hold a normal call (below) must be answered
 //   oversized   one --oversized-mb MB request (a SubmitGradients gradient, a SetActor actor, an
-//               EvaluateDeployment scenario) to each service
+//               EvaluateDeployment scenario) to each service, with --config and bare (without
+//               it: the 64 MiB default bound); then --oversized-parallel such gradients at once
+//               to a bare federation, each on its own connection
 //   end-task    --end-tasks EndTask calls to the federation: one task end after each of
-//               --end-tasks / 10 intervals (merged statistics, fitted critic), nine more EndTask
-//               calls with other task names each time; the anchors stored must stay capped
+//               --end-tasks / 10 intervals (merged statistics, fitted critic, one round), nine
+//               more EndTask calls with other task names each time; the anchors stored must stay
+//               capped
 //   evaluate    EvaluateDeployment with --users users (and with 20,000, the largest legal)
 //   act-buffer  --act-messages Act messages (observation + feedback) to a learner, the stream
 //               reopened whenever the learner ends it; its interval buffer must stay capped
@@ -22,7 +25,8 @@
 // peak threads, RSS and threads at rest before and a second after, the normal call after.
 //
 //   scfl-hostile [--case all|idle|streams|oversized|end-task|evaluate|act-buffer] [--streams 2000]
-//                [--connections 32] [--hold 10] [--oversized-mb 400] [--end-tasks 10000]
+//                [--connections 32] [--hold 10] [--oversized-mb 400] [--oversized-parallel 8]
+//                [--end-tasks 10000]
 //                [--users 1000000] [--act-messages 20000] [--config FILE] [--idle-timeout S]
 //                [--bin DIR]
 // Exit 0 when every service survived every case and answered the normal call after it.
@@ -68,6 +72,7 @@ struct Options {
   int connections = 32;
   int hold_s = 10;
   int oversized_mb = 400;
+  int oversized_parallel = 8;
   int end_tasks = 10000;
   int users = 1000000;
   int act_messages = 20000;
@@ -112,16 +117,17 @@ class Harness {
   const Options& options() const { return o_; }
   const scfl::experiment::RunConfig& config() const { return config_; }
 
-  // "env", "federation" or "learner" (UAV 0), started fresh.
-  std::unique_ptr<scfl::services::ServiceProcess> Start(const std::string& service) {
+  // "env", "federation" or "learner" (UAV 0), started fresh; `bare`: without --config (configured
+  // later by a driver; the message bound is then the 64 MiB default).
+  std::unique_ptr<scfl::services::ServiceProcess> Start(const std::string& service, bool bare) {
     const scfl::services::TlsFiles& tls = creds_->tls();
-    std::vector<std::string> args = {"--config", o_.config_path, "--tls-cert", tls.cert,
-                                     "--tls-key", tls.key, "--tls-ca", tls.ca,
-                                     "--tokens", creds_->tokens_path()};
+    std::vector<std::string> args = {"--tls-cert", tls.cert, "--tls-key", tls.key,
+                                     "--tls-ca", tls.ca, "--tokens", creds_->tokens_path()};
+    if (!bare) args.insert(args.end(), {"--config", o_.config_path});
     if (o_.idle_timeout_s > 0) {
       args.insert(args.end(), {"--stream-idle-timeout", std::to_string(o_.idle_timeout_s)});
     }
-    if (service == "learner") {
+    if (service == "learner" && !bare) {
       args.insert(args.end(), {"--uav-id", "0", "--token-file", creds_->learner_token_path(0)});
     }
     auto p = scfl::services::ServiceProcess::Start(service, o_.bin_dir + "/scfl-" + service, args);
@@ -134,12 +140,12 @@ class Harness {
 
   // A channel as the driver, on its own connection; `unbounded`: no client-side size limit.
   std::shared_ptr<grpc::Channel> Channel(const std::string& address, bool unbounded = false) {
-    grpc::ChannelArguments args;
-    scfl::services::ChannelLimits limits;
-    scfl::services::ApplyClientLimits(limits, &args);
+    grpc::ChannelArguments args;  // (a channel argument set twice keeps its first value)
     if (unbounded) {
       args.SetMaxSendMessageSize(-1);
       args.SetMaxReceiveMessageSize(-1);
+    } else {
+      scfl::services::ApplyClientLimits(scfl::services::ChannelLimits{}, &args);
     }
     args.SetInt(GRPC_ARG_USE_LOCAL_SUBCHANNEL_POOL, 1);
     return grpc::CreateCustomChannel(
@@ -172,8 +178,9 @@ class Harness {
   // Runs `attack` against a fresh `service` and prints its row; false if the service died or did
   // not answer the normal call afterwards.
   bool Case(const std::string& service, const std::string& name,
-            const std::function<std::string(scfl::services::ServiceProcess&)>& attack) {
-    std::unique_ptr<scfl::services::ServiceProcess> p = Start(service);
+            const std::function<std::string(scfl::services::ServiceProcess&)>& attack,
+            bool bare = false) {
+    std::unique_ptr<scfl::services::ServiceProcess> p = Start(service, bare);
     if (!p) return false;
     const pid_t pid = p->pid();
     std::this_thread::sleep_for(std::chrono::milliseconds(300));
@@ -191,8 +198,8 @@ class Harness {
     const grpc::StatusCode after =
         died.empty() ? NormalCall(service, p->address()) : grpc::StatusCode::UNAVAILABLE;
     const bool ok = died.empty() && after == grpc::StatusCode::OK;
-    std::cout << absl::StrFormat("| %s | %s | %s | %s | %d | %s, %d -> %s, %d | %s |\n", service,
-                                 name, died.empty() ? outcome : outcome + "; the service " + died,
+    std::cout << absl::StrFormat("| %s | %s | %s | %s | %d | %s, %d -> %s, %d | %s |\n",
+                                 bare ? service + " (bare)" : service, name, died.empty() ? outcome : outcome + "; the service " + died,
                                  Mib(peak.hwm_kb), peak.threads, Mib(rest_rss), rest_threads,
                                  Mib(after_rss), after_threads, CodeName(after))
               << std::flush;
@@ -274,29 +281,48 @@ std::string Streams(Harness& h, const std::string& service, const std::string& m
       ended.empty() ? "none" : Codes(ended), CodeName(during), during_ms);
 }
 
-// One request of `bytes` bytes (raw: the server refuses it by its size, before parsing).
+// `parallel` requests of `bytes` bytes at once, each on its own connection (raw: the server
+// refuses them by their size, before parsing).
 std::string Oversized(Harness& h, const std::string& method, const std::string& what,
-                      const std::string& bytes, scfl::services::ServiceProcess& p) {
-  grpc::GenericStub stub(h.Channel(p.address(), /*unbounded=*/true));
+                      const std::string& bytes, int parallel, scfl::services::ServiceProcess& p) {
+  const grpc::Slice slice(bytes);  // shared by every request (reference-counted)
   grpc::CompletionQueue cq;
-  grpc::ClientContext context;
-  context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(300));
-  grpc::Slice slice(bytes);
-  grpc::ByteBuffer request(&slice, 1);
+  struct Call {
+    std::unique_ptr<grpc::GenericStub> stub;
+    grpc::ClientContext context;
+    std::unique_ptr<grpc::GenericClientAsyncResponseReader> call;
+    grpc::ByteBuffer response;
+    grpc::Status status;
+  };
+  std::vector<std::unique_ptr<Call>> calls;
   const Clock::time_point t0 = Clock::now();
-  auto call = stub.PrepareUnaryCall(&context, method, request, &cq);
-  call->StartCall();
-  grpc::ByteBuffer response;
-  grpc::Status status;
+  for (int i = 0; i < parallel; ++i) {
+    auto c = std::make_unique<Call>();
+    c->stub = std::make_unique<grpc::GenericStub>(h.Channel(p.address(), /*unbounded=*/true));
+    c->context.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(300));
+    grpc::Slice copy = slice;
+    grpc::ByteBuffer request(&copy, 1);
+    c->call = c->stub->PrepareUnaryCall(&c->context, method, request, &cq);
+    c->call->StartCall();
+    c->call->Finish(&c->response, &c->status, c.get());
+    calls.push_back(std::move(c));
+  }
+  std::map<std::string, int> codes;
+  std::string message;
   void* tag = nullptr;
   bool ok = false;
-  call->Finish(&response, &status, &tag);
-  cq.Next(&tag, &ok);
+  for (int i = 0; i < parallel && cq.Next(&tag, &ok); ++i) {
+    const Call& c = *static_cast<Call*>(tag);
+    ++codes[CodeName(c.status.error_code())];
+    message = c.status.error_message();
+  }
   cq.Shutdown();
   while (cq.Next(&tag, &ok)) {
   }
-  return absl::StrFormat("one %s of %.0f MB: %s (\"%s\") in %.1f s", what, bytes.size() / 1e6,
-                         CodeName(status.error_code()), status.error_message().substr(0, 60),
+  return absl::StrFormat("%s %s of %.0f MB%s: %s (\"%s\") in %.1f s",
+                         parallel == 1 ? "one" : absl::StrCat(parallel, " concurrent"), what,
+                         bytes.size() / 1e6, parallel == 1 ? "" : " each, a connection each",
+                         Codes(codes), message.substr(0, 60),
                          std::chrono::duration<double>(Clock::now() - t0).count());
 }
 
@@ -351,6 +377,25 @@ std::string EndTasks(Harness& h, scfl::services::ServiceProcess& p) {
     const grpc::Status m = stub->MergeRewardStats(&c1, merge, &merged);
     const grpc::Status a = m.ok() ? stub->ComputeAdvantages(&c2, adv, &advantages) : m;
     if (!a.ok()) return absl::StrCat("interval ", k, " refused: ", a.error_message());
+    // One federated round in the interval (a task end extracts its anchor from the rounds).
+    grpc::ClientContext c4, c5;
+    c4.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    c5.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(30));
+    pb::JoinRequest join;
+    join.set_uav_id(0);
+    pb::JoinResponse joined;
+    grpc::Status r = stub->Join(&c4, join, &joined);
+    if (r.ok()) {
+      pb::SubmitGradientsRequest round;
+      round.set_round(joined.round());
+      pb::ClientGradient* g = round.add_clients();
+      g->set_uav_id(0);
+      g->set_num_samples(t);
+      for (int j = 0; j < joined.actor_params_size(); ++j) g->add_gradient(1e-4 * ((j % 5) - 2));
+      pb::SubmitGradientsResponse applied;
+      r = stub->SubmitGradients(&c5, round, &applied);
+    }
+    if (!r.ok()) return absl::StrCat("round of interval ", k, " refused: ", r.error_message());
     ++intervals;
     for (int extra = 0; extra < 10 && calls < o.end_tasks; ++extra, ++calls) {
       pb::EndTaskRequest end;
@@ -362,11 +407,15 @@ std::string EndTasks(Harness& h, scfl::services::ServiceProcess& p) {
       const grpc::Status e = stub->EndTask(&c3, end, &ended);
       ++codes[CodeName(e.error_code())];
       if (e.ok()) max_anchors = std::max(max_anchors, ended.num_anchors());
-      if (e.error_message().find("max_tasks") != std::string::npos) refusal = e.error_message();
+      if (e.error_message().find("max_tasks") != std::string::npos ||
+          (!e.ok() && extra == 0 && refusal.empty())) {
+        refusal = e.error_message();
+      }
     }
   }
   return absl::StrFormat(
-      "%d EndTask calls (a task end after each of %d intervals, 9 more names each): %s; anchors "
+      "%d EndTask calls (a task end after each of %d intervals with a round, 9 more names each): "
+      "%s; anchors "
       "stored at most %d (max_tasks %d)%s",
       calls, intervals, Codes(codes), max_anchors,
       static_cast<int>(h.config().run.chain.phases.size()),
@@ -447,6 +496,7 @@ int main(int argc, char** argv) {
     else if (a == "--connections") o.connections = std::stoi(v);
     else if (a == "--hold") o.hold_s = std::stoi(v);
     else if (a == "--oversized-mb") o.oversized_mb = std::stoi(v);
+    else if (a == "--oversized-parallel") o.oversized_parallel = std::stoi(v);
     else if (a == "--end-tasks") o.end_tasks = std::stoi(v);
     else if (a == "--users") o.users = std::stoi(v);
     else if (a == "--act-messages") o.act_messages = std::stoi(v);
@@ -459,7 +509,7 @@ int main(int argc, char** argv) {
     }
   }
   if (o.streams < 1 || o.connections < 1 || o.hold_s < 2 || o.oversized_mb < 1 ||
-      o.end_tasks < 1 || o.users < 1 || o.act_messages < 1) {
+      o.oversized_parallel < 1 || o.end_tasks < 1 || o.users < 1 || o.act_messages < 1) {
     std::cerr << "scfl-hostile: every count must be >= 1 (--hold >= 2)\n";
     return 2;
   }
@@ -495,36 +545,48 @@ int main(int argc, char** argv) {
     }
   }
   if (want("oversized")) {
+    // The requests as bytes, built once: a gradient, an actor and a scenario of --oversized-mb MB.
     const int mb = o.oversized_mb;
+    pb::SubmitGradientsRequest gradients;
+    gradients.set_round(0);
+    gradients.add_clients()->set_uav_id(0);
+    gradients.mutable_clients(0)->set_num_samples(10);
+    const std::string gradient_bytes = Doubles(mb, [](google::protobuf::Message* m) {
+      return static_cast<pb::SubmitGradientsRequest*>(m)->mutable_clients(0)->mutable_gradient();
+    }, &gradients);
+    pb::SetActorRequest actor;
+    const std::string actor_bytes = Doubles(mb, [](google::protobuf::Message* m) {
+      return static_cast<pb::SetActorRequest*>(m)->mutable_actor_params();
+    }, &actor);
+    pb::EvaluateDeploymentRequest scenario;
+    scenario.set_scenario_json(std::string(static_cast<size_t>(mb) * 1000 * 1000, ' '));
+    const std::string scenario_bytes = scenario.SerializeAsString();
+    scenario.Clear();
+    for (const bool bare : {false, true}) {
+      ok &= h.Case("federation", "oversized", [&](auto& p) {
+        return Oversized(h, "/scfl.v1.FederationService/SubmitGradients",
+                         "SubmitGradients gradient", gradient_bytes, 1, p);
+      }, bare);
+      ok &= h.Case("learner", "oversized", [&](auto& p) {
+        return Oversized(h, "/scfl.v1.LearnerService/SetActor", "SetActor actor", actor_bytes, 1, p);
+      }, bare);
+      ok &= h.Case("env", "oversized", [&](auto& p) {
+        return Oversized(h, "/scfl.v1.EnvService/EvaluateDeployment",
+                         "EvaluateDeployment scenario", scenario_bytes, 1, p);
+      }, bare);
+    }
+    // Many at once share the one quota.
     ok &= h.Case("federation", "oversized", [&](auto& p) {
-      pb::SubmitGradientsRequest r;
-      r.set_round(0);
-      r.add_clients()->set_uav_id(0);
-      r.mutable_clients(0)->set_num_samples(10);
-      const std::string bytes = Doubles(
-          mb, [](auto* m) { return static_cast<pb::SubmitGradientsRequest*>(m)->mutable_clients(0)->mutable_gradient(); },
-          &r);
-      return Oversized(h, "/scfl.v1.FederationService/SubmitGradients", "SubmitGradients gradient",
-                       bytes, p);
-    });
-    ok &= h.Case("learner", "oversized", [&](auto& p) {
-      pb::SetActorRequest r;
-      const std::string bytes = Doubles(
-          mb, [](auto* m) { return static_cast<pb::SetActorRequest*>(m)->mutable_actor_params(); }, &r);
-      return Oversized(h, "/scfl.v1.LearnerService/SetActor", "SetActor actor", bytes, p);
-    });
-    ok &= h.Case("env", "oversized", [&](auto& p) {
-      pb::EvaluateDeploymentRequest r;
-      r.set_scenario_json(std::string(static_cast<size_t>(mb) * 1000 * 1000, ' '));
-      return Oversized(h, "/scfl.v1.EnvService/EvaluateDeployment", "EvaluateDeployment scenario",
-                       r.SerializeAsString(), p);
-    });
+      return Oversized(h, "/scfl.v1.FederationService/SubmitGradients", "SubmitGradients gradients",
+                       gradient_bytes, o.oversized_parallel, p);
+    }, /*bare=*/true);
   }
   if (want("end-task")) {
     ok &= h.Case("federation", "end-task", [&](auto& p) { return EndTasks(h, p); });
   }
   if (want("evaluate")) {
     ok &= h.Case("env", "evaluate", [&](auto& p) { return Evaluate(h, o.users, p); });
+    ok &= h.Case("env", "evaluate", [&](auto& p) { return Evaluate(h, o.users, p); }, /*bare=*/true);
     ok &= h.Case("env", "evaluate", [&](auto& p) { return Evaluate(h, 20000, p); });
   }
   if (want("act-buffer")) {
