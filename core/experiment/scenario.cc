@@ -51,6 +51,10 @@ absl::StatusOr<std::vector<double>> NumberList(const json& v, const std::string&
 }  // namespace
 
 absl::StatusOr<env::Deployment> ParseScenario(const std::string& text) {
+  if (text.size() > kMaxScenarioBytes) {
+    return Bad(absl::StrCat("scenario: ", text.size(), " bytes, more than the ", kMaxScenarioBytes,
+                            " a scenario within the bounds needs (refused before parsing)"));
+  }
   json doc;
   try {
     doc = json::parse(text);

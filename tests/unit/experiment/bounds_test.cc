@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "absl/strings/str_cat.h"
 #include "core/experiment/agent.h"
 #include "core/experiment/config.h"
 #include "core/experiment/gbs_server.h"
@@ -146,6 +147,37 @@ TEST(BoundsTest, ScenarioRefusesUnrepresentableAndHugeNumbersAndTooManyUsers) {
   for (int u = 0; u <= kMaxScenarioUsers; ++u) many += (u ? ",[1,1]" : "[1,1]");
   d = ParseScenario(many + "]}");
   EXPECT_THAT(d.status().message(), HasSubstr("users: 20001 users, more than the 20000"));
+}
+
+// The largest legal scenario, every number written with 17 significant digits, is well inside
+// kMaxScenarioBytes and accepted; a text one byte longer than the bound (a small scenario padded
+// with whitespace, valid JSON) is refused before it is parsed, naming its size.
+TEST(BoundsTest, ScenarioTextLongerThanTheBoundIsRefusedBeforeParsing) {
+  std::string largest = R"({"environment": "urban", "uavs": [)";
+  for (int i = 0; i < kMaxScenarioUavs; ++i) {
+    largest += absl::StrCat(i ? ", " : "", "[", 10.123456789012345 + i, ", 1000.1234567890123, 100.12345678901234]");
+  }
+  largest += R"(], "uav_speeds_mps": [)";
+  for (int i = 0; i < kMaxScenarioUavs; ++i) largest += (i ? ", 10.123456789012345" : "10.123456789012345");
+  largest += R"(], "users": [)";
+  for (int u = 0; u < kMaxScenarioUsers; ++u) {
+    largest += (u ? ", [1234.5678901234567, 1234.5678901234567]" : "[1234.5678901234567, 1234.5678901234567]");
+  }
+  largest += R"(], "shadowing_db": [)";
+  for (int u = 0; u < kMaxScenarioUsers; ++u) largest += (u ? ", -12.345678901234567" : "-12.345678901234567");
+  largest += "]}";
+  EXPECT_LT(largest.size(), kMaxScenarioBytes / 2);
+  absl::StatusOr<env::Deployment> d = ParseScenario(largest);
+  ASSERT_TRUE(d.ok()) << d.status();
+  EXPECT_EQ(d->users.size(), static_cast<size_t>(kMaxScenarioUsers));
+  std::string padded = R"({"environment": "urban", "uavs": [[600, 1000, 100]], "users": [[1, 1]]})";
+  ASSERT_TRUE(ParseScenario(padded).ok());
+  padded.resize(kMaxScenarioBytes + 1, ' ');
+  d = ParseScenario(padded);
+  EXPECT_EQ(d.status().code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(d.status().message(),
+              HasSubstr(absl::StrCat("scenario: ", kMaxScenarioBytes + 1, " bytes, more than the ",
+                                     kMaxScenarioBytes)));
 }
 
 }  // namespace
