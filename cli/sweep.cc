@@ -16,7 +16,6 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
-#include <mutex>
 #include <ostream>
 #include <set>
 #include <sstream>
@@ -32,7 +31,6 @@
 #include "absl/strings/str_split.h"
 #include "core/experiment/config.h"
 #include "core/experiment/method.h"
-#include "services/platform/run.h"
 
 namespace scfl::cli {
 namespace fs = std::filesystem;
@@ -495,7 +493,6 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
   const bool tty = isatty(STDOUT_FILENO) && &out == &std::cout;
   const auto t0 = std::chrono::steady_clock::now();
   std::map<pid_t, Child> running;
-  size_t in_flight = 0;  // --in-process: runs on a thread now
   size_t next = 0;
   int done = 0, failed = 0;
   double busy_seconds = 0;
@@ -509,7 +506,7 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
       eta = busy_seconds / (done + failed) * left / std::min<double>(jobs, std::max<size_t>(1, left));
     }
     std::string line = absl::StrCat("sweep: ", skipped + done, "/", total, " done, ", failed, " failed, ",
-                                    running.size() + in_flight, " running, elapsed ", Duration(elapsed), ", ETA ",
+                                    running.size(), " running, elapsed ", Duration(elapsed), ", ETA ",
                                     left == 0 ? "0s" : Duration(eta));
     if (tty) {
       out << "\r" << line << "\x1b[K" << std::flush;
@@ -517,71 +514,6 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
       out << line << "\n" << std::flush;
     }
   };
-  // A run ended (its process exited `exited_ok`, else `exit_why`): marked finished or counted failed.
-  auto finish = [&](const SweepRun& r, bool exited_ok, const std::string& exit_why, double secs) {
-    busy_seconds += secs;
-    const std::string log = absl::StrCat(plan->out_dir, "/logs/", r.id, ".log");
-    std::string why = exit_why;
-    bool ok = exited_ok;
-    if (ok) {
-      nlohmann::ordered_json m = {{"id", r.id}, {"seconds", secs}, {"args", r.args}};
-      (void)WriteFileAtomically(r.dir + "/" + kMarker, m.dump() + "\n");  // checked below
-      ok = RunFinished(r, &why);
-    }
-    if (ok) {
-      ++done;
-    } else {
-      ++failed;
-      const std::string msg = absl::StrCat(r.id, ": ", why, "; log ", log, ": ", LastLine(log));
-      failures.push_back(msg);
-      if (tty && !o.no_progress) out << "\n";
-      out << "sweep: FAILED " << msg << "\n";
-    }
-  };
-  if (o.in_process) {
-    // --jobs threads, each taking the next run and running it as `scfl run` would (RunPlatform,
-    // embedded, its output in its log). An interrupt lets the running runs finish.
-    std::mutex mu;
-    std::vector<std::thread> workers;
-    for (int w = 0; w < jobs; ++w) {
-      workers.emplace_back([&] {
-        while (true) {
-          size_t i = 0;
-          {
-            std::lock_guard<std::mutex> lock(mu);
-            if (next >= todo.size() || g_interrupted) return;
-            i = todo[next++];
-            ++in_flight;
-            progress();
-          }
-          const SweepRun& r = plan->runs[i];
-          std::error_code rec;
-          fs::remove_all(r.dir, rec);
-          services::PlatformOptions run;
-          run.config_path = plan->config_path;
-          run.overrides = r.sets;
-          run.method = r.method;
-          run.seed = r.seed;
-          run.out_dir = r.dir;
-          run.overwrite = true;
-          run.progress = false;
-          const auto started = std::chrono::steady_clock::now();
-          int rc = 0;
-          {
-            std::ofstream log(absl::StrCat(plan->out_dir, "/logs/", r.id, ".log"), std::ios::trunc);
-            rc = services::RunPlatform(run, log, log);
-          }
-          const double secs =
-              std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-          std::lock_guard<std::mutex> lock(mu);
-          --in_flight;
-          finish(r, rc == 0, absl::StrCat("exit status ", rc), secs);
-          if (next >= todo.size()) progress();
-        }
-      });
-    }
-    for (std::thread& t : workers) t.join();
-  }
   while ((next < todo.size() || !running.empty()) && !g_interrupted) {
     while (next < todo.size() && static_cast<int>(running.size()) < jobs && !g_interrupted) {
       const SweepRun& r = plan->runs[todo[next]];
@@ -603,11 +535,28 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
     if (it == running.end()) continue;
     const SweepRun& r = plan->runs[it->second.run];
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - it->second.start).count();
+    busy_seconds += secs;
     running.erase(it);
-    finish(r, WIFEXITED(status) && WEXITSTATUS(status) == 0,
-           WIFEXITED(status) ? absl::StrCat("exit status ", WEXITSTATUS(status))
-                             : absl::StrCat("killed by signal ", WTERMSIG(status)),
-           secs);
+    const std::string log = absl::StrCat(plan->out_dir, "/logs/", r.id, ".log");
+    std::string why;
+    bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
+    if (ok) {
+      nlohmann::ordered_json m = {{"id", r.id}, {"seconds", secs}, {"args", r.args}};
+      (void)WriteFileAtomically(r.dir + "/" + kMarker, m.dump() + "\n");  // checked below
+      ok = RunFinished(r, &why);
+    } else {
+      why = WIFEXITED(status) ? absl::StrCat("exit status ", WEXITSTATUS(status))
+                              : absl::StrCat("killed by signal ", WTERMSIG(status));
+    }
+    if (ok) {
+      ++done;
+    } else {
+      ++failed;
+      const std::string msg = absl::StrCat(r.id, ": ", why, "; log ", log, ": ", LastLine(log));
+      failures.push_back(msg);
+      if (tty && !o.no_progress) out << "\n";
+      out << "sweep: FAILED " << msg << "\n";
+    }
     if (next >= todo.size()) progress();  // else the next start prints it
   }
   if (g_interrupted) {
@@ -656,9 +605,6 @@ CLI::App* AddSweepCommand(CLI::App& app, SweepOptions* o) {
   cmd->add_flag("--dry-run", o->dry_run, "List the runs, their state and their command; run nothing");
   cmd->add_flag("--no-progress", o->no_progress, "No progress line");
   cmd->add_option("--scfl", o->scfl_binary, "The scfl binary each run executes (default: this one)");
-  cmd->add_flag("--in-process", o->in_process,
-                "Run the runs on --jobs threads of this process (embedded, the same run folders) "
-                "instead of one `scfl run` process each");
   return cmd;
 }
 

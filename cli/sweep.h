@@ -51,7 +51,6 @@ struct SweepOptions {
   bool dry_run = false;                  // print the runs (finished or not), run nothing
   bool no_progress = false;
   std::string scfl_binary;               // the scfl that runs each `scfl run`; "" = this one
-  bool in_process = false;               // the runs on --jobs threads of this process
 };
 
 // One run of the grid.
