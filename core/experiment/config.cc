@@ -9,6 +9,7 @@
 #include <set>
 #include <sstream>
 #include <system_error>
+#include <type_traits>
 #include <utility>
 
 #include <yaml-cpp/yaml.h>
@@ -252,6 +253,16 @@ void VisitRunConfig(V& v, S& c) {
   v.Map("checkpoint", [&](auto& m) {
     m.Int("every_episodes", c.checkpoint.every_episodes, kNonNegative);
   });
+  v.Map("federation", [&](auto& m) {
+    // <= env.num_uavs too (CheckCrossFields); not given: every UAV (Convert), and a RunOptions
+    // built in code with 0 is written as its effective value.
+    if constexpr (std::is_const_v<S>) {
+      m.Int("quorum", QuorumOf(c.run), Between(1, 64));
+    } else {
+      m.Int("quorum", c.run.quorum, Between(1, 64));
+    }
+    m.Double("learner_deadline_s", c.federation.learner_deadline_s, Range{0.0, 3600.0, true, false});
+  });
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -305,6 +316,10 @@ absl::Status CheckCrossFields(const RunConfig& c) {
       }
     }
   }
+  if (c.run.quorum > e.num_uavs) {
+    return Bad("federation.quorum", absl::StrCat("must be in [1, env.num_uavs] = [1, ", e.num_uavs,
+                                                 "] (got ", c.run.quorum, ")"));
+  }
   const baselines::FedMaddpgOptions& m = c.run.maddpg;
   if (m.replay_capacity < m.batch_size) {
     return Bad("maddpg.replay_capacity", absl::StrCat("must be >= maddpg.batch_size (", m.batch_size,
@@ -349,6 +364,7 @@ absl::StatusOr<RunConfig> Convert(const YAML::Node& root) {
   }
   if (!status.ok()) return status;
   c.run.seed = c.seed;
+  if (c.run.quorum == 0) c.run.quorum = c.run.env.num_uavs;  // not given: every UAV
   if (absl::Status s = CheckCrossFields(c); !s.ok()) return s;
   if (absl::Status s = CheckDomain(c); !s.ok()) return s;
   if (absl::Status s = CheckMemoryBudget(c); !s.ok()) return s;

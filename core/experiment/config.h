@@ -103,6 +103,15 @@
 //   checkpoint:                 CheckpointConfig: the resume state (core/experiment/resume.h)
 //     every_episodes: 1         write it after every this many episodes (and the chain's last),
 //                               >= 0; 0 = never (`scfl run --resume` then restarts the chain)
+//   federation:                 quorum and rejoin (docs/reliability.md, "Quorum and rejoin")
+//     quorum: N                 the fewest learners a round goes on with, in [1, env.num_uavs];
+//                               default env.num_uavs (every learner: one that fails or misses its
+//                               deadline stops the run, resumable); below N the run goes on with
+//                               the learners that answered and takes back the ones that return
+//     learner_deadline_s: 30    seconds a learner has to answer one call of the driver (RunSteps:
+//                               its whole interval of steps), in (0, 3600]; a learner that misses
+//                               it is absent for the rest of the interval (distributed and remote
+//                               modes; the env's Step barrier waits twice this long)
 //
 // Strictness: an unknown or duplicated key at any level, a wrong type (a quoted string or a list
 // where a number is expected, a non-integer for an int, a list of the wrong length), an out-of-range
@@ -147,12 +156,19 @@ struct CheckpointConfig {
   int every_episodes = 1;  // after every this many episodes and the chain's last; 0 = never
 };
 
+// How the driver of a distributed or remote run treats its learners (federation.quorum itself is
+// RunOptions::quorum: the loop applies it).
+struct FederationConfig {
+  double learner_deadline_s = 30;  // per call of the driver to a learner, seconds, in (0, 3600]
+};
+
 struct RunConfig {
   std::string method = "scfl";                       // a registry name (FindMethod)
   uint64_t seed = 1;                                 // run seed
-  RunOptions run = DefaultRunOptions();  // run.seed == seed
+  RunOptions run = DefaultRunOptions();  // run.seed == seed; run.quorum: federation.quorum
   EvaluationConfig evaluation;
   CheckpointConfig checkpoint;
+  FederationConfig federation;
 };
 
 // Converts YAML text (the layout above) into a RunConfig. An empty document gives RunConfig{}.

@@ -16,6 +16,11 @@ absl::Status Validate(const RunOptions& o) {
   if (absl::Status s = env::Validate(o.env); !s.ok()) return s;
   if (absl::Status s = env::Validate(o.chain); !s.ok()) return s;
   if (o.interval <= 0) return absl::InvalidArgumentError("training.interval: must be > 0");
+  if (o.quorum < 0 || o.quorum > o.env.num_uavs) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "federation.quorum: must be in [1, env.num_uavs] = [1, ", o.env.num_uavs, "] (got ",
+        o.quorum, ")"));
+  }
   if (o.epochs <= 0) return absl::InvalidArgumentError("training.epochs: must be > 0");
   if (o.minibatch <= 0) return absl::InvalidArgumentError("training.minibatch: must be > 0");
   if (o.critic_epochs < 0) {
@@ -58,6 +63,8 @@ absl::Status Validate(const RunOptions& o) {
   }
   return absl::OkStatus();
 }
+
+int QuorumOf(const RunOptions& o) { return o.quorum > 0 ? o.quorum : o.env.num_uavs; }
 
 UavLearnerOptions LearnerOptionsOf(const RunOptions& o) {
   UavLearnerOptions lo;

@@ -46,7 +46,13 @@ struct RunOptions {
   double entropy_floor = 0;                 // >= 0
   double kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
   baselines::FedMaddpgOptions maddpg;           // Fed-MADDPG; its sizes are set by the trainer
+  // federation.quorum: the fewest present agents an interval's calls go on with (the loop, quorum
+  // and rejoin); 0 = every agent (env.num_uavs: what the config resolves a missing key to).
+  int quorum = 0;
 };
+
+// The quorum in effect: options.quorum, or env.num_uavs when it is 0.
+int QuorumOf(const RunOptions& options);
 
 // Returns OK or InvalidArgument naming the first bad value by its config key, e.g.
 // "training.interval: must be > 0 (got 0)" (the config loader checks the same ranges first; this
