@@ -49,6 +49,18 @@ struct CriticFit {
   int steps = 0;
 };
 
+// An interval's states: state_dim x (T + 1), T >= 1, finite and bounded.
+absl::Status CheckIntervalStates(const nn::Matrix& states, int state_dim) {
+  if (states.rows() != state_dim || states.cols() < 2) {
+    return Invalid(absl::StrFormat(
+        "GbsServer::ComputeAdvantages: states is %d x %d, expected state_dim x (T + 1) = %d x "
+        "(>= 2)",
+        states.rows(), states.cols(), state_dim));
+  }
+  if (!nn::AllFinite(states)) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
+  return CheckBounded(states, kMaxMagnitude, "GbsServer::ComputeAdvantages: states");
+}
+
 }  // namespace
 
 std::string_view ToString(GdpoMemory memory) {
@@ -197,34 +209,49 @@ nn::Matrix GbsServer::CriticInput(const nn::Matrix& states, int agent) const {
 absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     const nn::Matrix& states, const std::vector<nn::Matrix>& rewards, bool done) {
   const int n = options_.num_agents;
-  const int k_count = options_.num_objectives;
-  if (states.rows() != options_.state_dim || states.cols() < 2) {
-    return Invalid(absl::StrFormat(
-        "GbsServer::ComputeAdvantages: states is %d x %d, expected state_dim x (T + 1) = %d x "
-        "(>= 2)",
-        states.rows(), states.cols(), options_.state_dim));
-  }
-  if (!nn::AllFinite(states)) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
-  if (absl::Status s = CheckBounded(states, kMaxMagnitude, "GbsServer::ComputeAdvantages: states");
-      !s.ok()) {
-    return s;
-  }
-  const int t_count = static_cast<int>(states.cols()) - 1;
+  if (absl::Status s = CheckIntervalStates(states, options_.state_dim); !s.ok()) return s;
   if (static_cast<int>(rewards.size()) != n) {
     return Invalid(absl::StrFormat(
         "GbsServer::ComputeAdvantages: rewards has %d agents, expected %d", rewards.size(), n));
   }
-  for (int i = 0; i < n; ++i) {
-    if (rewards[i].rows() != t_count || rewards[i].cols() != k_count) {
+  std::vector<int> ids(n);
+  for (int i = 0; i < n; ++i) ids[i] = i;
+  return ComputeAdvantages(states, ids, rewards, done);
+}
+
+absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
+    const nn::Matrix& states, const std::vector<int>& ids, const std::vector<nn::Matrix>& rewards,
+    bool done) {
+  const int n = options_.num_agents;
+  const int k_count = options_.num_objectives;
+  if (absl::Status s = CheckIntervalStates(states, options_.state_dim); !s.ok()) return s;
+  const int t_count = static_cast<int>(states.cols()) - 1;
+  if (ids.empty()) return Invalid("GbsServer::ComputeAdvantages: ids is empty");
+  for (size_t j = 0; j < ids.size(); ++j) {
+    if (ids[j] < 0 || ids[j] >= n || (j > 0 && ids[j] <= ids[j - 1])) {
+      return Invalid(absl::StrFormat(
+          "GbsServer::ComputeAdvantages: ids[%d] = %d: ids must be ascending, distinct, in [0, %d)",
+          j, ids[j], n));
+    }
+  }
+  if (rewards.size() != ids.size()) {
+    return Invalid(absl::StrFormat(
+        "GbsServer::ComputeAdvantages: rewards has %d agents for %d ids", rewards.size(),
+        ids.size()));
+  }
+  const int present = static_cast<int>(ids.size());
+  for (int j = 0; j < present; ++j) {
+    const int i = ids[j];
+    if (rewards[j].rows() != t_count || rewards[j].cols() != k_count) {
       return Invalid(absl::StrFormat(
           "GbsServer::ComputeAdvantages: rewards[%d] is %d x %d, expected T x K = %d x %d", i,
-          rewards[i].rows(), rewards[i].cols(), t_count, k_count));
+          rewards[j].rows(), rewards[j].cols(), t_count, k_count));
     }
-    if (!rewards[i].allFinite()) {
+    if (!nn::AllFinite(rewards[j])) {
       return Invalid(absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d] has a NaN/Inf", i));
     }
     if (absl::Status s = CheckBounded(
-            rewards[i], kMaxMagnitude,
+            rewards[j], kMaxMagnitude,
             absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d]", i));
         !s.ok()) {
       return s;
@@ -232,24 +259,24 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   }
 
   // Values of V_phi before the fit, GAE per agent, and the regression targets.
-  const int samples = n * t_count;
-  nn::Matrix inputs(options_.state_dim + n, samples);  // the N T fitted samples
+  const int samples = present * t_count;
+  nn::Matrix inputs(options_.state_dim + n, samples);  // the present agents' T samples each
   nn::Matrix targets(k_count, samples);
   nn::Matrix values_before(k_count, samples);  // V_phi(s_t) before the fit, for explained variance
   std::vector<bool> dones(t_count, false);
   dones.back() = done;
   rl::GaeOptions gae_options{.gamma = options_.gamma, .lambda = options_.gae_lambda};
   AdvantageSummary out;
-  out.advantages.reserve(n);
-  for (int i = 0; i < n; ++i) {
-    const nn::Matrix x = CriticInput(states, i);
+  out.advantages.reserve(present);
+  for (int j = 0; j < present; ++j) {
+    const nn::Matrix x = CriticInput(states, ids[j]);
     const nn::Matrix values = critic_.Forward(x).transpose();  // (T + 1) x K
-    absl::StatusOr<rl::GaeResult> gae = rl::VectorGae(rewards[i], values, dones, gae_options);
+    absl::StatusOr<rl::GaeResult> gae = rl::VectorGae(rewards[j], values, dones, gae_options);
     if (!gae.ok()) return gae.status();
     out.advantages.push_back(std::move(gae->advantages));
-    inputs.middleCols(i * t_count, t_count) = x.leftCols(t_count);
-    targets.middleCols(i * t_count, t_count) = gae->returns.transpose();
-    values_before.middleCols(i * t_count, t_count) = values.topRows(t_count).transpose();
+    inputs.middleCols(j * t_count, t_count) = x.leftCols(t_count);
+    targets.middleCols(j * t_count, t_count) = gae->returns.transpose();
+    values_before.middleCols(j * t_count, t_count) = values.topRows(t_count).transpose();
   }
   out.explained_variance = ExplainedVariance(targets, values_before);
 

@@ -167,6 +167,17 @@ class GbsServer {
   absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
                                                      const std::vector<nn::Matrix>& rewards,
                                                      bool done);
+  // The same for the agents `ids` only (quorum and rejoin: the agents that answered; ascending,
+  // distinct, in [0, N), at least one): rewards[j] is agent ids[j]'s and advantages come back in
+  // that order. An absent agent contributes no sample to the critic's fit (the one-hot input
+  // keeps every id). With ids = 0..N-1 this is the call above, bit for bit; an agent's advantages
+  // do not depend on which others are present (values come from V_phi before the fit).
+  // Errors (InvalidArgument): as above, and "ids" empty, unsorted, repeated or outside [0, N),
+  // rewards not one per id.
+  absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
+                                                     const std::vector<int>& ids,
+                                                     const std::vector<nn::Matrix>& rewards,
+                                                     bool done);
 
   // Applies one federated round and returns the new actor and its summary:
   // Stage 2 (cosine or FedAvg, clients sorted by id) -> g_agg; + the EWC penalty gradient when the
