@@ -59,6 +59,9 @@
 namespace scfl::env {
 
 inline constexpr int kNumActions = 7;  // hover, +x, -x, +y, -y, +h, -h
+// What a UAV whose learner is absent does (quorum and rejoin, docs/reliability.md): it stays where
+// it is, at hover power (PropulsionPowerW(0) = P0 + Pi).
+inline constexpr int kHoverAction = 0;
 // kNumObjectives, kObjectiveNames, RewardScheme and RewardParams: core/env/rewards.h.
 
 // One phase of the task chain: a user process, a channel environment, a number of episodes.

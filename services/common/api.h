@@ -28,6 +28,8 @@ class EnvApi {
   virtual absl::Status Reset(const pb::ResetRequest& request, pb::ResetResponse* response) = 0;
   // Blocks until every UAV's action for request.t is in (see env.proto), then returns the step.
   virtual absl::Status Step(const pb::StepRequest& request, pb::StepResponse* response) = 0;
+  virtual absl::Status SetAbsent(const pb::SetAbsentRequest& request,
+                                 pb::SetAbsentResponse* response) = 0;
   virtual absl::Status GetState(const pb::GetStateRequest& request,
                                 pb::GetStateResponse* response) = 0;
   virtual absl::Status GetSteps(const pb::GetStepsRequest& request,
@@ -60,6 +62,10 @@ class LearnerApi {
                                    pb::EndIntervalResponse* response) = 0;
   virtual absl::Status GetStatus(const pb::GetLearnerStatusRequest& request,
                                  pb::LearnerStatus* response) = 0;
+  virtual absl::Status SaveState(const pb::SaveLearnerStateRequest& request,
+                                 pb::LearnerState* response) = 0;
+  virtual absl::Status RestoreState(const pb::LearnerState& request,
+                                    pb::RestoreLearnerStateResponse* response) = 0;
 };
 
 class FederationApi {

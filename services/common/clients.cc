@@ -129,6 +129,12 @@ absl::Status EnvClient::Step(const pb::StepRequest& request, pb::StepResponse* r
   return s;
 }
 
+absl::Status EnvClient::SetAbsent(const pb::SetAbsentRequest& request,
+                                  pb::SetAbsentResponse* response) {
+  return Unary(name_, "SetAbsent", timeouts_,
+               [&](grpc::ClientContext* c) { return stub_->SetAbsent(c, request, response); });
+}
+
 absl::Status EnvClient::GetState(const pb::GetStateRequest& request,
                                  pb::GetStateResponse* response) {
   return Unary(name_, "GetState", timeouts_,
@@ -152,8 +158,29 @@ absl::Status EnvClient::EvaluateDeployment(const pb::EvaluateDeploymentRequest& 
 
 LearnerClient::LearnerClient(std::shared_ptr<grpc::Channel> channel, std::string name,
                              ClientTimeouts timeouts)
-    : stub_(pb::LearnerService::NewStub(channel)), name_(std::move(name)), timeouts_(timeouts) {}
+    : channel_(channel),
+      stub_(pb::LearnerService::NewStub(channel)),
+      name_(std::move(name)),
+      timeouts_(timeouts) {}
 LearnerClient::~LearnerClient() = default;
+
+bool LearnerClient::Ready() {
+  // A restarted learner is tried at once, not after the reconnect backoff its death built up.
+  grpc::experimental::ChannelResetConnectionBackoff(channel_.get());
+  return channel_->GetState(/*try_to_connect=*/true) == GRPC_CHANNEL_READY;
+}
+
+absl::Status LearnerClient::SaveState(const pb::SaveLearnerStateRequest& request,
+                                      pb::LearnerState* response) {
+  return Unary(name_, "SaveState", timeouts_,
+               [&](grpc::ClientContext* c) { return stub_->SaveState(c, request, response); });
+}
+
+absl::Status LearnerClient::RestoreState(const pb::LearnerState& request,
+                                         pb::RestoreLearnerStateResponse* response) {
+  return Unary(name_, "RestoreState", timeouts_,
+               [&](grpc::ClientContext* c) { return stub_->RestoreState(c, request, response); });
+}
 
 absl::Status LearnerClient::Configure(const pb::ConfigureLearnerRequest& request,
                                       pb::ConfigureLearnerResponse* response) {

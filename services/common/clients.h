@@ -54,6 +54,8 @@ class EnvClient final : public EnvApi {
                          pb::ConfigureEnvResponse* response) override;
   absl::Status Reset(const pb::ResetRequest& request, pb::ResetResponse* response) override;
   absl::Status Step(const pb::StepRequest& request, pb::StepResponse* response) override;
+  absl::Status SetAbsent(const pb::SetAbsentRequest& request,
+                         pb::SetAbsentResponse* response) override;
   absl::Status GetState(const pb::GetStateRequest& request, pb::GetStateResponse* response) override;
   absl::Status GetSteps(const pb::GetStepsRequest& request, pb::GetStepsResponse* response) override;
   absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest& request,
@@ -89,8 +91,17 @@ class LearnerClient final : public LearnerApi {
                            pb::EndIntervalResponse* response) override;
   absl::Status GetStatus(const pb::GetLearnerStatusRequest& request,
                          pb::LearnerStatus* response) override;
+  absl::Status SaveState(const pb::SaveLearnerStateRequest& request,
+                         pb::LearnerState* response) override;
+  absl::Status RestoreState(const pb::LearnerState& request,
+                            pb::RestoreLearnerStateResponse* response) override;
+
+  // Whether the channel is connected now (a learner that dropped out may rejoin): never blocks;
+  // when not, it starts connecting at once (the reconnect backoff reset). Thread-safe.
+  bool Ready();
 
  private:
+  std::shared_ptr<grpc::Channel> channel_;
   std::unique_ptr<pb::LearnerService::Stub> stub_;
   std::string name_;
   ClientTimeouts timeouts_;

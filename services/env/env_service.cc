@@ -28,6 +28,29 @@ void EnvService::DropPending(const absl::Status& status) {
   step_done_.SignalAll();
 }
 
+bool EnvService::Complete(const PendingStep& p) const {
+  for (size_t i = 0; i < p.actions.size(); ++i) {
+    if (p.actions[i] < 0 && !absent_[i]) return false;
+  }
+  return true;
+}
+
+void EnvService::FinishPending() {
+  std::shared_ptr<PendingStep> p = pending_;
+  for (int& a : p->actions) {
+    if (a < 0) a = env::kHoverAction;  // an absent UAV that had not submitted hovers
+  }
+  p->status = TakeStep(p.get());
+  p->finished = true;
+  pending_.reset();
+  step_done_.SignalAll();
+}
+
+absl::Duration EnvService::StepTimeout() const {
+  if (step_timeout_ > absl::ZeroDuration()) return step_timeout_;
+  return absl::Seconds(2 * config_->federation.learner_deadline_s);
+}
+
 absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
                                    pb::ConfigureEnvResponse* response) {
   absl::StatusOr<experiment::RunConfig> config =
@@ -50,6 +73,7 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
   reset_ = false;
   episode_ = -1;
   row_ = experiment::EpisodeRow{};
+  absent_.assign(config_->run.env.num_uavs, false);
 
   const env::SwarmConfig& sc = config_->run.env;
   const env::TaskChain& chain = config_->run.chain;
@@ -183,6 +207,11 @@ absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* 
       return absl::InvalidArgumentError(absl::StrCat("actions[", j, "].uav_id: UAV ", a.uav_id(),
                                                      " appears twice in the request"));
     }
+    if (absent_[a.uav_id()]) {
+      return absl::FailedPreconditionError(absl::StrCat(
+          "actions[", j, "].uav_id: UAV ", a.uav_id(),
+          " is absent (its learner dropped out: it hovers until the driver marks it present)"));
+    }
     if (pending_ != nullptr && pending_->actions[a.uav_id()] >= 0) {
       return absl::InvalidArgumentError(absl::StrCat("actions[", j, "].uav_id: UAV ", a.uav_id(),
                                                      " already submitted for t=", pending_->t));
@@ -200,23 +229,21 @@ absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* 
   for (const pb::UavAction& a : request.actions()) p->actions[a.uav_id()] = a.action();
   p->submitted += request.actions_size();
 
-  if (p->submitted == n) {
-    p->status = TakeStep(p.get());
-    p->finished = true;
-    pending_.reset();
-    step_done_.SignalAll();
+  if (Complete(*p)) {
+    FinishPending();
   } else {
-    const absl::Time deadline = absl::Now() + step_timeout_;
+    const absl::Duration timeout = StepTimeout();
+    const absl::Time deadline = absl::Now() + timeout;
     while (!p->finished) {
       if (step_done_.WaitWithDeadline(&mu_, deadline) && !p->finished) {
         std::vector<int> missing;
         for (int i = 0; i < n; ++i) {
-          if (p->actions[i] < 0) missing.push_back(i);
+          if (p->actions[i] < 0 && !absent_[i]) missing.push_back(i);
         }
         p->finished = true;
         p->status = absl::DeadlineExceededError(absl::StrCat(
             "Step t=", p->t, ": no action from UAV", missing.size() == 1 ? " " : "s ",
-            absl::StrJoin(missing, ", "), " within ", absl::FormatDuration(step_timeout_),
+            absl::StrJoin(missing, ", "), " within ", absl::FormatDuration(timeout),
             " (the step's submissions were dropped)"));
         if (pending_ == p) pending_.reset();
         step_done_.SignalAll();
@@ -225,6 +252,40 @@ absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* 
   }
   if (!p->status.ok()) return p->status;
   *response = p->response;
+  return absl::OkStatus();
+}
+
+absl::Status EnvService::SetAbsent(const pb::SetAbsentRequest& request,
+                                   pb::SetAbsentResponse* response) {
+  absl::MutexLock lock(&mu_);
+  if (!config_) {
+    return absl::FailedPreconditionError("SetAbsent: not configured (call Configure first)");
+  }
+  const int n = config_->run.env.num_uavs;
+  std::vector<bool> absent(n, false);
+  for (int j = 0; j < request.uav_ids_size(); ++j) {
+    const int id = request.uav_ids(j);
+    if (id < 0 || id >= n) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("uav_ids[", j, "]: ", id, " not in [0, ", n, ")"));
+    }
+    if (absent[id]) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("uav_ids[", j, "]: UAV ", id, " appears twice in the request"));
+    }
+    absent[id] = true;
+  }
+  if (request.uav_ids_size() == n) {
+    return absl::InvalidArgumentError(
+        absl::StrCat("uav_ids: all ", n, " UAVs absent; at least one must act"));
+  }
+  absent_ = std::move(absent);
+  response->Clear();
+  if (pending_ != nullptr && Complete(*pending_)) {
+    FinishPending();
+    response->set_step_taken(true);
+  }
+  response->set_t(reset_ ? env_->t() : 0);
   return absl::OkStatus();
 }
 
@@ -301,6 +362,15 @@ grpc::Status EnvGrpcService::Step(grpc::ServerContext* context, RawStream* strea
         }
         return impl_->Step(request, response);
       });
+}
+
+grpc::Status EnvGrpcService::SetAbsent(grpc::ServerContext* context,
+                                       const pb::SetAbsentRequest* request,
+                                       pb::SetAbsentResponse* response) {
+  return ForwardRpc(metrics_, "EnvService", "SetAbsent", [&] {
+    if (absl::Status s = RequireDriver(*context, "SetAbsent"); !s.ok()) return s;
+    return impl_->SetAbsent(*request, response);
+  });
 }
 
 grpc::Status EnvGrpcService::GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,

@@ -5,12 +5,17 @@
 // (ARCHITECTURE principle 2): validation, the barrier, conversions and metrics.
 //
 // The Step barrier: a request carries actions for step t (the env's current t) of some UAVs. The
-// submissions for t collect until every UAV 0..N-1 has one; the caller that completes the set
+// submissions for t collect until every present UAV has one (quorum and rejoin: SetAbsent marks
+// the UAVs whose learners dropped out; they take the hover action env::kHoverAction, and their
+// own actions are refused while absent); the caller (or the SetAbsent call) that completes the set
 // steps the env once (actions in UAV id order) and every caller waiting on t gets the same
-// response. A caller that has waited `step_timeout` without the step being taken fails with
+// response. A caller that has waited the step timeout without the step being taken fails with
 // DEADLINE_EXCEEDED naming the missing UAVs; the submissions for t are then dropped (every caller
 // waiting on t gets that error), so nothing is half-applied and t can be submitted afresh.
-// Configure or Reset while submissions are pending drop them the same way (ABORTED).
+// Configure or Reset while submissions are pending drop them the same way (ABORTED). The step
+// timeout is the constructor's, or, when that is zero, twice the configured run's
+// federation.learner_deadline_s (longer than the driver takes to drop a learner that stopped
+// answering, so the barrier never gives up on the UAVs still present first).
 //
 // Thread-safe: every method may be called from any thread (the gRPC server's).
 #ifndef SCFL_SERVICES_ENV_ENV_SERVICE_H_
@@ -35,7 +40,8 @@ namespace scfl::services {
 
 class EnvService final : public EnvApi {
  public:
-  // `metrics` may be nullptr (nothing recorded); it must outlive the service.
+  // `metrics` may be nullptr (nothing recorded); it must outlive the service. A zero
+  // `step_timeout` derives it from the configured run (see above).
   explicit EnvService(Metrics* metrics, absl::Duration step_timeout = absl::Seconds(30));
   ~EnvService() override;
 
@@ -51,6 +57,11 @@ class EnvService final : public EnvApi {
   // outside [0, N), a UAV twice (in the request or already submitted for t), an action outside
   // [0, 7); DeadlineExceeded (see above); Aborted when a Configure / Reset dropped the step.
   absl::Status Step(const pb::StepRequest& request, pb::StepResponse* response) override;
+  // Replaces the set of absent UAVs (see above); completes a pending step whose present UAVs have
+  // all submitted. Errors: FailedPrecondition before Configure; InvalidArgument "uav_ids[j]" (outside
+  // [0, N) or repeated), "uav_ids" (all N: at least one UAV must act). Nothing changes then.
+  absl::Status SetAbsent(const pb::SetAbsentRequest& request,
+                         pb::SetAbsentResponse* response) override;
   // Errors: FailedPrecondition before Reset.
   absl::Status GetState(const pb::GetStateRequest& request,
                         pb::GetStateResponse* response) override;
@@ -76,6 +87,11 @@ class EnvService final : public EnvApi {
 
   // Finishes the pending step (if any) with `status` and wakes its waiters.
   void DropPending(const absl::Status& status) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Whether every present UAV has submitted its action for the pending step.
+  bool Complete(const PendingStep& pending) const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  // Takes the pending step (absent UAVs hovering), finishes it and wakes its waiters.
+  void FinishPending() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
+  absl::Duration StepTimeout() const ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
   // Steps the env with the pending actions and fills pending_->response.
   absl::Status TakeStep(PendingStep* pending) ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
 
@@ -91,6 +107,7 @@ class EnvService final : public EnvApi {
   experiment::EpisodeRow row_ ABSL_GUARDED_BY(mu_);  // the running episode's sums
   std::shared_ptr<PendingStep> pending_ ABSL_GUARDED_BY(mu_);
   std::vector<pb::StepResponse> steps_ ABSL_GUARDED_BY(mu_);  // since Reset / GetSteps
+  std::vector<bool> absent_ ABSL_GUARDED_BY(mu_);  // per UAV: its learner dropped out (hovers)
 };
 
 // The gRPC adapter: forwards every call to an EnvApi, maps the status (ToGrpc) and records
@@ -108,6 +125,8 @@ class EnvGrpcService final : public RawStreamService<::scfl::v1::EnvService> {
                      pb::ResetResponse* response) override;
   // Served raw (ServeRawStream): a message that is not a StepRequest is INVALID_ARGUMENT.
   grpc::Status Step(grpc::ServerContext* context, RawStream* stream);
+  grpc::Status SetAbsent(grpc::ServerContext* context, const pb::SetAbsentRequest* request,
+                         pb::SetAbsentResponse* response) override;
   grpc::Status GetState(grpc::ServerContext* context, const pb::GetStateRequest* request,
                         pb::GetStateResponse* response) override;
   grpc::Status GetSteps(grpc::ServerContext* context, const pb::GetStepsRequest* request,

@@ -4,14 +4,14 @@
 //
 // The common options and behaviour: services/common/service_main.h. --config configures the env
 // from that YAML run config before serving; --step-timeout is how long a Step waits for the other
-// UAVs' actions.
+// UAVs' actions (default: twice the configured run's federation.learner_deadline_s, 60 s).
 #include "absl/time/time.h"
 #include "services/common/service_main.h"
 #include "services/env/env_service.h"
 
 int main(int argc, char** argv) {
   using namespace scfl::services;
-  double step_timeout_s = 30.0;
+  double step_timeout_s = 0;  // 0: from the configured run (EnvService)
   return ServiceMain(
       argc, argv,
       {.name = "scfl-env",
@@ -20,7 +20,8 @@ int main(int argc, char** argv) {
        .add_options =
            [&](CLI::App& app) {
              app.add_option("--step-timeout", step_timeout_s,
-                            "Seconds a Step waits for the other UAVs' actions")
+                            "Seconds a Step waits for the other UAVs' actions (default: twice "
+                            "the run's federation.learner_deadline_s)")
                  ->check(CLI::PositiveNumber);
            },
        .start = [&](Metrics* metrics,

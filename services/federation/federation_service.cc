@@ -1,5 +1,6 @@
 #include "services/federation/federation_service.h"
 
+#include <algorithm>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -53,6 +54,18 @@ absl::StatusOr<std::vector<int>> IndexById(const google::protobuf::RepeatedPtrFi
     }
   }
   return index;
+}
+
+// Quorum and rejoin: a client list of an interval (MergeRewardStats, ComputeAdvantages) holds at
+// least `quorum` of the N UAVs (federation.quorum; `index` from IndexById).
+absl::Status CheckQuorum(const std::vector<int>& index, const char* list, int quorum) {
+  const int given = static_cast<int>(std::count_if(index.begin(), index.end(),
+                                                   [](int j) { return j >= 0; }));
+  if (given >= quorum) return absl::OkStatus();
+  const int missing = static_cast<int>(std::find(index.begin(), index.end(), -1) - index.begin());
+  return absl::InvalidArgumentError(absl::StrFormat(
+      "%s: UAV %d is missing (%d of the %d UAVs are required, federation.quorum; got %d)", list,
+      missing, quorum, static_cast<int>(index.size()), given));
 }
 
 bool Given(const ::scfl::v1::Matrix& m) { return m.rows() != 0 || m.cols() != 0 || m.data_size() != 0; }
@@ -183,6 +196,7 @@ absl::Status FederationService::Join(const pb::JoinRequest& request, pb::JoinRes
   ToProto((*server)->actor_params(), response->mutable_actor_params());
   response->set_round((*server)->num_rounds());
   response->set_interval((*server)->num_intervals());
+  ToProto((*server)->global_stats(), response->mutable_global());
   return absl::OkStatus();
 }
 
@@ -200,12 +214,16 @@ absl::Status FederationService::MergeRewardStats(const pb::MergeRewardStatsReque
     return id;
   }
   const int n = state_->num_agents;
-  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, true);
+  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, false);
   if (!index.ok()) return index.status();
+  if (absl::Status q = CheckQuorum(*index, "clients", experiment::QuorumOf(st.config.run)); !q.ok()) {
+    return q;
+  }
   std::vector<align::RewardStats> stats;
   stats.reserve(n);
   for (int id = 0; id < n; ++id) {  // merged in id order, whatever the arrival order
     const int j = (*index)[id];
+    if (j < 0) continue;  // absent
     absl::StatusOr<align::RewardStats> s =
         FromProto(request.clients(j).stats(), Item("clients", j) + ".stats", env::kNumObjectives);
     if (!s.ok()) return s.status();
@@ -240,25 +258,31 @@ absl::Status FederationService::ComputeAdvantages(const pb::ComputeAdvantagesReq
         states->cols()));
   }
   const int t_count = static_cast<int>(states->cols()) - 1;
-  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, true);
+  absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, false);
   if (!index.ok()) return index.status();
+  if (absl::Status q = CheckQuorum(*index, "clients", experiment::QuorumOf(st.config.run)); !q.ok()) {
+    return q;
+  }
+  std::vector<int> ids;
   std::vector<nn::Matrix> rewards;
   rewards.reserve(n);
   for (int id = 0; id < n; ++id) {
     const int j = (*index)[id];
+    if (j < 0) continue;  // absent: no sample in the critic's fit
     absl::StatusOr<nn::Matrix> r = FromProto(request.clients(j).rewards(),
                                              Item("clients", j) + ".rewards", t_count,
                                              env::kNumObjectives);
     if (!r.ok()) return r.status();
+    ids.push_back(id);
     rewards.push_back(std::move(*r));
   }
   absl::StatusOr<experiment::AdvantageSummary> adv =
-      (*server)->ComputeAdvantages(*states, rewards, request.done());
+      (*server)->ComputeAdvantages(*states, ids, rewards, request.done());
   if (!adv.ok()) return adv.status();
-  for (int id = 0; id < n; ++id) {
+  for (size_t j = 0; j < ids.size(); ++j) {
     pb::ClientAdvantages* c = response->add_clients();
-    c->set_uav_id(id);
-    ToProto(adv->advantages[id], c->mutable_advantages());
+    c->set_uav_id(ids[j]);
+    ToProto(adv->advantages[j], c->mutable_advantages());
   }
   response->set_value_loss_before(adv->value_loss_before);
   response->set_value_loss_after(adv->value_loss_after);
@@ -471,6 +495,13 @@ absl::Status FederationService::Checkpoint(const pb::CheckpointRequest& request,
     response->set_interval(interval);
     return absl::OkStatus();
   }
+  if (request.resume()) {  // the planner with its random stream (K-means has nothing else)
+    absl::StatusOr<std::string> state = s.planner->SaveState();
+    if (!state.ok()) return state.status();
+    response->set_state(*std::move(state));
+    response->set_round(s.planner->num_updates());
+    return absl::OkStatus();
+  }
   if (!s.planner->learns()) {
     return absl::FailedPreconditionError(absl::StrFormat(
         "method %s learns nothing: it has no state to checkpoint", s.method.name));
@@ -496,6 +527,14 @@ absl::Status FederationService::Restore(const pb::RestoreRequest& request,
     s.merge = s.advantages = s.gradients = s.end_task = s.central = Applied();
     response->set_round(s.server->num_rounds());
     response->set_interval(s.server->num_intervals());
+    return absl::OkStatus();
+  }
+  if (request.resume()) {
+    if (absl::Status r = s.planner->RestoreState(request.state()); !r.ok()) {
+      return Prefixed(r, "state: ");
+    }
+    s.central = Applied();
+    response->set_round(s.planner->num_updates());
     return absl::OkStatus();
   }
   if (!s.planner->learns()) {

@@ -59,15 +59,18 @@ class FederationService final : public FederationApi {
   // method. Errors: InvalidArgument "config: KEY: ...".
   absl::Status Configure(const pb::ConfigureFederationRequest& request,
                          pb::ConfigureFederationResponse* response) override;
-  // The current global actor. Errors: "uav_id" outside [0, N); FailedPrecondition for baselines.
+  // The current global actor, the ids' counters and the global GDPO statistics (a UAV joining or
+  // rejoining). Read-only. Errors: "uav_id" outside [0, N); FailedPrecondition for baselines.
   absl::Status Join(const pb::JoinRequest& request, pb::JoinResponse* response) override;
-  // Every UAV's interval statistics (all N, distinct ids), merged in id order. Errors:
-  // "clients[j].uav_id" (outside [0, N) or repeated), "clients[j].stats" (not K moments, ...),
-  // "clients" (a UAV missing).
+  // The interval statistics of the UAVs that answered (distinct ids, at least federation.quorum
+  // of them: quorum and rejoin), merged in id order. Errors: "clients[j].uav_id" (outside [0, N)
+  // or repeated), "clients[j].stats" (not K moments, ...), "clients" (fewer than the quorum).
   absl::Status MergeRewardStats(const pb::MergeRewardStatsRequest& request,
                                 pb::MergeRewardStatsResponse* response) override;
-  // Errors: "states" (not state_dim x (T + 1) with T >= 1, non-finite), "clients[j].uav_id",
-  // "clients[j].rewards" (not T x K, non-finite), "clients" (a UAV missing).
+  // The advantages of the UAVs given (at least federation.quorum; an absent UAV contributes no
+  // sample to the critic's fit), ascending id. Errors: "states" (not state_dim x (T + 1) with
+  // T >= 1, non-finite), "clients[j].uav_id", "clients[j].rewards" (not T x K, non-finite),
+  // "clients" (fewer than the quorum).
   absl::Status ComputeAdvantages(const pb::ComputeAdvantagesRequest& request,
                                  pb::ComputeAdvantagesResponse* response) override;
   // One round (GbsServer::ApplyRound; Metrics::RecordRound). Errors: "clients" (empty),
@@ -91,11 +94,14 @@ class FederationService final : public FederationApi {
                           pb::CentralActResponse* response) override;
   // G-MAPPO: GbsServer::Save() (round = rounds applied). Fed-MADDPG: FedMaddpg::Save() and the
   // reward statistics of the team reward (round = updates taken); refused (FailedPrecondition)
-  // while a transition is pending. The random streams are not part of a checkpoint.
+  // while a transition is pending. The random streams are not part of a checkpoint; with
+  // request.resume they are (CentralPlanner::SaveState, for static K-means too: the resume state
+  // of a distributed run).
   absl::Status Checkpoint(const pb::CheckpointRequest& request,
                           pb::CheckpointResponse* response) override;
-  // Restores a Checkpoint of a federation with the same config shapes and method; forgets any
-  // pending transition. Errors: InvalidArgument "state: ..." (nothing changes).
+  // Restores a Checkpoint (with request.resume: a resume state) of a federation with the same
+  // config shapes and method; forgets any pending transition. Errors: InvalidArgument
+  // "state: ..." (nothing changes).
   absl::Status Restore(const pb::RestoreRequest& request, pb::RestoreResponse* response) override;
   // Always OK; configured = false before Configure.
   absl::Status GetStatus(const pb::GetFederationStatusRequest& request,

@@ -120,4 +120,22 @@ grpc::Status LearnerGrpcService::GetStatus(grpc::ServerContext* context,
                     });
 }
 
+grpc::Status LearnerGrpcService::SaveState(grpc::ServerContext* context,
+                                           const pb::SaveLearnerStateRequest* request,
+                                           pb::LearnerState* response) {
+  return ForwardRpc(metrics_, kService, "SaveState", [&] {
+    if (absl::Status s = RequireDriver(*context, "SaveState"); !s.ok()) return s;
+    return api_->SaveState(*request, response);
+  });
+}
+
+grpc::Status LearnerGrpcService::RestoreState(grpc::ServerContext* context,
+                                              const pb::LearnerState* request,
+                                              pb::RestoreLearnerStateResponse* response) {
+  return ForwardRpc(metrics_, kService, "RestoreState", [&] {
+    if (absl::Status s = RequireDriver(*context, "RestoreState"); !s.ok()) return s;
+    return api_->RestoreState(*request, response);
+  });
+}
+
 }  // namespace scfl::services

@@ -320,4 +320,29 @@ absl::Status LearnerService::GetStatus(const pb::GetLearnerStatusRequest& reques
   return absl::OkStatus();
 }
 
+absl::Status LearnerService::SaveState(const pb::SaveLearnerStateRequest& request,
+                                      pb::LearnerState* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::UavAgent*> agent = Configured();
+  if (!agent.ok()) return agent.status();
+  absl::StatusOr<std::string> state = (*agent)->SaveState();
+  if (!state.ok()) return state.status();
+  response->set_uav_id((*agent)->id());
+  response->set_state(*std::move(state));
+  return absl::OkStatus();
+}
+
+absl::Status LearnerService::RestoreState(const pb::LearnerState& request,
+                                         pb::RestoreLearnerStateResponse* response) {
+  absl::MutexLock lock(&mu_);
+  absl::StatusOr<experiment::UavAgent*> agent = Configured();
+  if (!agent.ok()) return agent.status();
+  if (request.uav_id() != (*agent)->id()) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "uav_id: %d, this learner is UAV %d (a state restores into its own agent)",
+        request.uav_id(), (*agent)->id()));
+  }
+  return Prefixed((*agent)->RestoreState(request.state()), "state: ");
+}
+
 }  // namespace scfl::services

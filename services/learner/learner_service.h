@@ -110,6 +110,16 @@ class LearnerService final : public LearnerApi {
   // Always OK; configured = false before Configure.
   absl::Status GetStatus(const pb::GetLearnerStatusRequest& request,
                          pb::LearnerStatus* response) override;
+  // The agent's state between two intervals (UavAgent::SaveState: actor, random streams,
+  // counters), for a resumed run. Errors: FailedPrecondition before Configure, with an action
+  // pending or the interval's advantages set.
+  absl::Status SaveState(const pb::SaveLearnerStateRequest& request,
+                         pb::LearnerState* response) override;
+  // Restores a SaveState of the agent with the same run config and id. Errors: FailedPrecondition
+  // before Configure; InvalidArgument "uav_id" (another agent's state), "state: ..." (malformed
+  // or mismatching bytes). Nothing changes then.
+  absl::Status RestoreState(const pb::LearnerState& request,
+                            pb::RestoreLearnerStateResponse* response) override;
 
  private:
   absl::StatusOr<experiment::UavAgent*> Configured() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_);
@@ -153,6 +163,10 @@ class LearnerGrpcService final : public RawStreamService<::scfl::v1::LearnerServ
                            pb::EndIntervalResponse* response) override;
   grpc::Status GetStatus(grpc::ServerContext* context, const pb::GetLearnerStatusRequest* request,
                          pb::LearnerStatus* response) override;
+  grpc::Status SaveState(grpc::ServerContext* context, const pb::SaveLearnerStateRequest* request,
+                         pb::LearnerState* response) override;
+  grpc::Status RestoreState(grpc::ServerContext* context, const pb::LearnerState* request,
+                            pb::RestoreLearnerStateResponse* response) override;
 
  private:
   LearnerApi* api_;

@@ -32,6 +32,7 @@ class SharedEnv final : public scfl::services::EnvApi {
   absl::Status Configure(const pb::ConfigureEnvRequest& r, pb::ConfigureEnvResponse* o) override { return env_->Configure(r, o); }
   absl::Status Reset(const pb::ResetRequest& r, pb::ResetResponse* o) override { return env_->Reset(r, o); }
   absl::Status Step(const pb::StepRequest& r, pb::StepResponse* o) override { return env_->Step(r, o); }
+  absl::Status SetAbsent(const pb::SetAbsentRequest& r, pb::SetAbsentResponse* o) override { return env_->SetAbsent(r, o); }
   absl::Status GetState(const pb::GetStateRequest& r, pb::GetStateResponse* o) override { return env_->GetState(r, o); }
   absl::Status GetSteps(const pb::GetStepsRequest& r, pb::GetStepsResponse* o) override { return env_->GetSteps(r, o); }
   absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest& r, pb::EvaluateDeploymentResponse* o) override { return env_->EvaluateDeployment(r, o); }

@@ -600,6 +600,7 @@ class ScriptedEnv final : public EnvApi {
   }
   absl::Status Reset(const pb::ResetRequest&, pb::ResetResponse*) override { return next; }
   absl::Status Step(const pb::StepRequest&, pb::StepResponse*) override { return next; }
+  absl::Status SetAbsent(const pb::SetAbsentRequest&, pb::SetAbsentResponse*) override { return next; }
   absl::Status GetState(const pb::GetStateRequest&, pb::GetStateResponse*) override { return next; }
   absl::Status GetSteps(const pb::GetStepsRequest&, pb::GetStepsResponse*) override { return next; }
   absl::Status EvaluateDeployment(const pb::EvaluateDeploymentRequest&,

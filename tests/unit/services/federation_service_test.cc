@@ -140,6 +140,9 @@ class ForwardingEnv final : public EnvApi {
   absl::Status Step(const v1::StepRequest& r, v1::StepResponse* o) override {
     return env_->Step(r, o);
   }
+  absl::Status SetAbsent(const v1::SetAbsentRequest& r, v1::SetAbsentResponse* o) override {
+    return env_->SetAbsent(r, o);
+  }
   absl::Status GetState(const v1::GetStateRequest& r, v1::GetStateResponse* o) override {
     return env_->GetState(r, o);
   }

@@ -503,6 +503,7 @@ TEST_F(LearnerFixture, RunStepsNeedsAnEnvAndRefusesBadRequests) {
       absl::Status Configure(const v1::ConfigureEnvRequest& q, v1::ConfigureEnvResponse* o) override { return e->Configure(q, o); }
       absl::Status Reset(const v1::ResetRequest& q, v1::ResetResponse* o) override { return e->Reset(q, o); }
       absl::Status Step(const v1::StepRequest& q, v1::StepResponse* o) override { return e->Step(q, o); }
+      absl::Status SetAbsent(const v1::SetAbsentRequest& q, v1::SetAbsentResponse* o) override { return e->SetAbsent(q, o); }
       absl::Status GetState(const v1::GetStateRequest& q, v1::GetStateResponse* o) override { return e->GetState(q, o); }
       absl::Status GetSteps(const v1::GetStepsRequest& q, v1::GetStepsResponse* o) override { return e->GetSteps(q, o); }
       absl::Status EvaluateDeployment(const v1::EvaluateDeploymentRequest& q, v1::EvaluateDeploymentResponse* o) override { return e->EvaluateDeployment(q, o); }
