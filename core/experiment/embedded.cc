@@ -5,6 +5,7 @@
 
 #include "core/common/fan_out.h"
 #include "core/experiment/evaluation.h"
+#include "core/experiment/resume.h"
 #include "core/experiment/strategy.h"
 #include "core/nn/serialize.h"
 
@@ -43,19 +44,25 @@ class EmbeddedRun::Env final : public EnvPort {
   EnvView view_;
 };
 
+// The agents of this process: objects, never absent on their own (their errors stop the run), so
+// a drop-out happens only when the loop's ids leave an agent out (tests; the same hover and
+// rejoin rules as the gRPC binding).
 class EmbeddedRun::Agents final : public AgentsPort {
  public:
-  explicit Agents(std::vector<UavAgent> agents)
-      : agents_(std::move(agents)),
+  Agents(const RunOptions& options, const MethodSpec& method, std::vector<UavAgent> agents)
+      : options_(options),
+        method_(method),
+        agents_(std::move(agents)),
         pool_(std::max(0, static_cast<int>(agents_.size()) - 1)) {}
 
-  absl::Status Rollout(EnvPort& env, int t, int max_steps,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step) override {
+  absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
+                       const std::function<absl::Status(const env::StepResult&)>& on_step,
+                       Dropouts*) override {
     const int n = static_cast<int>(agents_.size());
-    actions_.resize(n);
+    actions_.assign(n, env::kHoverAction);  // an agent not in `ids` hovers
     for (int k = 0; k < max_steps; ++k, ++t) {
       const env::StepResult& before = env.view().last;
-      for (int i = 0; i < n; ++i) {
+      for (int i : ids) {
         obs_ = before.observations.col(i).cast<nn::Scalar>();
         absl::StatusOr<std::optional<Action>> a = agents_[i].Step(nullptr, false, &obs_, false);
         if (!a.ok()) return a.status();
@@ -63,7 +70,7 @@ class EmbeddedRun::Agents final : public AgentsPort {
       }
       if (absl::Status s = env.Step(t, actions_); !s.ok()) return s;
       const env::StepResult& r = env.view().last;
-      for (int i = 0; i < n; ++i) {
+      for (int i : ids) {
         reward_ = r.rewards.col(i).cast<nn::Scalar>();
         absl::StatusOr<std::optional<Action>> a = agents_[i].Step(&reward_, r.done, nullptr, false);
         if (!a.ok()) return a.status();
@@ -73,25 +80,30 @@ class EmbeddedRun::Agents final : public AgentsPort {
     }
     return absl::OkStatus();
   }
-  absl::StatusOr<std::vector<align::RewardStats>> RewardStats() override {
-    std::vector<align::RewardStats> out;
-    for (const UavAgent& a : agents_) out.push_back(a.LocalRewardStats());
+  absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
+                                                           Dropouts*) override {
+    PerAgent<align::RewardStats> out{.ids = ids};
+    for (int i : ids) out.values.push_back(agents_[i].LocalRewardStats());
     return out;
   }
-  absl::StatusOr<std::vector<nn::Matrix>> Normalise(const align::RewardStats& global) override {
-    std::vector<nn::Matrix> out;
-    for (const UavAgent& a : agents_) {
-      absl::StatusOr<nn::Matrix> z = a.NormalisedRewards(global);
+  absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
+                                                 const align::RewardStats& global,
+                                                 Dropouts*) override {
+    PerAgent<nn::Matrix> out{.ids = ids};
+    for (int i : ids) {
+      absl::StatusOr<nn::Matrix> z = agents_[i].NormalisedRewards(global);
       if (!z.ok()) return z.status();
-      out.push_back(*std::move(z));
+      out.values.push_back(*std::move(z));
     }
     return out;
   }
-  absl::StatusOr<int> SetAdvantages(const std::vector<nn::Matrix>& advantages,
-                                    const rl::RoundSchedule& schedule, int minibatch) override {
+  absl::StatusOr<int> SetAdvantages(const PerAgent<nn::Matrix>& advantages,
+                                    const rl::RoundSchedule& schedule, int minibatch,
+                                    Dropouts*) override {
     int num_batches = 0;
-    for (size_t i = 0; i < agents_.size(); ++i) {
-      absl::StatusOr<int> b = agents_[i].SetAdvantages(advantages[i], schedule, minibatch);
+    for (int j = 0; j < advantages.size(); ++j) {
+      absl::StatusOr<int> b =
+          agents_[advantages.ids[j]].SetAdvantages(advantages.values[j], schedule, minibatch);
       if (!b.ok()) return b.status();
       num_batches = *b;
     }
@@ -99,49 +111,61 @@ class EmbeddedRun::Agents final : public AgentsPort {
   }
   // The round's gradients, the agents on a small thread pool (each touches only its own state, so
   // the results do not depend on it).
-  absl::Status ComputeUpdates(int epoch, int batch, const nn::Vector* actor,
-                              std::vector<align::ClientUpdate>* uploads,
-                              std::vector<LocalDiagnostics>* diagnostics) override {
-    const int n = static_cast<int>(agents_.size());
+  absl::Status ComputeUpdates(const std::vector<int>& ids, int epoch, int batch,
+                              const nn::Vector* actor, std::vector<align::ClientUpdate>* uploads,
+                              std::vector<LocalDiagnostics>* diagnostics, Dropouts*) override {
+    const int n = static_cast<int>(ids.size());
     uploads->resize(n);
     diagnostics->resize(n);
-    return pool_.Run(n, [&](int i) -> absl::Status {
-      absl::StatusOr<LearnerUpdate> u = agents_[i].ComputeUpdate(epoch, batch, actor);
+    return pool_.Run(n, [&](int j) -> absl::Status {
+      absl::StatusOr<LearnerUpdate> u = agents_[ids[j]].ComputeUpdate(epoch, batch, actor);
       if (!u.ok()) return u.status();
-      (*uploads)[i] = std::move(u->upload);
-      (*diagnostics)[i] = std::move(u->diagnostics);
+      (*uploads)[j] = std::move(u->upload);
+      (*diagnostics)[j] = std::move(u->diagnostics);
       return absl::OkStatus();
     });
   }
-  absl::StatusOr<std::vector<align::DiagonalFisher>> Fishers(const nn::Vector* actor) override {
+  absl::StatusOr<PerAgent<align::DiagonalFisher>> Fishers(const std::vector<int>& ids,
+                                                          const nn::Vector* actor,
+                                                          Dropouts*) override {
     if (actor != nullptr) {
-      if (absl::Status s = SetActor(*actor); !s.ok()) return s;
+      if (absl::Status s = SetActor(ids, *actor); !s.ok()) return s;
     }
-    std::vector<align::DiagonalFisher> out;
-    for (const UavAgent& a : agents_) {
-      absl::StatusOr<align::DiagonalFisher> f = a.FisherContribution();
+    PerAgent<align::DiagonalFisher> out{.ids = ids};
+    for (int i : ids) {
+      absl::StatusOr<align::DiagonalFisher> f = agents_[i].FisherContribution();
       if (!f.ok()) return f.status();
-      out.push_back(*std::move(f));
+      out.values.push_back(*std::move(f));
     }
     return out;
   }
-  std::vector<UavAgent>& agents() { return agents_; }
-  absl::Status EndInterval(const nn::Vector* actor) override {
+  absl::Status EndInterval(const std::vector<int>& ids, const nn::Vector* actor,
+                           Dropouts*) override {
     if (actor != nullptr) {
-      if (absl::Status s = SetActor(*actor); !s.ok()) return s;
+      if (absl::Status s = SetActor(ids, *actor); !s.ok()) return s;
     }
-    for (UavAgent& a : agents_) a.EndInterval();
+    for (int i : ids) agents_[i].EndInterval();
     return absl::OkStatus();
   }
+  bool MayRejoin(int) override { return true; }
+  absl::Status Rejoin(int id, const nn::Vector& actor) override {
+    absl::StatusOr<UavAgent> a = UavAgent::Create(id, options_, method_, actor);
+    if (!a.ok()) return a.status();
+    agents_[id] = *std::move(a);
+    return absl::OkStatus();
+  }
+  std::vector<UavAgent>& agents() { return agents_; }
 
  private:
-  absl::Status SetActor(const nn::Vector& actor) {
-    for (UavAgent& a : agents_) {
-      if (absl::Status s = a.SetActor(actor); !s.ok()) return s;
+  absl::Status SetActor(const std::vector<int>& ids, const nn::Vector& actor) {
+    for (int i : ids) {
+      if (absl::Status s = agents_[i].SetActor(actor); !s.ok()) return s;
     }
     return absl::OkStatus();
   }
 
+  const RunOptions& options_;
+  const MethodSpec& method_;
   std::vector<UavAgent> agents_;
   FanOut pool_;
   nn::Vector reward_, obs_;   // column scratch
@@ -153,13 +177,13 @@ class EmbeddedRun::Server final : public ServerPort {
   explicit Server(GbsServer server) : server_(std::move(server)) {}
 
   absl::StatusOr<align::RewardStats> MergeStats(
-      const std::vector<align::RewardStats>& clients) override {
-    return server_.MergeStats(clients);
+      const PerAgent<align::RewardStats>& clients) override {
+    return server_.MergeStats(clients.values);  // in id order
   }
   absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
-                                                     const std::vector<nn::Matrix>& rewards,
+                                                     const PerAgent<nn::Matrix>& rewards,
                                                      bool done) override {
-    return server_.ComputeAdvantages(states, rewards, done);
+    return server_.ComputeAdvantages(states, rewards.ids, rewards.values, done);
   }
   absl::StatusOr<RoundResult> ApplyRound(
       const std::vector<align::ClientUpdate>& uploads,
@@ -167,10 +191,11 @@ class EmbeddedRun::Server final : public ServerPort {
     return server_.ApplyRound(uploads, diagnostics);
   }
   absl::StatusOr<TaskEndSummary> EndTask(
-      const std::string& task, const std::vector<align::DiagonalFisher>& fishers) override {
-    return server_.EndTask(task, fishers);
+      const std::string& task, const PerAgent<align::DiagonalFisher>& fishers) override {
+    return server_.EndTask(task, fishers.values);  // merged in id order
   }
   absl::StatusOr<std::string> Checkpoint() override { return server_.Save(); }
+  absl::StatusOr<nn::Vector> Join(int) override { return server_.actor_params(); }
 
   const GbsServer& server() const { return server_; }
   GbsServer& mutable_server() { return server_; }
@@ -206,7 +231,7 @@ absl::StatusOr<std::unique_ptr<EmbeddedRun>> EmbeddedRun::Create(const RunOption
       agents.push_back(*std::move(a));
     }
     run->server_ = std::make_unique<Server>(*std::move(server));
-    run->agents_ = std::make_unique<Agents>(std::move(agents));
+    run->agents_ = std::make_unique<Agents>(run->options_, run->method_, std::move(agents));
     run->ports_.server = run->server_.get();
     run->ports_.agents = run->agents_.get();
   } else {
@@ -223,65 +248,36 @@ absl::Status EmbeddedRun::Run(const LoopHooks& hooks, const LoopStart& start) {
   return RunLoop(options_, method_, ports_, hooks, start);
 }
 
-namespace {
-constexpr std::string_view kRunStateTag = "scfl.experiment.EmbeddedRun.state.v1";
-}  // namespace
-
 absl::StatusOr<std::string> EmbeddedRun::SaveState() const {
-  std::string out;
-  nn::AppendString(&out, kRunStateTag);
+  ComponentStates c;
   if (planner_ != nullptr) {
     absl::StatusOr<std::string> p = planner_->SaveState();
     if (!p.ok()) return p.status();
-    nn::AppendInt(&out, 0);
-    nn::AppendString(&out, *p);
-    return out;
+    c.planner = true;
+    c.planner_state = *std::move(p);
+    return SerializeComponents(c);
   }
-  nn::AppendInt(&out, static_cast<int64_t>(agents_->agents().size()));
-  nn::AppendString(&out, server_->server().Save());
+  c.server = server_->server().Save();
   for (const UavAgent& a : agents_->agents()) {
     absl::StatusOr<std::string> s = a.SaveState();
     if (!s.ok()) return s.status();
-    nn::AppendString(&out, *s);
+    c.agents.push_back(*std::move(s));
   }
-  return out;
+  return SerializeComponents(c);
 }
 
 absl::Status EmbeddedRun::RestoreState(std::string_view data) {
-  std::string_view in = data;
-  absl::StatusOr<std::string> tag = nn::ReadString(&in);
-  if (!tag.ok()) return tag.status();
-  if (*tag != kRunStateTag) {
-    return absl::InvalidArgumentError(absl::StrCat("run state: a \"", *tag,
-                                                   "\" record, expected \"", std::string(kRunStateTag), "\""));
-  }
-  absl::StatusOr<int64_t> num_agents = nn::ReadInt(&in);
-  if (!num_agents.ok()) return num_agents.status();
-  const int64_t expected = planner_ != nullptr ? 0 : static_cast<int64_t>(agents_->agents().size());
-  if (*num_agents != expected) {
-    return absl::InvalidArgumentError(absl::StrCat("run state: ", *num_agents,
-                                                   " agents, this run has ", expected));
-  }
-  if (planner_ != nullptr) {
-    absl::StatusOr<std::string> p = nn::ReadString(&in);
-    if (!p.ok()) return p.status();
-    if (!in.empty()) return absl::InvalidArgumentError("run state: trailing bytes");
-    return planner_->RestoreState(*p);
-  }
-  absl::StatusOr<std::string> server = nn::ReadString(&in);
-  if (!server.ok()) return server.status();
-  std::vector<std::string> agents;
-  for (int64_t i = 0; i < *num_agents; ++i) {
-    absl::StatusOr<std::string> a = nn::ReadString(&in);
-    if (!a.ok()) return a.status();
-    agents.push_back(*std::move(a));
-  }
-  if (!in.empty()) return absl::InvalidArgumentError("run state: trailing bytes");
-  if (absl::Status s = server_->mutable_server().Restore(*server); !s.ok()) return s;
-  for (size_t i = 0; i < agents.size(); ++i) {
-    if (absl::Status s = agents_->agents()[i].RestoreState(agents[i]); !s.ok()) {
-      return absl::Status(s.code(), absl::StrCat("agent ", i, ": ", s.message()));
-    }
+  const int num_agents = planner_ != nullptr ? 0 : static_cast<int>(agents_->agents().size());
+  absl::StatusOr<ComponentStates> c = ParseComponents(data, num_agents);
+  if (!c.ok()) return c.status();
+  if (planner_ != nullptr) return planner_->RestoreState(c->planner_state);
+  if (absl::Status s = server_->mutable_server().Restore(c->server); !s.ok()) return s;
+  for (int i = 0; i < num_agents; ++i) {
+    // An agent absent when the state was written starts afresh with the GBS's actor (a rejoin).
+    absl::Status s = c->agents[i].empty()
+                         ? agents_->Rejoin(i, server_->server().actor_params())
+                         : agents_->agents()[i].RestoreState(c->agents[i]);
+    if (!s.ok()) return absl::Status(s.code(), absl::StrCat("agent ", i, ": ", s.message()));
   }
   return absl::OkStatus();
 }

@@ -28,7 +28,8 @@ class Loop {
         ports_(ports),
         hooks_(hooks),
         first_episode_(start.first_episode),
-        steps_done_(start.steps_done) {}
+        steps_done_(start.steps_done),
+        roster_(options.env.num_uavs, QuorumOf(options)) {}
 
   absl::Status Run() {
     const env::TaskChain& chain = o_.chain;
@@ -69,8 +70,10 @@ class Loop {
     AgentsPort& agents = *ports_.agents;
     const int horizon = o_.env.horizon;
     steps_in_episode_ = 0;
+    episode_ = row->episode;
     int t = 0;
     while (t < horizon) {
+      if (absl::Status s = Rejoin(); !s.ok()) return s;
       const int max_steps = std::min(o_.interval, horizon - t);
       // The interval's global states s(t0) .. s(t) as columns: its first state, then every
       // step's (held across intervals, so a step allocates nothing).
@@ -82,9 +85,10 @@ class Loop {
       int taken = 0;
       bool done = false;
       // l. 3-7: up to `interval` steps of decentralised sampling, every UAV storing its
-      // transitions locally.
+      // transitions locally (an absent UAV hovers).
+      Dropouts dropped;
       if (absl::Status s = agents.Rollout(
-              *ports_.env, t, max_steps,
+              *ports_.env, t, max_steps, roster_.present_ids(),
               [&](const env::StepResult& r) -> absl::Status {
                 if (taken == max_steps) return absl::InternalError("rollout: too many steps");
                 AddStep(r, row);
@@ -95,10 +99,12 @@ class Loop {
                 ++steps_done_;
                 ++steps_in_episode_;
                 return absl::OkStatus();
-              });
+              },
+              &dropped);
           !s.ok()) {
         return Context(s, "rollout");
       }
+      if (absl::Status s = Absorb("rollout", dropped); !s.ok()) return s;
       if (taken == 0) return absl::InternalError("rollout: no step taken");
       // l. 8-25: the federation of the interval (the task's end after its last interval).
       const bool episode_end = done || t == horizon;
@@ -113,17 +119,62 @@ class Loop {
         absl::StrCat("env: episode ", row->episode, " did not end within the horizon ", horizon));
   }
 
+  // Quorum and rejoin: the agents a call lost drop out (absent for the rest of the interval); the
+  // run goes on while the quorum holds.
+  absl::Status Absorb(const char* call, const Dropouts& dropped) {
+    for (const Dropout& d : dropped) {
+      roster_.Drop(d.id);
+      if (hooks_.on_membership) {
+        hooks_.on_membership(MembershipEvent{.episode = episode_,
+                                             .id = d.id,
+                                             .joined = false,
+                                             .call = call,
+                                             .why = d.why,
+                                             .present = roster_.num_present(),
+                                             .quorum = roster_.quorum()});
+      }
+    }
+    return roster_.CheckQuorum(call, episode_, dropped);
+  }
+
+  // At an interval's start: every absent agent that may be back rejoins with the current global
+  // actor; one that cannot yet stays absent.
+  absl::Status Rejoin() {
+    for (int id : roster_.absent_ids()) {
+      if (!ports_.agents->MayRejoin(id)) continue;
+      absl::StatusOr<nn::Vector> actor = ports_.server->Join(id);
+      if (!actor.ok()) return Context(actor.status(), "join");
+      if (!ports_.agents->Rejoin(id, *actor).ok()) continue;
+      roster_.Join(id);
+      if (hooks_.on_membership) {
+        hooks_.on_membership(MembershipEvent{.episode = episode_,
+                                             .id = id,
+                                             .joined = true,
+                                             .call = "rejoin",
+                                             .present = roster_.num_present(),
+                                             .quorum = roster_.quorum()});
+      }
+    }
+    return absl::OkStatus();
+  }
+
   absl::Status Federate(const Eigen::Ref<const nn::Matrix>& interval_states, bool end_task,
                         EpisodeRow* row) {
     AgentsPort& agents = *ports_.agents;
     ServerPort& server = *ports_.server;
+    Dropouts dropped;
     // l. 8-9: GDPO statistics merged at the GBS, rewards z-scored with them (eq. 17).
-    absl::StatusOr<std::vector<align::RewardStats>> local = agents.RewardStats();
+    absl::StatusOr<PerAgent<align::RewardStats>> local =
+        agents.RewardStats(roster_.present_ids(), &dropped);
     if (!local.ok()) return Context(local.status(), "reward statistics");
+    if (absl::Status s = Absorb("reward statistics", dropped); !s.ok()) return s;
     absl::StatusOr<align::RewardStats> global = server.MergeStats(*local);
     if (!global.ok()) return Context(global.status(), "merge statistics");
-    absl::StatusOr<std::vector<nn::Matrix>> rewards = agents.Normalise(*global);
+    dropped.clear();
+    absl::StatusOr<PerAgent<nn::Matrix>> rewards =
+        agents.Normalise(roster_.present_ids(), *global, &dropped);
     if (!rewards.ok()) return Context(rewards.status(), "normalise rewards");
+    if (absl::Status s = Absorb("normalise rewards", dropped); !s.ok()) return s;
     // l. 10-12: the critic's fit and the vector GAE on the interval's global states. Episode ends
     // are time limits: bootstrap from the final state (done = false).
     interval_states_ = interval_states;  // no allocation while the interval length repeats
@@ -132,20 +183,27 @@ class Loop {
     if (!adv.ok()) return Context(adv.status(), "advantages");
     if (hooks_.on_advantages) hooks_.on_advantages(*adv);
     const rl::RoundSchedule schedule = ScheduleAt(o_, row->episode, steps_done_);
-    absl::StatusOr<int> num_batches = agents.SetAdvantages(adv->advantages, schedule, o_.minibatch);
+    dropped.clear();
+    absl::StatusOr<int> num_batches = agents.SetAdvantages(
+        PerAgent<nn::Matrix>{.ids = rewards->ids, .values = std::move(adv->advantages)}, schedule,
+        o_.minibatch, &dropped);
     if (!num_batches.ok()) return Context(num_batches.status(), "set advantages");
-    // Every (epoch, minibatch) is one federated round.
+    if (absl::Status s = Absorb("set advantages", dropped); !s.ok()) return s;
+    // Every (epoch, minibatch) is one federated round, over the agents that answer it.
     std::optional<nn::Vector> broadcast;  // the new actor, delivered with the next call
     std::vector<align::ClientUpdate> uploads;
     std::vector<LocalDiagnostics> diagnostics;
     for (int epoch = 0; epoch < o_.epochs; ++epoch) {
       for (int b = 0; b < *num_batches; ++b) {
         // l. 13-16: objective-wise gradients, Stage 1, upload of g_i.
-        if (absl::Status s = agents.ComputeUpdates(epoch, b, broadcast ? &*broadcast : nullptr,
-                                                   &uploads, &diagnostics);
+        dropped.clear();
+        if (absl::Status s = agents.ComputeUpdates(roster_.present_ids(), epoch, b,
+                                                   broadcast ? &*broadcast : nullptr, &uploads,
+                                                   &diagnostics, &dropped);
             !s.ok()) {
           return Context(s, "learner update");
         }
+        if (absl::Status s = Absorb("learner update", dropped); !s.ok()) return s;
         // l. 17-24: Stage 2, Stage 3, the update of theta; broadcast.
         absl::StatusOr<RoundResult> round = server.ApplyRound(uploads, diagnostics);
         if (!round.ok()) return Context(round.status(), "round");
@@ -161,11 +219,13 @@ class Loop {
     }
     if (end_task) {
       // l. 25: the task's anchor (Stage 3) or EWC consolidation, then the checkpoint.
-      std::vector<align::DiagonalFisher> fishers;
+      PerAgent<align::DiagonalFisher> fishers;
       if (method_.ewc) {
-        absl::StatusOr<std::vector<align::DiagonalFisher>> f =
-            agents.Fishers(broadcast ? &*broadcast : nullptr);
+        dropped.clear();
+        absl::StatusOr<PerAgent<align::DiagonalFisher>> f =
+            agents.Fishers(roster_.present_ids(), broadcast ? &*broadcast : nullptr, &dropped);
         if (!f.ok()) return Context(f.status(), "fisher");
+        if (absl::Status s = Absorb("fisher", dropped); !s.ok()) return s;
         fishers = *std::move(f);
         broadcast.reset();
       }
@@ -177,7 +237,13 @@ class Loop {
         if (absl::Status s = hooks_.on_task_end(row->phase, &*end, *checkpoint); !s.ok()) return s;
       }
     }
-    return Context(agents.EndInterval(broadcast ? &*broadcast : nullptr), "end interval");
+    dropped.clear();
+    if (absl::Status s =
+            agents.EndInterval(roster_.present_ids(), broadcast ? &*broadcast : nullptr, &dropped);
+        !s.ok()) {
+      return Context(s, "end interval");
+    }
+    return Absorb("end interval", dropped);
   }
 
   absl::Status CentralEpisode(bool last_of_phase, EpisodeRow* row) {
@@ -235,6 +301,8 @@ class Loop {
   int first_episode_ = 0;
   int64_t steps_done_ = 0;  // env steps over the chain, for the schedule (ScheduleAt)
   int steps_in_episode_ = 0;
+  int episode_ = 0;             // the running chain episode
+  Roster roster_;               // the agents present (quorum and rejoin)
   nn::Matrix states_;           // state_dim x (interval + 1): the running interval's states
   nn::Matrix interval_states_;  // the federated interval's states, as the server takes them
 };

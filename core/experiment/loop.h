@@ -15,6 +15,14 @@
 // Central planners (ports.planner: Fed-MADDPG, K-means): the planner picks the N actions at every
 // step from the swarm and the previous step's rewards, and sees the last step's outcome.
 //
+// Quorum and rejoin (core/experiment/roster.h, docs/reliability.md): the loop calls the present
+// agents only. An agent the port drops (its call failed) is absent for the rest of the interval:
+// its UAV hovers, the merges are over the agents that answered; at every interval's start an
+// absent agent the port says may be back rejoins with the current global actor
+// (ServerPort::Join, AgentsPort::Rejoin). Below options.quorum present agents the loop stops with
+// QuorumLost. With every agent present (always, embedded) the calls are exactly those of a loop
+// without quorum.
+//
 // Determinism: the order of every component's calls and draws is fixed (each agent and the GBS
 // own their random streams), so two runs with the same config give identical rows in every mode.
 #ifndef SCFL_CORE_EXPERIMENT_LOOP_H_
@@ -32,6 +40,17 @@
 
 namespace scfl::experiment {
 
+// Quorum and rejoin (core/experiment/roster.h): an agent dropped out or rejoined.
+struct MembershipEvent {
+  int episode = 0;        // the chain episode
+  int id = 0;             // the agent (UAV)
+  bool joined = false;    // rejoined (else dropped out)
+  std::string call;       // the loop's call that lost it ("rollout", "learner update", ...)
+  absl::Status why;       // the error that dropped it (OK for a rejoin)
+  int present = 0;        // agents present afterwards
+  int quorum = 0;         // federation.quorum
+};
+
 struct LoopHooks {
   // After every episode, with its row.
   std::function<absl::Status(const EpisodeRow&)> on_episode;
@@ -46,6 +65,8 @@ struct LoopHooks {
       on_task_end;
   // After every env step.
   std::function<void(int episode, int t)> on_step;
+  // When an agent drops out or rejoins (G-MAPPO; quorum and rejoin).
+  std::function<void(const MembershipEvent&)> on_membership;
 };
 
 // Where the loop starts: chain episode `first_episode` with `steps_done` env steps behind it (a
@@ -58,8 +79,8 @@ struct LoopStart {
 
 // Runs the chain of `options` for `method` on `ports` (the env, and the agents and server of a
 // G-MAPPO method or the planner of a baseline), from `start` to its end. Errors: the first failing
-// call, with what failed; InvalidArgument for ports that do not fit the method or a start outside
-// the chain.
+// call, with what failed; QuorumLost (IsQuorumLost) when fewer than the quorum of agents are
+// present; InvalidArgument for ports that do not fit the method or a start outside the chain.
 absl::Status RunLoop(const RunOptions& options, const MethodSpec& method, const LoopPorts& ports,
                      const LoopHooks& hooks, const LoopStart& start = {});
 

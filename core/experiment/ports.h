@@ -7,7 +7,8 @@
 //             and remote modes).
 // Every method returns OK or the error of the component (with the peer named over gRPC); on error
 // the loop stops. The agents are one port for all N so that a binding may call them concurrently
-// (each agent only touches its own state; results never depend on the order).
+// (each agent only touches its own state; results never depend on the order); an agent that fails
+// on its own drops out instead (AgentsPort, core/experiment/roster.h: quorum and rejoin).
 #ifndef SCFL_CORE_EXPERIMENT_PORTS_H_
 #define SCFL_CORE_EXPERIMENT_PORTS_H_
 
@@ -22,6 +23,7 @@
 #include "core/baselines/planners.h"
 #include "core/env/swarm_env.h"
 #include "core/experiment/gbs_server.h"
+#include "core/experiment/roster.h"
 #include "core/experiment/uav_learner.h"
 #include "core/nn/types.h"
 #include "core/rl/schedules.h"
@@ -46,53 +48,85 @@ class EnvPort {
   virtual const EnvView& view() const = 0;
 };
 
-// The N G-MAPPO agents (UavAgent each; agent i is UAV i).
+// The N G-MAPPO agents (UavAgent each; agent i is UAV i). Every call goes to the agents `ids`
+// (ascending: the loop's present agents, core/experiment/roster.h) and returns their values in
+// that order, as PerAgent (ids, values). An agent whose call fails in a way that is its own (the
+// gRPC binding: its learner died, stopped answering or missed federation.learner_deadline_s) is
+// left out of the values and added to *dropped with the error: it drops out, the loop goes on with
+// the others while the quorum holds. The embedded binding never drops an agent (its agents are
+// objects of this process: an error of theirs is returned, and stops the run). A returned error is
+// the call's, not one agent's.
 class AgentsPort {
  public:
   virtual ~AgentsPort() = default;
-  // l. 3-7 for up to `max_steps` steps from step t: every agent samples a_i(t) on its o_i(t),
-  // the env steps once all N actions are in, every agent stores its transition with r_i(t);
-  // stops early at the episode end. `on_step` gets each step's result, in order; afterwards
-  // env.view() is the last step's. The embedded binding steps `env` itself; the gRPC binding's
-  // learners step the env service directly (one hop per step, in parallel) and its env port
-  // then reads the steps back (EnvService.GetSteps).
-  virtual absl::Status Rollout(
-      EnvPort& env, int t, int max_steps,
-      const std::function<absl::Status(const env::StepResult&)>& on_step) = 0;
-  // The agents' interval reward statistics, in UAV order (GDPO, eq. 17).
-  virtual absl::StatusOr<std::vector<align::RewardStats>> RewardStats() = 0;
+  // l. 3-7 for up to `max_steps` steps from step t: every agent of `ids` samples a_i(t) on its
+  // o_i(t), the env steps once all their actions are in (the UAVs of the agents not in `ids`, or
+  // dropped during the rollout, take the hover action env::kHoverAction), every agent stores its
+  // transition with r_i(t); stops early at the episode end. `on_step` gets each step's result, in
+  // order; afterwards env.view() is the last step's. The embedded binding steps `env` itself; the
+  // gRPC binding's learners step the env service directly (one hop per step, in parallel) and its
+  // env port then reads the steps back (EnvService.GetSteps). An agent that dropped during the
+  // rollout is in *dropped (the steps are taken without it).
+  virtual absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
+                               const std::function<absl::Status(const env::StepResult&)>& on_step,
+                               Dropouts* dropped) = 0;
+  // The agents' interval reward statistics (GDPO, eq. 17).
+  virtual absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
+                                                                   Dropouts* dropped) = 0;
   // Every agent's interval rewards z-scored with the global statistics, T x K each.
-  virtual absl::StatusOr<std::vector<nn::Matrix>> Normalise(const align::RewardStats& global) = 0;
-  // Hands agent i its advantages (T x K) and the round hyperparameters; returns num_batches.
-  virtual absl::StatusOr<int> SetAdvantages(const std::vector<nn::Matrix>& advantages,
-                                            const rl::RoundSchedule& schedule, int minibatch) = 0;
-  // One round's gradients g_i for (epoch, batch) and the agents' diagnostics, in UAV order; with
-  // `actor`, every agent first takes it (the previous round's broadcast).
-  virtual absl::Status ComputeUpdates(int epoch, int batch, const nn::Vector* actor,
+  virtual absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
+                                                         const align::RewardStats& global,
+                                                         Dropouts* dropped) = 0;
+  // Hands agent advantages.ids[j] its advantages (T x K) and the round hyperparameters; returns
+  // num_batches (the same for every agent that answered).
+  virtual absl::StatusOr<int> SetAdvantages(const PerAgent<nn::Matrix>& advantages,
+                                            const rl::RoundSchedule& schedule, int minibatch,
+                                            Dropouts* dropped) = 0;
+  // One round's gradients g_i for (epoch, batch) and the agents' diagnostics, one per agent that
+  // answered, in id order (ClientUpdate and LocalDiagnostics carry the id); with `actor`, every
+  // agent first takes it (the previous round's broadcast).
+  virtual absl::Status ComputeUpdates(const std::vector<int>& ids, int epoch, int batch,
+                                      const nn::Vector* actor,
                                       std::vector<align::ClientUpdate>* uploads,
-                                      std::vector<LocalDiagnostics>* diagnostics) = 0;
-  // The agents' EWC Fisher contributions, in UAV order; with `actor`, taken first (as above).
-  virtual absl::StatusOr<std::vector<align::DiagonalFisher>> Fishers(const nn::Vector* actor) = 0;
+                                      std::vector<LocalDiagnostics>* diagnostics,
+                                      Dropouts* dropped) = 0;
+  // The agents' EWC Fisher contributions; with `actor`, taken first (as above).
+  virtual absl::StatusOr<PerAgent<align::DiagonalFisher>> Fishers(const std::vector<int>& ids,
+                                                                  const nn::Vector* actor,
+                                                                  Dropouts* dropped) = 0;
   // Ends the interval; with `actor`, every agent first takes it (the last round's broadcast).
-  virtual absl::Status EndInterval(const nn::Vector* actor) = 0;
+  virtual absl::Status EndInterval(const std::vector<int>& ids, const nn::Vector* actor,
+                                   Dropouts* dropped) = 0;
+
+  // Rejoin, at the start of an interval. Whether the absent agent `id` may be back (the gRPC
+  // binding: its learner's channel is connected again); cheap, never blocks.
+  virtual bool MayRejoin(int id) = 0;
+  // Takes the absent agent `id` back as a fresh agent (empty interval, fresh random streams, zero
+  // counters) holding `actor`, the current global actor. An error leaves it absent (it is tried
+  // again at the next interval); nothing else changes.
+  virtual absl::Status Rejoin(int id, const nn::Vector& actor) = 0;
 };
 
-// The GBS of the G-MAPPO methods (GbsServer).
+// The GBS of the G-MAPPO methods (GbsServer). The client lists are the agents that answered
+// (ids ascending); an absent agent contributes nothing.
 class ServerPort {
  public:
   virtual ~ServerPort() = default;
   virtual absl::StatusOr<align::RewardStats> MergeStats(
-      const std::vector<align::RewardStats>& clients) = 0;
+      const PerAgent<align::RewardStats>& clients) = 0;
+  // The advantages of rewards.ids, in that order (AdvantageSummary::advantages).
   virtual absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
-                                                             const std::vector<nn::Matrix>& rewards,
+                                                             const PerAgent<nn::Matrix>& rewards,
                                                              bool done) = 0;
   virtual absl::StatusOr<RoundResult> ApplyRound(
       const std::vector<align::ClientUpdate>& uploads,
       const std::vector<LocalDiagnostics>& diagnostics) = 0;
   virtual absl::StatusOr<TaskEndSummary> EndTask(
-      const std::string& task, const std::vector<align::DiagonalFisher>& fishers) = 0;
+      const std::string& task, const PerAgent<align::DiagonalFisher>& fishers) = 0;
   // GbsServer::Save().
   virtual absl::StatusOr<std::string> Checkpoint() = 0;
+  // Rejoin: the current global actor, for agent `id` coming back (FederationService.Join).
+  virtual absl::StatusOr<nn::Vector> Join(int id) = 0;
 };
 
 // The central planner of the baselines is baselines::CentralPlanner (core/baselines/planners.h).

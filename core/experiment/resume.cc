@@ -56,6 +56,60 @@ absl::StatusOr<ResumeState> ParseResumeState(std::string_view bytes) {
   return s;
 }
 
+namespace {
+constexpr std::string_view kRunStateTag = "scfl.experiment.EmbeddedRun.state.v1";
+}  // namespace
+
+std::string SerializeComponents(const ComponentStates& c) {
+  std::string out;
+  nn::AppendString(&out, kRunStateTag);
+  if (c.planner) {
+    nn::AppendInt(&out, 0);
+    nn::AppendString(&out, c.planner_state);
+    return out;
+  }
+  nn::AppendInt(&out, static_cast<int64_t>(c.agents.size()));
+  nn::AppendString(&out, c.server);
+  for (const std::string& a : c.agents) nn::AppendString(&out, a);
+  return out;
+}
+
+absl::StatusOr<ComponentStates> ParseComponents(std::string_view data, int num_agents) {
+  auto bad = [](const std::string& what) {
+    return absl::InvalidArgumentError(absl::StrCat("run state: ", what));
+  };
+  std::string_view in = data;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return bad(std::string(tag.status().message()));
+  if (*tag != kRunStateTag) {
+    return bad(absl::StrCat("a \"", *tag, "\" record, expected \"", std::string(kRunStateTag),
+                            "\""));
+  }
+  absl::StatusOr<int64_t> agents = nn::ReadInt(&in);
+  if (!agents.ok()) return bad(std::string(agents.status().message()));
+  if (*agents != num_agents) {
+    return bad(absl::StrCat(*agents, " agents, this run has ", num_agents));
+  }
+  ComponentStates c;
+  if (num_agents == 0) {
+    c.planner = true;
+    absl::StatusOr<std::string> p = nn::ReadString(&in);
+    if (!p.ok()) return bad(std::string(p.status().message()));
+    c.planner_state = *std::move(p);
+  } else {
+    absl::StatusOr<std::string> server = nn::ReadString(&in);
+    if (!server.ok()) return bad(std::string(server.status().message()));
+    c.server = *std::move(server);
+    for (int64_t i = 0; i < *agents; ++i) {
+      absl::StatusOr<std::string> a = nn::ReadString(&in);
+      if (!a.ok()) return bad(std::string(a.status().message()));
+      c.agents.push_back(*std::move(a));
+    }
+  }
+  if (!in.empty()) return bad("trailing bytes");
+  return c;
+}
+
 bool HoldsRun(const std::string& dir, std::string* what) {
   for (const char* name : {"config.yaml", "run.json", "episodes.csv", "rounds.jsonl",
                            "evaluations.csv", "checkpoints"}) {

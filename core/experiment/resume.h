@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -40,8 +41,24 @@ struct ResumeState {
   int64_t steps_done = 0;   // env steps over the chain before it
   LogLengths logs;
   std::string config_yaml;  // ToYaml of the run's config
-  std::string components;   // EmbeddedRun::SaveState()
+  std::string components;   // SerializeComponents: EmbeddedRun::SaveState / RemotePorts::SaveState
 };
+
+// The components' state in a resume state, one format for every mode (a run saved in one mode
+// resumes in any): a G-MAPPO run's GBS and agents, or a baseline's planner.
+struct ComponentStates {
+  bool planner = false;             // a baseline: `planner_state` only
+  std::string planner_state;        // CentralPlanner::SaveState (with its random stream)
+  std::string server;               // GbsServer::Save()
+  // UavAgent::SaveState of each agent, by id; "" for an agent that was absent when the state was
+  // written (quorum and rejoin): on resume it starts afresh with the GBS's actor, as a rejoin.
+  std::vector<std::string> agents;
+};
+
+std::string SerializeComponents(const ComponentStates& states);
+// Errors: InvalidArgument "run state: ..." (another record, a truncated one, trailing bytes, a
+// number of agents other than `num_agents`, 0 for a planner).
+absl::StatusOr<ComponentStates> ParseComponents(std::string_view bytes, int num_agents);
 
 std::string SerializeResumeState(const ResumeState& state);
 // Errors: InvalidArgument naming what is wrong (another format, a truncated record, a negative

@@ -128,6 +128,15 @@ struct Metrics::Families {
                         "0-based chain index of the last finished episode of the phase")),
         steps_per_second(G(r, "scfl_run_steps_per_second",
                            "Env steps per second of wall time over the last finished episode")),
+        learner_dropouts(C(r, "scfl_learner_dropouts_total",
+                           "Times a learner dropped out of the run (its call failed or missed its "
+                           "deadline; it is absent until it rejoins)")),
+        learner_rejoins(C(r, "scfl_learner_rejoins_total",
+                          "Times a learner that had dropped out rejoined the run")),
+        learners_present(G(r, "scfl_learners_present",
+                           "Learners taking part in the run's current interval")),
+        learners_quorum(G(r, "scfl_learners_quorum",
+                          "The run's federation.quorum: the fewest learners it goes on with")),
         rounds(C(r, "scfl_federation_rounds_total", "Federated rounds applied by the GBS")),
         conflicting_pairs(C(r, "scfl_stage1_conflicting_pairs_total",
                             "Objective-gradient pairs with a negative dot product before Stage 1, "
@@ -183,6 +192,10 @@ struct Metrics::Families {
   Family<Counter>& episodes;
   Family<Gauge>& episode_index;
   Family<Gauge>& steps_per_second;
+  Family<Counter>& learner_dropouts;
+  Family<Counter>& learner_rejoins;
+  Family<Gauge>& learners_present;
+  Family<Gauge>& learners_quorum;
   Family<Counter>& rounds;
   Family<Counter>& conflicting_pairs;
   Family<Counter>& objective_pairs;
@@ -254,6 +267,36 @@ void Metrics::RecordEpisode(const ::scfl::v1::EpisodeSummary& e, double steps_pe
   f.episode_index.Add(l).Set(e.episode());
   f.episodes.Add(l).Increment();
   f.steps_per_second.Add({{"method", e.method()}, {"run", run}}).Set(steps_per_second);
+}
+
+void Metrics::StartLearners(std::string_view method, int num_learners, int quorum) {
+  Families& f = *families_;
+  std::string run;
+  {
+    absl::MutexLock lock(&f.mu);
+    run = f.run;
+  }
+  const std::string m(method);
+  for (int i = 0; i < num_learners; ++i) {
+    const prometheus::Labels lu = {{"method", m}, {"run", run}, {"uav", absl::StrCat(i)}};
+    f.learner_dropouts.Add(lu);
+    f.learner_rejoins.Add(lu);
+  }
+  f.learners_present.Add({{"method", m}, {"run", run}}).Set(num_learners);
+  f.learners_quorum.Add({{"method", m}, {"run", run}}).Set(quorum);
+}
+
+void Metrics::RecordMembership(std::string_view method, int uav, bool joined, int present) {
+  Families& f = *families_;
+  std::string run;
+  {
+    absl::MutexLock lock(&f.mu);
+    run = f.run;
+  }
+  const std::string m(method);
+  const prometheus::Labels lu = {{"method", m}, {"run", run}, {"uav", absl::StrCat(uav)}};
+  (joined ? f.learner_rejoins : f.learner_dropouts).Add(lu).Increment();
+  f.learners_present.Add({{"method", m}, {"run", run}}).Set(present);
 }
 
 void Metrics::RecordRound(std::string_view method, const ::scfl::v1::RoundSummary& round) {

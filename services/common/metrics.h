@@ -41,6 +41,12 @@ class Metrics {
   // last-episode gauges (scfl_last_episode_*), labelled method, phase, run, seed; an episodes
   // counter; a steps/s gauge (method, run).
   void RecordEpisode(const ::scfl::v1::EpisodeSummary& episode, double steps_per_second);
+  // Driver, quorum and rejoin (a G-MAPPO run with learner processes): the run's N learners, all
+  // present, and the quorum; every per-UAV counter starts at 0 (a query sees them before the first
+  // drop-out). Labels method, run (SetRun first), and uav for the counters.
+  void StartLearners(std::string_view method, int num_learners, int quorum);
+  // Driver: learner `uav` dropped out (joined = false) or rejoined; `present` learners now.
+  void RecordMembership(std::string_view method, int uav, bool joined, int present);
   // Federation: one applied round (round counter; Stage 1 conflict counters from the diagnostics;
   // Stage 3 projection counter and anchor dot products; per-UAV cosine weight gauges;
   // gradient-norm gauges).

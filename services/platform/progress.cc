@@ -135,6 +135,10 @@ void Progress::Finish() {
   if (options_.enabled && tty_ && done_ > 0) err_ << "\n" << std::flush;
 }
 
+void Progress::Note(const std::string& line) {
+  err_ << (options_.enabled && tty_ ? "\r\033[K" : "") << line << "\n" << std::flush;
+}
+
 void Progress::PrintSummary(std::ostream& out) const {
   if (phases_.empty()) return;
   // 78 columns: fits a terminal of 80.

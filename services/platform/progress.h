@@ -31,6 +31,9 @@ class Progress {
   void Episode(const ::scfl::v1::EpisodeSummary& e, double steps_per_second);
   // Ends the in-place line (a newline on a terminal).
   void Finish();
+  // A line of its own on `err` (with or without the progress line): on a terminal it replaces the
+  // in-place line, which the next episode draws again.
+  void Note(const std::string& line);
   // The per-phase table, in chain order: episodes, wall time, the reward of the phase's first and
   // last episodes (means of up to 5) and the last episodes' KPIs. Nothing when no episode ended.
   void PrintSummary(std::ostream& out) const;

@@ -7,7 +7,9 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "absl/synchronization/mutex.h"
 #include "core/experiment/evaluation.h"
+#include "core/experiment/resume.h"
 #include "core/experiment/strategy.h"
 #include "services/common/convert.h"
 
@@ -140,78 +142,114 @@ class RemotePorts::Env final : public experiment::EnvPort {
 
 class RemotePorts::Agents final : public experiment::AgentsPort {
  public:
-  Agents(std::vector<LearnerApi*> learners, Env* env)
+  // What a rejoining learner is configured with (ConfigureLearnerRequest), and whether it may be
+  // back (ServiceSet::learner_ready).
+  struct Rejoining {
+    std::string yaml;
+    std::string env_address;
+    std::function<bool(int)> ready;
+  };
+
+  Agents(std::vector<LearnerApi*> learners, Env* env, EnvApi* env_api, Rejoining rejoining)
       : learners_(std::move(learners)),
         env_(env),
+        env_api_(env_api),
+        rejoining_(std::move(rejoining)),
+        env_absent_(learners_.size(), false),
         fan_out_(std::max<int>(0, static_cast<int>(learners_.size()) - 1)) {}
 
-  // Every learner steps the env itself (RunSteps), then the env's log gives the steps.
-  absl::Status Rollout(experiment::EnvPort&, int t, int max_steps,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step) override {
+  // Every learner of `ids` steps the env itself (RunSteps), then the env's log gives the steps.
+  // The env hovers the other UAVs; a learner that fails is marked absent at the env at once, so
+  // the others' steps go on without it.
+  absl::Status Rollout(experiment::EnvPort&, int t, int max_steps, const std::vector<int>& ids,
+                       const std::function<absl::Status(const env::StepResult&)>& on_step,
+                       experiment::Dropouts* dropped) override {
+    std::vector<bool> absent(size(), true);
+    for (int i : ids) absent[i] = false;
+    if (absl::Status s = SetEnvAbsent(absent); !s.ok()) return s;
     const Eigen::MatrixXd& obs = env_->view().last.observations;
-    std::vector<int> steps(size());
-    if (absl::Status s = ForLearners([&](int i) -> absl::Status {
+    std::vector<int> steps(size(), -1);
+    absl::Status env_error;  // a SetAbsent the env refused while the rollout ran
+    const std::vector<int> answered = Fan(
+        ids,
+        [&](int i) -> absl::Status {
           pb::RunStepsRequest r;
           r.set_t(t);
           AppendColumn(obs, i, r.mutable_observation());
           r.set_max_steps(max_steps);
           pb::RunStepsResponse out;
-          if (absl::Status c = learners_[i]->RunSteps(r, &out); !c.ok()) return c;
-          steps[i] = out.steps();
-          return absl::OkStatus();
-        });
-        !s.ok()) {
-      return s;
-    }
+          absl::Status c = learners_[i]->RunSteps(r, &out);
+          if (c.ok()) {
+            steps[i] = out.steps();
+            return c;
+          }
+          absl::MutexLock lock(&env_mu_);
+          std::vector<bool> now = env_absent_;
+          now[i] = true;
+          if (absl::Status e = SetEnvAbsentLocked(now); !e.ok() && env_error.ok()) env_error = e;
+          return c;
+        },
+        dropped);
+    if (!env_error.ok()) return env_error;
     absl::StatusOr<int> taken = env_->TakeSteps(on_step);
     if (!taken.ok()) return taken.status();
-    for (int i = 0; i < size(); ++i) {
+    for (int i : answered) {
       if (steps[i] != *taken) {
-        return absl::InternalError(absl::StrCat("learner ", i, ": RunSteps took ", steps[i],
-                                                " steps, the env ", *taken));
+        dropped->push_back(experiment::Dropout{
+            .id = i, .why = absl::InternalError(absl::StrCat(Name(i), ": RunSteps took ", steps[i],
+                                                             " steps, the env ", *taken))});
       }
     }
+    std::sort(dropped->begin(), dropped->end(),
+              [](const experiment::Dropout& a, const experiment::Dropout& b) { return a.id < b.id; });
     return absl::OkStatus();
   }
 
-  absl::StatusOr<std::vector<align::RewardStats>> RewardStats() override {
-    std::vector<align::RewardStats> out(size(), align::RewardStats(env::kNumObjectives));
-    if (absl::Status s = ForLearners([&](int i) -> absl::Status {
+  absl::StatusOr<experiment::PerAgent<align::RewardStats>> RewardStats(
+      const std::vector<int>& ids, experiment::Dropouts* dropped) override {
+    std::vector<align::RewardStats> got(size(), align::RewardStats(env::kNumObjectives));
+    const std::vector<int> answered = Fan(
+        ids,
+        [&](int i) -> absl::Status {
           pb::GetRewardStatsResponse r;
           if (absl::Status c = learners_[i]->GetRewardStats(pb::GetRewardStatsRequest(), &r);
               !c.ok()) {
             return c;
           }
-          return Take(FromProto(r.stats(), "stats", env::kNumObjectives), Name(i), &out[i]);
-        });
-        !s.ok()) {
-      return s;
-    }
-    return out;
+          return Take(FromProto(r.stats(), "stats", env::kNumObjectives), Name(i), &got[i]);
+        },
+        dropped);
+    return Collect(answered, std::move(got));
   }
 
-  absl::StatusOr<std::vector<nn::Matrix>> Normalise(const align::RewardStats& global) override {
+  absl::StatusOr<experiment::PerAgent<nn::Matrix>> Normalise(
+      const std::vector<int>& ids, const align::RewardStats& global,
+      experiment::Dropouts* dropped) override {
     pb::NormaliseRewardsRequest request;
     ToProto(global, request.mutable_global());
-    std::vector<nn::Matrix> out(size());
-    if (absl::Status s = ForLearners([&](int i) -> absl::Status {
+    std::vector<nn::Matrix> got(size());
+    const std::vector<int> answered = Fan(
+        ids,
+        [&](int i) -> absl::Status {
           pb::NormaliseRewardsResponse r;
           if (absl::Status c = learners_[i]->NormaliseRewards(request, &r); !c.ok()) return c;
-          return Take(FromProto(r.rewards(), "rewards", -1, env::kNumObjectives), Name(i),
-                      &out[i]);
-        });
-        !s.ok()) {
-      return s;
-    }
-    return out;
+          return Take(FromProto(r.rewards(), "rewards", -1, env::kNumObjectives), Name(i), &got[i]);
+        },
+        dropped);
+    return Collect(answered, std::move(got));
   }
 
-  absl::StatusOr<int> SetAdvantages(const std::vector<nn::Matrix>& advantages,
-                                    const rl::RoundSchedule& schedule, int minibatch) override {
-    std::vector<int> batches(size());
-    if (absl::Status s = ForLearners([&](int i) -> absl::Status {
+  absl::StatusOr<int> SetAdvantages(const experiment::PerAgent<nn::Matrix>& advantages,
+                                    const rl::RoundSchedule& schedule, int minibatch,
+                                    experiment::Dropouts* dropped) override {
+    std::vector<int> batches(size(), -1);
+    std::vector<const nn::Matrix*> of(size(), nullptr);
+    for (int j = 0; j < advantages.size(); ++j) of[advantages.ids[j]] = &advantages.values[j];
+    const std::vector<int> answered = Fan(
+        advantages.ids,
+        [&](int i) -> absl::Status {
           pb::SetAdvantagesRequest r;
-          ToProto(advantages[i], r.mutable_advantages());
+          ToProto(*of[i], r.mutable_advantages());
           r.set_clip_epsilon(schedule.clip_epsilon);
           r.set_entropy_coef(schedule.entropy_coef);
           r.set_minibatch(minibatch);
@@ -219,45 +257,58 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
           if (absl::Status c = learners_[i]->SetAdvantages(r, &out); !c.ok()) return c;
           batches[i] = out.num_batches();
           return absl::OkStatus();
-        });
-        !s.ok()) {
-      return s;
+        },
+        dropped);
+    for (int i : answered) {
+      if (batches[i] != batches[answered.front()]) {
+        return absl::InternalError("learners: SetAdvantages returned different batch counts");
+      }
     }
-    if (std::adjacent_find(batches.begin(), batches.end(), std::not_equal_to<>()) !=
-        batches.end()) {
-      return absl::InternalError("learners: SetAdvantages returned different batch counts");
-    }
-    return batches.empty() ? 0 : batches[0];
+    return answered.empty() ? 0 : batches[answered.front()];
   }
 
-  absl::Status ComputeUpdates(int epoch, int batch, const nn::Vector* actor,
-                              std::vector<align::ClientUpdate>* uploads,
-                              std::vector<experiment::LocalDiagnostics>* diagnostics) override {
-    const int n = size();
+  absl::Status ComputeUpdates(const std::vector<int>& ids, int epoch, int batch,
+                              const nn::Vector* actor, std::vector<align::ClientUpdate>* uploads,
+                              std::vector<experiment::LocalDiagnostics>* diagnostics,
+                              experiment::Dropouts* dropped) override {
     pb::ComputeUpdateRequest request;
     request.set_epoch(epoch);
     request.set_batch(batch);
     if (actor != nullptr) ToProto(*actor, request.mutable_actor_params());
-    uploads->assign(n, align::ClientUpdate{});
-    diagnostics->assign(n, experiment::LocalDiagnostics{});
-    return ForLearners([&](int i) -> absl::Status {
-      pb::ComputeUpdateResponse r;
-      if (absl::Status c = learners_[i]->ComputeUpdate(request, &r); !c.ok()) return c;
-      align::ClientUpdate& u = (*uploads)[i];
-      u.client_id = r.uav_id();
-      u.num_samples = static_cast<int>(r.num_samples());
-      if (absl::Status s = Take(FromProto(r.gradient(), "gradient"), Name(i), &u.g); !s.ok()) {
-        return s;
-      }
-      return Take(FromProto(r.diagnostics(), "diagnostics", i), Name(i), &(*diagnostics)[i]);
-    });
+    std::vector<align::ClientUpdate> u(size());
+    std::vector<experiment::LocalDiagnostics> d(size());
+    const std::vector<int> answered = Fan(
+        ids,
+        [&](int i) -> absl::Status {
+          pb::ComputeUpdateResponse r;
+          if (absl::Status c = learners_[i]->ComputeUpdate(request, &r); !c.ok()) return c;
+          u[i].client_id = r.uav_id();
+          u[i].num_samples = static_cast<int>(r.num_samples());
+          if (absl::Status s = Take(FromProto(r.gradient(), "gradient"), Name(i), &u[i].g);
+              !s.ok()) {
+            return s;
+          }
+          return Take(FromProto(r.diagnostics(), "diagnostics", i), Name(i), &d[i]);
+        },
+        dropped);
+    uploads->clear();
+    diagnostics->clear();
+    for (int i : answered) {
+      uploads->push_back(std::move(u[i]));
+      diagnostics->push_back(std::move(d[i]));
+    }
+    return absl::OkStatus();
   }
 
-  absl::StatusOr<std::vector<align::DiagonalFisher>> Fishers(const nn::Vector* actor) override {
+  absl::StatusOr<experiment::PerAgent<align::DiagonalFisher>> Fishers(
+      const std::vector<int>& ids, const nn::Vector* actor,
+      experiment::Dropouts* dropped) override {
     pb::GetFisherRequest request;
     if (actor != nullptr) ToProto(*actor, request.mutable_actor_params());
     std::vector<std::optional<align::DiagonalFisher>> got(size());
-    if (absl::Status s = ForLearners([&](int i) -> absl::Status {
+    const std::vector<int> answered = Fan(
+        ids,
+        [&](int i) -> absl::Status {
           pb::GetFisherResponse r;
           if (absl::Status c = learners_[i]->GetFisher(request, &r); !c.ok()) return c;
           nn::Vector sum;
@@ -266,33 +317,130 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
           }
           got[i] = align::DiagonalFisher::FromSums(std::move(sum), r.count());
           return absl::OkStatus();
+        },
+        dropped);
+    experiment::PerAgent<align::DiagonalFisher> out{.ids = answered};
+    for (int i : answered) out.values.push_back(*std::move(got[i]));
+    return out;
+  }
+
+  absl::Status EndInterval(const std::vector<int>& ids, const nn::Vector* actor,
+                           experiment::Dropouts* dropped) override {
+    pb::EndIntervalRequest request;
+    if (actor != nullptr) ToProto(*actor, request.mutable_actor_params());
+    Fan(
+        ids,
+        [&](int i) {
+          pb::EndIntervalResponse r;
+          return learners_[i]->EndInterval(request, &r);
+        },
+        dropped);
+    return absl::OkStatus();
+  }
+
+  bool MayRejoin(int id) override { return !rejoining_.ready || rejoining_.ready(id); }
+
+  // A fresh agent at the learner (Configure replaces whatever it held) with the current actor.
+  absl::Status Rejoin(int id, const nn::Vector& actor) override {
+    pb::ConfigureLearnerRequest request;
+    request.mutable_config()->set_yaml(rejoining_.yaml);
+    request.set_uav_id(id);
+    request.set_env_address(rejoining_.env_address);
+    ToProto(actor, request.mutable_actor_params());
+    pb::ConfigureLearnerResponse response;
+    return learners_[id]->Configure(request, &response);
+  }
+
+  // Resume: the agent states of the present learners ("" for an absent one).
+  absl::StatusOr<std::vector<std::string>> SaveStates(const std::vector<bool>& present) {
+    std::vector<std::string> out(size());
+    if (absl::Status s = ForAll([&](int i) -> absl::Status {
+          if (!present[i]) return absl::OkStatus();
+          pb::LearnerState r;
+          if (absl::Status c = learners_[i]->SaveState(pb::SaveLearnerStateRequest(), &r); !c.ok()) {
+            return c;
+          }
+          out[i] = std::move(*r.mutable_state());
+          return absl::OkStatus();
         });
         !s.ok()) {
       return s;
     }
-    std::vector<align::DiagonalFisher> out;
-    for (auto& f : got) out.push_back(*std::move(f));
     return out;
   }
 
-  absl::Status EndInterval(const nn::Vector* actor) override {
-    pb::EndIntervalRequest request;
-    if (actor != nullptr) ToProto(*actor, request.mutable_actor_params());
-    return ForLearners([&](int i) {
-      pb::EndIntervalResponse r;
-      return learners_[i]->EndInterval(request, &r);
+  // Resume: every learner with a state restores it, every other one starts afresh with `actor`.
+  absl::Status RestoreStates(const std::vector<std::string>& states, const nn::Vector& actor) {
+    return ForAll([&](int i) -> absl::Status {
+      if (states[i].empty()) return Rejoin(i, actor);
+      pb::LearnerState r;
+      r.set_uav_id(i);
+      r.set_state(states[i]);
+      pb::RestoreLearnerStateResponse out;
+      return learners_[i]->RestoreState(r, &out);
     });
   }
 
  private:
   int size() const { return static_cast<int>(learners_.size()); }
   static std::string Name(int i) { return absl::StrCat("learner ", i); }
-  absl::Status ForLearners(const std::function<absl::Status(int)>& fn) {
-    return fan_out_.Run(size(), fn);
+
+  // Runs fn(i) for every i in `ids` concurrently; the ones that fail go to *dropped (ascending
+  // id) with their error. Returns the ids that answered, ascending.
+  std::vector<int> Fan(const std::vector<int>& ids, const std::function<absl::Status(int)>& fn,
+                       experiment::Dropouts* dropped) {
+    std::vector<absl::Status> status(ids.size());
+    fan_out_
+        .Run(static_cast<int>(ids.size()),
+             [&](int j) {
+               status[j] = fn(ids[j]);
+               return absl::OkStatus();
+             })
+        .IgnoreError();
+    std::vector<int> answered;
+    for (size_t j = 0; j < ids.size(); ++j) {
+      if (status[j].ok()) {
+        answered.push_back(ids[j]);
+      } else {
+        dropped->push_back(experiment::Dropout{.id = ids[j], .why = status[j]});
+      }
+    }
+    return answered;
+  }
+  // Every learner; the first error in id order.
+  absl::Status ForAll(const std::function<absl::Status(int)>& fn) { return fan_out_.Run(size(), fn); }
+
+  template <typename T>
+  static experiment::PerAgent<T> Collect(const std::vector<int>& answered, std::vector<T> got) {
+    experiment::PerAgent<T> out{.ids = answered};
+    for (int i : answered) out.values.push_back(std::move(got[i]));
+    return out;
+  }
+
+  // Tells the env which UAVs are absent (hover) when that changed (EnvService.SetAbsent).
+  absl::Status SetEnvAbsent(const std::vector<bool>& absent) {
+    absl::MutexLock lock(&env_mu_);
+    return SetEnvAbsentLocked(absent);
+  }
+  absl::Status SetEnvAbsentLocked(const std::vector<bool>& absent)
+      ABSL_EXCLUSIVE_LOCKS_REQUIRED(env_mu_) {
+    if (absent == env_absent_) return absl::OkStatus();
+    pb::SetAbsentRequest request;
+    for (int i = 0; i < size(); ++i) {
+      if (absent[i]) request.add_uav_ids(i);
+    }
+    pb::SetAbsentResponse response;
+    if (absl::Status s = env_api_->SetAbsent(request, &response); !s.ok()) return s;
+    env_absent_ = absent;
+    return absl::OkStatus();
   }
 
   std::vector<LearnerApi*> learners_;
   Env* env_;
+  EnvApi* env_api_;
+  Rejoining rejoining_;
+  absl::Mutex env_mu_;
+  std::vector<bool> env_absent_ ABSL_GUARDED_BY(env_mu_);  // as the env was last told
   FanOut fan_out_;
 };
 
@@ -306,13 +454,13 @@ class RemotePorts::Server final : public experiment::ServerPort {
   explicit Server(FederationApi* federation) : f_(federation) {}
 
   absl::StatusOr<align::RewardStats> MergeStats(
-      const std::vector<align::RewardStats>& clients) override {
+      const experiment::PerAgent<align::RewardStats>& clients) override {
     pb::MergeRewardStatsRequest request;
     request.set_interval(interval_);
-    for (int i = 0; i < static_cast<int>(clients.size()); ++i) {
+    for (int j = 0; j < clients.size(); ++j) {
       pb::ClientRewardStats* c = request.add_clients();
-      c->set_uav_id(i);
-      ToProto(clients[i], c->mutable_stats());
+      c->set_uav_id(clients.ids[j]);
+      ToProto(clients.values[j], c->mutable_stats());
     }
     pb::MergeRewardStatsResponse r;
     if (absl::Status s = f_->MergeRewardStats(request, &r); !s.ok()) return s;
@@ -326,29 +474,35 @@ class RemotePorts::Server final : public experiment::ServerPort {
   }
 
   absl::StatusOr<experiment::AdvantageSummary> ComputeAdvantages(
-      const nn::Matrix& states, const std::vector<nn::Matrix>& rewards, bool done) override {
+      const nn::Matrix& states, const experiment::PerAgent<nn::Matrix>& rewards,
+      bool done) override {
     pb::ComputeAdvantagesRequest request;
     ToProto(states, request.mutable_states());
-    for (int i = 0; i < static_cast<int>(rewards.size()); ++i) {
+    for (int j = 0; j < rewards.size(); ++j) {
       pb::ClientRewards* c = request.add_clients();
-      c->set_uav_id(i);
-      ToProto(rewards[i], c->mutable_rewards());
+      c->set_uav_id(rewards.ids[j]);
+      ToProto(rewards.values[j], c->mutable_rewards());
     }
     request.set_done(done);
     request.set_interval(interval_);
     pb::ComputeAdvantagesResponse r;
     if (absl::Status s = f_->ComputeAdvantages(request, &r); !s.ok()) return s;
     ++interval_;
-    if (r.clients_size() != static_cast<int>(rewards.size())) {
+    if (r.clients_size() != rewards.size()) {
       return absl::InternalError(absl::StrCat("federation: ComputeAdvantages returned ",
                                               r.clients_size(), " clients for ", rewards.size()));
     }
     experiment::AdvantageSummary out;
     out.advantages.resize(rewards.size());
-    for (int i = 0; i < r.clients_size(); ++i) {
-      if (absl::Status s = Take(FromProto(r.clients(i).advantages(), "advantages",
-                                          static_cast<int>(rewards[i].rows()), env::kNumObjectives),
-                                "federation", &out.advantages[i]);
+    for (int j = 0; j < r.clients_size(); ++j) {
+      if (r.clients(j).uav_id() != rewards.ids[j]) {
+        return absl::InternalError(absl::StrCat("federation: ComputeAdvantages returned UAV ",
+                                                r.clients(j).uav_id(), " for ", rewards.ids[j]));
+      }
+      if (absl::Status s = Take(FromProto(r.clients(j).advantages(), "advantages",
+                                          static_cast<int>(rewards.values[j].rows()),
+                                          env::kNumObjectives),
+                                "federation", &out.advantages[j]);
           !s.ok()) {
         return s;
       }
@@ -385,15 +539,16 @@ class RemotePorts::Server final : public experiment::ServerPort {
   }
 
   absl::StatusOr<experiment::TaskEndSummary> EndTask(
-      const std::string& task, const std::vector<align::DiagonalFisher>& fishers) override {
+      const std::string& task,
+      const experiment::PerAgent<align::DiagonalFisher>& fishers) override {
     pb::EndTaskRequest request;
     request.set_task(task);
     request.set_interval(interval_);
-    for (int i = 0; i < static_cast<int>(fishers.size()); ++i) {
+    for (int j = 0; j < fishers.size(); ++j) {
       pb::ClientFisher* c = request.add_fishers();
-      c->set_uav_id(i);
-      ToProto(fishers[i].sum_sq(), c->mutable_sum_sq());
-      c->set_count(fishers[i].count());
+      c->set_uav_id(fishers.ids[j]);
+      ToProto(fishers.values[j].sum_sq(), c->mutable_sum_sq());
+      c->set_count(fishers.values[j].count());
     }
     pb::EndTaskResponse r;
     if (absl::Status s = f_->EndTask(request, &r); !s.ok()) return s;
@@ -411,6 +566,26 @@ class RemotePorts::Server final : public experiment::ServerPort {
     pb::CheckpointResponse r;
     if (absl::Status s = f_->Checkpoint(pb::CheckpointRequest(), &r); !s.ok()) return s;
     return std::move(*r.mutable_state());
+  }
+
+  absl::StatusOr<nn::Vector> Join(int id) override {
+    pb::JoinRequest request;
+    request.set_uav_id(id);
+    pb::JoinResponse r;
+    if (absl::Status s = f_->Join(request, &r); !s.ok()) return s;
+    nn::Vector actor;
+    if (absl::Status s = Take(FromProto(r.actor_params(), "actor_params"), "federation", &actor);
+        !s.ok()) {
+      return s;
+    }
+    return actor;
+  }
+
+  // Resume: the federation was restored to a state whose counters are these; the ids go on
+  // from them (no lost and no doubled round).
+  void ContinueFrom(int64_t interval, int64_t round) {
+    interval_ = interval;
+    round_ = round;
   }
 
  private:
@@ -448,13 +623,20 @@ class RemotePorts::Planner final : public baselines::CentralPlanner {
     if (!f_->GetStatus(pb::GetFederationStatusRequest(), &status).ok()) return 0;
     return status.maddpg_updates();
   }
-  // Resume (core/experiment/resume.h) is embedded-only: the federation's random stream is not
-  // carried by its Checkpoint RPC.
+  // The planner's resume state with its random stream (CheckpointRequest.resume).
   absl::StatusOr<std::string> SaveState() const override {
-    return absl::UnimplementedError("resume state: only the embedded mode saves one");
+    pb::CheckpointRequest request;
+    request.set_resume(true);
+    pb::CheckpointResponse r;
+    if (absl::Status s = f_->Checkpoint(request, &r); !s.ok()) return s;
+    return std::move(*r.mutable_state());
   }
-  absl::Status RestoreState(std::string_view) override {
-    return absl::UnimplementedError("resume: only the embedded mode resumes");
+  absl::Status RestoreState(std::string_view data) override {
+    pb::RestoreRequest request;
+    request.set_state(std::string(data));
+    request.set_resume(true);
+    pb::RestoreResponse r;
+    return f_->Restore(request, &r);
   }
 
  private:
@@ -514,6 +696,8 @@ absl::StatusOr<std::unique_ptr<RemotePorts>> RemotePorts::Configure(
         o.chain.total_episodes(), " and ", o.env.horizon));
   }
   std::unique_ptr<RemotePorts> p(new RemotePorts());
+  p->federation_ = services.federation;
+  p->num_learners_ = static_cast<int>(services.learners.size());
   p->env_ = std::make_unique<Env>(services.env, dims.num_uavs(), dims.obs_dim(), dims.state_dim());
   p->ports_.env = p->env_.get();
   if (!experiment::UsesAgents(*method)) {
@@ -543,11 +727,47 @@ absl::StatusOr<std::unique_ptr<RemotePorts>> RemotePorts::Configure(
       !s.ok()) {
     return s;
   }
-  p->agents_ = std::make_unique<Agents>(services.learners, p->env_.get());
+  p->agents_ = std::make_unique<Agents>(
+      services.learners, p->env_.get(), services.env,
+      Agents::Rejoining{.yaml = yaml, .env_address = services.env_address,
+                        .ready = services.learner_ready});
   p->server_ = std::make_unique<Server>(services.federation);
   p->ports_.agents = p->agents_.get();
   p->ports_.server = p->server_.get();
   return p;
+}
+
+absl::StatusOr<std::string> RemotePorts::SaveState(const std::vector<bool>& present) const {
+  experiment::ComponentStates c;
+  if (planner_ != nullptr) {
+    absl::StatusOr<std::string> p = planner_->SaveState();
+    if (!p.ok()) return p.status();
+    c.planner = true;
+    c.planner_state = *std::move(p);
+    return experiment::SerializeComponents(c);
+  }
+  absl::StatusOr<std::string> server = server_->Checkpoint();
+  if (!server.ok()) return server.status();
+  c.server = *std::move(server);
+  absl::StatusOr<std::vector<std::string>> agents = agents_->SaveStates(present);
+  if (!agents.ok()) return agents.status();
+  c.agents = *std::move(agents);
+  return experiment::SerializeComponents(c);
+}
+
+absl::Status RemotePorts::RestoreState(std::string_view data) {
+  const int num_agents = planner_ != nullptr ? 0 : static_cast<int>(num_learners_);
+  absl::StatusOr<experiment::ComponentStates> c = experiment::ParseComponents(data, num_agents);
+  if (!c.ok()) return c.status();
+  if (planner_ != nullptr) return planner_->RestoreState(c->planner_state);
+  pb::RestoreRequest request;
+  request.set_state(c->server);
+  pb::RestoreResponse restored;
+  if (absl::Status s = federation_->Restore(request, &restored); !s.ok()) return s;
+  server_->ContinueFrom(restored.interval(), restored.round());
+  absl::StatusOr<nn::Vector> actor = server_->Join(0);
+  if (!actor.ok()) return actor.status();
+  return agents_->RestoreStates(c->agents, *actor);
 }
 
 }  // namespace scfl::services

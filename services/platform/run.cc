@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -21,6 +22,7 @@
 #include "core/experiment/evaluation.h"
 #include "core/experiment/method.h"
 #include "core/experiment/results.h"
+#include "core/experiment/roster.h"
 #include "services/common/convert.h"
 #include "services/common/metrics.h"
 #include "services/common/server.h"
@@ -79,7 +81,7 @@ constexpr std::chrono::milliseconds kRemoteWait{30'000};
 
 // Connects the clients to services already running at the given addresses.
 absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, const ChannelConfig& config,
-                           Distributed* d) {
+                           const ClientTimeouts& learner_timeouts, Distributed* d) {
   if (o.env_address.empty() || o.federation_address.empty()) {
     return absl::InvalidArgumentError("remote mode needs --env-address and --federation-address");
   }
@@ -101,8 +103,8 @@ absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, const Cha
     absl::StatusOr<std::shared_ptr<grpc::Channel>> l =
         Connect(name, o.learner_addresses[i], config, kRemoteWait);
     if (!l.ok()) return l.status();
-    d->learners.push_back(
-        std::make_unique<LearnerClient>(*l, name + " at " + o.learner_addresses[i]));
+    d->learners.push_back(std::make_unique<LearnerClient>(
+        *l, name + " at " + o.learner_addresses[i], learner_timeouts));
   }
   return absl::OkStatus();
 }
@@ -111,7 +113,7 @@ absl::Status ConnectRemote(const PlatformOptions& o, int num_learners, const Cha
 // token table; each learner its own token) or, when creds is null, plaintext (--insecure).
 absl::Status StartDistributed(const std::string& bin_dir, int num_learners,
                               const DevCredentials* creds, const ChannelConfig& config,
-                              Distributed* d) {
+                              const ClientTimeouts& learner_timeouts, Distributed* d) {
   std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--metrics-port", "0",
                                    "--max-message-bytes",
                                    std::to_string(config.limits.max_message_bytes)};
@@ -149,7 +151,7 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners,
     } else if (k == 1) {
       d->federation = std::make_unique<FederationClient>(*channel, name);
     } else {
-      d->learners.push_back(std::make_unique<LearnerClient>(*channel, name));
+      d->learners.push_back(std::make_unique<LearnerClient>(*channel, name, learner_timeouts));
     }
   }
   return absl::OkStatus();
@@ -228,6 +230,13 @@ class TimedEnv final : public experiment::EnvPort {
 
 namespace {
 
+// A config text as the resolved config this build reads it as (ToYaml of its parse; "" when it
+// does not parse): a run folder written before a key existed resumes with that key's default.
+std::string Resolved(const std::string& yaml) {
+  absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml);
+  return c.ok() ? experiment::ToYaml(*c) : "";
+}
+
 // The folder's config.yaml, or "" when it has none.
 std::string ReadText(const std::string& path, bool* ok) {
   std::ifstream in(path, std::ios::binary);
@@ -249,10 +258,6 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   if (resuming && !options.out_dir.empty() && options.out_dir != options.resume_dir) {
     err << "scfl run: --resume " << options.resume_dir << " continues that folder; --out "
         << options.out_dir << " names another\n";
-    return 2;
-  }
-  if (resuming && options.mode != RunMode::kEmbedded) {
-    err << "scfl run: --resume: only the embedded mode resumes (docs/reliability.md)\n";
     return 2;
   }
   std::string folder_yaml;
@@ -302,7 +307,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   // The run folder: a run in it is never replaced or mixed with another silently.
   std::optional<experiment::ResumeState> resume;
   if (resuming) {
-    if (yaml != folder_yaml) {
+    if (yaml != Resolved(folder_yaml)) {
       err << "scfl run: --resume " << dir
           << ": the config given differs from the run's config.yaml (a resumed run continues "
              "with its own config: drop --config and --set)\n";
@@ -316,7 +321,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
         err << "scfl run: --resume " << dir << ": " << state.status().message() << "\n";
         return 2;
       }
-      if (state->config_yaml != yaml) {
+      if (Resolved(state->config_yaml) != yaml) {
         err << "scfl run: --resume " << dir
             << ": its resume state was written with another config than its config.yaml\n";
         return 2;
@@ -388,10 +393,15 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     ports.env = timed_env.get();
   } else {
     const std::string bin_dir = options.bin_dir.empty() ? ExecutableDir() : options.bin_dir;
-    const absl::Status s = options.mode == RunMode::kRemote
-                               ? ConnectRemote(options, agents ? n : 0, channel, &distributed)
-                               : StartDistributed(bin_dir, agents ? n : 0, creds.get(), channel,
-                                                  &distributed);
+    // Quorum and rejoin: a learner has federation.learner_deadline_s to answer each call.
+    ClientTimeouts learner_timeouts;
+    learner_timeouts.call = std::chrono::milliseconds(
+        static_cast<int64_t>(config->federation.learner_deadline_s * 1000));
+    const absl::Status s =
+        options.mode == RunMode::kRemote
+            ? ConnectRemote(options, agents ? n : 0, channel, learner_timeouts, &distributed)
+            : StartDistributed(bin_dir, agents ? n : 0, creds.get(), channel, learner_timeouts,
+                               &distributed);
     if (!s.ok()) {
       err << "scfl run: starting the services: " << s.message() << distributed.Casualties()
           << "\n";
@@ -408,6 +418,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     for (auto& l : distributed.learners) set.learners.push_back(l.get());
     set.env_address = options.mode == RunMode::kRemote ? options.env_address
                                                         : distributed.processes[0]->address();
+    set.learner_ready = [&distributed](int i) { return distributed.learners[i]->Ready(); };
     absl::StatusOr<std::unique_ptr<RemotePorts>> r = RemotePorts::Configure(*config, yaml, set);
     if (!r.ok()) {
       err << "scfl run: configuring the services: " << r.status().message()
@@ -415,6 +426,13 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
       return 1;
     }
     remote = *std::move(r);
+    if (resume.has_value()) {
+      if (absl::Status s = remote->RestoreState(resume->components); !s.ok()) {
+        err << "scfl run: --resume " << dir << ": restoring the services: " << s.message()
+            << distributed.Casualties() << "\n";
+        return s.code() == absl::StatusCode::kInvalidArgument ? 2 : 1;
+      }
+    }
     ports = remote->ports();
   }
 
@@ -428,6 +446,11 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     return 2;
   }
   metrics.SetRun(folder->dir());
+  // Quorum and rejoin: which learners take part (the loop's on_membership below).
+  std::vector<bool> present(agents ? n : 0, true);
+  if (remote != nullptr && agents) {
+    metrics.StartLearners(config->method, n, experiment::QuorumOf(config->run));
+  }
   const experiment::LoopStart start_at =
       resume.has_value() ? experiment::LoopStart{resume->next_episode, resume->steps_done}
                          : experiment::LoopStart{};
@@ -442,6 +465,10 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   const Clock::time_point start = Clock::now();
   Clock::time_point episode_start = start;
   int64_t episode_steps = 0;
+  // Quorum and rejoin: drop-outs and rejoins seen, and the first episode the folder can resume
+  // from (its last resume state; -1: none yet).
+  int dropouts = 0, rejoins = 0;
+  int resumable_from = resume.has_value() ? resume->next_episode : -1;
   experiment::LoopHooks hooks;
   hooks.on_step = [&](int, int) {
     ++steps;
@@ -462,19 +489,38 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     // logs synced first, so the lengths it records are on disk (core/experiment/resume.h).
     const int every = config->checkpoint.every_episodes;
     const int next = row.episode + 1;
-    if (embedded == nullptr || every == 0 || (next % every != 0 && next != total)) {
-      return absl::OkStatus();
-    }
+    if (every == 0 || (next % every != 0 && next != total)) return absl::OkStatus();
     if (absl::Status s = folder->Sync(); !s.ok()) return s;
-    absl::StatusOr<std::string> components = embedded->SaveState();
-    if (!components.ok()) return components.status();
+    absl::StatusOr<std::string> components =
+        embedded != nullptr ? embedded->SaveState() : remote->SaveState(present);
+    if (!components.ok()) {
+      return absl::Status(components.status().code(),
+                          absl::StrCat("resume state: ", components.status().message()));
+    }
     experiment::ResumeState state{.next_episode = next,
                                   .steps_done = start_at.steps_done + steps,
                                   .logs = folder->lengths(),
                                   .config_yaml = yaml,
                                   .components = *std::move(components)};
-    return WriteFileAtomically(folder->dir() + "/" + experiment::kResumeStateFile,
-                               experiment::SerializeResumeState(state));
+    if (absl::Status s = WriteFileAtomically(folder->dir() + "/" + experiment::kResumeStateFile,
+                                             experiment::SerializeResumeState(state));
+        !s.ok()) {
+      return s;
+    }
+    resumable_from = next;
+    return absl::OkStatus();
+  };
+  hooks.on_membership = [&](const experiment::MembershipEvent& e) {
+    present[e.id] = e.joined;
+    (e.joined ? rejoins : dropouts) += 1;
+    if (remote != nullptr) metrics.RecordMembership(config->method, e.id, e.joined, e.present);
+    progress.Note(
+        e.joined ? absl::StrFormat("quorum: learner %d rejoined in episode %d; %d of %d present",
+                                   e.id, e.episode, e.present, n)
+                 : absl::StrFormat(
+                       "quorum: learner %d dropped out in episode %d (%s: %s); %d of %d present, "
+                       "quorum %d",
+                       e.id, e.episode, e.call, e.why.message(), e.present, n, e.quorum));
   };
   hooks.on_round = [&](int episode, const std::string& phase,
                        const experiment::RoundSummary& r) -> absl::Status {
@@ -530,6 +576,20 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   const absl::Status s = experiment::RunLoop(config->run, *method, ports, hooks, start_at);
   progress.Finish();
   const double secs = std::chrono::duration<double>(Clock::now() - start).count();
+  if (experiment::IsQuorumLost(s)) {
+    const char* mode = options.mode == RunMode::kRemote ? " --mode remote" : " --mode distributed";
+    err << "scfl run: stopped: " << s.message() << distributed.Casualties() << "\n";
+    if (resumable_from >= 0) {
+      err << "scfl run: " << dir << " can be resumed from episode " << resumable_from
+          << " (checkpoints/resume.state): scfl run --resume " << dir << mode
+          << (options.mode == RunMode::kRemote ? " (with the same addresses and credentials)" : "")
+          << "\n";
+    } else {
+      err << "scfl run: " << dir << " has no resume state yet (checkpoint.every_episodes): scfl "
+          << "run --resume " << dir << mode << " starts it again from its first episode\n";
+    }
+    return kExitQuorumLost;
+  }
   if (!s.ok()) {
     err << "scfl run: failed: " << s.message() << distributed.Casualties() << "\n";
     return 1;
@@ -541,6 +601,12 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
                                                             : "distributed")
       << "results: " << folder->dir()
       << " (config.yaml, run.json, episodes.csv, rounds.jsonl, evaluations.csv, checkpoints/)\n";
+  if (dropouts > 0 || rejoins > 0) {
+    out << absl::StrFormat("quorum: %d drop-out(s), %d rejoin(s); %d of %d learners present at the "
+                           "end (quorum %d)\n",
+                           dropouts, rejoins, static_cast<int>(std::count(present.begin(), present.end(), true)), n,
+                           experiment::QuorumOf(config->run));
+  }
   progress.PrintSummary(out);
   return 0;
 }

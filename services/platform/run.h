@@ -30,7 +30,7 @@ struct PlatformOptions {
   // A folder that already holds a run is refused unless one of these is given:
   bool overwrite = false;               // --overwrite: replace the run in out_dir
   std::string resume_dir;               // --resume DIR: continue the run in DIR from its last
-                                        // resume state (embedded mode; core/experiment/resume.h)
+                                        // resume state (any mode; core/experiment/resume.h)
   RunMode mode = RunMode::kEmbedded;
   int metrics_port = -1;                // -1: no exposer; 0: a free port
   std::string metrics_host = "127.0.0.1";  // the exposer's address (0.0.0.0 in a container)
@@ -48,12 +48,17 @@ struct PlatformOptions {
   int64_t max_message_bytes = 0;  // 0: MaxMessageBytes of the config (channel_options.h)
 };
 
+// The exit code of a run stopped because fewer than federation.quorum learners answered
+// (docs/reliability.md, "Quorum and rejoin"); it can be resumed (--resume).
+inline constexpr int kExitQuorumLost = 3;
+
 // Runs and returns the process exit code: 0 done, 2 a refused config or option (one line naming
 // the key on `err`, nothing started and nothing written: an --out that holds a run without
 // --overwrite / --resume, a busy --metrics-port, a config that does not fit in memory, a --resume
 // whose folder holds no run or whose config differs), 1 a failure during the run (what failed on
-// `err`; starting or configuring the services included, before the run folder is written). `out`
-// gets where the results are.
+// `err`; starting or configuring the services included, before the run folder is written),
+// kExitQuorumLost (3) a run stopped below its quorum (how many answered against the quorum, and
+// the --resume that continues it, on `err`). `out` gets where the results are.
 int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream& err);
 
 }  // namespace scfl::services

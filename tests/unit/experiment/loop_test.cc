@@ -171,43 +171,57 @@ TEST(LoopTest, RefusesPortsThatDoNotFitTheMethod) {
 class RecordingAgents final : public AgentsPort {
  public:
   explicit RecordingAgents(AgentsPort* agents) : a_(agents) {}
-  absl::Status Rollout(EnvPort& env, int t, int max_steps,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step) override {
+  absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
+                       const std::function<absl::Status(const env::StepResult&)>& on_step,
+                       Dropouts* dropped) override {
     int steps = 0;
-    absl::Status s = a_->Rollout(env, t, max_steps, [&](const env::StepResult& r) {
-      ++steps;
-      return on_step(r);
-    });
+    absl::Status s = a_->Rollout(
+        env, t, max_steps, ids,
+        [&](const env::StepResult& r) {
+          ++steps;
+          return on_step(r);
+        },
+        dropped);
     log_.push_back(absl::StrCat("rollout ", t, "+", max_steps, ": ", steps));
     return s;
   }
-  absl::StatusOr<std::vector<align::RewardStats>> RewardStats() override {
+  absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
+                                                           Dropouts* dropped) override {
     log_.push_back("stats");
-    return a_->RewardStats();
+    return a_->RewardStats(ids, dropped);
   }
-  absl::StatusOr<std::vector<nn::Matrix>> Normalise(const align::RewardStats& global) override {
+  absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
+                                                 const align::RewardStats& global,
+                                                 Dropouts* dropped) override {
     log_.push_back("normalise");
-    return a_->Normalise(global);
+    return a_->Normalise(ids, global, dropped);
   }
-  absl::StatusOr<int> SetAdvantages(const std::vector<nn::Matrix>& advantages,
-                                    const rl::RoundSchedule& schedule, int minibatch) override {
+  absl::StatusOr<int> SetAdvantages(const PerAgent<nn::Matrix>& advantages,
+                                    const rl::RoundSchedule& schedule, int minibatch,
+                                    Dropouts* dropped) override {
     log_.push_back("advantages");
-    return a_->SetAdvantages(advantages, schedule, minibatch);
+    return a_->SetAdvantages(advantages, schedule, minibatch, dropped);
   }
-  absl::Status ComputeUpdates(int epoch, int batch, const nn::Vector* actor,
-                              std::vector<align::ClientUpdate>* uploads,
-                              std::vector<LocalDiagnostics>* diagnostics) override {
+  absl::Status ComputeUpdates(const std::vector<int>& ids, int epoch, int batch,
+                              const nn::Vector* actor, std::vector<align::ClientUpdate>* uploads,
+                              std::vector<LocalDiagnostics>* diagnostics,
+                              Dropouts* dropped) override {
     log_.push_back(absl::StrCat("update ", epoch, ".", batch, actor != nullptr ? " +actor" : ""));
-    return a_->ComputeUpdates(epoch, batch, actor, uploads, diagnostics);
+    return a_->ComputeUpdates(ids, epoch, batch, actor, uploads, diagnostics, dropped);
   }
-  absl::StatusOr<std::vector<align::DiagonalFisher>> Fishers(const nn::Vector* actor) override {
+  absl::StatusOr<PerAgent<align::DiagonalFisher>> Fishers(const std::vector<int>& ids,
+                                                          const nn::Vector* actor,
+                                                          Dropouts* dropped) override {
     log_.push_back(actor != nullptr ? "fishers +actor" : "fishers");
-    return a_->Fishers(actor);
+    return a_->Fishers(ids, actor, dropped);
   }
-  absl::Status EndInterval(const nn::Vector* actor) override {
+  absl::Status EndInterval(const std::vector<int>& ids, const nn::Vector* actor,
+                           Dropouts* dropped) override {
     log_.push_back(actor != nullptr ? "end +actor" : "end");
-    return a_->EndInterval(actor);
+    return a_->EndInterval(ids, actor, dropped);
   }
+  bool MayRejoin(int id) override { return a_->MayRejoin(id); }
+  absl::Status Rejoin(int id, const nn::Vector& actor) override { return a_->Rejoin(id, actor); }
   const std::vector<std::string>& log() const { return log_; }
 
  private:
