@@ -563,5 +563,37 @@ TEST(ConfigCheckpointTest, EveryEpisodesDefaultsToOneAndIsChecked) {
   EXPECT_THAT(ToYaml(ParseOrDie("checkpoint: {every_episodes: 3}\n")), HasSubstr("every_episodes: 3"));
 }
 
+// Quorum and rejoin: federation.quorum defaults to every UAV (and follows env.num_uavs), is checked
+// against [1, env.num_uavs]; federation.learner_deadline_s against (0, 3600]. Refusals name the key.
+TEST(ConfigFederationTest, QuorumDefaultsToEveryUavAndIsChecked) {
+  EXPECT_EQ(ParseOrDie("").run.quorum, 4);
+  EXPECT_EQ(ParseOrDie("").federation.learner_deadline_s, 30);
+  const std::string two = "env: {num_uavs: 2, initial_xy: [[600, 700], [1400, 1300]]}\n";
+  EXPECT_EQ(ParseOrDie(two).run.quorum, 2);
+  EXPECT_EQ(ParseOrDie(two + "federation: {quorum: 1}\n").run.quorum, 1);
+  EXPECT_EQ(ParseOrDie("", {"federation.quorum=3", "federation.learner_deadline_s=2.5"}).run.quorum,
+            3);
+  EXPECT_EQ(ParseOrDie("federation: {learner_deadline_s: 2.5}\n").federation.learner_deadline_s,
+            2.5);
+  EXPECT_EQ(ErrorOf(two + "federation: {quorum: 3}\n"),
+            "federation.quorum: must be in [1, env.num_uavs] = [1, 2] (got 3)");
+  EXPECT_EQ(ErrorOf("federation: {quorum: 0}\n"), "federation.quorum: must be in [1, 64] (got 0)");
+  EXPECT_THAT(ErrorOf("federation: {quorum: 2.5}\n"), StartsWith("federation.quorum: "));
+  EXPECT_THAT(ErrorOf("federation: {quorum: all}\n"), StartsWith("federation.quorum: "));
+  EXPECT_EQ(ErrorOf("federation: {learner_deadline_s: 0}\n"),
+            "federation.learner_deadline_s: must be in (0, 3600] (got 0)");
+  EXPECT_THAT(ErrorOf("federation: {learner_deadline_s: 4000}\n"),
+              StartsWith("federation.learner_deadline_s: must be in (0, 3600]"));
+  EXPECT_EQ(ErrorOf("federation: {qorum: 2}\n"), "federation.qorum: unknown key");
+  EXPECT_THAT(ErrorOf("", {"federation.quorum=9"}), StartsWith("federation.quorum: "));
+  // Written as the effective value, so the resolved config reads back the same.
+  const RunConfig c = ParseOrDie("federation: {quorum: 3, learner_deadline_s: 7}\n");
+  EXPECT_THAT(ToYaml(c), HasSubstr("federation:\n  quorum: 3\n  learner_deadline_s: 7\n"));
+  EXPECT_EQ(ToYaml(ParseOrDie(ToYaml(c))), ToYaml(c));
+  RunConfig code;  // built in code: quorum 0 is every UAV
+  code.run.quorum = 0;
+  EXPECT_THAT(ToYaml(code), HasSubstr("quorum: 4"));
+}
+
 }  // namespace
 }  // namespace scfl::experiment

@@ -488,6 +488,69 @@ TEST(GbsServerTest, ComputeAdvantagesReportsTheCriticsExplainedVarianceBeforeThe
   EXPECT_GT(adv->critic_steps, 0);  // the fit ran after the values were taken
 }
 
+// Quorum and rejoin: the advantages of the agents present are those the full call gives them
+// (values come from the critic before its fit); the fit itself uses their samples only, and the
+// full id list is the old call bit for bit. Bad id lists change nothing.
+TEST(GbsServerTest, ComputeAdvantagesOverTheAgentsPresent) {
+  GbsServerOptions o;
+  o.num_agents = 3;
+  o.obs_dim = 3;
+  o.state_dim = 3;
+  o.num_objectives = kK;
+  o.actor_hidden = {8};
+  o.critic_hidden = {8};
+  o.critic_minibatch = 4;
+  o.seed = 5;
+  auto make = [&] {
+    auto s = GbsServer::Create(o, *FindMethod("scfl"));
+    EXPECT_TRUE(s.ok()) << s.status();
+    return *std::move(s);
+  };
+  constexpr int kT = 5;
+  Rng rng(23);
+  nn::Matrix states(o.state_dim, kT + 1);
+  for (Eigen::Index j = 0; j < states.size(); ++j) states.data()[j] = rng.Normal();
+  std::vector<nn::Matrix> rewards;
+  for (int i = 0; i < o.num_agents; ++i) {
+    nn::Matrix r(kT, kK);
+    for (Eigen::Index j = 0; j < r.size(); ++j) r.data()[j] = rng.Normal();
+    rewards.push_back(r);
+  }
+  GbsServer full = make(), all_ids = make(), subset = make();
+  auto a = full.ComputeAdvantages(states, rewards, false);
+  auto b = all_ids.ComputeAdvantages(states, {0, 1, 2}, rewards, false);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(full.Save(), all_ids.Save());  // the same fit, bit for bit
+  for (int i = 0; i < 3; ++i) EXPECT_EQ(a->advantages[i], b->advantages[i]);
+  auto c = subset.ComputeAdvantages(states, {0, 2}, {rewards[0], rewards[2]}, false);
+  ASSERT_TRUE(c.ok()) << c.status();
+  ASSERT_EQ(c->advantages.size(), 2u);
+  EXPECT_EQ(c->advantages[0], a->advantages[0]);
+  EXPECT_EQ(c->advantages[1], a->advantages[2]);
+  EXPECT_NE(subset.Save(), full.Save());  // fitted on 2 T samples, not 3 T
+  EXPECT_EQ(subset.num_intervals(), 1);
+
+  GbsServer fresh = make();
+  const std::string before = fresh.Save();
+  const struct {
+    std::vector<int> ids;
+    int rewards;
+    const char* message;
+  } bad[] = {{{}, 0, "ids is empty"},
+             {{1, 0}, 2, "ids[1] = 0"},
+             {{0, 0}, 2, "ids[1] = 0"},
+             {{0, 3}, 2, "ids[1] = 3"},
+             {{-1}, 1, "ids[0] = -1"},
+             {{0, 1}, 1, "rewards has 1 agents for 2 ids"}};
+  for (const auto& x : bad) {
+    std::vector<nn::Matrix> r(rewards.begin(), rewards.begin() + x.rewards);
+    auto s = fresh.ComputeAdvantages(states, x.ids, r, false);
+    EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument) << x.message;
+    EXPECT_THAT(std::string(s.status().message()), ::testing::HasSubstr(x.message));
+  }
+  EXPECT_EQ(fresh.Save(), before);
+}
+
 TEST(GbsServerTest, MethodsWithoutStage3StoreNoAnchorAndEwcConsolidates) {
   TinySystem no_t("scfl_no_temporal");
   const auto adv = no_t.Boundary(no_t.RunInterval());
