@@ -493,6 +493,17 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     if (absl::Status s = folder->Sync(); !s.ok()) return s;
     absl::StatusOr<std::string> components =
         embedded != nullptr ? embedded->SaveState() : remote->SaveState(present);
+    if (!components.ok() && remote != nullptr) {
+      // A learner (or the federation) that died since its last call: the loop's next call finds
+      // it (a drop-out, or the run's failure). The last complete resume state stays.
+      progress.Note(absl::StrCat(
+          "resume state after episode ", row.episode, " not written (",
+          components.status().message(), "); ",
+          resumable_from >= 0 ? absl::StrCat("the one to resume from episode ", resumable_from,
+                                             " stays")
+                              : std::string("there is none yet")));
+      return absl::OkStatus();
+    }
     if (!components.ok()) {
       return absl::Status(components.status().code(),
                           absl::StrCat("resume state: ", components.status().message()));

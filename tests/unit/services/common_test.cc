@@ -404,6 +404,10 @@ void RecordOneOfEverything(Metrics* m) {
   m->RecordEnvStep(2e-3);
   m->RecordRpc("EnvService", "Step", 1e-4, absl::StatusCode::kOk);
   m->RecordRpc("EnvService", "Step", 2e-4, absl::StatusCode::kInvalidArgument);
+  m->StartLearners("scfl", 3, 2);
+  m->RecordMembership("scfl", 2, false, 2);
+  m->RecordMembership("scfl", 2, true, 3);
+  m->RecordMembership("scfl", 2, false, 2);
 }
 
 TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
@@ -428,7 +432,8 @@ TEST(Metrics, EveryFamilyIsRegisteredWithHelpAndPassesPromtool) {
         "scfl_critic_value_loss", "scfl_critic_explained_variance",
         "scfl_anchor_memory_size", "scfl_ewc_tasks",
         "scfl_task_ends_total", "scfl_env_steps_total", "scfl_env_step_duration_seconds",
-        "scfl_rpc_duration_seconds", "scfl_rpc_errors_total"}) {
+        "scfl_rpc_duration_seconds", "scfl_rpc_errors_total", "scfl_learner_dropouts_total",
+        "scfl_learner_rejoins_total", "scfl_learners_present", "scfl_learners_quorum"}) {
     EXPECT_THAT(text, HasSubstr(std::string("# HELP ") + family + " ")) << family;
     EXPECT_THAT(text, HasSubstr(std::string("# TYPE ") + family + " ")) << family;
   }
@@ -488,6 +493,14 @@ TEST(Metrics, RecordedValuesAppearInTheExposition) {
   EXPECT_THAT(text,
               HasSubstr("scfl_critic_explained_variance{method=\"scfl\",objective=\"qos\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_anchor_memory_size{method=\"scfl\"} 1"));
+  // Quorum and rejoin: every UAV's counters from the start, at 0 until it drops out.
+  const std::string uav = "{method=\"scfl\",run=\"scfl-seed1\",uav=\"";
+  EXPECT_THAT(text, HasSubstr("scfl_learner_dropouts_total" + uav + "0\"} 0"));
+  EXPECT_THAT(text, HasSubstr("scfl_learner_dropouts_total" + uav + "2\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_learner_rejoins_total" + uav + "1\"} 0"));
+  EXPECT_THAT(text, HasSubstr("scfl_learner_rejoins_total" + uav + "2\"} 1"));
+  EXPECT_THAT(text, HasSubstr("scfl_learners_present{method=\"scfl\",run=\"scfl-seed1\"} 2"));
+  EXPECT_THAT(text, HasSubstr("scfl_learners_quorum{method=\"scfl\",run=\"scfl-seed1\"} 2"));
   EXPECT_THAT(text, HasSubstr("scfl_ewc_tasks{method=\"scfl\"} 0"));
   EXPECT_THAT(text, HasSubstr("scfl_task_ends_total{method=\"scfl\"} 1"));
   EXPECT_THAT(text, HasSubstr("scfl_env_steps_total 2"));

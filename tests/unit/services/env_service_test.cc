@@ -339,6 +339,141 @@ TEST_F(EnvServiceTest, AMissingUavTimesOutNamingItAndNothingIsApplied) {
   EXPECT_EQ(full.SerializeAsString(), expected.SerializeAsString());
 }
 
+// Quorum and rejoin: an absent UAV takes the hover action, its own actions are refused, and the
+// barrier steps with the present UAVs' actions: the step equals one where it sent the hover.
+TEST_F(EnvServiceTest, AbsentUavsHoverAndTheBarrierStepsWithThePresentOnes) {
+  const int n = dims_.num_uavs();
+  ASSERT_EQ(n, 4);
+  ASSERT_TRUE(Reset(0).ok());
+  pb::SetAbsentRequest absent;
+  absent.add_uav_ids(1);
+  pb::SetAbsentResponse set;
+  ASSERT_TRUE(service_.SetAbsent(absent, &set).ok());
+  EXPECT_EQ(set.t(), 0);
+  EXPECT_FALSE(set.step_taken());
+  pb::StepResponse r;
+  absl::Status refused = service_.Step(OneAction(0, 1, 3), &r);
+  EXPECT_EQ(refused.code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_THAT(std::string(refused.message()), HasSubstr("actions[0].uav_id: UAV 1 is absent"));
+  std::vector<int> actions = ActionsAt(0, n);
+  pb::StepRequest present;
+  present.set_t(0);
+  for (int i : {0, 2, 3}) {
+    pb::UavAction* a = present.add_actions();
+    a->set_uav_id(i);
+    a->set_action(actions[i]);
+  }
+  pb::StepResponse got;
+  ASSERT_TRUE(service_.Step(present, &got).ok());
+  EXPECT_EQ(got.t(), 1);
+  // The same step in a second env, every UAV submitting, UAV 1 the hover action.
+  EnvService other(nullptr);
+  pb::ConfigureEnvRequest req;
+  req.mutable_config()->set_yaml(yaml_);
+  pb::ConfigureEnvResponse d;
+  ASSERT_TRUE(other.Configure(req, &d).ok());
+  pb::ResetResponse reset;
+  ASSERT_TRUE(other.Reset(pb::ResetRequest(), &reset).ok());
+  actions[1] = env::kHoverAction;
+  pb::StepResponse want;
+  ASSERT_TRUE(other.Step(AllActions(0, actions), &want).ok());
+  EXPECT_EQ(got.SerializeAsString(), want.SerializeAsString());
+  // Present again: its actions count, every UAV must submit.
+  ASSERT_TRUE(service_.SetAbsent(pb::SetAbsentRequest(), &set).ok());
+  ASSERT_TRUE(service_.Step(AllActions(1, ActionsAt(1, n)), &got).ok());
+  EXPECT_EQ(got.t(), 2);
+  // Reset keeps the absent set, Configure clears it.
+  ASSERT_TRUE(service_.SetAbsent(absent, &set).ok());
+  ASSERT_TRUE(Reset(1).ok());
+  EXPECT_EQ(service_.Step(OneAction(0, 1, 3), &r).code(), absl::StatusCode::kFailedPrecondition);
+  ASSERT_TRUE(service_.Configure(req, &d).ok());
+  ASSERT_TRUE(Reset(0).ok());
+  ASSERT_TRUE(service_.Step(AllActions(0, ActionsAt(0, n)), &got).ok());
+}
+
+// A step waiting for a UAV that is then marked absent is taken (its UAV hovering), whichever of
+// the two calls comes first.
+TEST_F(EnvServiceTest, MarkingTheMissingUavAbsentCompletesTheWaitingStep) {
+  const int n = dims_.num_uavs();
+  ASSERT_TRUE(Reset(0).ok());
+  std::vector<int> actions = ActionsAt(0, n);
+  pb::StepRequest partial;
+  partial.set_t(0);
+  for (int i = 0; i < n - 1; ++i) {
+    pb::UavAction* a = partial.add_actions();
+    a->set_uav_id(i);
+    a->set_action(actions[i]);
+  }
+  absl::Status waited;
+  pb::StepResponse got;
+  std::thread waiter([&] { waited = service_.Step(partial, &got); });
+  pb::SetAbsentRequest absent;
+  absent.add_uav_ids(n - 1);
+  pb::SetAbsentResponse set;
+  ASSERT_TRUE(service_.SetAbsent(absent, &set).ok());
+  waiter.join();
+  ASSERT_TRUE(waited.ok()) << waited;
+  EXPECT_EQ(CurrentT(), 1);
+  ASSERT_TRUE(service_.SetAbsent(pb::SetAbsentRequest(), &set).ok());
+  ASSERT_TRUE(Reset(0).ok());
+  actions[n - 1] = env::kHoverAction;
+  pb::StepResponse want;
+  ASSERT_TRUE(service_.Step(AllActions(0, actions), &want).ok());
+  EXPECT_EQ(got.SerializeAsString(), want.SerializeAsString());
+}
+
+TEST_F(EnvServiceTest, BadSetAbsentRequestsAreRefusedNamingTheFieldAndChangeNothing) {
+  EnvService fresh(nullptr);
+  pb::SetAbsentResponse set;
+  EXPECT_EQ(fresh.SetAbsent(pb::SetAbsentRequest(), &set).code(),
+            absl::StatusCode::kFailedPrecondition);
+  ASSERT_TRUE(Reset(0).ok());
+  pb::SetAbsentRequest two;
+  two.add_uav_ids(2);
+  ASSERT_TRUE(service_.SetAbsent(two, &set).ok());
+  const struct {
+    std::vector<int> ids;
+    const char* message;
+  } bad[] = {{{4}, "uav_ids[0]: 4 not in [0, 4)"},
+             {{-1}, "uav_ids[0]: -1 not in [0, 4)"},
+             {{1, 1}, "uav_ids[1]: UAV 1 appears twice in the request"},
+             {{0, 1, 2, 3}, "uav_ids: all 4 UAVs absent; at least one must act"}};
+  for (const auto& b : bad) {
+    pb::SetAbsentRequest r;
+    for (int id : b.ids) r.add_uav_ids(id);
+    const absl::Status s = service_.SetAbsent(r, &set);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << b.message;
+    EXPECT_EQ(s.message(), b.message);
+  }
+  // Still UAV 2 absent, no other.
+  pb::StepResponse r;
+  EXPECT_EQ(service_.Step(OneAction(0, 2, 1), &r).code(), absl::StatusCode::kFailedPrecondition);
+  pb::StepRequest others;
+  others.set_t(0);
+  for (int i : {0, 1, 3}) {
+    pb::UavAction* a = others.add_actions();
+    a->set_uav_id(i);
+    a->set_action(1);
+  }
+  ASSERT_TRUE(service_.Step(others, &r).ok());
+  EXPECT_EQ(r.t(), 1);
+}
+
+// Without --step-timeout the barrier waits twice the run's federation.learner_deadline_s.
+TEST_F(EnvServiceTest, TheBarrierTimeoutDerivesFromTheLearnerDeadline) {
+  EnvService service(nullptr, absl::ZeroDuration());
+  pb::ConfigureEnvRequest req;
+  req.mutable_config()->set_yaml(yaml_ + "\nfederation: {learner_deadline_s: 0.05}\n");
+  pb::ConfigureEnvResponse d;
+  ASSERT_TRUE(service.Configure(req, &d).ok());
+  pb::ResetResponse reset;
+  ASSERT_TRUE(service.Reset(pb::ResetRequest(), &reset).ok());
+  pb::StepResponse r;
+  const absl::Status s = service.Step(OneAction(0, 0, 1), &r);
+  EXPECT_EQ(s.code(), absl::StatusCode::kDeadlineExceeded);
+  EXPECT_THAT(std::string(s.message()), HasSubstr("within 100ms"));
+}
+
 TEST_F(EnvServiceTest, OutOfOrderCallsAreFailedPreconditions) {
   EnvService fresh(nullptr);
   pb::ResetRequest rr;

@@ -8,6 +8,8 @@
 #include "services/federation/federation_service.h"
 
 #include <cmath>
+#include <functional>
+#include <optional>
 #include <limits>
 #include <memory>
 #include <string>
@@ -24,6 +26,8 @@
 #include "core/experiment/embedded.h"
 #include "core/experiment/evaluation.h"
 #include "core/experiment/loop.h"
+#include "core/experiment/resume.h"
+#include "core/experiment/roster.h"
 #include "core/experiment/run_options.h"
 #include "core/experiment/strategy.h"
 #include "core/rl/schedules.h"
@@ -158,23 +162,128 @@ class ForwardingEnv final : public EnvApi {
   EnvApi* env_;
 };
 
+// A learner process that dies (every call UNAVAILABLE, as over a closed socket) at its
+// `kill_at`-th call of `rpc`, and comes back as a fresh process (a new LearnerService) once the
+// driver has asked `away` times whether it is reachable (ServiceSet::learner_ready).
+class MortalLearner final : public LearnerApi {
+ public:
+  using Make = std::function<std::unique_ptr<LearnerService>()>;
+  MortalLearner(Make make, std::string rpc, int kill_at, int away)
+      : make_(std::move(make)), inner_(make_()), rpc_(std::move(rpc)), kill_at_(kill_at),
+        away_(away) {}
+
+  bool Ready() { return !dead_ || ++asked_ >= away_; }
+  bool dead() const { return dead_; }
+  int deaths() const { return deaths_; }
+  LearnerService& inner() { return *inner_; }
+
+  absl::Status Configure(const v1::ConfigureLearnerRequest& r, v1::ConfigureLearnerResponse* o) override {
+    if (dead_ && asked_ >= away_) {  // restarted: a new process, nothing of the old one
+      inner_ = make_();
+      dead_ = false;
+    }
+    return Call("Configure", [&] { return inner_->Configure(r, o); });
+  }
+  absl::Status Act(const v1::ActRequest& r, v1::ActResponse* o) override {
+    return Call("Act", [&] { return inner_->Act(r, o); });
+  }
+  absl::Status RunSteps(const v1::RunStepsRequest& r, v1::RunStepsResponse* o) override {
+    return Call("RunSteps", [&] { return inner_->RunSteps(r, o); });
+  }
+  absl::Status GetRewardStats(const v1::GetRewardStatsRequest& r,
+                              v1::GetRewardStatsResponse* o) override {
+    return Call("GetRewardStats", [&] { return inner_->GetRewardStats(r, o); });
+  }
+  absl::Status NormaliseRewards(const v1::NormaliseRewardsRequest& r,
+                                v1::NormaliseRewardsResponse* o) override {
+    return Call("NormaliseRewards", [&] { return inner_->NormaliseRewards(r, o); });
+  }
+  absl::Status SetAdvantages(const v1::SetAdvantagesRequest& r,
+                             v1::SetAdvantagesResponse* o) override {
+    return Call("SetAdvantages", [&] { return inner_->SetAdvantages(r, o); });
+  }
+  absl::Status ComputeUpdate(const v1::ComputeUpdateRequest& r,
+                             v1::ComputeUpdateResponse* o) override {
+    return Call("ComputeUpdate", [&] { return inner_->ComputeUpdate(r, o); });
+  }
+  absl::Status SetActor(const v1::SetActorRequest& r, v1::SetActorResponse* o) override {
+    return Call("SetActor", [&] { return inner_->SetActor(r, o); });
+  }
+  absl::Status GetFisher(const v1::GetFisherRequest& r, v1::GetFisherResponse* o) override {
+    return Call("GetFisher", [&] { return inner_->GetFisher(r, o); });
+  }
+  absl::Status EndInterval(const v1::EndIntervalRequest& r, v1::EndIntervalResponse* o) override {
+    return Call("EndInterval", [&] { return inner_->EndInterval(r, o); });
+  }
+  absl::Status GetStatus(const v1::GetLearnerStatusRequest& r, v1::LearnerStatus* o) override {
+    return Call("GetStatus", [&] { return inner_->GetStatus(r, o); });
+  }
+  absl::Status SaveState(const v1::SaveLearnerStateRequest& r, v1::LearnerState* o) override {
+    return Call("SaveState", [&] { return inner_->SaveState(r, o); });
+  }
+  absl::Status RestoreState(const v1::LearnerState& r,
+                            v1::RestoreLearnerStateResponse* o) override {
+    return Call("RestoreState", [&] { return inner_->RestoreState(r, o); });
+  }
+
+ private:
+  absl::Status Call(const std::string& rpc, const std::function<absl::Status()>& fn) {
+    if (!dead_ && rpc == rpc_ && ++calls_ == kill_at_) {
+      dead_ = true;
+      asked_ = 0;
+      ++deaths_;
+    }
+    if (dead_) return absl::UnavailableError(absl::StrCat("learner: ", rpc, ": Socket closed"));
+    return fn();
+  }
+
+  Make make_;
+  std::unique_ptr<LearnerService> inner_;
+  std::string rpc_;
+  int kill_at_, away_;
+  int calls_ = 0, asked_ = 0, deaths_ = 0;
+  bool dead_ = false;
+};
+
 // A run through the service classes in this process: an EnvService, the FederationService and N
 // LearnerServices behind the gRPC binding of the loop's ports (RemotePorts), so that every call
-// of the loop goes through the services' validation and conversions.
+// of the loop goes through the services' validation and conversions. Learner `mortal` (when set
+// before Setup) is a MortalLearner.
 class ServicesRun {
  public:
   explicit ServicesRun(const std::string& yaml) : yaml_(yaml), config_(ConfigOf(yaml)) {}
+
+  struct Mortal {
+    int id = 1;
+    std::string rpc;
+    int kill_at = 1;
+    int away = 1;
+  };
+  void SetMortal(const Mortal& m) { mortal_spec_ = m; }
+  MortalLearner* mortal() { return mortal_.get(); }
 
   // Configures every service (RemotePorts::Configure: env, federation, Join + learners).
   void Setup() {
     const bool agents = experiment::UsesAgents(*experiment::FindMethod(config_.method));
     ServiceSet set{.env = &env_, .federation = &fed_, .env_address = "in-process"};
-    for (int i = 0; agents && i < config_.run.env.num_uavs; ++i) {
-      learners_.push_back(std::make_unique<LearnerService>(
+    auto make = [this] {
+      return std::make_unique<LearnerService>(
           nullptr, [this](const std::string&) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
             return std::make_unique<ForwardingEnv>(&env_);
-          }));
-      set.learners.push_back(learners_.back().get());
+          });
+    };
+    for (int i = 0; agents && i < config_.run.env.num_uavs; ++i) {
+      learners_.push_back(make());
+      if (mortal_spec_.has_value() && mortal_spec_->id == i) {
+        mortal_ = std::make_unique<MortalLearner>(make, mortal_spec_->rpc, mortal_spec_->kill_at,
+                                                  mortal_spec_->away);
+        set.learners.push_back(mortal_.get());
+      } else {
+        set.learners.push_back(learners_.back().get());
+      }
+    }
+    if (mortal_ != nullptr) {
+      set.learner_ready = [this](int i) { return i != mortal_spec_->id || mortal_->Ready(); };
     }
     absl::StatusOr<std::unique_ptr<RemotePorts>> ports =
         RemotePorts::Configure(config_, yaml_, set);
@@ -183,23 +292,34 @@ class ServicesRun {
   }
 
   // Runs the whole chain through the loop.
-  void Run() {
+  void Run() { ASSERT_OK(RunFrom({})); }
+
+  // Runs the loop from `start`; `after_episode` (optional) runs after every episode's row.
+  absl::Status RunFrom(const experiment::LoopStart& start,
+                       const std::function<absl::Status(const experiment::EpisodeRow&)>&
+                           after_episode = nullptr) {
     experiment::LoopPorts ports = ports_->ports();
     RecordingEnv env(ports.env);
     ports.env = &env;
     experiment::LoopHooks hooks;
     hooks.on_episode = [&](const experiment::EpisodeRow& row) {
       rows_.push_back(row);
+      return after_episode ? after_episode(row) : absl::OkStatus();
+    };
+    hooks.on_round = [&](int, const std::string&, const experiment::RoundSummary& r) {
+      round_clients_.push_back(r.client_ids);
       return absl::OkStatus();
     };
+    hooks.on_membership = [&](const experiment::MembershipEvent& e) { events_.push_back(e); };
     hooks.on_task_end = [&](const std::string&, const experiment::TaskEndSummary* end,
                             const std::string&) {
       if (end != nullptr) end_tasks_.push_back(*end);
       return absl::OkStatus();
     };
     const experiment::MethodSpec method = *experiment::FindMethod(config_.method);
-    ASSERT_OK(experiment::RunLoop(config_.run, method, ports, hooks));
+    const absl::Status s = experiment::RunLoop(config_.run, method, ports, hooks, start);
     actions_ = env.actions();
+    return s;
   }
 
   // The federation's state (also while an interval is open, when the Checkpoint RPC refuses).
@@ -217,10 +337,14 @@ class ServicesRun {
   }
 
   FederationService& fed() { return fed_; }
+  EnvService& env() { return env_; }
   LearnerService& learner(int i) { return *learners_[i]; }
+  RemotePorts& ports() { return *ports_; }
   const std::vector<experiment::EpisodeRow>& rows() const { return rows_; }
   const std::vector<experiment::TaskEndSummary>& end_tasks() const { return end_tasks_; }
   const std::vector<std::vector<int>>& actions() const { return actions_; }
+  const std::vector<std::vector<int>>& round_clients() const { return round_clients_; }
+  const std::vector<experiment::MembershipEvent>& events() const { return events_; }
 
  private:
   std::string yaml_;
@@ -228,10 +352,14 @@ class ServicesRun {
   EnvService env_{nullptr, absl::Seconds(10)};
   FederationService fed_{nullptr};
   std::vector<std::unique_ptr<LearnerService>> learners_;
+  std::optional<Mortal> mortal_spec_;
+  std::unique_ptr<MortalLearner> mortal_;
   std::unique_ptr<RemotePorts> ports_;
   std::vector<experiment::EpisodeRow> rows_;
   std::vector<experiment::TaskEndSummary> end_tasks_;
   std::vector<std::vector<int>> actions_;
+  std::vector<std::vector<int>> round_clients_;
+  std::vector<experiment::MembershipEvent> events_;
 };
 
 TEST(FederationServiceTest, MappoChainThroughTheServicesEqualsTheEmbeddedRunBitForBit) {
@@ -318,6 +446,212 @@ TEST(FederationServiceTest, InitialGlobalActorIsWhatJoinReturns) {
   for (int j = 0; j < joined.actor_params_size(); ++j) ASSERT_EQ(joined.actor_params(j), (*actor)[j]);
   EXPECT_EQ(InitialGlobalActor(ConfigOf(TinyYaml("fed_maddpg"))).status().code(),
             absl::StatusCode::kFailedPrecondition);
+}
+
+// --- Quorum and rejoin through the services ------------------------------------------------------
+
+// TinyYaml with three UAVs and federation.quorum `quorum`, two episodes per phase.
+std::string ThreeUavYaml(const std::string& method, int quorum) {
+  return absl::StrReplaceAll(
+      TinyYaml(method),
+      {{"  num_uavs: 2\n  initial_xy: [[600, 700], [1400, 1300]]\n",
+        "  num_uavs: 3\n  initial_xy: [[600, 700], [1400, 1300], [1000, 400]]\n"},
+       {"episodes: 1", "episodes: 2"},
+       {"maddpg:\n", absl::StrCat("federation: {quorum: ", quorum, "}\nmaddpg:\n")}});
+}
+
+// The gRPC binding with a learner that dies mid-rollout (the env is told at once and its UAV
+// hovers; the learner still stepping goes on), is left out of the interval's merges and rounds,
+// and, restarted, rejoins as a fresh agent with the current actor.
+TEST(FederationServiceTest, ALearnerThatDiesIsLeftOutAndRejoinsThroughTheServices) {
+  for (const char* rpc : {"RunSteps", "ComputeUpdate", "GetRewardStats"}) {
+    SCOPED_TRACE(rpc);
+    ServicesRun h(ThreeUavYaml("scfl", 2));
+    h.SetMortal({.id = 1, .rpc = rpc, .kill_at = 2, .away = 2});
+    h.Setup();
+    ASSERT_FALSE(testing::Test::HasFatalFailure());
+    ASSERT_OK(h.RunFrom({}));
+    EXPECT_EQ(h.rows().size(), 4u);
+    ASSERT_EQ(h.round_clients().size(), 32u);  // 8 intervals x 4 rounds
+    const std::vector<int> all = {0, 1, 2}, without = {0, 2};
+    int first_without = -1, last_without = -1;
+    for (int k = 0; k < 32; ++k) {
+      if (h.round_clients()[k] == without) {
+        if (first_without < 0) first_without = k;
+        last_without = k;
+      } else {
+        EXPECT_EQ(h.round_clients()[k], all) << "round " << k;
+      }
+    }
+    ASSERT_GE(first_without, 0);
+    EXPECT_LT(last_without, 31);  // back before the end
+    for (int k = first_without; k <= last_without; ++k) EXPECT_EQ(h.round_clients()[k], without);
+    ASSERT_EQ(h.events().size(), 2u);
+    EXPECT_FALSE(h.events()[0].joined);
+    EXPECT_EQ(h.events()[0].id, 1);
+    EXPECT_THAT(std::string(h.events()[0].why.message()), HasSubstr("Socket closed"));
+    EXPECT_TRUE(h.events()[1].joined);
+    EXPECT_EQ(h.mortal()->deaths(), 1);
+    EXPECT_FALSE(h.mortal()->dead());
+    // The restarted learner is a fresh agent: it has acted only since it rejoined.
+    v1::LearnerStatus back, steady;
+    ASSERT_OK(h.mortal()->GetStatus({}, &back));
+    ASSERT_OK(h.learner(0).GetStatus({}, &steady));
+    EXPECT_TRUE(back.configured());
+    EXPECT_EQ(steady.actions(), 80);
+    EXPECT_LT(back.actions(), steady.actions());
+    EXPECT_GT(back.actions(), 0);
+    // The federation saw the rounds without UAV 1.
+    EXPECT_EQ(h.Status().rounds(), 32);
+  }
+}
+
+// With the default quorum (every learner), the first drop-out stops the loop with QuorumLost.
+TEST(FederationServiceTest, BelowTheQuorumTheServicesRunStops) {
+  ServicesRun h(ThreeUavYaml("fed_mappo_ewc", 3));
+  h.SetMortal({.id = 1, .rpc = "SetAdvantages", .kill_at = 3, .away = 1});
+  h.Setup();
+  ASSERT_FALSE(testing::Test::HasFatalFailure());
+  const absl::Status s = h.RunFrom({});
+  EXPECT_TRUE(experiment::IsQuorumLost(s)) << s;
+  EXPECT_THAT(std::string(s.message()),
+              HasSubstr("quorum lost in set advantages of episode 1: 2 of 3 learners present, the "
+                        "quorum is 3"));
+  EXPECT_EQ(h.rows().size(), 1u);
+}
+
+// Resume through the services (the distributed --resume): a run saved after episode 1
+// (RemotePorts::SaveState) and restored into fresh services (RestoreState) continues exactly as
+// the uninterrupted run: the same rows, rounds and final GBS, the round ids going on. A state
+// saved with a learner absent restores it afresh. The format is the embedded run's.
+TEST(FederationServiceTest, ServicesRestoredFromAResumeStateContinueAsTheUninterruptedRun) {
+  for (const char* method : {"scfl", "fed_mappo_ewc", "fed_maddpg", "static_kmeans"}) {
+    SCOPED_TRACE(method);
+    const std::string yaml = ThreeUavYaml(method, 3);
+    ServicesRun whole(yaml);
+    whole.Setup();
+    ASSERT_OK(whole.RunFrom({}));
+    std::string saved;
+    int64_t steps = 0;
+    ServicesRun first(yaml);
+    first.Setup();
+    const absl::Status stopped = first.RunFrom({}, [&](const experiment::EpisodeRow& row) {
+      steps += 20;
+      if (row.episode != 1) return absl::OkStatus();
+      absl::StatusOr<std::string> state = first.ports().SaveState({true, true, true});
+      if (!state.ok()) return state.status();
+      saved = *state;
+      return absl::CancelledError("stop after episode 1");
+    });
+    ASSERT_EQ(stopped.code(), absl::StatusCode::kCancelled) << stopped;
+    // The embedded run's state after the same episode has the same bytes.
+    const experiment::RunConfig c = ConfigOf(yaml);
+    auto embedded = experiment::EmbeddedRun::Create(c.run, *experiment::FindMethod(method));
+    ASSERT_TRUE(embedded.ok());
+    std::string embedded_state;
+    experiment::LoopHooks hooks;
+    hooks.on_episode = [&](const experiment::EpisodeRow& row) -> absl::Status {
+      if (row.episode != 1) return absl::OkStatus();
+      absl::StatusOr<std::string> state = (*embedded)->SaveState();
+      if (!state.ok()) return state.status();
+      embedded_state = *state;
+      return absl::CancelledError("stop");
+    };
+    EXPECT_EQ((*embedded)->Run(hooks).code(), absl::StatusCode::kCancelled);
+    EXPECT_TRUE(saved == embedded_state);
+
+    ServicesRun resumed(yaml);
+    resumed.Setup();
+    ASSERT_OK(resumed.ports().RestoreState(saved));
+    ASSERT_OK(resumed.RunFrom({.first_episode = 2, .steps_done = steps}));
+    ASSERT_EQ(resumed.rows().size(), 2u);
+    for (int e = 0; e < 2; ++e) {
+      EXPECT_EQ(experiment::EpisodeCsvLine(resumed.rows()[e]),
+                experiment::EpisodeCsvLine(whole.rows()[e + 2]));
+    }
+    if (experiment::UsesAgents(*experiment::FindMethod(method))) {
+      EXPECT_TRUE(resumed.Checkpoint() == whole.Checkpoint());
+      EXPECT_EQ(resumed.Status().rounds(), whole.Status().rounds());
+      // Saved with learner 2 absent: it comes back afresh; the rest restores.
+      absl::StatusOr<std::string> partial = resumed.ports().SaveState({true, true, false});
+      ASSERT_TRUE(partial.ok()) << partial.status();
+      absl::StatusOr<experiment::ComponentStates> parsed =
+          experiment::ParseComponents(*partial, 3);
+      ASSERT_TRUE(parsed.ok());
+      EXPECT_TRUE(parsed->agents[2].empty());
+      ServicesRun again(yaml);
+      again.Setup();
+      ASSERT_OK(again.ports().RestoreState(*partial));
+      v1::LearnerStatus fresh;
+      ASSERT_OK(again.learner(2).GetStatus({}, &fresh));
+      EXPECT_EQ(fresh.actions(), 0);
+    }
+    // Bytes of another run are refused.
+    ServicesRun other(ThreeUavYaml(std::string(method) == "scfl" ? "fed_mappo" : "scfl", 3));
+    other.Setup();
+    EXPECT_FALSE(other.ports().RestoreState(saved).ok());
+    EXPECT_EQ(other.ports().RestoreState("garbage").code(), absl::StatusCode::kInvalidArgument);
+  }
+}
+
+// The federation's side of the quorum: interval calls over at least federation.quorum UAVs
+// (fewer is refused naming "clients", nothing applied), Join reporting the global statistics.
+TEST(FederationServiceTest, IntervalCallsTakeAtLeastTheQuorumAndJoinGivesTheStatistics) {
+  FederationService fed(nullptr);
+  v1::ConfigureFederationRequest configure;
+  configure.mutable_config()->set_yaml(ThreeUavYaml("scfl", 2));
+  v1::ConfigureFederationResponse configured;
+  ASSERT_OK(fed.Configure(configure, &configured));
+  auto stats = [](int uav, double mean) {
+    v1::ClientRewardStats c;
+    c.set_uav_id(uav);
+    c.mutable_stats()->set_count(4);
+    for (int k = 0; k < env::kNumObjectives; ++k) {
+      c.mutable_stats()->add_mean(mean + k);
+      c.mutable_stats()->add_m2(1.0);
+    }
+    return c;
+  };
+  const std::string before = fed.GbsStateForTesting();
+  v1::MergeRewardStatsRequest one;
+  one.set_interval(0);
+  *one.add_clients() = stats(2, 1.0);
+  v1::MergeRewardStatsResponse merged;
+  const absl::Status refused = fed.MergeRewardStats(one, &merged);
+  EXPECT_EQ(refused.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_EQ(refused.message(),
+            "clients: UAV 0 is missing (2 of the 3 UAVs are required, federation.quorum; got 1)");
+  EXPECT_TRUE(fed.GbsStateForTesting() == before);
+  v1::MergeRewardStatsRequest two = one;
+  *two.add_clients() = stats(0, 3.0);
+  ASSERT_OK(fed.MergeRewardStats(two, &merged));
+  EXPECT_EQ(merged.global().count(), 8);
+  v1::JoinRequest join;
+  join.set_uav_id(1);
+  v1::JoinResponse joined;
+  ASSERT_OK(fed.Join(join, &joined));
+  EXPECT_EQ(joined.global().SerializeAsString(), merged.global().SerializeAsString());
+  // ComputeAdvantages over one UAV is refused the same way.
+  v1::ComputeAdvantagesRequest adv;
+  adv.set_interval(0);
+  adv.mutable_states()->set_rows(static_cast<int>(env::StateSize(ConfigOf(ThreeUavYaml("scfl", 2)).run.env)));
+  adv.mutable_states()->set_cols(2);
+  for (int j = 0; j < 2 * adv.states().rows(); ++j) adv.mutable_states()->add_data(0.1);
+  v1::ClientRewards* r = adv.add_clients();
+  r->set_uav_id(1);
+  r->mutable_rewards()->set_rows(1);
+  r->mutable_rewards()->set_cols(env::kNumObjectives);
+  for (int k = 0; k < env::kNumObjectives; ++k) r->mutable_rewards()->add_data(0.5);
+  v1::ComputeAdvantagesResponse out;
+  const absl::Status too_few = fed.ComputeAdvantages(adv, &out);
+  EXPECT_EQ(too_few.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(too_few.message()), StartsWith("clients: UAV 0 is missing (2 of the 3"));
+  *adv.add_clients() = *r;
+  adv.mutable_clients(1)->set_uav_id(2);
+  ASSERT_OK(fed.ComputeAdvantages(adv, &out));
+  ASSERT_EQ(out.clients_size(), 2);
+  EXPECT_EQ(out.clients(0).uav_id(), 1);
+  EXPECT_EQ(out.clients(1).uav_id(), 2);
 }
 
 // --- Refusals -----------------------------------------------------------------------------------

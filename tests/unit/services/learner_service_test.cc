@@ -281,6 +281,74 @@ TEST_F(LearnerFixture, AnIntervalEqualsTheHandDrivenLearnerBitForBit) {
                  "second interval gradient");
 }
 
+// Resume: the agent's state between two intervals restores into another learner of the same run
+// and UAV, which then acts, updates and saves exactly as the first; refused states change nothing.
+TEST_F(LearnerFixture, SaveStateRestoresIntoAnotherLearnerThatContinuesTheSame) {
+  Interval(6);
+  ASSERT_FALSE(HasFatalFailure());
+  v1::SetAdvantagesResponse set;
+  ASSERT_OK(service_.SetAdvantages(AdvantagesRequest(RandomAdvantages(6, 3)), &set));
+  v1::ComputeUpdateResponse u;
+  ASSERT_OK(service_.ComputeUpdate({}, &u));
+  v1::LearnerState mid;
+  EXPECT_EQ(service_.SaveState({}, &mid).code(), absl::StatusCode::kFailedPrecondition);
+  ASSERT_OK(service_.EndInterval({}, &end_resp_));
+  v1::LearnerState saved;
+  ASSERT_OK(service_.SaveState({}, &saved));
+  EXPECT_EQ(saved.uav_id(), kId);
+  EXPECT_FALSE(saved.state().empty());
+
+  LearnerService other(nullptr);
+  v1::ConfigureLearnerResponse resp;
+  ASSERT_OK(other.Configure(ConfigureRequest(), &resp));
+  v1::LearnerState before;
+  ASSERT_OK(other.SaveState({}, &before));
+  // Refused: another UAV's state, bytes that are no state, a truncated one. Nothing changes.
+  v1::RestoreLearnerStateResponse restored;
+  v1::LearnerState wrong = saved;
+  wrong.set_uav_id(0);
+  absl::Status s = other.RestoreState(wrong, &restored);
+  EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument);
+  EXPECT_THAT(std::string(s.message()), StartsWith("uav_id: 0, this learner is UAV 1"));
+  for (const std::string& bytes : {std::string("garbage"), saved.state().substr(0, 40)}) {
+    v1::LearnerState bad = saved;
+    bad.set_state(bytes);
+    s = other.RestoreState(bad, &restored);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << s;
+    EXPECT_THAT(std::string(s.message()), StartsWith("state: "));
+    v1::LearnerState now;
+    ASSERT_OK(other.SaveState({}, &now));
+    EXPECT_EQ(now.state(), before.state());
+  }
+  ASSERT_OK(other.RestoreState(saved, &restored));
+  v1::LearnerState again;
+  ASSERT_OK(other.SaveState({}, &again));
+  EXPECT_EQ(again.state(), saved.state());
+  // Both act on the same observations from here with the same draws.
+  v1::ActRequest act;
+  ToProto(Obs(), act.mutable_observation());
+  for (int k = 0; k < 3; ++k) {
+    v1::ActResponse a, b;
+    ASSERT_OK(service_.Act(act, &a));
+    ASSERT_OK(other.Act(act, &b));
+    EXPECT_EQ(a.action(), b.action());
+    EXPECT_EQ(a.log_prob(), b.log_prob());
+    v1::ActRequest feedback;
+    ToProto(Reward(), feedback.mutable_feedback()->mutable_raw_reward());
+    ASSERT_OK(service_.Act(feedback, &a));
+    ASSERT_OK(other.Act(feedback, &b));
+  }
+  v1::LearnerStatus x, y;
+  ASSERT_OK(service_.GetStatus({}, &x));
+  ASSERT_OK(other.GetStatus({}, &y));
+  EXPECT_EQ(x.SerializeAsString(), y.SerializeAsString());
+
+  LearnerService unconfigured(nullptr);
+  EXPECT_EQ(unconfigured.SaveState({}, &mid).code(), absl::StatusCode::kFailedPrecondition);
+  EXPECT_EQ(unconfigured.RestoreState(saved, &restored).code(),
+            absl::StatusCode::kFailedPrecondition);
+}
+
 TEST_F(LearnerFixture, BadActRequestsAreRefusedAndChangeNothing) {
   const auto code = absl::StatusCode::kInvalidArgument;
   const auto pre = absl::StatusCode::kFailedPrecondition;
