@@ -156,6 +156,7 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
         env_api_(env_api),
         rejoining_(std::move(rejoining)),
         env_absent_(learners_.size(), false),
+        lost_(learners_.size()),
         fan_out_(std::max<int>(0, static_cast<int>(learners_.size()) - 1)) {}
 
   // Every learner of `ids` steps the env itself (RunSteps), then the env's log gives the steps.
@@ -165,7 +166,7 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
                        const std::function<absl::Status(const env::StepResult&)>& on_step,
                        experiment::Dropouts* dropped) override {
     std::vector<bool> absent(size(), true);
-    for (int i : ids) absent[i] = false;
+    for (int i : ids) absent[i] = !lost_[i].ok();  // a lost learner is dropped without a call
     if (absl::Status s = SetEnvAbsent(absent); !s.ok()) return s;
     const Eigen::MatrixXd& obs = env_->view().last.observations;
     std::vector<int> steps(size(), -1);
@@ -348,16 +349,21 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
     request.set_env_address(rejoining_.env_address);
     ToProto(actor, request.mutable_actor_params());
     pb::ConfigureLearnerResponse response;
-    return learners_[id]->Configure(request, &response);
+    absl::Status s = learners_[id]->Configure(request, &response);
+    if (s.ok()) lost_[id] = absl::OkStatus();
+    return s;
   }
 
-  // Resume: the agent states of the present learners ("" for an absent one).
+  // Resume: the agent states of the present learners ("" for an absent one). A learner that
+  // fails here is lost: the loop's next call to it reports it dropped at once, without waiting
+  // for a connection to a learner that may be stopped (the keepalive already gave up on it).
   absl::StatusOr<std::vector<std::string>> SaveStates(const std::vector<bool>& present) {
     std::vector<std::string> out(size());
     if (absl::Status s = ForAll([&](int i) -> absl::Status {
           if (!present[i]) return absl::OkStatus();
           pb::LearnerState r;
           if (absl::Status c = learners_[i]->SaveState(pb::SaveLearnerStateRequest(), &r); !c.ok()) {
+            lost_[i] = c;
             return c;
           }
           out[i] = std::move(*r.mutable_state());
@@ -393,7 +399,7 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
     fan_out_
         .Run(static_cast<int>(ids.size()),
              [&](int j) {
-               status[j] = fn(ids[j]);
+               status[j] = lost_[ids[j]].ok() ? fn(ids[j]) : lost_[ids[j]];
                return absl::OkStatus();
              })
         .IgnoreError();
@@ -441,6 +447,8 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   Rejoining rejoining_;
   absl::Mutex env_mu_;
   std::vector<bool> env_absent_ ABSL_GUARDED_BY(env_mu_);  // as the env was last told
+  // Per learner: the error of a call outside the loop's (SaveStates) that it failed; OK while fine.
+  std::vector<absl::Status> lost_;
   FanOut fan_out_;
 };
 

@@ -257,7 +257,9 @@ TEST(RunTest, BusyMetricsPortIsRefusedBeforeTheRunFolderIsWritten) {
   EXPECT_EQ(ReadFile(run + "/episodes.csv"), before);
 }
 
-TEST(RunTest, KilledLearnerFailsTheRunWithAClearMessage) {
+// With the default federation.quorum (every learner) a killed learner stops the run (exit 3,
+// resumable; tests/integration/quorum_test.cc has the rest).
+TEST(RunTest, KilledLearnerStopsTheRunWithAClearMessage) {
   const std::string dir = TempDir("kill");
   Child run(RunArgs(dir + "/run", "distributed", {"--set", "chain.0.episodes=200"}),
             dir + "/stdout.txt", dir + "/stderr.txt");
@@ -274,10 +276,12 @@ TEST(RunTest, KilledLearnerFailsTheRunWithAClearMessage) {
   ASSERT_EQ(kill(learner, SIGKILL), 0);
   const int code = run.Wait(std::chrono::seconds(60));
   ASSERT_NE(code, -1) << "the run hangs after a learner died";
-  EXPECT_EQ(code, 1);
+  EXPECT_EQ(code, 3);
   const std::string err = run.err();
+  EXPECT_THAT(err, HasSubstr("quorum lost"));
   EXPECT_THAT(err, HasSubstr("learner 2"));
   EXPECT_THAT(err, HasSubstr("killed by signal 9"));
+  EXPECT_THAT(err, HasSubstr("--resume"));
 }
 
 }  // namespace
