@@ -417,6 +417,11 @@ int main(int argc, char** argv) {
     add("EnvService.Step", "env", std::move(step),
         Stream<pb::StepRequest, pb::StepResponse>(&Stubs::env, [](E& s, grpc::ClientContext* c) { return s.Step(c); }));
   }
+  {
+    auto absent = std::make_unique<pb::SetAbsentRequest>();
+    absent->add_uav_ids(1);
+    add("EnvService.SetAbsent", "env", std::move(absent), Unary(&Stubs::env, &E::SetAbsent));
+  }
   add("EnvService.GetState", "env", std::make_unique<pb::GetStateRequest>(), Unary(&Stubs::env, &E::GetState));
   add("EnvService.GetSteps", "env", std::make_unique<pb::GetStepsRequest>(), Unary(&Stubs::env, &E::GetSteps));
   {
@@ -511,6 +516,13 @@ int main(int argc, char** argv) {
     add("LearnerService.GetFisher", "learner", std::make_unique<pb::GetFisherRequest>(), Unary(&Stubs::learner, &L::GetFisher));
     add("LearnerService.EndInterval", "learner", std::make_unique<pb::EndIntervalRequest>(), Unary(&Stubs::learner, &L::EndInterval));
     add("LearnerService.GetStatus", "learner", std::make_unique<pb::GetLearnerStatusRequest>(), Unary(&Stubs::learner, &L::GetStatus));
+    add("LearnerService.SaveState", "learner", std::make_unique<pb::SaveLearnerStateRequest>(),
+        Unary(&Stubs::learner, &L::SaveState));
+    grpc::ClientContext c;
+    c.set_deadline(std::chrono::system_clock::now() + kDeadline);
+    auto state = std::make_unique<pb::LearnerState>();
+    driver.learner->SaveState(&c, {}, state.get());
+    add("LearnerService.RestoreState", "learner", std::move(state), Unary(&Stubs::learner, &L::RestoreState));
   }
 
   Mutator mutate(seed);

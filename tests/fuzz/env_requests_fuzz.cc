@@ -53,9 +53,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (++count % 512 == 0) {
     pb::ResetResponse rr;
     env.Reset({}, &rr).IgnoreError();
+    pb::SetAbsentResponse present;
+    env.SetAbsent({}, &present).IgnoreError();  // every UAV present again
   }
   const scfl::fuzz::Input in = scfl::fuzz::Split(data, size);
-  switch (in.selector % 5) {
+  switch (in.selector % 6) {
     case 0: {
       pb::ResetRequest req;
       if (!req.ParseFromString(in.body)) return 0;
@@ -88,6 +90,16 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
       RequireDocumentedCode(env.EvaluateDeployment(req, &resp), "EvaluateDeployment");
       break;
     }
+    case 4: {
+      pb::SetAbsentRequest req;
+      if (!req.ParseFromString(in.body)) return 0;
+      const std::string before = State();
+      pb::SetAbsentResponse resp;
+      const absl::Status s = env.SetAbsent(req, &resp);
+      RequireDocumentedCode(s, "SetAbsent");
+      if (!s.ok()) Require(State() == before, "a refused SetAbsent changed the env");
+      break;
+    }
     default: {
       pb::GetStateResponse resp;
       RequireDocumentedCode(env.GetState({}, &resp), "GetState");
@@ -98,6 +110,9 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
 
 std::vector<std::string> FuzzSeeds() {
   std::vector<std::string> seeds;
+  pb::SetAbsentRequest absent;
+  absent.add_uav_ids(2);
+  seeds.push_back(scfl::fuzz::Join(4, absent.SerializeAsString()));
   pb::ResetRequest reset;
   reset.set_episode(1);
   seeds.push_back(scfl::fuzz::Join(0, reset.SerializeAsString()));

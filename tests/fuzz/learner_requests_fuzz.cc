@@ -111,7 +111,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   static int count = 0;
   if (count++ % 256 == 0) Reconfigure();
   const scfl::fuzz::Input in = scfl::fuzz::Split(data, size);
-  switch (in.selector % 10) {
+  switch (in.selector % 12) {
     case 0: Run<pb::ActRequest, pb::ActResponse>(in.body, "Act", &LearnerService::Act); break;
     case 1: Run<pb::RunStepsRequest, pb::RunStepsResponse>(in.body, "RunSteps", &LearnerService::RunSteps); break;
     case 2: Run<pb::GetRewardStatsRequest, pb::GetRewardStatsResponse>(in.body, "GetRewardStats", &LearnerService::GetRewardStats); break;
@@ -121,6 +121,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     case 6: Run<pb::SetActorRequest, pb::SetActorResponse>(in.body, "SetActor", &LearnerService::SetActor); break;
     case 7: Run<pb::GetFisherRequest, pb::GetFisherResponse>(in.body, "GetFisher", &LearnerService::GetFisher); break;
     case 8: Run<pb::EndIntervalRequest, pb::EndIntervalResponse>(in.body, "EndInterval", &LearnerService::EndInterval); break;
+    case 9: Run<pb::SaveLearnerStateRequest, pb::LearnerState>(in.body, "SaveState", &LearnerService::SaveState); break;
+    case 10: Run<pb::LearnerState, pb::RestoreLearnerStateResponse>(in.body, "RestoreState", &LearnerService::RestoreState); break;
     default: Run<pb::GetLearnerStatusRequest, pb::LearnerStatus>(in.body, "GetStatus", &LearnerService::GetStatus);
   }
   return 0;
@@ -165,6 +167,11 @@ std::vector<std::string> FuzzSeeds() {
   seeds.push_back(scfl::fuzz::Join(6, set.SerializeAsString()));
   seeds.push_back(scfl::fuzz::Join(7, ""));
   seeds.push_back(scfl::fuzz::Join(8, ""));
+  seeds.push_back(scfl::fuzz::Join(11, ""));
   seeds.push_back(scfl::fuzz::Join(9, ""));
+  Reconfigure();
+  pb::LearnerState state;
+  Learner().SaveState({}, &state).IgnoreError();
+  seeds.push_back(scfl::fuzz::Join(10, state.SerializeAsString()));
   return seeds;
 }
