@@ -60,7 +60,7 @@ int main(int argc, char** argv) {
                       "unless --overwrite or --resume");
   run_cmd->add_flag("--overwrite", run.overwrite, "Replace the run the --out folder holds");
   run_cmd->add_option("--resume", run.resume_dir,
-                      "Continue the run in this folder from its last resume state (embedded mode; "
+                      "Continue the run in this folder from its last resume state (any --mode; "
                       "checkpoint.every_episodes sets the cadence)");
   run_cmd->add_option("--mode", mode,
                       "embedded (one process), distributed (the services as local processes over gRPC) or "

@@ -6,8 +6,9 @@
 // validates and converts the messages, locks and forwards (ARCHITECTURE principles 2 and 3).
 //
 // Sizes: N = env.num_uavs, K = 5 objectives, P = |theta|. Client lists are validated whole (ids
-// distinct and in [0, N); the calls that need every UAV say so) and processed in ascending id
-// order, so arrival order never changes a result. Errors: FailedPrecondition before Configure, for
+// distinct and in [0, N); the interval calls need at least federation.quorum UAVs: quorum and
+// rejoin, docs/reliability.md) and processed in ascending id order, so arrival order never changes
+// a result. Errors: FailedPrecondition before Configure, for
 // an RPC the method does not have (Join / MergeRewardStats / ComputeAdvantages / SubmitGradients /
 // EndTask for the baselines, CentralAct for G-MAPPO, Checkpoint for static K-means) or out of
 // order; InvalidArgument naming the field otherwise. A refused call changes nothing
