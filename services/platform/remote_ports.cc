@@ -431,6 +431,9 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   absl::Status SetEnvAbsentLocked(const std::vector<bool>& absent)
       ABSL_EXCLUSIVE_LOCKS_REQUIRED(env_mu_) {
     if (absent == env_absent_) return absl::OkStatus();
+    // Every learner gone: nobody steps, and the loop stops below its quorum (the env needs at
+    // least one UAV present, so it is not told).
+    if (std::find(absent.begin(), absent.end(), false) == absent.end()) return absl::OkStatus();
     pb::SetAbsentRequest request;
     for (int i = 0; i < size(); ++i) {
       if (absent[i]) request.add_uav_ids(i);
