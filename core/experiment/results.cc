@@ -219,12 +219,22 @@ absl::StatusOr<RunFolder> RunFolder::Reopen(const std::string& dir, const RunCon
   return f;
 }
 
-absl::Status RunFolder::Sync() {
+absl::StatusOr<std::vector<std::string>> RunFolder::FlushLogs() {
+  std::vector<std::string> paths;
   for (const auto& [stream, path] : {std::pair{episodes_.get(), episodes_path()},
-                               std::pair{rounds_.get(), rounds_path()},
-                               std::pair{evaluations_.get(), evaluations_path()}}) {
+                                     std::pair{rounds_.get(), rounds_path()},
+                                     std::pair{evaluations_.get(), evaluations_path()}}) {
     stream->flush();
     if (!*stream) return IoError(path, "write");
+    paths.push_back(path);
+  }
+  return paths;
+}
+
+absl::Status RunFolder::Sync() {
+  absl::StatusOr<std::vector<std::string>> paths = FlushLogs();
+  if (!paths.ok()) return paths.status();
+  for (const std::string& path : *paths) {
     if (absl::Status s = SyncFile(path); !s.ok()) return s;
   }
   return absl::OkStatus();

@@ -107,6 +107,10 @@ class RunFolder {
   const LogLengths& lengths() const { return lengths_; }
   // Flushes the three logs and fsyncs them (before their lengths are recorded).
   absl::Status Sync();
+  // Flushes the three logs to the kernel and returns their paths, for a writer that fsyncs them
+  // before it writes a state recording their lengths (scfl run's BackgroundWriter). Error: a
+  // write failed (names the file).
+  absl::StatusOr<std::vector<std::string>> FlushLogs();
 
   // Appends EpisodeCsvLine(row) to episodes.csv. Error: the write failed (names the file).
   absl::Status AppendEpisode(const EpisodeRow& row);

@@ -17,6 +17,7 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
 #include "core/common/atomic_file.h"
+#include "core/common/background_writer.h"
 #include "core/experiment/config.h"
 #include "core/experiment/resume.h"
 #include "core/experiment/evaluation.h"
@@ -469,6 +470,8 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   // from (its last resume state; -1: none yet).
   int dropouts = 0, rejoins = 0;
   int resumable_from = resume.has_value() ? resume->next_episode : -1;
+  // The resume states' writes (and fsyncs) off the loop's thread: ~25-35 ms per episode here.
+  BackgroundWriter state_writer;
   experiment::LoopHooks hooks;
   hooks.on_step = [&](int, int) {
     ++steps;
@@ -490,7 +493,8 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     const int every = config->checkpoint.every_episodes;
     const int next = row.episode + 1;
     if (every == 0 || (next % every != 0 && next != total)) return absl::OkStatus();
-    if (absl::Status s = folder->Sync(); !s.ok()) return s;
+    absl::StatusOr<std::vector<std::string>> logs = folder->FlushLogs();
+    if (!logs.ok()) return logs.status();
     absl::StatusOr<std::string> components =
         embedded != nullptr ? embedded->SaveState() : remote->SaveState(present);
     if (!components.ok() && remote != nullptr) {
@@ -513,12 +517,16 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
                                   .logs = folder->lengths(),
                                   .config_yaml = yaml,
                                   .components = *std::move(components)};
-    if (absl::Status s = WriteFileAtomically(folder->dir() + "/" + experiment::kResumeStateFile,
+    // Written by the state writer's thread while the loop goes on: the logs fsynced first, then
+    // the state atomically (core/common/background_writer.h); an earlier write's failure stops
+    // the run here.
+    if (absl::Status s = state_writer.Submit(*std::move(logs),
+                                             folder->dir() + "/" + experiment::kResumeStateFile,
                                              experiment::SerializeResumeState(state));
         !s.ok()) {
-      return s;
+      return absl::Status(s.code(), absl::StrCat("resume state: ", s.message()));
     }
-    resumable_from = next;
+    resumable_from = next;  // on disk once state_writer is flushed (after the loop)
     return absl::OkStatus();
   };
   hooks.on_membership = [&](const experiment::MembershipEvent& e) {
@@ -584,7 +592,11 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     }
     return absl::OkStatus();
   };
-  const absl::Status s = experiment::RunLoop(config->run, *method, ports, hooks, start_at);
+  absl::Status s = experiment::RunLoop(config->run, *method, ports, hooks, start_at);
+  // Every resume state submitted is on disk before the run reports how it ended.
+  if (absl::Status written = state_writer.Flush(); !written.ok() && s.ok()) {
+    s = absl::Status(written.code(), absl::StrCat("resume state: ", written.message()));
+  }
   progress.Finish();
   const double secs = std::chrono::duration<double>(Clock::now() - start).count();
   if (experiment::IsQuorumLost(s)) {
