@@ -130,6 +130,16 @@ TEST(BoundsTest, AStoppedServerFailsTheCallWellBeforeItsDeadline) {
   pb::FederationStatus status;
   ASSERT_TRUE(Call([&](grpc::ClientContext* c) { return stub->GetStatus(c, {}, &status); }).ok());
   ASSERT_EQ(kill(fed->pid(), SIGSTOP), 0);
+  // SIGSTOP is delivered asynchronously: a call made at once could still be answered (seen once
+  // in a full ctest run under load: OK after 61 ms). Wait until the process is stopped.
+  ASSERT_TRUE(testing_util::WaitFor(
+      [&] {
+        const std::string stat =
+            testing_util::ReadFile("/proc/" + std::to_string(fed->pid()) + "/stat");
+        const size_t paren = stat.rfind(')');
+        return paren != std::string::npos && paren + 2 < stat.size() && stat[paren + 2] == 'T';
+      },
+      std::chrono::seconds(10)));
   // A 120 s deadline: only keepalive (a ping unanswered for kKeepaliveTimeout) ends the call
   // early, with UNAVAILABLE rather than DEADLINE_EXCEEDED.
   const grpc::Status s = Call([&](grpc::ClientContext* c) { return stub->GetStatus(c, {}, &status); },
