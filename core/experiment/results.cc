@@ -141,20 +141,26 @@ RunFolder::RunFolder(std::string dir, std::string method, uint64_t seed)
 absl::StatusOr<RunFolder> RunFolder::Create(const std::string& dir, const RunConfig& config) {
   if (dir.empty()) return absl::InvalidArgumentError("run folder: the path is empty");
   RunFolder f(dir, config.method, config.seed);
-  for (const std::string& d : {dir, dir + "/checkpoints"}) {
+  auto make_dir = [](const std::string& d) -> absl::Status {
     std::error_code ec;
     std::filesystem::create_directories(d, ec);
     if (ec || !std::filesystem::is_directory(d, ec)) {
       return absl::InvalidArgumentError(absl::StrCat(
           d, ": cannot create the folder (", ec ? ec.message() : "not a directory", ")"));
     }
-  }
+    return absl::OkStatus();
+  };
+  if (absl::Status s = make_dir(dir); !s.ok()) return s;
   // A new run never inherits an earlier run's resume state (core/experiment/resume.h).
   {
     std::error_code ec;
     std::filesystem::remove(std::filesystem::path(dir) / kResumeStateFile, ec);
   }
+  // config.yaml first: a run killed at any instant of the folder's creation leaves either no run
+  // (an empty folder: a plain run starts it) or one with its config (--resume starts it again).
+  // With checkpoints/ first, a kill in between left a folder both refused.
   if (absl::Status s = WriteFileAtomically(f.config_path(), ToYaml(config)); !s.ok()) return s;
+  if (absl::Status s = make_dir(dir + "/checkpoints"); !s.ok()) return s;
   {
     // What built the run: the version and git commit of the binary (core/common/version.h), and
     // when the folder was created (UTC, ISO 8601).
