@@ -46,6 +46,7 @@
 
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_format.h"
+#include "bench/grpc_codes.h"
 #include "bench/proc_sampler.h"
 #include "core/env/swarm_env.h"
 #include "core/experiment/config.h"
@@ -83,15 +84,7 @@ struct Options {
 
 constexpr int kObjectives = 5;
 
-const char* CodeName(grpc::StatusCode c) {
-  static const char* kNames[] = {"OK", "CANCELLED", "UNKNOWN", "INVALID_ARGUMENT",
-                                 "DEADLINE_EXCEEDED", "NOT_FOUND", "ALREADY_EXISTS",
-                                 "PERMISSION_DENIED", "RESOURCE_EXHAUSTED", "FAILED_PRECONDITION",
-                                 "ABORTED", "OUT_OF_RANGE", "UNIMPLEMENTED", "INTERNAL",
-                                 "UNAVAILABLE", "DATA_LOSS", "UNAUTHENTICATED"};
-  const int i = static_cast<int>(c);
-  return i >= 0 && i < 17 ? kNames[i] : "?";
-}
+using ::scfl::bench::CodeName;
 
 std::string Codes(const std::map<std::string, int>& codes) {
   std::string out;

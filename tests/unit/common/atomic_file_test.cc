@@ -9,6 +9,7 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/unit/common/temp_files.h"
 
 namespace scfl {
 namespace {
@@ -16,19 +17,8 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
-std::string Read(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::string Fresh(const std::string& name) {
-  const std::string dir = ::testing::TempDir() + "/scfl_atomic_" + name;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir;
-}
+std::string Read(const std::string& path) { return testing::ReadBytes(path); }
+std::string Fresh(const std::string& name) { return testing::FreshFolder("atomic_" + name); }
 
 int Entries(const std::string& dir) {
   int n = 0;

@@ -10,6 +10,7 @@
 
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
+#include "tests/unit/common/temp_files.h"
 
 namespace scfl {
 namespace {
@@ -17,19 +18,8 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
 
-std::string Read(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-std::string Fresh(const std::string& name) {
-  const std::string dir = ::testing::TempDir() + "/scfl_bgw_" + name;
-  fs::remove_all(dir);
-  fs::create_directories(dir);
-  return dir;
-}
+std::string Read(const std::string& path) { return testing::ReadBytes(path); }
+std::string Fresh(const std::string& name) { return testing::FreshFolder("bgw_" + name); }
 
 TEST(BackgroundWriterTest, JobsLandInOrderAndTheLastWins) {
   const std::string dir = Fresh("order");
