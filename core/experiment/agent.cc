@@ -112,8 +112,12 @@ absl::StatusOr<int> UavAgent::SetAdvantages(const nn::Matrix& advantages,
         absl::StrFormat("advantages: %d x %d, expected %d x %d (T x K)", advantages.rows(),
                         advantages.cols(), t_count, k));
   }
-  if (!advantages.allFinite()) return absl::InvalidArgumentError("advantages: not finite");
-  if (absl::Status s = CheckBounded(advantages, kMaxMagnitude, "advantages"); !s.ok()) return s;
+  if (absl::Status s = CheckFiniteAndBounded(
+          advantages, kMaxMagnitude, [] { return "advantages: not finite"; },
+          [] { return "advantages"; });
+      !s.ok()) {
+    return s;
+  }
   if (!(schedule.clip_epsilon >= 0.0 && schedule.clip_epsilon < 1.0)) {
     return absl::InvalidArgumentError(
         absl::StrFormat("clip_epsilon: %g outside [0, 1)", schedule.clip_epsilon));

@@ -39,6 +39,18 @@ absl::Status CheckBounded(const M& m, double bound, const std::string& field) {
   return absl::OkStatus();
 }
 
+// The one-pass check of a value crossing a trust boundary: OK when every entry is finite and
+// |x| <= bound; else InvalidArgument `not_finite()` when an entry is NaN/Inf, or CheckBounded's
+// message naming `field()`. One vectorised pass in the common case, and the messages are only
+// built on failure (ApplyRound runs it on every upload of every round).
+template <class M, class NotFinite, class Field>
+absl::Status CheckFiniteAndBounded(const M& m, double bound, NotFinite not_finite, Field field) {
+  const double max_abs = nn::MaxAbs(m);
+  if (max_abs <= bound) return absl::OkStatus();
+  if (!std::isfinite(max_abs)) return absl::InvalidArgumentError(not_finite());
+  return CheckBounded(m, bound, field());
+}
+
 }  // namespace scfl::experiment
 
 #endif  // SCFL_CORE_EXPERIMENT_BOUNDS_H_

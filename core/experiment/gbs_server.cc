@@ -13,11 +13,11 @@
 #include "core/align/fedavg.h"
 #include "core/align/temporal_projection.h"
 #include "core/experiment/networks.h"
+#include "core/nn/fast_math.h"
 #include "core/nn/serialize.h"
 #include "core/nn/value_loss.h"
 #include "core/rl/gae.h"
 #include "core/rl/rollout_buffer.h"
-#include "core/nn/fast_math.h"
 
 namespace scfl::experiment {
 namespace {
@@ -57,8 +57,9 @@ absl::Status CheckIntervalStates(const nn::Matrix& states, int state_dim) {
         "(>= 2)",
         states.rows(), states.cols(), state_dim));
   }
-  if (!nn::AllFinite(states)) return Invalid("GbsServer::ComputeAdvantages: states has a NaN/Inf");
-  return CheckBounded(states, kMaxMagnitude, "GbsServer::ComputeAdvantages: states");
+  return CheckFiniteAndBounded(
+      states, kMaxMagnitude, [] { return "GbsServer::ComputeAdvantages: states has a NaN/Inf"; },
+      [] { return "GbsServer::ComputeAdvantages: states"; });
 }
 
 }  // namespace
@@ -247,12 +248,12 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
           "GbsServer::ComputeAdvantages: rewards[%d] is %d x %d, expected T x K = %d x %d", i,
           rewards[j].rows(), rewards[j].cols(), t_count, k_count));
     }
-    if (!nn::AllFinite(rewards[j])) {
-      return Invalid(absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d] has a NaN/Inf", i));
-    }
-    if (absl::Status s = CheckBounded(
+    if (absl::Status s = CheckFiniteAndBounded(
             rewards[j], kMaxMagnitude,
-            absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d]", i));
+            [i] {
+              return absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d] has a NaN/Inf", i);
+            },
+            [i] { return absl::StrFormat("GbsServer::ComputeAdvantages: rewards[%d]", i); });
         !s.ok()) {
       return s;
     }
@@ -334,13 +335,16 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
           "GbsServer::ApplyRound: updates[%d].g (client %d) has %d entries, the actor has %d", j,
           u.client_id, u.g.size(), p));
     }
-    if (!nn::AllFinite(u.g)) {
-      return Invalid(absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d) has a NaN/Inf",
-                                     j, u.client_id));
-    }
-    if (absl::Status s = CheckBounded(
+    if (absl::Status s = CheckFiniteAndBounded(
             u.g, kMaxMagnitude,
-            absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d)", j, u.client_id));
+            [&] {
+              return absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d) has a NaN/Inf",
+                                     j, u.client_id);
+            },
+            [&] {
+              return absl::StrFormat("GbsServer::ApplyRound: updates[%d].g (client %d)", j,
+                                     u.client_id);
+            });
         !s.ok()) {
       return s;
     }
