@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "core/common/random.h"
+#include "core/nn/adam.h"
 #include "core/nn/categorical.h"
 #include "core/nn/mlp.h"
 #include "core/rl/ppo.h"
@@ -87,6 +88,20 @@ void MlpForward(benchmark::State& state) {
   }
 }
 BENCHMARK(MlpForward)->Arg(1)->Arg(64)->Unit(benchmark::kMicrosecond);
+
+// One in-place Adam step over P parameters: the actor (22,151) and paper.yaml's critic (92 -> 128
+// -> 128 -> 5, 29,061), which takes 20 such steps per interval.
+void AdamStepInPlace(benchmark::State& state) {
+  Rng rng(3);
+  const nn::Vector grad = RandomMatrix(state.range(0), 1, rng);
+  nn::Vector theta = RandomMatrix(state.range(0), 1, rng);
+  nn::Adam adam(state.range(0), {.lr = 1e-3});
+  for (auto _ : state) {
+    adam.StepInPlace(grad, theta);
+    benchmark::DoNotOptimize(theta.data());
+  }
+}
+BENCHMARK(AdamStepInPlace)->Arg(22151)->Arg(29061)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace scfl::rl

@@ -277,8 +277,8 @@ absl::StatusOr<MaddpgDiagnostics> FedMaddpg::Update(Rng& rng) {
                         actor_grad.status().message()));
   }
 
-  critic_.set_params(critic_.params() + critic_adam_.Step(critic.gradient));
-  actor_.set_params(actor_.params() + actor_adam_.Step(actor_grad->g_agg));
+  critic_adam_.StepInPlace(critic.gradient, critic_.mutable_params());
+  actor_adam_.StepInPlace(actor_grad->g_agg, actor_.mutable_params());
   Polyak(actor_, options_.tau_polyak, &target_actor_);
   Polyak(critic_, options_.tau_polyak, &target_critic_);
   ++num_updates_;

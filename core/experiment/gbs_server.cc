@@ -301,7 +301,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
       nn::ValueLoss(v, yb, &dv);
       grad.setZero();
       critic.Backward(cache, dv, &grad);
-      critic.set_params(critic.params() + adam.Step(grad));
+      adam.StepInPlace(grad, critic.mutable_params());
       ++out.critic_steps;
     }
   }

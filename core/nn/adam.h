@@ -1,6 +1,14 @@
 // Adam (Kingma & Ba 2015) with bias correction. Step returns the parameter change instead of applying
 // it, because the federation projects the step before it is taken (SPEC section 8, Stage 3: with Adam
 // at the server, a . dtheta = 0 must hold for the step actually applied).
+//
+// Subnormals are flushed to zero inside a step (nn::ScopedFlushSubnormals). A parameter whose
+// gradient is 0 (an input feature that is always 0, a dead unit) has v decaying by beta2 per step:
+// in float32 it reaches the subnormal range after ~80,000 steps and stays there for ~16,000 more,
+// and tiny gradients square to subnormals. Each operation on one takes a microcode assist (~100
+// cycles): in paper.yaml the critic's 29,061-parameter steps took ~85 us instead of ~12 us, ~10 % of
+// the run's CPU. Flushed, a moment below FLT_MIN is 0, which changes the step by less than
+// lr * FLT_MIN / eps ~ 1e-34, and paper.yaml's outputs are byte-identical (docs/performance.md).
 #ifndef SCFL_CORE_NN_ADAM_H_
 #define SCFL_CORE_NN_ADAM_H_
 
@@ -30,6 +38,11 @@ class Adam {
   // REQUIRES: grad.size() == size().
   Vector Step(const Vector& grad);
 
+  // The same step applied in place, theta += dtheta, in one pass with nothing allocated: the
+  // optimisers that take every step (the critic fit, MADDPG). theta gets exactly the bits of
+  // theta + Step(grad). REQUIRES: grad.size() == theta.size() == size().
+  void StepInPlace(const Vector& grad, Eigen::Ref<Vector> theta);
+
   Eigen::Index size() const { return m_.size(); }
   const AdamOptions& options() const { return options_; }
   const Vector& m() const { return m_; }  // first moment
@@ -45,6 +58,13 @@ class Adam {
   Vector m_;
   Vector v_;
   int64_t t_ = 0;
+
+  // The step's scalars for step t_ (after it is incremented): -lr / c1, 1 / sqrt(c2), eps.
+  struct StepScalars {
+    Scalar scale, inv_sqrt_c2, eps;
+  };
+  // Advances t and the moments with grad and returns the scalars of the step.
+  StepScalars AdvanceMoments(const Vector& grad);
 };
 
 }  // namespace scfl::nn

@@ -1,7 +1,22 @@
 #include "core/nn/fast_math.h"
 
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 namespace scfl::nn {
+
+#if defined(__SSE__)
+// MXCSR bit 15 = flush to zero (FTZ), bit 6 = denormals are zero (DAZ).
+constexpr unsigned int kFtzDaz = 0x8040;
+ScopedFlushSubnormals::ScopedFlushSubnormals() : saved_(_mm_getcsr()) {
+  _mm_setcsr(saved_ | kFtzDaz);
+}
+ScopedFlushSubnormals::~ScopedFlushSubnormals() { _mm_setcsr(saved_); }
+#else
+ScopedFlushSubnormals::ScopedFlushSubnormals() = default;
+ScopedFlushSubnormals::~ScopedFlushSubnormals() = default;
+#endif
 
 namespace {
 

@@ -31,6 +31,22 @@ bool AllFinite(const Eigen::DenseBase<Derived>& x) {
 // +-inf gives +-1. REQUIRES: z != nullptr.
 void TanhInPlace(Matrix* z);
 
+// While alive, the calling thread's floating-point unit flushes subnormal results to zero and reads
+// subnormal inputs as zero (x86 MXCSR FTZ and DAZ); the destructor restores the previous mode. Every
+// operation on a subnormal otherwise takes a microcode assist of ~100 cycles. Scoped to a kernel, so
+// no thread's mode depends on who created it (the embedded pool, gRPC's threads) and results are the
+// same in every mode. A no-op where the mode cannot be set (not x86 SSE).
+class ScopedFlushSubnormals {
+ public:
+  ScopedFlushSubnormals();
+  ~ScopedFlushSubnormals();
+  ScopedFlushSubnormals(const ScopedFlushSubnormals&) = delete;
+  ScopedFlushSubnormals& operator=(const ScopedFlushSubnormals&) = delete;
+
+ private:
+  unsigned int saved_ = 0;
+};
+
 }  // namespace scfl::nn
 
 #endif  // SCFL_CORE_NN_FAST_MATH_H_

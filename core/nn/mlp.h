@@ -55,6 +55,8 @@ class Mlp {
   const Vector& params() const { return params_; }
   // REQUIRES: p.size() == num_params().
   void set_params(const Vector& p);
+  // The flat parameters to change in place (its size is fixed): an optimiser's in-place step.
+  Eigen::Ref<Vector> mutable_params() { return params_; }
 
   // Returns the outputs (output x batch). REQUIRES: x.rows() == spec().input.
   Matrix Forward(const Matrix& x) const;

@@ -1,5 +1,8 @@
 #include "core/nn/adam.h"
 
+#include <cmath>
+#include <limits>
+
 #include <gtest/gtest.h>
 
 #include "tests/unit/tolerance.h"
@@ -48,6 +51,50 @@ TEST(AdamTest, RestoreResumesTheSameTrajectory) {
   Adam b(2, {.lr = 0.01});
   ASSERT_TRUE(b.Restore(a.m(), a.v(), a.t()).ok());
   EXPECT_EQ(a.Step(-g), b.Step(-g));
+}
+
+// StepInPlace is Step applied: the same moments and theta + Step(grad) bit for bit, step after step
+// (a size that is not a multiple of any SIMD width, so the vector tails are covered too).
+TEST(AdamTest, StepInPlaceEqualsThetaPlusStep) {
+  constexpr int kSize = 37;
+  Adam a(kSize, {.lr = 0.05}), b(kSize, {.lr = 0.05});
+  Vector theta_a = Vector::LinSpaced(kSize, -1.0, 1.0), theta_b = theta_a;
+  for (int step = 0; step < 5; ++step) {
+    Vector g(kSize);
+    for (int i = 0; i < kSize; ++i) g(i) = std::sin(1.0 + i * (step + 1));
+    theta_a = theta_a + a.Step(g);
+    b.StepInPlace(g, theta_b);
+    ASSERT_EQ(theta_a, theta_b) << "step " << step;
+    ASSERT_EQ(a.m(), b.m());
+    ASSERT_EQ(a.v(), b.v());
+  }
+  EXPECT_EQ(b.t(), 5);
+  EXPECT_NE(theta_b, Vector::LinSpaced(kSize, -1.0, 1.0));  // it moved
+}
+
+// Moments that decay below the smallest normal number are stored as 0, not as subnormals (which
+// make every later step ~7x slower): restored just above FLT_MIN (DBL_MIN in double), one step with
+// a zero gradient takes them just below it. The restored normal parameter is kept as it is.
+TEST(AdamTest, MomentsDecayingBelowTheSmallestNormalBecomeZero) {
+  constexpr Scalar kMin = std::numeric_limits<Scalar>::min();
+  Adam adam(2, {.lr = 0.01});
+  Vector m(2), v(2);
+  m << Scalar(1.05) * kMin, Scalar(-1.05) * kMin;  // x beta1 = 0.9 -> 0.945 kMin
+  v << Scalar(1.0005) * kMin, Scalar(2.0) * kMin;  // x beta2 = 0.999 -> 0.9995 kMin, 1.998 kMin
+  ASSERT_TRUE(adam.Restore(m, v, 3).ok());
+  Vector theta = Vector::Constant(2, 1.0);
+  adam.StepInPlace(Vector::Zero(2), theta);
+  EXPECT_EQ(adam.m()(0), 0);
+  EXPECT_EQ(adam.m()(1), 0);
+  EXPECT_EQ(adam.v()(0), 0);
+  EXPECT_EQ(std::fpclassify(adam.v()(1)), FP_NORMAL);
+  EXPECT_EQ(adam.v()(1), Scalar(0.999) * (Scalar(2.0) * kMin));
+  EXPECT_EQ(theta, Vector::Constant(2, 1.0));  // a zero (flushed) first moment: no step
+  // A subnormal gradient reads as 0 too.
+  Adam fresh(1, {.lr = 0.01});
+  fresh.Step(Vector::Constant(1, kMin / 4));
+  EXPECT_EQ(fresh.m()(0), 0);
+  EXPECT_EQ(fresh.v()(0), 0);
 }
 
 TEST(AdamTest, RestoreRejectsBadState) {
