@@ -73,27 +73,32 @@ void NetworkModel::Evaluate(const Eigen::Matrix3Xd& uavs, const Eigen::Matrix2Xd
   out->loads.assign(nodes, 0);
   out->noise_mw = noise_mw_;
   if (m == 0) return;
-  // Node by node over all users, as arrays (vectorised exp/log/atan), then user by user.
-  const Eigen::ArrayXd ux = users.row(0).transpose().array();
-  const Eigen::ArrayXd uy = users.row(1).transpose().array();
+  // Node by node over all users, as arrays (vectorised exp/log/atan), then user by user; the
+  // temporaries live in out->scratch.
+  NetworkSnapshot::Scratch& w = out->scratch;
+  w.ux = users.row(0).transpose().array();
+  w.uy = users.row(1).transpose().array();
+  const Eigen::ArrayXd& ux = w.ux;
+  const Eigen::ArrayXd& uy = w.uy;
   const auto& c = params_.channel;
   const Eigen::Vector3d& g = params_.gbs_position;
   {
-    const Eigen::ArrayXd d2 = ((ux - g.x()).square() + (uy - g.y()).square() + g.z() * g.z())
-                                  .max(c.gbs_d_ref_m * c.gbs_d_ref_m) / (c.gbs_d_ref_m * c.gbs_d_ref_m);
+    w.d2 = ((ux - g.x()).square() + (uy - g.y()).square() + g.z() * g.z())
+               .max(c.gbs_d_ref_m * c.gbs_d_ref_m) / (c.gbs_d_ref_m * c.gbs_d_ref_m);
     // (d / d_ref)^(-kappa) = exp(-kappa/2 ln (d/d_ref)^2)  (eq. 1)
-    out->rx_mw.col(0) = gbs_scale_mw_ * (-0.5 * c.gbs_kappa * d2.log()).exp() * shadowing_gain.array();
+    out->rx_mw.col(0) = gbs_scale_mw_ * (-0.5 * c.gbs_kappa * w.d2.log()).exp() * shadowing_gain.array();
   }
   const auto& e = params_.los;
   constexpr double kLn10Over10 = 0.23025850929940458;
   constexpr double kRadToDeg = 180.0 / kPi;
   for (int i = 0; i < n; ++i) {
     const double h = uavs(2, i);
-    const Eigen::ArrayXd r2 = (ux - uavs(0, i)).square() + (uy - uavs(1, i)).square();
-    const Eigen::ArrayXd psi = kRadToDeg * AtanNonNegative(h / r2.sqrt());            // atan2(h, r)
-    const Eigen::ArrayXd p_los = 1.0 / (1.0 + e.a * (-e.b * (psi - e.a)).exp());       // eq. 2
-    const Eigen::ArrayXd excess_db = e.eta_nlos_db + p_los * (e.eta_los_db - e.eta_nlos_db);  // eq. 3
-    out->rx_mw.col(i + 1) = uav_scale_mw_ / (r2 + h * h) * (-kLn10Over10 * excess_db).exp();
+    w.r2 = (ux - uavs(0, i)).square() + (uy - uavs(1, i)).square();
+    AtanNonNegative(h / w.r2.sqrt(), &w.atan, &w.psi);                        // atan2(h, r)
+    w.psi *= kRadToDeg;
+    w.p_los = 1.0 / (1.0 + e.a * (-e.b * (w.psi - e.a)).exp());                    // eq. 2
+    w.excess_db = e.eta_nlos_db + w.p_los * (e.eta_los_db - e.eta_nlos_db);       // eq. 3
+    out->rx_mw.col(i + 1) = uav_scale_mw_ / (w.r2 + h * h) * (-kLn10Over10 * w.excess_db).exp();
   }
   for (int u = 0; u < m; ++u) {
     double best = out->rx_mw(u, 0), total = best;

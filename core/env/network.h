@@ -12,6 +12,7 @@
 #include <Eigen/Core>
 
 #include "core/env/channel.h"
+#include "core/env/vector_math.h"
 
 namespace scfl::env {
 
@@ -33,7 +34,8 @@ struct Kpis {
   Kpis& operator/=(double s);
 };
 
-// Everything one evaluation of the network produces. Buffers are reused between calls.
+// Everything one evaluation of the network produces. Buffers are reused between calls: evaluating
+// into the same snapshot again with as many users allocates nothing.
 struct NetworkSnapshot {
   Eigen::MatrixXd rx_mw;       // M x (N+1): received power P_k G_k 10^(-L/10) at user u from node k, mW
   Eigen::VectorXd total_mw;    // per user: sum over nodes of rx_mw
@@ -42,6 +44,11 @@ struct NetworkSnapshot {
   Eigen::VectorXd rate_bps;    // per user
   std::vector<int> loads;      // per node: M_k
   double noise_mw = 0.0;
+  // Evaluate's per-user temporaries (not results): kept here so that they are not reallocated.
+  struct Scratch {
+    Eigen::ArrayXd ux, uy, d2, r2, psi, p_los, excess_db;
+    AtanScratch atan;
+  } scratch;
 };
 
 // Jain's fairness index of x; 0 when the denominator is 0 (SPEC 3).

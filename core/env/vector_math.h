@@ -6,31 +6,50 @@
 
 namespace scfl::env {
 
-// atan(x) for x >= 0 (including +inf), element-wise, vectorisable. Cephes' atan (S. Moshier):
-// range reduction to |x| <= tan(pi/8) and a rational approximation; relative error ~1e-16 over
-// the whole range (tests compare with std::atan).
+// The temporaries of AtanNonNegative, kept by the caller so that repeated calls of one size
+// allocate nothing.
+struct AtanScratch {
+  Eigen::ArrayXd x, xr, y0, bits, z, p, q;
+};
+
+// Writes atan(x) for x >= 0 (including +inf), element-wise, vectorisable, into *out. Cephes' atan
+// (S. Moshier): range reduction to |x| <= tan(pi/8) and a rational approximation; relative error
+// ~1e-16 over the whole range (tests compare with std::atan). No allocation once *scratch and *out
+// have x's size.
 template <typename Derived>
-Eigen::ArrayXd AtanNonNegative(const Eigen::ArrayBase<Derived>& x_in) {
+void AtanNonNegative(const Eigen::ArrayBase<Derived>& x_in, AtanScratch* scratch,
+                     Eigen::ArrayXd* out) {
   constexpr double kT3P8 = 2.41421356237309504880;  // tan(3 pi / 8)
   constexpr double kPio2 = 1.57079632679489661923;
   constexpr double kPio4 = 0.78539816339744830962;
   constexpr double kMoreBits = 6.123233995736765886130e-17;
-  const Eigen::ArrayXd x = x_in;
+  AtanScratch& s = *scratch;
+  s.x = x_in;
+  const Eigen::ArrayXd& x = s.x;
   const auto big = (x > kT3P8);
   const auto mid = (x > 0.66) && !(x > kT3P8);
-  const Eigen::ArrayXd xr = big.select(-1.0 / x, mid.select((x - 1.0) / (x + 1.0), x));
-  const Eigen::ArrayXd y0 = big.select(Eigen::ArrayXd::Constant(x.size(), kPio2),
-                                       mid.select(Eigen::ArrayXd::Constant(x.size(), kPio4), 0.0));
-  const Eigen::ArrayXd bits = big.select(Eigen::ArrayXd::Constant(x.size(), kMoreBits),
-                                         mid.select(Eigen::ArrayXd::Constant(x.size(), 0.5 * kMoreBits), 0.0));
-  const Eigen::ArrayXd z = xr * xr;
-  const Eigen::ArrayXd p =
-      ((((-8.750608600031904122785e-1 * z - 1.615753718733365076637e1) * z - 7.500855792314704667340e1) * z -
-        1.228866684490136173410e2) * z - 6.485021904942025371773e1);
-  const Eigen::ArrayXd q =
-      (((((z + 2.485846490142306297962e1) * z + 1.650270098316988542046e2) * z + 4.328810604912902668951e2) * z +
-        4.853903996359136964868e2) * z + 1.945506571482613964425e2);
-  return y0 + (xr + xr * z * p / q + bits);
+  s.xr = big.select(-1.0 / x, mid.select((x - 1.0) / (x + 1.0), x));
+  s.y0 = big.select(Eigen::ArrayXd::Constant(x.size(), kPio2),
+                    mid.select(Eigen::ArrayXd::Constant(x.size(), kPio4), 0.0));
+  s.bits = big.select(Eigen::ArrayXd::Constant(x.size(), kMoreBits),
+                      mid.select(Eigen::ArrayXd::Constant(x.size(), 0.5 * kMoreBits), 0.0));
+  const Eigen::ArrayXd& xr = s.xr;
+  s.z = xr * xr;
+  const Eigen::ArrayXd& z = s.z;
+  s.p = ((((-8.750608600031904122785e-1 * z - 1.615753718733365076637e1) * z - 7.500855792314704667340e1) * z -
+          1.228866684490136173410e2) * z - 6.485021904942025371773e1);
+  s.q = (((((z + 2.485846490142306297962e1) * z + 1.650270098316988542046e2) * z + 4.328810604912902668951e2) * z +
+          4.853903996359136964868e2) * z + 1.945506571482613964425e2);
+  *out = s.y0 + (xr + xr * z * s.p / s.q + s.bits);
+}
+
+// The same, returning a new array (tests and one-off callers).
+template <typename Derived>
+Eigen::ArrayXd AtanNonNegative(const Eigen::ArrayBase<Derived>& x_in) {
+  AtanScratch scratch;
+  Eigen::ArrayXd out;
+  AtanNonNegative(x_in, &scratch, &out);
+  return out;
 }
 
 // Writes log(1 + x) for finite x >= 0 into *out, element-wise and vectorised (Eigen 3.4 vectorises
