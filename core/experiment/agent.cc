@@ -48,7 +48,7 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
         "observation: empty, and no feedback.raw_reward either (nothing to do)");
   }
   if (raw_reward != nullptr) {
-    if (!pending_.has_value()) {
+    if (!has_pending_) {
       return absl::FailedPreconditionError("feedback: no action is pending (act first)");
     }
     if (round_.has_value()) {
@@ -62,7 +62,7 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
           learner_.num_steps()));
     }
   }
-  if (obs != nullptr && pending_.has_value() && raw_reward == nullptr) {
+  if (obs != nullptr && has_pending_ && raw_reward == nullptr) {
     return absl::FailedPreconditionError(
         "observation: the previous action is still pending; send its feedback first");
   }
@@ -75,16 +75,18 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
     action = *a;
   }
   if (raw_reward != nullptr) {
-    if (absl::Status s = learner_.Store(pending_->obs, pending_->action.action,
-                                        pending_->action.log_prob, *raw_reward, done);
+    if (absl::Status s = learner_.Store(pending_.obs, pending_.action.action,
+                                        pending_.action.log_prob, *raw_reward, done);
         !s.ok()) {
       return s;
     }
-    pending_.reset();
+    has_pending_ = false;
   }
   if (action.has_value()) {
     act_rng_ = rng;
-    pending_ = Pending{*obs, *action};
+    pending_.obs = *obs;  // into the kept storage
+    pending_.action = *action;
+    has_pending_ = true;
     ++actions_;
   }
   return action;
@@ -210,7 +212,7 @@ constexpr std::string_view kAgentStateTag = "scfl.experiment.UavAgent.state.v1";
 }  // namespace
 
 absl::StatusOr<std::string> UavAgent::SaveState() const {
-  if (pending_.has_value() || round_.has_value()) {
+  if (has_pending_ || round_.has_value()) {
     return absl::FailedPreconditionError(
         "agent state: mid-interval (an action pending or advantages set)");
   }
@@ -257,7 +259,7 @@ absl::Status UavAgent::RestoreState(std::string_view data) {
   minibatch_rng_ = rngs[2];
   actions_ = *actions;
   updates_ = *updates;
-  pending_.reset();
+  has_pending_ = false;
   round_.reset();
   return absl::OkStatus();
 }

@@ -122,7 +122,10 @@ class UavAgent {
   bool normalize_advantages_;  // training.normalize_advantages
   int max_interval_steps_;     // training.interval: the most transitions an interval holds
   Rng act_rng_, stage1_rng_, minibatch_rng_;
-  std::optional<Pending> pending_;
+  // The action awaiting its feedback: pending_ when has_pending_. Kept (not destroyed) between
+  // actions so that its observation's storage is reused every step.
+  Pending pending_;
+  bool has_pending_ = false;
   std::optional<Round> round_;
   int64_t actions_ = 0;
   int64_t updates_ = 0;

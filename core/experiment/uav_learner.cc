@@ -87,10 +87,13 @@ absl::StatusOr<Action> UavLearner::Act(const Eigen::Ref<const nn::Vector>& obs, 
                                                       obs.size(), options_.obs_dim));
   }
   if (!nn::AllFinite(obs)) return absl::InvalidArgumentError("UavLearner::Act: obs has a NaN/Inf");
-  const nn::Matrix logits = actor_.Forward(nn::Matrix(obs));
+  // Through the learner's act_* buffers: nothing is allocated per step.
+  act_.obs = obs;
+  const nn::Matrix& logits = actor_.Forward(act_.obs, &act_.cache);
   Action a;
-  a.action = greedy ? nn::Greedy(logits.col(0)) : nn::Sample(logits.col(0), rng);
-  a.log_prob = nn::LogSoftmax(logits)(a.action, 0);
+  a.action = greedy ? nn::Greedy(logits.col(0)) : nn::Sample(logits.col(0), rng, &act_.p);
+  nn::LogSoftmax(logits, &act_.log_p, &act_.scratch);
+  a.log_prob = act_.log_p(a.action, 0);
   return a;
 }
 

@@ -155,6 +155,14 @@ class UavLearner {
   // checkpointed; the reason const methods are not thread-safe either).
   mutable rl::PpoWorkspace ppo_workspace_;
   mutable nn::Matrix objective_gram_;  // K x K, g_{i,k} . g_{i,j} of the last ComputeUpdate
+  // Act's buffers (the observation as a 1-column batch, the forward cache, the sampling and
+  // log-softmax scratch), reused every step.
+  struct ActBuffers {
+    nn::Matrix obs, log_p, scratch;
+    nn::MlpCache cache;
+    nn::Vector p;
+  };
+  mutable ActBuffers act_;
 };
 
 }  // namespace scfl::experiment

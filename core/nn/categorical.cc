@@ -18,12 +18,20 @@ void CheckActions(const Matrix& logits, const std::vector<int>& actions) {
 }  // namespace
 
 Matrix LogSoftmax(const Matrix& logits) {
+  Matrix out, scratch;
+  LogSoftmax(logits, &out, &scratch);
+  return out;
+}
+
+void LogSoftmax(const Matrix& logits, Matrix* out, Matrix* scratch) {
   SCFL_NN_CHECK(logits.rows() > 0, "LogSoftmax: no actions");
   // (z - max) - log sum exp(z - max): the shift is exact for the largest logits, so large or tiny
-  // logits lose no precision. Whole-matrix array ops so exp/log vectorise.
-  Matrix out = logits.rowwise() - logits.colwise().maxCoeff();
-  out.array().rowwise() -= out.array().exp().colwise().sum().log();
-  return out;
+  // logits lose no precision. Whole-matrix array ops so exp/log vectorise; the column reductions
+  // go to *scratch (a broadcast of an expression would be evaluated into a new temporary).
+  scratch->noalias() = logits.colwise().maxCoeff();
+  *out = logits.rowwise() - scratch->row(0);
+  scratch->noalias() = out->array().exp().colwise().sum().log().matrix();
+  out->array().rowwise() -= scratch->array().row(0);
 }
 
 Vector LogProb(const Matrix& logits, const std::vector<int>& actions) {
@@ -61,9 +69,15 @@ Matrix DEntropyDLogits(const Matrix& logits) {
 }
 
 int Sample(const Eigen::Ref<const Vector>& logits, Rng& rng) {
+  Vector p;
+  return Sample(logits, rng, &p);
+}
+
+int Sample(const Eigen::Ref<const Vector>& logits, Rng& rng, Vector* p_out) {
   SCFL_NN_CHECK(logits.size() > 0, "Sample: no actions");
   const Scalar m = logits.maxCoeff();
-  const Vector p = (logits.array() - m).exp().matrix();
+  Vector& p = *p_out;
+  p = (logits.array() - m).exp().matrix();
   const Scalar u = rng.Uniform() * p.sum();
   Scalar cumulative = 0;
   int last_positive = 0;

@@ -12,6 +12,9 @@ namespace scfl::nn {
 
 // Returns log softmax of every column: z - logsumexp(z). REQUIRES: logits.rows() > 0.
 Matrix LogSoftmax(const Matrix& logits);
+// The same into *out, with *scratch (1 x batch) for the column reductions: no allocation once both
+// have their sizes (the per-step Act). The same bits as LogSoftmax(logits).
+void LogSoftmax(const Matrix& logits, Matrix* out, Matrix* scratch);
 
 // Returns log pi(actions[b]) of column b. REQUIRES: actions.size() == logits.cols(),
 // 0 <= actions[b] < logits.rows().
@@ -30,6 +33,9 @@ Matrix DEntropyDLogits(const Matrix& logits);
 // Returns an action drawn from softmax(logits) with one rng.Uniform() draw (inverse CDF).
 // REQUIRES: logits.size() > 0, not all -inf.
 int Sample(const Eigen::Ref<const Vector>& logits, Rng& rng);
+// The same with *p as scratch for the unnormalised probabilities: no allocation once it has
+// logits' size. The same draw as Sample(logits, rng).
+int Sample(const Eigen::Ref<const Vector>& logits, Rng& rng, Vector* p);
 
 // Returns argmax of logits (the lowest index on ties). REQUIRES: logits.size() > 0.
 int Greedy(const Eigen::Ref<const Vector>& logits);

@@ -93,7 +93,7 @@ Matrix Mlp::Forward(const Matrix& x) const {
   return in;
 }
 
-Matrix Mlp::Forward(const Matrix& x, MlpCache* cache) const {
+const Matrix& Mlp::Forward(const Matrix& x, MlpCache* cache) const {
   SCFL_NN_CHECK(cache != nullptr, "Forward: cache is null");
   SCFL_NN_CHECK(x.rows() == spec_.input, "Forward: x.rows() != spec().input");
   cache->a.resize(num_layers() + 1);

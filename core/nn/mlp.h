@@ -60,8 +60,10 @@ class Mlp {
 
   // Returns the outputs (output x batch). REQUIRES: x.rows() == spec().input.
   Matrix Forward(const Matrix& x) const;
-  // Same, keeping the activations in *cache for Backward. REQUIRES: cache != nullptr.
-  Matrix Forward(const Matrix& x, MlpCache* cache) const;
+  // Same, keeping the activations in *cache for Backward; returns the outputs held in the cache
+  // (valid until its next use). No allocation once the cache has seen this batch size.
+  // REQUIRES: cache != nullptr.
+  const Matrix& Forward(const Matrix& x, MlpCache* cache) const;
 
   // Accumulates (+=) dL/dtheta into *grad (flat, layout of params()) given dy = dL/dy
   // (output x batch) at the activations in `cache`; writes dL/dx into *dx when dx != nullptr.
