@@ -138,7 +138,8 @@ GbsServer::GbsServer(const GbsServerOptions& options, const MethodSpec& method, 
       critic_adam_(critic_.num_params(), nn::AdamOptions{.lr = options.critic_lr}),
       global_stats_(options.num_objectives),
       ewc_(align::EwcOptions{.lambda = method.ewc_lambda}),
-      interval_g_sum_(nn::Vector::Zero(actor_.num_params())) {}
+      interval_g_sum_(nn::Vector::Zero(actor_.num_params())),
+      round_adam_(actor_adam_) {}
 
 absl::StatusOr<GbsServer> GbsServer::Create(const GbsServerOptions& options,
                                             const MethodSpec& method) {
@@ -297,7 +298,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
         xb.col(b) = inputs.col(mb[b]);
         yb.col(b) = targets.col(mb[b]);
       }
-      const nn::Matrix v = critic.Forward(xb, &cache);
+      const nn::Matrix& v = critic.Forward(xb, &cache);
       nn::ValueLoss(v, yb, &dv);
       grad.setZero();
       critic.Backward(cache, dv, &grad);
@@ -401,7 +402,7 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
   s.g_agg_norm = agg->g_agg.norm();
 
   // The loss gradient the optimiser sees: g_agg plus the EWC penalty gradient.
-  nn::Vector g = agg->g_agg;
+  const nn::Vector* g = &agg->g_agg;
   const nn::Vector& theta = actor_.params();
   if (method_.ewc && ewc_.num_tasks() > 0) {
     absl::StatusOr<nn::Vector> ewc_grad = ewc_.Gradient(theta);
@@ -410,13 +411,16 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
     if (!penalty.ok()) return penalty.status();
     s.ewc_penalty = *penalty;
     s.ewc_grad_norm = ewc_grad->norm();
-    g += *ewc_grad;
+    round_g_ = agg->g_agg + *ewc_grad;
+    g = &round_g_;
   }
 
   // The Adam step, then Stage 3 on the step actually taken (SPEC 8): u = -dtheta / lr, project
   // (eq. 22), dtheta = -lr u.
-  nn::Adam adam = actor_adam_;
-  nn::Vector dtheta = adam.Step(g);
+  // On a copy of the optimiser (copied into kept storage); committed by a swap.
+  round_adam_ = actor_adam_;
+  round_adam_.Step(*g, &round_dtheta_);
+  nn::Vector& dtheta = round_dtheta_;
   const nn::Scalar lr = options_.actor_lr;
   s.update_norm_before = dtheta.norm() / lr;
   s.update_norm_after = s.update_norm_before;
@@ -443,7 +447,7 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
 
   // Commit.
   actor_.set_params(theta_new);
-  actor_adam_ = std::move(adam);
+  std::swap(actor_adam_, round_adam_);
   ++num_rounds_;
   if (interval_reset_pending_) {
     interval_g_sum_.setZero();

@@ -232,6 +232,11 @@ class GbsServer {
   nn::Vector interval_g_sum_;
   int64_t interval_rounds_ = 0;
   bool interval_reset_pending_ = false;  // a new interval began; reset at its first round
+  // ApplyRound's scratch (not state: never saved): the optimiser the round steps before it commits
+  // (swapped with actor_adam_ on commit), the loss gradient with EWC's term and the step, kept so
+  // that a round allocates no parameter vector but the new actor it returns.
+  nn::Adam round_adam_;
+  nn::Vector round_g_, round_dtheta_;
 };
 
 }  // namespace scfl::experiment

@@ -28,10 +28,16 @@ Adam::StepScalars Adam::AdvanceMoments(const Vector& grad) {
 }
 
 Vector Adam::Step(const Vector& grad) {
+  Vector dtheta;
+  Step(grad, &dtheta);
+  return dtheta;
+}
+
+void Adam::Step(const Vector& grad, Vector* dtheta) {
   SCFL_NN_CHECK(grad.size() == m_.size(), "Adam::Step: grad.size() != size()");
   const ScopedFlushSubnormals flush;  // see the class comment in adam.h
   const StepScalars k = AdvanceMoments(grad);
-  return (k.scale * m_.array() / (v_.array().sqrt() * k.inv_sqrt_c2 + k.eps)).matrix();
+  *dtheta = (k.scale * m_.array() / (v_.array().sqrt() * k.inv_sqrt_c2 + k.eps)).matrix();
 }
 
 void Adam::StepInPlace(const Vector& grad, Eigen::Ref<Vector> theta) {

@@ -37,6 +37,8 @@ class Adam {
   // dtheta = theta_new - theta = -lr * m_hat / (sqrt(v_hat) + eps), NOT applied.
   // REQUIRES: grad.size() == size().
   Vector Step(const Vector& grad);
+  // The same into *dtheta (resized; no allocation when it already has size() entries).
+  void Step(const Vector& grad, Vector* dtheta);
 
   // The same step applied in place, theta += dtheta, in one pass with nothing allocated: the
   // optimisers that take every step (the critic fit, MADDPG). theta gets exactly the bits of
