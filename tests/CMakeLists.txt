@@ -123,3 +123,10 @@ endif()
 if(TARGET scfl_platform)
   add_subdirectory(fuzz)
 endif()
+
+# Allocation counts of the hot path (tests/alloc): malloc interposed by bench/alloc_counter.cc.
+add_executable(alloc_tests ${CMAKE_CURRENT_SOURCE_DIR}/alloc/hot_path_alloc_test.cc
+               ${PROJECT_SOURCE_DIR}/bench/alloc_counter.cc
+               ${PROJECT_SOURCE_DIR}/bench/hot_path_allocations.cc)
+target_link_libraries(alloc_tests PRIVATE scfl_experiment GTest::gtest_main)
+gtest_discover_tests(alloc_tests PROPERTIES LABELS experiment DISCOVERY_TIMEOUT 60)
