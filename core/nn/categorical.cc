@@ -42,17 +42,17 @@ Vector LogProb(const Matrix& logits, const std::vector<int>& actions) {
   return out;
 }
 
-namespace {
-
-// H_b = -sum_a p_a log p_a from log p (actions x batch), with 0 log 0 = 0.
-Vector EntropyFromLogProbs(const Matrix& log_p) {
+void EntropyFromLogSoftmax(const Matrix& log_p, Vector* h) {
+  // H_b = -sum_a p_a log p_a, with 0 log 0 = 0.
   const auto p = log_p.array().exp();
-  return -(p > 0).select(p * log_p.array(), 0.0).colwise().sum().transpose();
+  *h = -(p > 0).select(p * log_p.array(), 0.0).colwise().sum().transpose();
 }
 
-}  // namespace
-
-Vector Entropy(const Matrix& logits) { return EntropyFromLogProbs(LogSoftmax(logits)); }
+Vector Entropy(const Matrix& logits) {
+  Vector h;
+  EntropyFromLogSoftmax(LogSoftmax(logits), &h);
+  return h;
+}
 
 Matrix DLogProbDLogits(const Matrix& logits, const std::vector<int>& actions) {
   CheckActions(logits, actions);
@@ -63,9 +63,16 @@ Matrix DLogProbDLogits(const Matrix& logits, const std::vector<int>& actions) {
 
 Matrix DEntropyDLogits(const Matrix& logits) {
   const Matrix log_p = LogSoftmax(logits);
-  const Vector h = EntropyFromLogProbs(log_p);
+  Vector h;
+  EntropyFromLogSoftmax(log_p, &h);
+  Matrix out;
+  DEntropyDLogitsFromLogSoftmax(log_p, h, &out);
+  return out;
+}
+
+void DEntropyDLogitsFromLogSoftmax(const Matrix& log_p, const Vector& h, Matrix* out) {
   const auto p = log_p.array().exp();
-  return (p > 0).select(-p * (log_p.array().rowwise() + h.transpose().array()), 0.0).matrix();
+  *out = (p > 0).select(-p * (log_p.array().rowwise() + h.transpose().array()), 0.0).matrix();
 }
 
 int Sample(const Eigen::Ref<const Vector>& logits, Rng& rng) {

@@ -22,6 +22,8 @@ Vector LogProb(const Matrix& logits, const std::vector<int>& actions);
 
 // Returns the entropy H_b = -sum_a p_a log p_a of every column (0 log 0 = 0).
 Vector Entropy(const Matrix& logits);
+// The same from log_p = LogSoftmax(logits), into *h (no allocation once it has the batch size).
+void EntropyFromLogSoftmax(const Matrix& log_p, Vector* h);
 
 // Returns d log pi(actions[b]) / d logits(:, b) = onehot(actions[b]) - softmax(logits(:, b)),
 // actions x batch. REQUIRES: as LogProb.
@@ -29,6 +31,9 @@ Matrix DLogProbDLogits(const Matrix& logits, const std::vector<int>& actions);
 
 // Returns d H_b / d logits(:, b) = -p .* (log p + H_b), actions x batch.
 Matrix DEntropyDLogits(const Matrix& logits);
+// The same from log_p = LogSoftmax(logits) and h = its entropies, into *out (no allocation once it
+// has log_p's shape).
+void DEntropyDLogitsFromLogSoftmax(const Matrix& log_p, const Vector& h, Matrix* out);
 
 // Returns an action drawn from softmax(logits) with one rng.Uniform() draw (inverse CDF).
 // REQUIRES: logits.size() > 0, not all -inf.

@@ -112,17 +112,18 @@ void Mlp::Backward(const MlpCache& cache, const Matrix& dy, Vector* grad, Matrix
   const Eigen::Index batch = cache.a[0].cols();
   SCFL_NN_CHECK(dy.rows() == spec_.output && dy.cols() == batch, "Backward: dy shape");
   SCFL_NN_CHECK(grad != nullptr && grad->size() == num_params(), "Backward: grad size");
-  Matrix delta = dy;
-  Matrix next;
+  std::vector<Matrix>& d = cache.backward_delta;  // d[l] = dL/dz_l, out_l x batch
+  d.resize(num_layers());
+  d.back() = dy;
   for (int l = num_layers() - 1; l >= 0; --l) {
     const Layer& layer = layers_[l];
+    const Matrix& delta = d[l];
     Eigen::Map<Matrix> dw(grad->data() + layer.w_offset, layer.out, layer.in);
     dw.noalias() += delta * cache.a[l].transpose();
     Eigen::Map<Vector>(grad->data() + layer.b_offset, layer.out) += delta.rowwise().sum();
     if (l > 0) {
-      next.noalias() = W(l).transpose() * delta;
-      MultiplyActivationDerivative(cache.a[l], &next);
-      delta.swap(next);
+      d[l - 1].noalias() = W(l).transpose() * delta;
+      MultiplyActivationDerivative(cache.a[l], &d[l - 1]);
     } else if (dx != nullptr) {
       dx->noalias() = W(0).transpose() * delta;
     }

@@ -40,6 +40,9 @@ struct MlpCache {
   // BackwardDeltas; scratch holds temporaries of PerSampleGradientGram. Reused across calls.
   std::vector<Matrix> delta;
   Matrix scratch_x, scratch_d;
+  // Backward's per-layer dL/dz_l, scratch of the call in progress (mutable: Backward reads the
+  // cache as const), kept so that a backward pass allocates nothing.
+  mutable std::vector<Matrix> backward_delta;
 };
 
 class Mlp {

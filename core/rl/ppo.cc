@@ -67,7 +67,7 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
   const Scalar eps = static_cast<Scalar>(options.clip_epsilon);
 
   ws->logits = actor.Forward(batch.obs, &ws->cache);  // actions x B
-  ws->log_pi = nn::LogSoftmax(ws->logits);
+  nn::LogSoftmax(ws->logits, &ws->log_pi, &ws->row_scratch);
   const Matrix& log_pi = ws->log_pi;
 
   // Advantages as used: per-objective z-score inside the minibatch (MAPPO) or raw.
@@ -111,11 +111,12 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
   diag->loss = -weights.cwiseProduct(diag->surrogate);
   diag->approx_kl = kl_sum * inv_b;
   diag->clip_fraction = static_cast<Scalar>(clipped) * inv_b;
-  diag->entropy = nn::Entropy(ws->logits).mean();
+  nn::EntropyFromLogSoftmax(log_pi, &ws->entropies);
+  diag->entropy = ws->entropies.mean();
   if (options.entropy_coef != 0) {
     // d(-c_ent mean_b H_b) / d logits.
-    ws->entropy_upstream =
-        static_cast<Scalar>(-options.entropy_coef * inv_b) * nn::DEntropyDLogits(ws->logits);
+    nn::DEntropyDLogitsFromLogSoftmax(log_pi, ws->entropies, &ws->entropy_grad);
+    ws->entropy_upstream = static_cast<Scalar>(-options.entropy_coef * inv_b) * ws->entropy_grad;
   } else {
     ws->entropy_upstream.setZero(ws->logits.rows(), ws->logits.cols());
   }
@@ -156,7 +157,8 @@ absl::Status ObjectiveGram(const nn::Mlp& actor, const PpoMinibatch& batch, cons
   if (b_count * GramWidth(actor) <= 2 * k_count * actor.num_params()) {
     actor.BackwardDeltas(workspace->upstream, &workspace->cache);
     actor.PerSampleGradientGram(&workspace->cache, &workspace->sample_gram);
-    *gram = workspace->coeffs.transpose() * workspace->sample_gram * workspace->coeffs;
+    workspace->gram_left.noalias() = workspace->coeffs.transpose() * workspace->sample_gram;
+    gram->noalias() = workspace->gram_left * workspace->coeffs;
   } else {
     actor.BackwardWeighted(workspace->cache, workspace->upstream, workspace->coeffs,
                            &workspace->objective_grads);

@@ -72,6 +72,10 @@ struct PpoWorkspace {
   nn::Matrix objective_grads;   // P x K, ObjectiveGram's direct path only
   nn::Vector sample_weights;    // B, CombinedGradient's sum_k coefficients_k c_bk
   nn::Matrix combined_upstream; // actions x B, CombinedGradient's upstream
+  nn::Matrix row_scratch;       // 1 x B, LogSoftmax's column reductions
+  nn::Vector entropies;         // B, H_b
+  nn::Matrix entropy_grad;      // actions x B, d H_b / d logits_b
+  nn::Matrix gram_left;         // K x B, coeffs^T sample_gram (ObjectiveGram)
 };
 
 // Computes the objective-wise gradients of `actor` at its current parameters into *out, reusing the
