@@ -172,16 +172,17 @@ absl::StatusOr<LearnerUpdate> UavAgent::ComputeUpdate(int epoch, int batch,
   }
   // Draw on copies of the streams; commit them with the result.
   Rng minibatch_rng = minibatch_rng_;
-  std::vector<std::vector<int>> batches;
-  if (new_epoch) batches = rl::MinibatchIndices(num_steps(), round.minibatch, minibatch_rng);
-  const std::vector<std::vector<int>>& used = new_epoch ? batches : round.batches;
+  if (new_epoch) {
+    rl::MinibatchIndices(num_steps(), round.minibatch, minibatch_rng, &perm_, &next_batches_);
+  }
+  const std::vector<std::vector<int>>& used = new_epoch ? next_batches_ : round.batches;
   Rng stage1_rng = stage1_rng_;
   absl::StatusOr<LearnerUpdate> update =
       learner_.ComputeUpdate(round.advantages, used[batch], round.options, stage1_rng);
   if (!update.ok()) return update.status();
   if (new_epoch) {
     minibatch_rng_ = minibatch_rng;
-    round.batches = std::move(batches);
+    std::swap(round.batches, next_batches_);  // the old epoch's storage is reused next time
     round.epoch = epoch;
   }
   stage1_rng_ = stage1_rng;

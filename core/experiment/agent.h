@@ -126,6 +126,10 @@ class UavAgent {
   // actions so that its observation's storage is reused every step.
   Pending pending_;
   bool has_pending_ = false;
+  // ComputeUpdate's scratch for a new epoch's minibatches (committed by a swap with
+  // round_->batches) and their permutation: not state.
+  std::vector<std::vector<int>> next_batches_;
+  std::vector<int> perm_;
   std::optional<Round> round_;
   int64_t actions_ = 0;
   int64_t updates_ = 0;

@@ -164,11 +164,12 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   if (!std::isfinite(options.entropy_coef)) {
     return absl::InvalidArgumentError("UavLearner::ComputeUpdate: entropy_coef is not finite");
   }
-  std::vector<int> indices = minibatch;
-  if (indices.empty()) {
-    indices.resize(t_count);
-    for (int t = 0; t < t_count; ++t) indices[t] = t;
+  // An empty minibatch means every step of the interval (kept storage: nothing allocated).
+  if (minibatch.empty()) {
+    update_.all_steps.resize(t_count);
+    for (int t = 0; t < t_count; ++t) update_.all_steps[t] = t;
   }
+  const std::vector<int>& indices = minibatch.empty() ? update_.all_steps : minibatch;
   for (int t : indices) {
     if (t < 0 || t >= t_count) {
       return absl::InvalidArgumentError(absl::StrFormat(
@@ -179,12 +180,15 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   // Vector methods keep one advantage per objective and scale L_k by w_k inside the PPO loss;
   // scalarised methods fold the weights into one advantage sum_k w_k A_k (K = 1).
   const bool scalarised = method_.advantages == AdvantageMode::kScalarised;
-  const nn::Matrix used_advantages = scalarised ? nn::Matrix(advantages * options.weights)
-                                                : advantages;
-  const nn::Vector ppo_weights = scalarised ? nn::Vector::Ones(1) : options.weights;
+  if (scalarised) {
+    update_.scalarised.noalias() = advantages * options.weights;
+    update_.one.setOnes(1);
+  }
+  const nn::Matrix& used_advantages = scalarised ? update_.scalarised : advantages;
+  const nn::Vector& ppo_weights = scalarised ? update_.one : options.weights;
 
-  absl::StatusOr<rl::PpoMinibatch> batch = buffer_.Minibatch(indices, used_advantages);
-  if (!batch.ok()) return batch.status();
+  rl::PpoMinibatch* batch = &update_.batch;
+  if (absl::Status s = buffer_.Minibatch(indices, used_advantages, batch); !s.ok()) return s;
   rl::PpoOptions ppo;
   ppo.clip_epsilon = options.clip_epsilon;
   ppo.entropy_coef = options.entropy_coef;

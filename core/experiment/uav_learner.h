@@ -163,6 +163,15 @@ class UavLearner {
     nn::Vector p;
   };
   mutable ActBuffers act_;
+  // ComputeUpdate's buffers beyond the PPO workspace: the minibatch, the step indices of an empty
+  // minibatch, and a scalarised method's advantages and unit weight.
+  struct UpdateBuffers {
+    rl::PpoMinibatch batch;
+    std::vector<int> all_steps;
+    nn::Matrix scalarised;
+    nn::Vector one;
+  };
+  mutable UpdateBuffers update_;
 };
 
 }  // namespace scfl::experiment

@@ -62,6 +62,13 @@ nn::Matrix RolloutBuffer::Rewards() const {
 
 absl::StatusOr<PpoMinibatch> RolloutBuffer::Minibatch(const std::vector<int>& indices,
                                                       const nn::Matrix& advantages) const {
+  PpoMinibatch mb;
+  if (absl::Status s = Minibatch(indices, advantages, &mb); !s.ok()) return s;
+  return mb;
+}
+
+absl::Status RolloutBuffer::Minibatch(const std::vector<int>& indices,
+                                      const nn::Matrix& advantages, PpoMinibatch* out) const {
   if (indices.empty()) return absl::InvalidArgumentError("RolloutBuffer::Minibatch: no indices");
   if (advantages.rows() != size() || advantages.cols() == 0) {
     return absl::InvalidArgumentError(absl::StrFormat(
@@ -69,7 +76,7 @@ absl::StatusOr<PpoMinibatch> RolloutBuffer::Minibatch(const std::vector<int>& in
         advantages.cols(), size()));
   }
   const int b_count = static_cast<int>(indices.size());
-  PpoMinibatch mb;
+  PpoMinibatch& mb = *out;
   mb.obs.resize(obs_dim_, b_count);
   mb.actions.resize(b_count);
   mb.old_log_probs.resize(b_count);
@@ -86,22 +93,30 @@ absl::StatusOr<PpoMinibatch> RolloutBuffer::Minibatch(const std::vector<int>& in
     mb.old_log_probs(b) = log_probs_[t];
     mb.advantages.row(b) = advantages.row(t);
   }
-  return mb;
+  return absl::OkStatus();
 }
 
 std::vector<std::vector<int>> MinibatchIndices(int n, int minibatch_size, Rng& rng) {
+  std::vector<int> perm;
+  std::vector<std::vector<int>> batches;
+  MinibatchIndices(n, minibatch_size, rng, &perm, &batches);
+  return batches;
+}
+
+void MinibatchIndices(int n, int minibatch_size, Rng& rng, std::vector<int>* perm_out,
+                      std::vector<std::vector<int>>* batches) {
   SCFL_NN_CHECK(n >= 0 && minibatch_size > 0, "MinibatchIndices: bad sizes");
-  std::vector<int> perm(n);
+  std::vector<int>& perm = *perm_out;
+  perm.resize(n);
   std::iota(perm.begin(), perm.end(), 0);
   for (int i = n - 1; i > 0; --i) {  // Fisher-Yates with the project's unbiased UniformInt
     std::swap(perm[i], perm[rng.UniformInt(static_cast<uint64_t>(i) + 1)]);
   }
-  std::vector<std::vector<int>> batches;
-  for (int start = 0; start < n; start += minibatch_size) {
+  batches->resize((n + minibatch_size - 1) / minibatch_size);
+  for (int start = 0, j = 0; start < n; start += minibatch_size, ++j) {
     const int end = std::min(n, start + minibatch_size);
-    batches.emplace_back(perm.begin() + start, perm.begin() + end);
+    (*batches)[j].assign(perm.begin() + start, perm.begin() + end);
   }
-  return batches;
 }
 
 }  // namespace scfl::rl

@@ -51,6 +51,10 @@ class RolloutBuffer {
   // advantages.rows() != size().
   absl::StatusOr<PpoMinibatch> Minibatch(const std::vector<int>& indices,
                                          const nn::Matrix& advantages) const;
+  // The same into *out, reusing its buffers (no allocation once they have the batch's sizes).
+  // On an error *out is unspecified.
+  absl::Status Minibatch(const std::vector<int>& indices, const nn::Matrix& advantages,
+                         PpoMinibatch* out) const;
 
  private:
   int obs_dim_;
@@ -66,6 +70,10 @@ class RolloutBuffer {
 // the last one holds the n % minibatch_size remainder when it is non-zero, so every sample is used
 // exactly once per epoch. n == 0 gives no minibatches. REQUIRES: n >= 0, minibatch_size > 0.
 std::vector<std::vector<int>> MinibatchIndices(int n, int minibatch_size, Rng& rng);
+// The same into *batches with *perm as scratch, reusing their storage (no allocation once they
+// have the sizes): the same draws and the same minibatches.
+void MinibatchIndices(int n, int minibatch_size, Rng& rng, std::vector<int>* perm,
+                      std::vector<std::vector<int>>* batches);
 
 }  // namespace scfl::rl
 
