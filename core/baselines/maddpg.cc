@@ -104,13 +104,15 @@ Matrix OneHot(const std::vector<int>& actions, int num_actions) {
   return y;
 }
 
+Scalar GumbelNoise(double u) { return static_cast<Scalar>(-std::log(-std::log(u))); }
+
 Matrix SampleGumbel(int rows, int cols, Rng& rng) {
   Matrix g(rows, cols);
   for (Eigen::Index j = 0; j < g.cols(); ++j) {
     for (Eigen::Index i = 0; i < g.rows(); ++i) {
-      Scalar u = rng.Uniform();
+      double u = rng.Uniform();  // in [0, 1 - 2^-53]
       while (u == 0.0) u = rng.Uniform();  // (0, 1): -log(-log u) finite
-      g(i, j) = -std::log(-std::log(u));
+      g(i, j) = GumbelNoise(u);
     }
   }
   return g;

@@ -78,6 +78,10 @@ nn::Matrix OneHot(const std::vector<int>& actions, int num_actions);
 
 // Returns rows x cols i.i.d. standard Gumbel draws g = -log(-log u), u uniform in (0, 1).
 nn::Matrix SampleGumbel(int rows, int cols, Rng& rng);
+// -log(-log u) for u in (0, 1), computed in double and then rounded to Scalar: in float32, u
+// within 2^-25 of 1 rounds to 1.0f, and -log(-log 1) = +inf made the relaxed action NaN
+// (Fed-MADDPG stopped at episode 87 of paper.yaml). Finite for every double u in (0, 1).
+nn::Scalar GumbelNoise(double u);
 
 // Returns y = softmax((logits + gumbel) / temperature), column-wise. REQUIRES: equal shapes,
 // temperature > 0.

@@ -112,6 +112,17 @@ TEST(MaddpgLossTest, ActorGradientMatchesFiniteDifferencesWithFixedGumbelNoise) 
 
 // The gradient with respect to the actor logits alone (no logit penalty) is the critic's input
 // gradient pushed through the relaxation: checked against finite differences in the logits.
+// The largest double below 1 (u = 1 - 2^-53, which Rng::Uniform can return) and a tiny u give
+// finite noise in every precision; in float32, u rounded to 1.0f before the logs gave +inf (and a
+// NaN relaxed action: Fed-MADDPG failed at episode 87 of paper.yaml).
+TEST(MaddpgLossTest, GumbelNoiseIsFiniteAtTheEndsOfTheUnitInterval) {
+  const double below_one = std::nextafter(1.0, 0.0);
+  EXPECT_TRUE(std::isfinite(GumbelNoise(below_one)));
+  EXPECT_NEAR(GumbelNoise(below_one), -std::log(-std::log(below_one)), 1e-5 * 36.74);  // ~ 36.74
+  EXPECT_TRUE(std::isfinite(GumbelNoise(0x1.0p-60)));  // ~ -3.74
+  EXPECT_NEAR(GumbelNoise(std::exp(-1.0)), 0.0, 1e-6);  // -log(-log e^-1) = 0
+}
+
 TEST(MaddpgLossTest, GumbelSoftmaxBackwardMatchesFiniteDifferences) {
   Rng rng(3);
   const Matrix z = RandomMatrix(5, 4, rng), g = SampleGumbel(5, 4, rng), w = RandomMatrix(5, 4, rng);
