@@ -155,6 +155,13 @@ absl::StatusOr<RewardStats> RewardStats::Parse(std::string_view* in) {
 
 absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, Rng& rng,
                                                             const ConflictOptions& options) {
+  ConflictSummary s;
+  if (absl::Status st = ResolveConflictsInGramSpace(gram, rng, options, &s); !st.ok()) return st;
+  return s;
+}
+
+absl::Status ResolveConflictsInGramSpace(const Matrix& gram, Rng& rng,
+                                         const ConflictOptions& options, ConflictSummary* out) {
   if (gram.rows() == 0 || gram.rows() != gram.cols()) {
     return absl::InvalidArgumentError(absl::StrFormat(
         "ResolveConflicts: Gram matrix is %d x %d, need K x K with K >= 1", gram.rows(),
@@ -170,8 +177,11 @@ absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, 
   }
   const int k_count = static_cast<int>(gram.rows());
 
-  ConflictSummary s;
-  s.cosine_before = Matrix::Zero(k_count, k_count);
+  ConflictSummary& s = *out;
+  s.num_conflicting_pairs = 0;
+  s.num_projections = 0;
+  s.order.clear();
+  s.cosine_before.setZero(k_count, k_count);
   for (int k = 0; k < k_count; ++k) {
     for (int j = 0; j < k_count; ++j) {
       const Scalar denom = std::sqrt(gram(k, k) * gram(j, j));
@@ -180,7 +190,7 @@ absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, 
     }
   }
 
-  s.projection = Matrix::Identity(k_count, k_count);
+  s.projection.setIdentity(k_count, k_count);
   s.last_projected_on.assign(k_count, -1);
   if (options.resolve_conflicts) {
     s.order.resize(k_count);
@@ -202,7 +212,7 @@ absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, 
     }
   }
   s.coefficients = s.projection.rowwise().sum();  // g_i = sum_k g C e_k = g (C 1)
-  return s;
+  return absl::OkStatus();
 }
 
 void CombineColumns(const Matrix& g, const Vector& c, Vector* out) {

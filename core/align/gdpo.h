@@ -131,6 +131,10 @@ struct ConflictSummary {
 // NaN/Inf entry, or one so large that its squared norm overflows), or epsilon < 0.
 absl::StatusOr<ConflictSummary> ResolveConflictsInGramSpace(const Matrix& gram, Rng& rng,
                                                             const ConflictOptions& options = {});
+// The same into *out, reusing its buffers (no allocation once they have K's sizes; out->g is left
+// as it is). The same draws and the same values. On an error *out is unspecified.
+absl::Status ResolveConflictsInGramSpace(const Matrix& gram, Rng& rng,
+                                         const ConflictOptions& options, ConflictSummary* out);
 
 // Returns g = sum_k c(k) g.col(k), accumulated in index order k = 0..K-1 (so unit coefficients
 // give exactly the plain sum g_0 + g_1 + ... ). REQUIRES: c.size() == g.cols(), out != nullptr.

@@ -193,7 +193,7 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   ppo.clip_epsilon = options.clip_epsilon;
   ppo.entropy_coef = options.entropy_coef;
   ppo.normalize_advantages = options.normalize_advantages;
-  rl::PpoDiagnostics ppo_diag;
+  rl::PpoDiagnostics& ppo_diag = update_.ppo_diag;
   // Stage 1 never forms the K objective gradients: PPO gives their K x K Gram matrix, the
   // pairwise projections (eq. 18) run on coefficients, and one backward pass forms
   // g_i = sum_k c_k g_{i,k} + the entropy gradient (added once).
@@ -204,9 +204,11 @@ absl::StatusOr<LearnerUpdate> UavLearner::ComputeUpdate(const nn::Matrix& advant
   }
   align::ConflictOptions conflict;
   conflict.resolve_conflicts = method_.local == LocalMode::kPairwiseProjection;
-  absl::StatusOr<align::ConflictSummary> stage1 =
-      align::ResolveConflictsInGramSpace(objective_gram_, rng, conflict);
-  if (!stage1.ok()) return stage1.status();
+  align::ConflictSummary* stage1 = &update_.stage1;
+  if (absl::Status s = align::ResolveConflictsInGramSpace(objective_gram_, rng, conflict, stage1);
+      !s.ok()) {
+    return s;
+  }
 
   LearnerUpdate out;
   out.upload.client_id = id_;

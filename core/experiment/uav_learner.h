@@ -170,6 +170,8 @@ class UavLearner {
     std::vector<int> all_steps;
     nn::Matrix scalarised;
     nn::Vector one;
+    rl::PpoDiagnostics ppo_diag;    // the round's PPO diagnostics
+    align::ConflictSummary stage1;  // the round's Stage 1
   };
   mutable UpdateBuffers update_;
 };

@@ -88,7 +88,7 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
   Matrix& coeffs = ws->coeffs;
   upstream = -log_pi.array().exp();
   coeffs.resize(b_count, k_count);
-  diag->surrogate = Vector::Zero(k_count);
+  diag->surrogate.setZero(k_count);
   Scalar kl_sum = 0;
   int clipped = 0;
   for (Eigen::Index b = 0; b < b_count; ++b) {
@@ -108,7 +108,7 @@ void Surrogate(const nn::Mlp& actor, const PpoMinibatch& batch, const Vector& we
       coeffs(b, k) = surr1 <= surr2 ? -weights(k) * inv_b * adv(b, k) : Scalar{0};
     }
   }
-  diag->loss = -weights.cwiseProduct(diag->surrogate);
+  diag->loss.noalias() = -weights.cwiseProduct(diag->surrogate);
   diag->approx_kl = kl_sum * inv_b;
   diag->clip_fraction = static_cast<Scalar>(clipped) * inv_b;
   nn::EntropyFromLogSoftmax(log_pi, &ws->entropies);
