@@ -32,6 +32,10 @@ absl::StatusOr<std::vector<int>> SortedClientOrder(const std::vector<ClientUpdat
           "aggregation: client %d num_samples = %d, must be > 0", c.client_id, c.num_samples));
     }
   }
+  return OrderByClientId(clients);
+}
+
+absl::StatusOr<std::vector<int>> OrderByClientId(const std::vector<ClientUpdate>& clients) {
   std::vector<int> order(clients.size());
   std::iota(order.begin(), order.end(), 0);
   std::sort(order.begin(), order.end(),

@@ -39,6 +39,11 @@ struct Aggregate {
 absl::StatusOr<std::vector<int>> SortedClientOrder(const std::vector<ClientUpdate>& clients,
                                                    bool require_positive_samples = false);
 
+// SortedClientOrder's ordering alone, for a caller that has validated the gradients already
+// (GbsServer::ApplyRound, on every round): the indices in ascending client_id order, or
+// InvalidArgument naming a duplicate id.
+absl::StatusOr<std::vector<int>> OrderByClientId(const std::vector<ClientUpdate>& clients);
+
 }  // namespace scfl::align
 
 #endif  // SCFL_CORE_ALIGN_CLIENT_UPDATE_H_

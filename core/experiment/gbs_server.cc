@@ -350,7 +350,8 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
       return s;
     }
   }
-  absl::StatusOr<std::vector<int>> order = align::SortedClientOrder(updates);
+  // The uploads' sizes and values are checked above: only their ids' order is left to find.
+  absl::StatusOr<std::vector<int>> order = align::OrderByClientId(updates);
   if (!order.ok()) return Invalid(absl::StrCat("GbsServer::ApplyRound: updates: ", order.status().message()));
   std::vector<const LocalDiagnostics*> diag_of(options_.num_agents, nullptr);
   if (!diagnostics.empty()) {

@@ -15,14 +15,9 @@ constexpr char kQuorumLostUrl[] = "type.scfl/scfl.experiment.QuorumLost";
 Roster::Roster(int num_agents, int quorum)
     : present_(std::max(0, num_agents), true),
       num_present_(std::max(0, num_agents)),
-      quorum_(std::clamp(quorum, 1, std::max(1, num_agents))) {}
-
-std::vector<int> Roster::present_ids() const {
-  std::vector<int> out;
-  for (int i = 0; i < num_agents(); ++i) {
-    if (present_[i]) out.push_back(i);
-  }
-  return out;
+      quorum_(std::clamp(quorum, 1, std::max(1, num_agents))) {
+  present_ids_.reserve(present_.size());
+  for (int i = 0; i < static_cast<int>(present_.size()); ++i) present_ids_.push_back(i);
 }
 
 std::vector<int> Roster::absent_ids() const {
@@ -37,12 +32,14 @@ void Roster::Drop(int id) {
   if (!present_[id]) return;
   present_[id] = false;
   --num_present_;
+  present_ids_.erase(std::find(present_ids_.begin(), present_ids_.end(), id));
 }
 
 void Roster::Join(int id) {
   if (present_[id]) return;
   present_[id] = true;
   ++num_present_;
+  present_ids_.insert(std::lower_bound(present_ids_.begin(), present_ids_.end(), id), id);
 }
 
 absl::Status Roster::CheckQuorum(std::string_view call, int episode,

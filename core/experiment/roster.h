@@ -47,7 +47,9 @@ class Roster {
   int quorum() const { return quorum_; }
   bool present(int id) const { return present_[id]; }
   int num_present() const { return num_present_; }
-  std::vector<int> present_ids() const;  // ascending
+  // Ascending. Kept up to date by Drop and Join (the loop passes it to every call of every round,
+  // so it is not rebuilt each time); valid until the next Drop or Join.
+  const std::vector<int>& present_ids() const { return present_ids_; }
   std::vector<int> absent_ids() const;   // ascending
   // The presence of every agent, by id.
   const std::vector<bool>& presence() const { return present_; }
@@ -62,6 +64,7 @@ class Roster {
 
  private:
   std::vector<bool> present_;
+  std::vector<int> present_ids_;  // the ids i with present_[i], ascending
   int num_present_ = 0;
   int quorum_ = 1;
 };
