@@ -11,8 +11,14 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
-# -march=native speeds up the Eigen kernels; switch it off for portable binaries (docker images).
-option(SCFL_NATIVE "Compile for the build machine's CPU (-march=native)" ON)
+# The instruction set is pinned, never the build machine's: the same seed gives the same bytes on
+# every machine that runs the binaries (a wider ISA changes Eigen's packets and the float32
+# results: with -march=native an AVX-512 machine and an AVX2 one disagree in the last bits).
+# x86-64-v3 = AVX2 + FMA (every x86-64 server CPU since about 2015); the binaries refuse to start,
+# naming the reason, on a CPU without it (core/common/cpu_check.cc). SCFL_ARCH=x86-64-v2 builds for
+# older CPUs (other bytes, the same statistics); SCFL_ARCH=native is the build machine's CPU
+# (fastest, bytes of that CPU only).
+set(SCFL_ARCH "x86-64-v3" CACHE STRING "-march of every target: x86-64-v3 (default), x86-64-v2, native")
 # libFuzzer harnesses (tests/fuzz, docs/reliability.md): needs clang; the `fuzz` preset sets it up.
 option(SCFL_FUZZ "Build the fuzz harnesses with libFuzzer (clang, ASan, UBSan)" OFF)
 # The networks' scalar (core/nn/types.h): float32 by default (SPEC: networks may use float32; the
@@ -26,8 +32,8 @@ elseif(NOT SCFL_SCALAR STREQUAL "float")
   message(FATAL_ERROR "SCFL_SCALAR must be float or double, not '${SCFL_SCALAR}'")
 endif()
 add_compile_options(-Wall -Wextra -Wno-unused-parameter)
-if(SCFL_NATIVE)
-  add_compile_options(-march=native)
+if(SCFL_ARCH)
+  add_compile_options(-march=${SCFL_ARCH})
 endif()
 set(CMAKE_CXX_FLAGS_RELEASE "-O3 -DNDEBUG")
 

@@ -1,7 +1,7 @@
 # One image with every binary (scfl, scfl-env, scfl-learner, scfl-federation), built from Debian 12
 # packages only, by the same steps as CI: scripts/install-deps.sh, then `make build` (the release
 # CMake preset, Ninja, -j2); `--build-arg SCFL_TEST=1` also runs `make test` as CI does.
-# Portable code (SCFL_NATIVE=OFF, no -march=native): the image runs on any x86-64 host.
+# The release preset pins -march=x86-64-v3 (CMakeLists.txt): the image gives the bytes of every other build.
 #
 #   docker build -f deploy/Dockerfile --build-arg SCFL_GIT_COMMIT=$(git rev-parse HEAD) -t scfl:0.1.0 .
 #
@@ -15,7 +15,7 @@ WORKDIR /src
 COPY scripts/install-deps.sh scripts/install-deps.sh
 RUN ./scripts/install-deps.sh && rm -rf /var/lib/apt/lists/*
 COPY . .
-RUN cmake --preset release -DSCFL_NATIVE=OFF -DSCFL_GIT_COMMIT=${SCFL_GIT_COMMIT} >/dev/null \
+RUN cmake --preset release -DSCFL_GIT_COMMIT=${SCFL_GIT_COMMIT} >/dev/null \
     && make build \
     && if [ "${SCFL_TEST}" = 1 ]; then make test; fi
 

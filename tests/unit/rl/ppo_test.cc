@@ -169,12 +169,14 @@ TEST(PpoTest, DiagnosticsMatchDefinitions) {
     kl += (ratio - 1) - log_ratio(b);
     clipped += std::abs(ratio - 1) > kEps ? 1 : 0;
   }
-  EXPECT_NEAR(g->diagnostics.approx_kl, kl / kBatch, 1e-14);
+  // Each term (ratio - 1) - log ratio cancels values of size ~1: float32 rounds it at ~eps = 6e-8
+  // (its order of operations depends on the instruction set), double at ~1e-16.
+  EXPECT_NEAR(g->diagnostics.approx_kl, kl / kBatch, Tol(1e-14, 1e-6));
   EXPECT_GT(g->diagnostics.approx_kl, 0);
   EXPECT_DOUBLE_EQ(g->diagnostics.clip_fraction, clipped / kBatch);
   EXPECT_GT(g->diagnostics.clip_fraction, 0);
   EXPECT_LT(g->diagnostics.clip_fraction, 1);
-  EXPECT_NEAR(g->diagnostics.entropy, nn::Entropy(logits).mean(), 1e-14);
+  EXPECT_NEAR(g->diagnostics.entropy, nn::Entropy(logits).mean(), Tol(1e-14, 1e-6));
 }
 
 // At ratio 1 (old = current policy) and without normalisation, column k must be the vanilla policy
