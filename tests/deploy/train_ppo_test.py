@@ -65,13 +65,13 @@ def main():
         check(r["env_steps"] == 400, f"env_steps {r['env_steps']} != 400")
         check(r["updates"] == 8, f"updates {r['updates']} != 8")
         check(r["env"]["num_uavs"] == 4 and r["env"]["num_users"] == 20, f"env {r['env']}")
-        check(len(r["training"]["episodes"]) == 20, "20 training episodes of 20 steps")
+        check(len(r["training"]["episodes"]["coverage"]) == 20, "20 training episodes of 20 steps")
         check(all(finite(u[k]) for u in r["training"]["updates"]
                   for k in ("value_loss", "policy_loss", "entropy", "approx_kl")),
               "non-finite training diagnostics")
         ev = r["evaluation"]
         check(len(ev["chain_episodes"]) == 3, "3 evaluation episodes")
-        check(min(ev["chain_episodes"]) >= len(r["training"]["episodes"]),
+        check(min(ev["chain_episodes"]) > max(r["training"]["episodes"]["episode"]),
               "evaluation episodes are not training episodes")
         for name in POLICIES:
             pol = ev["policies"].get(name)

@@ -394,7 +394,7 @@ def main(argv):
     report(result)
     if args.out:
         with open(args.out, "w") as f:
-            json.dump(result, f, indent=1)
+            json.dump(result, f)
     if args.eval_csv:
         with open(args.eval_csv, "w") as f:
             f.write("method,seed,after_task,phase,policy,episode,num_users," +
@@ -633,7 +633,13 @@ def train_and_evaluate(args, envs, torch, nn, Categorical, np, phase_spec, t_sta
                 "reward_scheme": phase_spec.get("reward_scheme"), "env_copies": len(envs)},
         "env_steps": env_steps, "updates": iterations, "batch_samples": batch,
         "train_time_s": train_time, "eval_time_s": eval_time,
-        "training": {"episodes": train_episodes, "updates": updates,
+        # Compact: the training episodes column-wise, at most about 100 of the updates.
+        "training": {"episodes": {c: [round(r[c], 6) for r in train_episodes]
+                                  for c in ("episode", "coverage", "jfi_load", "total_reward",
+                                            "violations")},
+                     "updates": [u for u in updates
+                                 if u["update"] % max(1, iterations // 100) == 0 or
+                                 u["update"] in (1, iterations)],
                      "last10_mean": {c: float(np.mean([r[c] for r in last])) if last else None
                                      for c in COLUMNS}},
         "evaluation": {"chain_episodes": eval_eps, "episode_seed": "EpisodeSeed(seed, episode)",
