@@ -138,7 +138,10 @@ void RewardModel::Compute(const RewardParams& params, const ChannelParams& chann
   const double r_th = channel.rate_threshold_bps;
   rewards->resize(kNumObjectives, n);
   local_coverage->resize(n);
-  if (params.scheme == RewardScheme::kDifference) counterfactuals_.Compute(s, channel);
+  const bool load_difference = params.load_credit == LoadCredit::kDifference;
+  if (params.scheme == RewardScheme::kDifference || load_difference) {
+    counterfactuals_.Compute(s, channel);
+  }
   // R_min of the whole network in bit/s (0 without users, as Kpis::min_qos_mbps).
   double net_min_rate = m > 0 ? kInf : 0.0;
   if (params.scheme != RewardScheme::kLocal) {
@@ -162,7 +165,8 @@ void RewardModel::Compute(const RewardParams& params, const ChannelParams& chann
     (*local_coverage)[i] = cov_local;
     auto r = rewards->col(i);
     r[0] = sum / 1e6 / power_w[i];  // r_EE, Mbit/J (every scheme)
-    r[2] = kpis.jfi_load;           // r_Load = J_load, shared (every scheme)
+    // r_Load = J_load, shared, or its difference (load_credit, every scheme).
+    r[2] = load_difference ? kpis.jfi_load - counterfactuals_.without(i).jfi_load : kpis.jfi_load;
     switch (params.scheme) {
       case RewardScheme::kLocal:
         r[1] = (served > 0 && sum_sq > 0.0) ? sum * sum / (served * sum_sq) : 0.0;

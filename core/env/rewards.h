@@ -20,6 +20,11 @@
 //     every user's interference sum, the loads change accordingly and every rate is recomputed with
 //     the new bandwidth shares B / M_k. A JFI with a zero denominator is 0 (SPEC 3).
 //
+// Load credit (env.reward.load_credit, SPEC 6), in every scheme: `shared` (the first build) gives
+// every UAV r_Load = J_load; `difference` gives r_Load = J_load - J_load_{-i}, the same
+// counterfactual as the difference scheme's (J_load_{-i} over the N remaining nodes), so a UAV is
+// credited with what its own load adds to the balance and not with the others'.
+//
 // In every scheme the constraint penalties are subtracted (SPEC 6): penalty_boundary x (C1/C2
 // violations of UAV i) from r_Cov and penalty_collision x (C3 violations of UAV i) from r_QoS.
 //
@@ -47,6 +52,9 @@ enum class RewardScheme { kLocal, kTeam, kDifference };
 // "local", "team", "difference".
 const char* RewardSchemeName(RewardScheme scheme);
 
+// SPEC 6's load credit (config key env.reward.load_credit: shared | difference).
+enum class LoadCredit { kShared, kDifference };
+
 struct RewardParams {
   // The default is the scheme that learned best under SPEC 9's protocol (docs/learning.md:
   // difference beat local and team, paired, on 5 seeds); local and team stay selectable.
@@ -54,6 +62,7 @@ struct RewardParams {
   Eigen::Matrix<double, kNumObjectives, 1> weights{0.2, 0.3, 0.8, 1.2, 0.8};  // w
   double penalty_boundary = 0.1;   // per C1/C2 violation, subtracted from r_Cov
   double penalty_collision = 0.5;  // per C3 violation, subtracted from r_QoS
+  LoadCredit load_credit = LoadCredit::kShared;  // r_Load: J_load or J_load - J_load_{-i}
 };
 
 // The KPIs of the network with each UAV removed in turn (the X_{-i} of the difference scheme), from
