@@ -13,11 +13,16 @@
 namespace scfl::experiment {
 
 UavAgent::UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages,
-                   uint64_t seed, int max_interval_steps)
+                   uint64_t seed, int max_interval_steps, bool normalize_observations,
+                   double obs_clip)
     : learner_(std::move(learner)),
       weights_(std::move(weights)),
       normalize_advantages_(normalize_advantages),
       max_interval_steps_(max_interval_steps),
+      normalize_observations_(normalize_observations),
+      obs_norm_(normalize_observations ? learner_.options().obs_dim : 0, obs_clip),
+      interval_raw_obs_(normalize_observations ? learner_.options().obs_dim : 0,
+                        normalize_observations ? max_interval_steps : 0),
       act_rng_(Rng::Stream(seed, "agent").Child(static_cast<uint64_t>(learner_.id()))),
       stage1_rng_(Rng::Stream(seed, "stage1").Child(static_cast<uint64_t>(learner_.id()))),
       minibatch_rng_(Rng::Stream(seed, "minibatch").Child(static_cast<uint64_t>(learner_.id()))) {}
@@ -36,7 +41,8 @@ absl::StatusOr<UavAgent> UavAgent::Create(int id, const RunOptions& options,
       UavLearner::Create(id, LearnerOptionsOf(options), method, actor_params);
   if (!learner.ok()) return learner.status();
   return UavAgent(std::move(*learner), options.env.reward.weights.cast<nn::Scalar>(),
-                  options.normalize_advantages, options.seed, options.interval);
+                  options.normalize_advantages, options.seed, options.interval,
+                  options.normalize_observations, options.obs_clip);
 }
 
 absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_reward, bool done,
@@ -66,11 +72,23 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
     return absl::FailedPreconditionError(
         "observation: the previous action is still pending; send its feedback first");
   }
+  // With observation normalisation the actor acts on (and the interval stores) the normalised
+  // observation.
+  const nn::Vector* actor_obs = obs;
+  if (obs != nullptr && normalize_observations_) {
+    if (obs->size() != obs_dim()) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("observation: %d entries, expected %d", obs->size(), obs_dim()));
+    }
+    if (!nn::AllFinite(*obs)) return absl::InvalidArgumentError("observation: has a NaN/Inf");
+    obs_norm_.Apply(*obs, &normed_obs_);
+    actor_obs = &normed_obs_;
+  }
   // Act on a copy of the stream, then store and commit.
   Rng rng = act_rng_;
   std::optional<Action> action;
   if (obs != nullptr) {
-    absl::StatusOr<Action> a = learner_.Act(*obs, greedy, rng);
+    absl::StatusOr<Action> a = learner_.Act(*actor_obs, greedy, rng);
     if (!a.ok()) return a.status();
     action = *a;
   }
@@ -84,7 +102,13 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
   }
   if (action.has_value()) {
     act_rng_ = rng;
-    pending_.obs = *obs;  // into the kept storage
+    pending_.obs = *actor_obs;  // into the kept storage
+    if (normalize_observations_) {
+      if (interval_obs_count_ == interval_raw_obs_.cols()) {  // only beyond training.interval
+        interval_raw_obs_.conservativeResize(Eigen::NoChange, 2 * interval_obs_count_ + 1);
+      }
+      interval_raw_obs_.col(interval_obs_count_++) = obs->cast<double>();
+    }
     pending_.action = *action;
     has_pending_ = true;
     ++actions_;
@@ -100,6 +124,23 @@ absl::StatusOr<nn::Matrix> UavAgent::NormalisedRewards(const align::RewardStats&
     return absl::FailedPreconditionError("NormaliseRewards: no step stored in the interval");
   }
   return learner_.NormalisedRewards(global);  // eq. 17
+}
+
+align::RewardStats UavAgent::LocalObservationStats() const {
+  if (!normalize_observations_) return align::RewardStats(0);
+  align::RewardStats stats(obs_dim());
+  // Cannot fail: finite observations of obs_dim entries.
+  stats.Update(interval_raw_obs_.leftCols(interval_obs_count_).transpose()).IgnoreError();
+  return stats;
+}
+
+absl::Status UavAgent::SetObservationStats(const align::RewardStats& global) {
+  if (!normalize_observations_) {
+    return absl::FailedPreconditionError(
+        "observation statistics: observation normalisation is off "
+        "(training.normalize_observations)");
+  }
+  return obs_norm_.SetStats(global);
 }
 
 absl::StatusOr<int> UavAgent::SetAdvantages(const nn::Matrix& advantages,
@@ -206,14 +247,17 @@ absl::StatusOr<align::DiagonalFisher> UavAgent::FisherContribution() const {
 void UavAgent::EndInterval() {
   learner_.ClearInterval();
   round_.reset();
+  interval_obs_count_ = 0;
 }
 
 namespace {
-constexpr std::string_view kAgentStateTag = "scfl.experiment.UavAgent.state.v1";
+// v2 appends the observation statistics the agent normalises with; v1 has none (normalisation off).
+constexpr std::string_view kAgentStateTag = "scfl.experiment.UavAgent.state.v2";
+constexpr std::string_view kAgentStateTagV1 = "scfl.experiment.UavAgent.state.v1";
 }  // namespace
 
 absl::StatusOr<std::string> UavAgent::SaveState() const {
-  if (has_pending_ || round_.has_value()) {
+  if (has_pending_ || round_.has_value() || interval_obs_count_ != 0) {
     return absl::FailedPreconditionError(
         "agent state: mid-interval (an action pending or advantages set)");
   }
@@ -223,6 +267,7 @@ absl::StatusOr<std::string> UavAgent::SaveState() const {
   for (const Rng* r : {&act_rng_, &stage1_rng_, &minibatch_rng_}) nn::AppendString(&out, r->Save());
   nn::AppendInt(&out, actions_);
   nn::AppendInt(&out, updates_);
+  AppendOptionalStats(obs_norm_.stats(), &out);
   return out;
 }
 
@@ -230,7 +275,8 @@ absl::Status UavAgent::RestoreState(std::string_view data) {
   std::string_view in = data;
   absl::StatusOr<std::string> tag = nn::ReadString(&in);
   if (!tag.ok()) return tag.status();
-  if (*tag != kAgentStateTag) {
+  const bool v1 = *tag == kAgentStateTagV1;
+  if (*tag != kAgentStateTag && !v1) {
     return absl::InvalidArgumentError(
         absl::StrFormat("agent state: a \"%s\" record, expected \"%s\"", *tag, std::string(kAgentStateTag)));
   }
@@ -248,6 +294,26 @@ absl::Status UavAgent::RestoreState(std::string_view data) {
   if (!actions.ok()) return actions.status();
   absl::StatusOr<int64_t> updates = nn::ReadInt(&in);
   if (!updates.ok()) return updates.status();
+  ObsNormalizer norm = obs_norm_;
+  if (v1) {
+    if (normalize_observations_) {
+      return absl::InvalidArgumentError(
+          "agent state: written without observation normalisation, this run has it on");
+    }
+  } else {
+    absl::StatusOr<align::RewardStats> stats = ParseOptionalStats(&in);
+    if (!stats.ok()) return stats.status();
+    if (normalize_observations_ != (stats->num_objectives() != 0)) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          "agent state: written with observation normalisation %s, this run has it %s",
+          normalize_observations_ ? "off" : "on", normalize_observations_ ? "on" : "off"));
+    }
+    if (normalize_observations_) {
+      if (absl::Status s = norm.SetStats(*stats); !s.ok()) {
+        return absl::InvalidArgumentError(absl::StrCat("agent state: ", s.message()));
+      }
+    }
+  }
   if (!in.empty()) return absl::InvalidArgumentError("agent state: trailing bytes");
   UavLearner restored = learner_;
   if (absl::Status s = restored.Restore(*learner); !s.ok()) return s;
@@ -260,6 +326,8 @@ absl::Status UavAgent::RestoreState(std::string_view data) {
   minibatch_rng_ = rngs[2];
   actions_ = *actions;
   updates_ = *updates;
+  obs_norm_ = std::move(norm);
+  interval_obs_count_ = 0;
   has_pending_ = false;
   round_.reset();
   return absl::OkStatus();

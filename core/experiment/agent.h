@@ -34,6 +34,7 @@
 #include "absl/status/statusor.h"
 #include "core/common/random.h"
 #include "core/experiment/method.h"
+#include "core/experiment/obs_norm.h"
 #include "core/experiment/uav_learner.h"
 #include "core/nn/types.h"
 #include "core/rl/schedules.h"
@@ -60,6 +61,16 @@ class UavAgent {
   // global ones. NormalisedRewards errors: `global` empty or of the wrong K; no step stored.
   align::RewardStats LocalRewardStats() const { return learner_.LocalRewardStats(); }
   absl::StatusOr<nn::Matrix> NormalisedRewards(const align::RewardStats& global) const;
+
+  // Observation normalisation (training.normalize_observations; core/experiment/obs_norm.h). The
+  // agent acts on, and stores, its observations normalised with the GBS's merged statistics of
+  // the previous intervals; LocalObservationStats are the moments of the RAW observations it acted
+  // on in this interval (0 features when normalisation is off), SetObservationStats takes the
+  // merged ones for the next interval. Errors: normalisation off, statistics of another size.
+  bool normalizes_observations() const { return normalize_observations_; }
+  align::RewardStats LocalObservationStats() const;
+  absl::Status SetObservationStats(const align::RewardStats& global);
+  const ObsNormalizer& obs_normalizer() const { return obs_norm_; }
 
   // Stores the interval's T x K advantages and the round hyperparameters (the config's weights and
   // training.normalize_advantages with `schedule`: UpdateOptionsOf); the next ComputeUpdate starts
@@ -115,12 +126,17 @@ class UavAgent {
   };
 
   UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages, uint64_t seed,
-           int max_interval_steps);
+           int max_interval_steps, bool normalize_observations, double obs_clip);
 
   UavLearner learner_;
   nn::Vector weights_;         // env.reward.weights
   bool normalize_advantages_;  // training.normalize_advantages
   int max_interval_steps_;     // training.interval: the most transitions an interval holds
+  bool normalize_observations_;  // training.normalize_observations
+  ObsNormalizer obs_norm_;       // the merged statistics it normalises with
+  Eigen::MatrixXd interval_raw_obs_;  // obs_dim x capacity: the interval's raw observations
+  int interval_obs_count_ = 0;        // columns of interval_raw_obs_ in use
+  nn::Vector normed_obs_;             // Step's normalised observation (kept storage)
   Rng act_rng_, stage1_rng_, minibatch_rng_;
   // The action awaiting its feedback: pending_ when has_pending_. Kept (not destroyed) between
   // actions so that its observation's storage is reused every step.

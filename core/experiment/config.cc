@@ -38,6 +38,8 @@ constexpr EnumName<bool> kEvaluationModes[] = {{false, "greedy"}, {true, "sample
 constexpr EnumName<env::RewardScheme> kRewardSchemes[] = {{env::RewardScheme::kLocal, "local"},
                                                           {env::RewardScheme::kTeam, "team"},
                                                           {env::RewardScheme::kDifference, "difference"}};
+constexpr EnumName<env::LoadCredit> kLoadCredits[] = {{env::LoadCredit::kShared, "shared"},
+                                                      {env::LoadCredit::kDifference, "difference"}};
 constexpr EnumName<nn::Activation> kActivations[] = {{nn::Activation::kTanh, "tanh"},
                                                      {nn::Activation::kRelu, "relu"}};
 constexpr EnumName<GdpoMemory> kGdpoMemories[] = {{GdpoMemory::kRunning, "running"},
@@ -108,6 +110,7 @@ void VisitReward(V& v, S& r) {
   v.template Vector<env::kNumObjectives>("weights", r.weights, kAny);
   v.Double("penalty_boundary", r.penalty_boundary, kNonNegative);
   v.Double("penalty_collision", r.penalty_collision, kNonNegative);
+  v.Enum("load_credit", r.load_credit, kLoadCredits, "load credit");
 }
 
 template <class V, class S>
@@ -177,6 +180,11 @@ void VisitTraining(V& v, S& t) {
   v.Enum("schedule_horizon", t.schedule_horizon, kScheduleHorizons, "schedule horizon");
   v.Double("clip_floor", t.clip_floor, Between(0.0, rl::kInitialClipEpsilon));
   v.Double("entropy_floor", t.entropy_floor, kNonNegative);
+  v.Bool("normalize_observations", t.normalize_observations);
+  v.Double("obs_clip", t.obs_clip, kPositive);
+  v.Bool("normalize_values", t.normalize_values);
+  v.Double("actor_max_grad_norm", t.actor_max_grad_norm, kNonNegative);
+  v.Double("critic_max_grad_norm", t.critic_max_grad_norm, kNonNegative);
   v.Double("kmeans_altitude_m", t.kmeans_altitude_m, kPositive);
 }
 

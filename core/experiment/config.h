@@ -30,7 +30,9 @@
 //              penalty_collision: 0.5}
 //                               scheme: SPEC 6's reward.scheme, local | team | difference
 //                               (env::RewardScheme; core/env/rewards.h has the formulas);
-//                               weights: exactly 5 (ee, fair, load, cov, qos); penalties >= 0
+//                               weights: exactly 5 (ee, fair, load, cov, qos); penalties >= 0;
+//                               load_credit: shared (default) | difference (SPEC 6: r_Load =
+//                               J_load - J_load_{-i})
 //     obs_grid: 3               G, in [1, 15]
 //     obs_cell_m: 250           c, > 0
 //     state_grid: 8             S, in [1, 64]
@@ -79,7 +81,13 @@
 //     schedule_horizon: run     clip and entropy schedules over the run | restarted at every task
 //     clip_floor: 0             clip = max(clip_floor, annealed clip), in [0, 0.2]
 //     entropy_floor: 0          entropy weight = max(entropy_floor, annealed weight), >= 0
-//                               (these six: docs/training.md, "Learning choices")
+//     normalize_observations: false   running observation normalisation, statistics federated
+//                               at the GBS (core/experiment/obs_norm.h)
+//     obs_clip: 10              the normalised observation's clip, > 0
+//     normalize_values: false   ValueNorm of the critic's targets (MAPPO)
+//     actor_max_grad_norm: 0    clip |g| of the actor's loss gradient at the GBS, >= 0 (0 = off)
+//     critic_max_grad_norm: 0   the same for each critic minibatch, >= 0 (0 = off)
+//                               (these eleven: docs/training.md, "Learning choices")
 //     kmeans_altitude_m: 100    static K-means hover altitude, > 0 (clipped into C1 by the baseline)
 //   maddpg:                     baselines::FedMaddpgOptions (its sizes num_agents, obs_dim,
 //                               state_dim, num_actions are set by the trainer and not configurable)

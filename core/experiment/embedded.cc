@@ -80,20 +80,30 @@ class EmbeddedRun::Agents final : public AgentsPort {
     }
     return absl::OkStatus();
   }
-  absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
-                                                           Dropouts*) override {
-    PerAgent<align::RewardStats> out{.ids = ids};
-    for (int i : ids) out.values.push_back(agents_[i].LocalRewardStats());
+  absl::StatusOr<PerAgent<IntervalStats>> RewardStats(const std::vector<int>& ids,
+                                                      Dropouts*) override {
+    PerAgent<IntervalStats> out{.ids = ids};
+    for (int i : ids) {
+      out.values.push_back(IntervalStats{.rewards = agents_[i].LocalRewardStats(),
+                                         .observations = agents_[i].LocalObservationStats()});
+    }
     return out;
   }
   absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
-                                                 const align::RewardStats& global,
+                                                 const IntervalStats& global,
                                                  Dropouts*) override {
     PerAgent<nn::Matrix> out{.ids = ids};
     for (int i : ids) {
-      absl::StatusOr<nn::Matrix> z = agents_[i].NormalisedRewards(global);
+      absl::StatusOr<nn::Matrix> z = agents_[i].NormalisedRewards(global.rewards);
       if (!z.ok()) return z.status();
       out.values.push_back(*std::move(z));
+    }
+    if (options_.normalize_observations) {
+      for (int i : ids) {
+        if (absl::Status s = agents_[i].SetObservationStats(global.observations); !s.ok()) {
+          return s;
+        }
+      }
     }
     return out;
   }
@@ -176,9 +186,8 @@ class EmbeddedRun::Server final : public ServerPort {
  public:
   explicit Server(GbsServer server) : server_(std::move(server)) {}
 
-  absl::StatusOr<align::RewardStats> MergeStats(
-      const PerAgent<align::RewardStats>& clients) override {
-    return server_.MergeStats(clients.values);  // in id order
+  absl::StatusOr<IntervalStats> MergeStats(const PerAgent<IntervalStats>& clients) override {
+    return server_.MergeInterval(clients.values);  // in id order
   }
   absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
                                                      const PerAgent<nn::Matrix>& rewards,

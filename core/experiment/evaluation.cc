@@ -1,5 +1,6 @@
 #include "core/experiment/evaluation.h"
 
+#include <optional>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -9,6 +10,7 @@
 #include "core/baselines/placement.h"
 #include "core/baselines/planners.h"
 #include "core/experiment/gbs_server.h"
+#include "core/experiment/obs_norm.h"
 #include "core/nn/categorical.h"
 #include "core/experiment/strategy.h"
 #include "core/nn/serialize.h"
@@ -37,13 +39,20 @@ class LearnedPolicy : public FrozenPolicy {
   std::string label_;
 };
 
-// The global actor of G-MAPPO, shared by every UAV on its own observation.
+// The global actor of G-MAPPO, shared by every UAV on its own observation (normalised with the
+// checkpoint's frozen observation statistics when the run normalises observations).
 class SharedActorPolicy final : public LearnedPolicy {
  public:
-  SharedActorPolicy(nn::Mlp actor, bool sampled, const std::string& label)
-      : LearnedPolicy(sampled, label), actor_(std::move(actor)) {}
+  SharedActorPolicy(nn::Mlp actor, std::optional<ObsNormalizer> norm, bool sampled,
+                    const std::string& label)
+      : LearnedPolicy(sampled, label), actor_(std::move(actor)), norm_(std::move(norm)) {}
   absl::Status Act(const env::SwarmEnv& env, std::vector<int>* actions) override {
-    const nn::Matrix logits = actor_.Forward(env.last().observations.cast<nn::Scalar>());
+    obs_ = env.last().observations.cast<nn::Scalar>();
+    if (norm_.has_value()) {
+      norm_->Apply(obs_, &normed_);
+      obs_.swap(normed_);
+    }
+    const nn::Matrix logits = actor_.Forward(obs_);
     actions->resize(logits.cols());
     for (int i = 0; i < logits.cols(); ++i) {
       (*actions)[i] = sampled_ ? nn::Sample(logits.col(i), rng_) : nn::Greedy(logits.col(i));
@@ -53,6 +62,8 @@ class SharedActorPolicy final : public LearnedPolicy {
 
  private:
   nn::Mlp actor_;
+  std::optional<ObsNormalizer> norm_;
+  nn::Matrix obs_, normed_;
 };
 
 // Fed-MADDPG's federated actor (greedy: no Gumbel noise; sampled: with it).
@@ -114,8 +125,15 @@ absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMappo(const RunOptions& option
       return Prefixed(s, "checkpoint: ");
     }
   }
-  return std::make_unique<SharedActorPolicy>(
-      server->actor(), source.sampled, source.checkpoint.has_value() ? kTrained : kUntrained);
+  std::optional<ObsNormalizer> norm;
+  if (options.normalize_observations) {
+    norm.emplace(server->options().obs_dim, options.obs_clip);
+    if (absl::Status s = norm->SetStats(server->observation_stats()); !s.ok()) {
+      return Prefixed(s, "checkpoint: ");
+    }
+  }
+  return std::make_unique<SharedActorPolicy>(server->actor(), std::move(norm), source.sampled,
+                                             source.checkpoint.has_value() ? kTrained : kUntrained);
 }
 
 absl::StatusOr<std::unique_ptr<FrozenPolicy>> LoadMaddpg(const RunOptions& options,

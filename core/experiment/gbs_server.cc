@@ -13,6 +13,7 @@
 #include "core/align/fedavg.h"
 #include "core/align/temporal_projection.h"
 #include "core/experiment/networks.h"
+#include "core/experiment/obs_norm.h"
 #include "core/nn/fast_math.h"
 #include "core/nn/serialize.h"
 #include "core/nn/value_loss.h"
@@ -22,7 +23,10 @@
 namespace scfl::experiment {
 namespace {
 
-constexpr std::string_view kCheckpointTag = "scfl.experiment.GbsServer.v1";
+// v2 appends the observation and value statistics; a v1 checkpoint reads with both empty.
+constexpr std::string_view kCheckpointTag = "scfl.experiment.GbsServer.v2";
+constexpr std::string_view kCheckpointTagV1 = "scfl.experiment.GbsServer.v1";
+constexpr double kValueNormEpsilon = 1e-5;  // added to ValueNorm's sigma (MAPPO's epsilon)
 
 absl::Status Invalid(const std::string& message) {
   return absl::InvalidArgumentError(message);
@@ -40,6 +44,29 @@ align::ProjectionOptions ProjectionOf(const MethodSpec& method, const GbsServerO
       break;
   }
   return p;
+}
+
+// A client's moments before a merge: finite but huge moments overflow it (a mean of 1e308 gives
+// Inf), so they are bounded.
+absl::Status CheckClientMoments(const align::RewardStats& c, size_t j, const char* where) {
+  if (!(c.count() <= kMaxMagnitude)) {
+    return Invalid(absl::StrFormat("%s: clients[%d].count %g above the bound %g", where, j,
+                                   c.count(), kMaxMagnitude));
+  }
+  if (absl::Status s =
+          CheckBounded(c.Mean(), kMaxMagnitude, absl::StrFormat("%s: clients[%d].mean", where, j));
+      !s.ok()) {
+    return s;
+  }
+  return CheckBounded(c.M2(), kMaxMagnitude * kMaxMagnitude,
+                      absl::StrFormat("%s: clients[%d].m2", where, j));
+}
+
+// Scales *g to norm max_norm when it is longer (gradient-norm clipping); max_norm 0 = off.
+void ClipNorm(double max_norm, nn::Vector* g) {
+  if (max_norm <= 0) return;
+  const double norm = g->norm();
+  if (norm > max_norm) *g *= static_cast<nn::Scalar>(max_norm / norm);
 }
 
 // The critic's fit: epochs x minibatches of Adam steps on the vector value loss.
@@ -125,6 +152,12 @@ absl::Status Validate(const GbsServerOptions& o) {
   }
   if (!(o.gdpo_ema_decay > 0 && o.gdpo_ema_decay <= 1))
     return Invalid("GbsServerOptions.gdpo_ema_decay: must be in (0, 1]");
+  if (!(o.obs_clip > 0) || !std::isfinite(o.obs_clip))
+    return Invalid("GbsServerOptions.obs_clip: must be finite and > 0");
+  if (!(o.actor_max_grad_norm >= 0) || !std::isfinite(o.actor_max_grad_norm))
+    return Invalid("GbsServerOptions.actor_max_grad_norm: must be finite and >= 0");
+  if (!(o.critic_max_grad_norm >= 0) || !std::isfinite(o.critic_max_grad_norm))
+    return Invalid("GbsServerOptions.critic_max_grad_norm: must be finite and >= 0");
   return absl::OkStatus();
 }
 
@@ -137,6 +170,8 @@ GbsServer::GbsServer(const GbsServerOptions& options, const MethodSpec& method, 
       actor_adam_(actor_.num_params(), nn::AdamOptions{.lr = options.actor_lr}),
       critic_adam_(critic_.num_params(), nn::AdamOptions{.lr = options.critic_lr}),
       global_stats_(options.num_objectives),
+      obs_stats_(options.normalize_observations ? options.obs_dim : 0),
+      value_stats_(options.normalize_values ? options.num_objectives : 0),
       ewc_(align::EwcOptions{.lambda = method.ewc_lambda}),
       interval_g_sum_(nn::Vector::Zero(actor_.num_params())),
       round_adam_(actor_adam_) {}
@@ -175,23 +210,9 @@ absl::StatusOr<align::RewardStats> GbsServer::MergeStats(
       return Invalid(absl::StrFormat("GbsServer::MergeStats: clients[%d] has %d objectives, not %d",
                                      j, clients[j].num_objectives(), options_.num_objectives));
     }
-    // Finite but huge moments overflow the merge (a mean of 1e308 gives Inf): bounded.
     const align::RewardStats& c = clients[j];
-    if (!(c.count() <= kMaxMagnitude)) {
-      return Invalid(absl::StrFormat("GbsServer::MergeStats: clients[%d].count %g above the bound %g",
-                                     j, c.count(), kMaxMagnitude));
-    }
-    if (absl::Status s = CheckBounded(c.Mean(), kMaxMagnitude,
-                                      absl::StrFormat("GbsServer::MergeStats: clients[%d].mean", j));
-        !s.ok()) {
-      return s;
-    }
-    if (absl::Status s = CheckBounded(c.M2(), kMaxMagnitude * kMaxMagnitude,
-                                      absl::StrFormat("GbsServer::MergeStats: clients[%d].m2", j));
-        !s.ok()) {
-      return s;
-    }
-    if (absl::Status s = merged.Merge(clients[j]); !s.ok()) return s;  // parallel Welford
+    if (absl::Status s = CheckClientMoments(c, j, "GbsServer::MergeStats"); !s.ok()) return s;
+    if (absl::Status s = merged.Merge(c); !s.ok()) return s;  // parallel Welford
   }
   if (!nn::AllFinite(merged.Mean()) || !nn::AllFinite(merged.M2()) ||
       !std::isfinite(merged.count())) {
@@ -199,6 +220,63 @@ absl::StatusOr<align::RewardStats> GbsServer::MergeStats(
   }
   global_stats_ = std::move(merged);
   return global_stats_;
+}
+
+absl::StatusOr<align::RewardStats> GbsServer::MergeObservationStats(
+    const std::vector<align::RewardStats>& clients) {
+  if (!options_.normalize_observations) {
+    return absl::FailedPreconditionError(
+        "GbsServer::MergeObservationStats: observation normalisation is off "
+        "(training.normalize_observations)");
+  }
+  align::RewardStats merged = obs_stats_;
+  for (size_t j = 0; j < clients.size(); ++j) {
+    const align::RewardStats& c = clients[j];
+    if (c.num_objectives() != options_.obs_dim) {
+      return Invalid(absl::StrFormat(
+          "GbsServer::MergeObservationStats: clients[%d] has %d features, the observation %d", j,
+          c.num_objectives(), options_.obs_dim));
+    }
+    if (absl::Status s = CheckClientMoments(c, j, "GbsServer::MergeObservationStats"); !s.ok()) {
+      return s;
+    }
+    if (absl::Status s = merged.Merge(c); !s.ok()) return s;  // parallel Welford
+  }
+  if (!nn::AllFinite(merged.Mean()) || !nn::AllFinite(merged.M2()) ||
+      !std::isfinite(merged.count())) {
+    return Invalid("GbsServer::MergeObservationStats: the merged statistics overflow; nothing applied");
+  }
+  obs_stats_ = std::move(merged);
+  return obs_stats_;
+}
+
+absl::StatusOr<IntervalStats> GbsServer::MergeInterval(const std::vector<IntervalStats>& clients) {
+  std::vector<align::RewardStats> rewards, observations;
+  for (size_t j = 0; j < clients.size(); ++j) {
+    rewards.push_back(clients[j].rewards);
+    if (options_.normalize_observations) {
+      observations.push_back(clients[j].observations);
+    } else if (clients[j].observations.num_objectives() != 0) {
+      return Invalid(absl::StrFormat(
+          "GbsServer::MergeInterval: clients[%d] sent observation statistics, but observation "
+          "normalisation is off (training.normalize_observations)",
+          j));
+    }
+  }
+  const align::RewardStats obs_before = obs_stats_;
+  IntervalStats global;
+  if (options_.normalize_observations) {
+    absl::StatusOr<align::RewardStats> obs = MergeObservationStats(observations);
+    if (!obs.ok()) return obs.status();
+    global.observations = *std::move(obs);
+  }
+  absl::StatusOr<align::RewardStats> r = MergeStats(rewards);
+  if (!r.ok()) {
+    obs_stats_ = obs_before;  // nothing half-applied
+    return r.status();
+  }
+  global.rewards = *std::move(r);
+  return global;
 }
 
 nn::Matrix GbsServer::CriticInput(const nn::Matrix& states, int agent) const {
@@ -267,12 +345,25 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   nn::Matrix values_before(k_count, samples);  // V_phi(s_t) before the fit, for explained variance
   std::vector<bool> dones(t_count, false);
   dones.back() = done;
+  // ValueNorm: the critic's outputs are standardised values; V = out * sigma + mu per head, with
+  // the target statistics before this interval (the identity until there are any).
+  const bool value_norm = options_.normalize_values && value_stats_.count() > 0;
+  const Eigen::VectorXd value_mu = value_norm ? value_stats_.Mean() : Eigen::VectorXd();
+  const Eigen::VectorXd value_sigma =
+      value_norm ? Eigen::VectorXd((value_stats_.M2() / value_stats_.count()).array().sqrt() +
+                                   kValueNormEpsilon)
+                 : Eigen::VectorXd();
   rl::GaeOptions gae_options{.gamma = options_.gamma, .lambda = options_.gae_lambda};
   AdvantageSummary out;
   out.advantages.reserve(present);
   for (int j = 0; j < present; ++j) {
     const nn::Matrix x = CriticInput(states, ids[j]);
-    const nn::Matrix values = critic_.Forward(x).transpose();  // (T + 1) x K
+    nn::Matrix values = critic_.Forward(x).transpose();  // (T + 1) x K
+    if (value_norm) {
+      values = (values.array().rowwise() * value_sigma.transpose().cast<nn::Scalar>().array())
+                   .rowwise() +
+               value_mu.transpose().cast<nn::Scalar>().array();
+    }
     absl::StatusOr<rl::GaeResult> gae = rl::VectorGae(rewards[j], values, dones, gae_options);
     if (!gae.ok()) return gae.status();
     out.advantages.push_back(std::move(gae->advantages));
@@ -281,6 +372,18 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     values_before.middleCols(j * t_count, t_count) = values.topRows(t_count).transpose();
   }
   out.explained_variance = ExplainedVariance(targets, values_before);
+  // ValueNorm: the targets' statistics take this interval's returns, and the critic regresses the
+  // returns standardised with them.
+  align::RewardStats value_stats = value_stats_;
+  if (options_.normalize_values) {
+    if (absl::Status s = value_stats.Update(targets.transpose().cast<double>()); !s.ok()) return s;
+    const Eigen::VectorXd mu = value_stats.Mean();
+    const Eigen::VectorXd sigma =
+        (value_stats.M2() / value_stats.count()).array().sqrt() + kValueNormEpsilon;
+    targets = ((targets.cast<double>().colwise() - mu).array().colwise() / sigma.array())
+                  .matrix()
+                  .cast<nn::Scalar>();
+  }
 
   // Fit a copy of the critic; commit only when everything succeeded.
   nn::Mlp critic = critic_;
@@ -302,6 +405,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
       nn::ValueLoss(v, yb, &dv);
       grad.setZero();
       critic.Backward(cache, dv, &grad);
+      ClipNorm(options_.critic_max_grad_norm, &grad);
       adam.StepInPlace(grad, critic.mutable_params());
       ++out.critic_steps;
     }
@@ -316,6 +420,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   }
   critic_ = std::move(critic);
   critic_adam_ = std::move(adam);
+  value_stats_ = std::move(value_stats);
   ++num_critic_fits_;
   interval_reset_pending_ = true;
   return out;
@@ -413,6 +518,12 @@ absl::StatusOr<RoundResult> GbsServer::ApplyRound(const std::vector<align::Clien
     s.ewc_penalty = *penalty;
     s.ewc_grad_norm = ewc_grad->norm();
     round_g_ = agg->g_agg + *ewc_grad;
+    g = &round_g_;
+  }
+  // Gradient-norm clipping of the loss gradient the optimiser sees (training.actor_max_grad_norm).
+  if (options_.actor_max_grad_norm > 0 && g->norm() > options_.actor_max_grad_norm) {
+    if (g != &round_g_) round_g_ = *g;
+    ClipNorm(options_.actor_max_grad_norm, &round_g_);
     g = &round_g_;
   }
 
@@ -548,6 +659,8 @@ std::string GbsServer::Save() const {
   nn::AppendVector(&out, interval_g_sum_);
   nn::AppendInt(&out, interval_rounds_);
   nn::AppendInt(&out, interval_reset_pending_ ? 1 : 0);
+  AppendOptionalStats(obs_stats_, &out);
+  AppendOptionalStats(value_stats_, &out);
   return out;
 }
 
@@ -558,7 +671,8 @@ absl::Status GbsServer::Restore(std::string_view data) {
   std::string_view in = data;
   absl::StatusOr<std::string> tag = nn::ReadString(&in);
   if (!tag.ok()) return fail(tag.status().message());
-  if (*tag != kCheckpointTag) return fail("not a GbsServer checkpoint");
+  if (*tag != kCheckpointTag && *tag != kCheckpointTagV1) return fail("not a GbsServer checkpoint");
+  const bool v1 = *tag == kCheckpointTagV1;
   absl::StatusOr<std::string> name = nn::ReadString(&in);
   if (!name.ok()) return fail(name.status().message());
   if (*name != method_.name) {
@@ -634,6 +748,31 @@ absl::Status GbsServer::Restore(std::string_view data) {
   absl::StatusOr<int64_t> pending = nn::ReadInt(&in);
   if (!pending.ok()) return fail(pending.status().message());
   if (*rounds < 0 || (*pending != 0 && *pending != 1)) return fail("bad interval counters");
+  align::RewardStats obs_stats(obs_stats_.num_objectives());
+  align::RewardStats value_stats(value_stats_.num_objectives());
+  if (!v1) {
+    for (align::RewardStats* st : {&obs_stats, &value_stats}) {
+      absl::StatusOr<align::RewardStats> read = ParseOptionalStats(&in);
+      if (!read.ok()) return fail(read.status().message());
+      if (read->num_objectives() != st->num_objectives()) break;  // refused below
+      *st = std::move(*read);
+    }
+  }
+  // A checkpoint written with the other training.normalize_observations / normalize_values (or a
+  // v1 one, which has neither) would run its actor or critic on inputs of another scale.
+  if (obs_stats.num_objectives() != obs_stats_.num_objectives() ||
+      (v1 && options_.normalize_observations)) {
+    return fail(absl::StrFormat(
+        "the checkpoint was written with training.normalize_observations %s, this server has it %s",
+        options_.normalize_observations ? "off" : "on",
+        options_.normalize_observations ? "on" : "off"));
+  }
+  if (value_stats.num_objectives() != value_stats_.num_objectives() ||
+      (v1 && options_.normalize_values)) {
+    return fail(absl::StrFormat(
+        "the checkpoint was written with training.normalize_values %s, this server has it %s",
+        options_.normalize_values ? "off" : "on", options_.normalize_values ? "on" : "off"));
+  }
   if (!in.empty()) return fail("trailing bytes");
 
   options_.seed = static_cast<uint64_t>(*seed);  // the run's streams continue, whatever seed built us
@@ -642,6 +781,8 @@ absl::Status GbsServer::Restore(std::string_view data) {
   actor_adam_ = std::move(actor_adam);
   critic_adam_ = std::move(critic_adam);
   global_stats_ = std::move(*stats);
+  obs_stats_ = std::move(obs_stats);
+  value_stats_ = std::move(value_stats);
   anchors_ = std::move(*anchors);
   ewc_ = std::move(*ewc);
   num_rounds_ = counters[0];

@@ -66,10 +66,27 @@ struct GbsServerOptions {
   uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
   int max_tasks = 0;                            // cap on the anchors / EWC tasks EndTask stores
                                                 // (the chain's tasks; 0 = no cap)
+  // SPEC 8's standard-recipe choices (docs/training.md, "Learning choices"); off = the first build.
+  bool normalize_observations = false;  // merge the learners' observation moments (obs_norm.h)
+  double obs_clip = 10;                 // the normaliser's clip (the frozen policy uses it), > 0
+  // ValueNorm (MAPPO, Yu et al. 2022): the critic regresses the GAE returns standardised per head
+  // with their running mean and variance over every interval so far; its outputs are
+  // de-standardised into values for GAE.
+  bool normalize_values = false;
+  double actor_max_grad_norm = 0;   // clip |g| of the actor's loss gradient before Adam; 0 = off
+  double critic_max_grad_norm = 0;  // the same for every critic minibatch gradient; 0 = off
 };
 
 // Returns OK or InvalidArgument naming the first bad field.
 absl::Status Validate(const GbsServerOptions& options);
+
+// What an agent reports of its interval and the GBS merges and broadcasts back (l. 8-9): the
+// GDPO statistics of the raw rewards (eq. 17) and, with training.normalize_observations, the
+// moments of the raw observations it acted on (core/experiment/obs_norm.h; 0 features when off).
+struct IntervalStats {
+  align::RewardStats rewards{0};
+  align::RewardStats observations{0};
+};
 
 struct AdvantageSummary {
   std::vector<nn::Matrix> advantages;  // per agent (in id order) T x K, A_{i,k}(t)
@@ -155,6 +172,22 @@ class GbsServer {
   // first Decay()ed by gdpo_ema_decay (their count becomes fractional). Errors: an entry with
   // K' != K.
   absl::StatusOr<align::RewardStats> MergeStats(const std::vector<align::RewardStats>& clients);
+  // The same for the moments of the learners' raw observations (obs_norm.h): merged into the
+  // running observation statistics and returned (to broadcast). Never reset or decayed (the
+  // actor's input scale must not jump). Errors: normalize_observations off, an entry whose
+  // dimension is not obs_dim, moments out of bounds (nothing applied then).
+  absl::StatusOr<align::RewardStats> MergeObservationStats(
+      const std::vector<align::RewardStats>& clients);
+  // Both merges of one interval (MergeStats of the rewards and, with normalize_observations,
+  // MergeObservationStats), all or nothing; returns the global statistics to broadcast
+  // (observations: 0 features when off). Errors: those of the two merges; with normalisation off,
+  // an entry whose observations are not empty.
+  absl::StatusOr<IntervalStats> MergeInterval(const std::vector<IntervalStats>& clients);
+  // The observation statistics merged so far (empty with normalize_observations off).
+  const align::RewardStats& observation_stats() const { return obs_stats_; }
+  // The running statistics of the critic's regression targets per head (ValueNorm; empty with
+  // normalize_values off).
+  const align::RewardStats& value_stats() const { return value_stats_; }
 
   // Returns every agent's vector advantages for one interval and fits the critic on it.
   // states: state_dim x (T + 1), column t = s(t), column T the bootstrap state after the last step;
@@ -224,6 +257,8 @@ class GbsServer {
   nn::Adam actor_adam_;
   nn::Adam critic_adam_;
   align::RewardStats global_stats_;
+  align::RewardStats obs_stats_;    // observation moments (normalize_observations)
+  align::RewardStats value_stats_;  // GAE-return moments per head (normalize_values)
   align::AnchorMemory anchors_;
   align::Ewc ewc_;
   int64_t num_rounds_ = 0;

@@ -164,11 +164,11 @@ class Loop {
     ServerPort& server = *ports_.server;
     Dropouts dropped;
     // l. 8-9: GDPO statistics merged at the GBS, rewards z-scored with them (eq. 17).
-    absl::StatusOr<PerAgent<align::RewardStats>> local =
+    absl::StatusOr<PerAgent<IntervalStats>> local =
         agents.RewardStats(roster_.present_ids(), &dropped);
     if (!local.ok()) return Context(local.status(), "reward statistics");
     if (absl::Status s = Absorb("reward statistics", dropped); !s.ok()) return s;
-    absl::StatusOr<align::RewardStats> global = server.MergeStats(*local);
+    absl::StatusOr<IntervalStats> global = server.MergeStats(*local);
     if (!global.ok()) return Context(global.status(), "merge statistics");
     dropped.clear();
     absl::StatusOr<PerAgent<nn::Matrix>> rewards =

@@ -70,12 +70,14 @@ class AgentsPort {
   virtual absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
                                const std::function<absl::Status(const env::StepResult&)>& on_step,
                                Dropouts* dropped) = 0;
-  // The agents' interval reward statistics (GDPO, eq. 17).
-  virtual absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
-                                                                   Dropouts* dropped) = 0;
-  // Every agent's interval rewards z-scored with the global statistics, T x K each.
+  // The agents' interval statistics (GDPO's, eq. 17, and the observations' moments).
+  virtual absl::StatusOr<PerAgent<IntervalStats>> RewardStats(const std::vector<int>& ids,
+                                                              Dropouts* dropped) = 0;
+  // Every agent's interval rewards z-scored with the global statistics, T x K each; with
+  // observation normalisation every agent also takes the merged observation statistics for its
+  // next interval.
   virtual absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
-                                                         const align::RewardStats& global,
+                                                         const IntervalStats& global,
                                                          Dropouts* dropped) = 0;
   // Hands agent advantages.ids[j] its advantages (T x K) and the round hyperparameters; returns
   // num_batches (the same for every agent that answered).
@@ -112,8 +114,9 @@ class AgentsPort {
 class ServerPort {
  public:
   virtual ~ServerPort() = default;
-  virtual absl::StatusOr<align::RewardStats> MergeStats(
-      const PerAgent<align::RewardStats>& clients) = 0;
+  // Merges the interval statistics (GbsServer::MergeStats, and MergeObservationStats with
+  // observation normalisation) and returns the global ones.
+  virtual absl::StatusOr<IntervalStats> MergeStats(const PerAgent<IntervalStats>& clients) = 0;
   // The advantages of rewards.ids, in that order (AdvantageSummary::advantages).
   virtual absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
                                                              const PerAgent<nn::Matrix>& rewards,

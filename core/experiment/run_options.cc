@@ -61,6 +61,15 @@ absl::Status Validate(const RunOptions& o) {
   if (!(o.entropy_floor >= 0) || !std::isfinite(o.entropy_floor)) {
     return absl::InvalidArgumentError("training.entropy_floor: must be finite and >= 0");
   }
+  if (!(o.obs_clip > 0) || !std::isfinite(o.obs_clip)) {
+    return absl::InvalidArgumentError("training.obs_clip: must be finite and > 0");
+  }
+  if (!(o.actor_max_grad_norm >= 0) || !std::isfinite(o.actor_max_grad_norm)) {
+    return absl::InvalidArgumentError("training.actor_max_grad_norm: must be finite and >= 0");
+  }
+  if (!(o.critic_max_grad_norm >= 0) || !std::isfinite(o.critic_max_grad_norm)) {
+    return absl::InvalidArgumentError("training.critic_max_grad_norm: must be finite and >= 0");
+  }
   return absl::OkStatus();
 }
 
@@ -94,6 +103,11 @@ GbsServerOptions ServerOptionsOf(const RunOptions& o) {
   so.soft_beta = o.soft_beta;
   so.gdpo_memory = o.gdpo_memory;
   so.gdpo_ema_decay = o.gdpo_ema_decay;
+  so.normalize_observations = o.normalize_observations;
+  so.obs_clip = o.obs_clip;
+  so.normalize_values = o.normalize_values;
+  so.actor_max_grad_norm = o.actor_max_grad_norm;
+  so.critic_max_grad_norm = o.critic_max_grad_norm;
   so.seed = o.seed;
   so.max_tasks = static_cast<int>(o.chain.phases.size());
   return so;

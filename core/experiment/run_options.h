@@ -44,6 +44,14 @@ struct RunOptions {
   rl::ScheduleHorizon schedule_horizon = rl::ScheduleHorizon::kRun;  // clip / entropy horizon
   double clip_floor = 0;                    // in [0, rl::kInitialClipEpsilon]
   double entropy_floor = 0;                 // >= 0
+  // The standard recipe's details (SPEC 8; MAPPO, Huang et al. 2022, CleanRL), off = the first
+  // build: running observation normalisation with federated statistics (obs_norm.h) clipped at
+  // +-obs_clip, ValueNorm of the critic's targets, gradient-norm clipping (0 = off).
+  bool normalize_observations = GbsServerOptions{}.normalize_observations;
+  double obs_clip = GbsServerOptions{}.obs_clip;  // > 0
+  bool normalize_values = GbsServerOptions{}.normalize_values;
+  double actor_max_grad_norm = GbsServerOptions{}.actor_max_grad_norm;    // >= 0
+  double critic_max_grad_norm = GbsServerOptions{}.critic_max_grad_norm;  // >= 0
   double kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
   baselines::FedMaddpgOptions maddpg;           // Fed-MADDPG; its sizes are set by the trainer
   // federation.quorum: the fewest present agents an interval's calls go on with (the loop, quorum

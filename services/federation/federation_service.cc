@@ -219,19 +219,36 @@ absl::Status FederationService::MergeRewardStats(const pb::MergeRewardStatsReque
   if (absl::Status q = CheckQuorum(*index, "clients", experiment::QuorumOf(st.config.run)); !q.ok()) {
     return q;
   }
-  std::vector<align::RewardStats> stats;
+  const bool obs_norm = (*server)->options().normalize_observations;
+  const int obs_features = obs_norm ? (*server)->options().obs_dim : 0;
+  std::vector<experiment::IntervalStats> stats;
   stats.reserve(n);
   for (int id = 0; id < n; ++id) {  // merged in id order, whatever the arrival order
     const int j = (*index)[id];
     if (j < 0) continue;  // absent
+    experiment::IntervalStats c;
     absl::StatusOr<align::RewardStats> s =
         FromProto(request.clients(j).stats(), Item("clients", j) + ".stats", env::kNumObjectives);
     if (!s.ok()) return s.status();
-    stats.push_back(std::move(*s));
+    c.rewards = std::move(*s);
+    if (!obs_norm && request.clients(j).has_obs_stats()) {
+      return absl::InvalidArgumentError(
+          Item("clients", j) +
+          ".obs_stats: observation statistics sent, but observation normalisation is off "
+          "(training.normalize_observations)");
+    }
+    if (obs_norm) {
+      absl::StatusOr<align::RewardStats> o = FromProto(
+          request.clients(j).obs_stats(), Item("clients", j) + ".obs_stats", obs_features);
+      if (!o.ok()) return o.status();
+      c.observations = std::move(*o);
+    }
+    stats.push_back(std::move(c));
   }
-  absl::StatusOr<align::RewardStats> global = (*server)->MergeStats(stats);
+  absl::StatusOr<experiment::IntervalStats> global = (*server)->MergeInterval(stats);
   if (!global.ok()) return global.status();
-  ToProto(*global, response->mutable_global());
+  ToProto(global->rewards, response->mutable_global());
+  if (obs_norm) ToProto(global->observations, response->mutable_global_obs());
   Remember(&st.merge, next, request, *response);
   return absl::OkStatus();
 }

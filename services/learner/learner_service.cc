@@ -1,6 +1,7 @@
 #include "services/learner/learner_service.h"
 
 #include <cmath>
+#include <optional>
 #include <string>
 #include <utility>
 
@@ -192,6 +193,9 @@ absl::Status LearnerService::GetRewardStats(const pb::GetRewardStatsRequest& req
   if (!agent.ok()) return agent.status();
   response->set_uav_id((*agent)->id());
   ToProto((*agent)->LocalRewardStats(), response->mutable_stats());
+  if ((*agent)->normalizes_observations()) {
+    ToProto((*agent)->LocalObservationStats(), response->mutable_obs_stats());
+  }
   response->set_num_steps((*agent)->num_steps());
   return absl::OkStatus();
 }
@@ -204,8 +208,24 @@ absl::Status LearnerService::NormaliseRewards(const pb::NormaliseRewardsRequest&
   absl::StatusOr<align::RewardStats> global =
       FromProto(request.global(), "global", (*agent)->learner().options().num_objectives);
   if (!global.ok()) return global.status();
+  // Observation normalisation: the merged statistics for the next interval, checked before
+  // anything is applied.
+  std::optional<align::RewardStats> global_obs;
+  if ((*agent)->normalizes_observations()) {
+    absl::StatusOr<align::RewardStats> o =
+        FromProto(request.global_obs(), "global_obs", (*agent)->obs_dim());
+    if (!o.ok()) return o.status();
+    global_obs = *std::move(o);
+  } else if (request.has_global_obs()) {
+    return absl::InvalidArgumentError(
+        "global_obs: observation statistics sent, but observation normalisation is off "
+        "(training.normalize_observations)");
+  }
   absl::StatusOr<nn::Matrix> z = (*agent)->NormalisedRewards(*global);  // eq. 17
   if (!z.ok()) return z.status();
+  if (global_obs.has_value()) {
+    if (absl::Status s = (*agent)->SetObservationStats(*global_obs); !s.ok()) return s;
+  }
   response->set_uav_id((*agent)->id());
   ToProto(*z, response->mutable_rewards());
   return absl::OkStatus();

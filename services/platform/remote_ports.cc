@@ -150,8 +150,12 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
     std::function<bool(int)> ready;
   };
 
-  Agents(std::vector<LearnerApi*> learners, Env* env, EnvApi* env_api, Rejoining rejoining)
-      : learners_(std::move(learners)),
+  // obs_features: the observation statistics' size (obs_dim with training.normalize_observations,
+  // else 0).
+  Agents(std::vector<LearnerApi*> learners, Env* env, EnvApi* env_api, Rejoining rejoining,
+         int obs_features)
+      : obs_features_(obs_features),
+        learners_(std::move(learners)),
         env_(env),
         env_api_(env_api),
         rejoining_(std::move(rejoining)),
@@ -206,9 +210,10 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
     return absl::OkStatus();
   }
 
-  absl::StatusOr<experiment::PerAgent<align::RewardStats>> RewardStats(
+  absl::StatusOr<experiment::PerAgent<experiment::IntervalStats>> RewardStats(
       const std::vector<int>& ids, experiment::Dropouts* dropped) override {
-    std::vector<align::RewardStats> got(size(), align::RewardStats(env::kNumObjectives));
+    std::vector<experiment::IntervalStats> got(size());
+    const int obs_features = obs_features_;
     const std::vector<int> answered = Fan(
         ids,
         [&](int i) -> absl::Status {
@@ -217,17 +222,27 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
               !c.ok()) {
             return c;
           }
-          return Take(FromProto(r.stats(), "stats", env::kNumObjectives), Name(i), &got[i]);
+          if (absl::Status s = Take(FromProto(r.stats(), "stats", env::kNumObjectives), Name(i),
+                                    &got[i].rewards);
+              !s.ok()) {
+            return s;
+          }
+          if (obs_features == 0) return absl::OkStatus();
+          return Take(FromProto(r.obs_stats(), "obs_stats", obs_features), Name(i),
+                      &got[i].observations);
         },
         dropped);
     return Collect(answered, std::move(got));
   }
 
   absl::StatusOr<experiment::PerAgent<nn::Matrix>> Normalise(
-      const std::vector<int>& ids, const align::RewardStats& global,
+      const std::vector<int>& ids, const experiment::IntervalStats& global,
       experiment::Dropouts* dropped) override {
     pb::NormaliseRewardsRequest request;
-    ToProto(global, request.mutable_global());
+    ToProto(global.rewards, request.mutable_global());
+    if (global.observations.num_objectives() > 0) {
+      ToProto(global.observations, request.mutable_global_obs());
+    }
     std::vector<nn::Matrix> got(size());
     const std::vector<int> answered = Fan(
         ids,
@@ -388,6 +403,7 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   }
 
  private:
+  const int obs_features_;
   int size() const { return static_cast<int>(learners_.size()); }
   static std::string Name(int i) { return absl::StrCat("learner ", i); }
 
@@ -464,20 +480,29 @@ class RemotePorts::Server final : public experiment::ServerPort {
   // retried call repeats its id and is answered without being applied again.
   explicit Server(FederationApi* federation) : f_(federation) {}
 
-  absl::StatusOr<align::RewardStats> MergeStats(
-      const experiment::PerAgent<align::RewardStats>& clients) override {
+  absl::StatusOr<experiment::IntervalStats> MergeStats(
+      const experiment::PerAgent<experiment::IntervalStats>& clients) override {
     pb::MergeRewardStatsRequest request;
     request.set_interval(interval_);
+    int obs_features = 0;
     for (int j = 0; j < clients.size(); ++j) {
       pb::ClientRewardStats* c = request.add_clients();
       c->set_uav_id(clients.ids[j]);
-      ToProto(clients.values[j], c->mutable_stats());
+      ToProto(clients.values[j].rewards, c->mutable_stats());
+      obs_features = clients.values[j].observations.num_objectives();
+      if (obs_features > 0) ToProto(clients.values[j].observations, c->mutable_obs_stats());
     }
     pb::MergeRewardStatsResponse r;
     if (absl::Status s = f_->MergeRewardStats(request, &r); !s.ok()) return s;
-    align::RewardStats global(env::kNumObjectives);
-    if (absl::Status s =
-            Take(FromProto(r.global(), "global", env::kNumObjectives), "federation", &global);
+    experiment::IntervalStats global;
+    if (absl::Status s = Take(FromProto(r.global(), "global", env::kNumObjectives), "federation",
+                              &global.rewards);
+        !s.ok()) {
+      return s;
+    }
+    if (obs_features == 0) return global;
+    if (absl::Status s = Take(FromProto(r.global_obs(), "global_obs", obs_features),
+                              "federation", &global.observations);
         !s.ok()) {
       return s;
     }
@@ -741,7 +766,8 @@ absl::StatusOr<std::unique_ptr<RemotePorts>> RemotePorts::Configure(
   p->agents_ = std::make_unique<Agents>(
       services.learners, p->env_.get(), services.env,
       Agents::Rejoining{.yaml = yaml, .env_address = services.env_address,
-                        .ready = services.learner_ready});
+                        .ready = services.learner_ready},
+      o.normalize_observations ? dims.obs_dim() : 0);
   p->server_ = std::make_unique<Server>(services.federation);
   p->ports_.agents = p->agents_.get();
   p->ports_.server = p->server_.get();

@@ -185,13 +185,13 @@ class RecordingAgents final : public AgentsPort {
     log_.push_back(absl::StrCat("rollout ", t, "+", max_steps, ": ", steps));
     return s;
   }
-  absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
-                                                           Dropouts* dropped) override {
+  absl::StatusOr<PerAgent<IntervalStats>> RewardStats(const std::vector<int>& ids,
+                                                      Dropouts* dropped) override {
     log_.push_back("stats");
     return a_->RewardStats(ids, dropped);
   }
   absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
-                                                 const align::RewardStats& global,
+                                                 const IntervalStats& global,
                                                  Dropouts* dropped) override {
     log_.push_back("normalise");
     return a_->Normalise(ids, global, dropped);

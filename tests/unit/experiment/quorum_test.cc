@@ -67,12 +67,12 @@ class FlakyAgents final : public AgentsPort {
     ++rollouts_;
     return a_->Rollout(env, t, max_steps, Alive("rollout", ids, dropped), on_step, dropped);
   }
-  absl::StatusOr<PerAgent<align::RewardStats>> RewardStats(const std::vector<int>& ids,
-                                                           Dropouts* dropped) override {
+  absl::StatusOr<PerAgent<IntervalStats>> RewardStats(const std::vector<int>& ids,
+                                                      Dropouts* dropped) override {
     return a_->RewardStats(Alive("stats", ids, dropped), dropped);
   }
   absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
-                                                 const align::RewardStats& global,
+                                                 const IntervalStats& global,
                                                  Dropouts* dropped) override {
     return a_->Normalise(Alive("normalise", ids, dropped), global, dropped);
   }

@@ -402,6 +402,10 @@ TEST(FederationServiceTest, NonDefaultLearningChoicesThroughTheServicesEqualTheE
       "training:\n  normalize_advantages: false\n  gdpo_memory: per_task\n"
       "  schedule_horizon: task\n  clip_floor: 0.05\n  entropy_floor: 0.049\n",
       "training:\n  gdpo_memory: ema\n  gdpo_ema_decay: 0.6\n  schedule_horizon: task\n",
+      // The standard recipe's details: observation statistics travel learner -> federation ->
+      // learner every interval; ValueNorm and the clips live in the GBS.
+      "training:\n  normalize_observations: true\n  obs_clip: 5\n  normalize_values: true\n"
+      "  actor_max_grad_norm: 0.05\n  critic_max_grad_norm: 0.5\n  clip_floor: 0.2\n",
   };
   const EmbeddedResult defaults = RunEmbedded(TinyYaml("scfl"));
   for (const std::string& choice : choices) {
