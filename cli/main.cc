@@ -1,4 +1,5 @@
 // The `scfl` command.
+#include "core/common/cpu_check.h"  // refuses a CPU without the build's instruction set
 #include <chrono>
 #include <fstream>
 #include <iostream>

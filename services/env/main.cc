@@ -5,6 +5,7 @@
 // The common options and behaviour: services/common/service_main.h. --config configures the env
 // from that YAML run config before serving; --step-timeout is how long a Step waits for the other
 // UAVs' actions (default: twice the configured run's federation.learner_deadline_s, 60 s).
+#include "core/common/cpu_check.h"  // refuses a CPU without the build's instruction set
 #include "absl/time/time.h"
 #include "services/common/service_main.h"
 #include "services/env/env_service.h"

@@ -4,6 +4,7 @@
 //
 // The common options and behaviour: services/common/service_main.h. --config configures the GBS
 // (or the baseline's planner) from that YAML run config before serving.
+#include "core/common/cpu_check.h"  // refuses a CPU without the build's instruction set
 #include "services/common/service_main.h"
 #include "services/federation/federation_service.h"
 

@@ -9,6 +9,7 @@
 // or a bad id is a refused config. Without --config, the run's driver configures it (Configure).
 // --env-address is the run's scfl-env as this host reaches it (RunSteps); default: the address
 // the driver configures.
+#include "core/common/cpu_check.h"  // refuses a CPU without the build's instruction set
 #include "core/experiment/config.h"
 #include "services/common/convert.h"
 #include "services/common/service_main.h"
