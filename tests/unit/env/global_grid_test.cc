@@ -131,8 +131,9 @@ TEST(GlobalGrid, OffGivesTodaysObservationExactly) {
     EXPECT_EQ(r1.rewards, r0.rewards);
     EXPECT_EQ(r1.state, r0.state);
   }
-  // The observation of the first build at this step (captured before the option existed).
-  EXPECT_EQ(off.last().observations.sum(), 13.239437536427591);
+  // The observation of the first build at this step (captured before the option existed, with
+  // -march=native; across instruction sets the last bits differ, hence 1e-12 relative).
+  EXPECT_NEAR(off.last().observations.sum(), 13.239437536427591, 1e-12 * 13.24);
 }
 
 }  // namespace

@@ -67,8 +67,13 @@ std::vector<Eigen::Vector2d> SpreadXy(int n) {
 }
 
 // ---------------------------------------------------------------------------------------------
-// local: unchanged, bit for bit, against values captured from the implementation before the
-// schemes existed (commit e849788).
+// local: unchanged against values captured from the implementation before the schemes existed
+// (commit e849788, built with -march=native). Bit for bit within one build; across instruction
+// sets the doubles differ in the last bits (FMA contraction, Eigen's packet width: the pinned
+// -march=x86-64-v3 gives other last bits than that build), so the check is to 1e-12 relative,
+// far below any change of the formulas.
+#define EXPECT_FIRST_BUILD(got, want) \
+  EXPECT_NEAR((got), (want), 1e-12 * std::max(1.0, std::abs(static_cast<double>(want))))
 
 TEST(RewardSchemes, LocalIsBitIdenticalToTheFirstBuild) {
   {
@@ -79,7 +84,7 @@ TEST(RewardSchemes, LocalIsBitIdenticalToTheFirstBuild) {
     for (size_t t = 0; t < actions.size(); ++t) {
       auto r = env.Step(actions[t]);
       ASSERT_TRUE(r.ok());
-      EXPECT_EQ((*r)->total_reward, totals[t]) << t;
+      EXPECT_FIRST_BUILD((*r)->total_reward, totals[t]) << t;
     }
     const double rewards[4][5] = {{0, 0, 0.42535091450446616, 0, -1},
                                   {0.44074104906480915, 0.60168649072493485, 0.42535091450446616, 1, -0.0},
@@ -87,8 +92,8 @@ TEST(RewardSchemes, LocalIsBitIdenticalToTheFirstBuild) {
                                   {0.67540570368711861, 0.86391456328325822, 0.42535091450446616,
                                    0.96666666666666667, -0.27681753364256406}};
     for (int i = 0; i < 4; ++i)
-      for (int k = 0; k < 5; ++k) EXPECT_EQ(env.last().rewards(k, i), rewards[i][k]) << i << " " << k;
-    EXPECT_EQ(env.last().observations.sum(), 13.239437536427591);
+      for (int k = 0; k < 5; ++k) EXPECT_FIRST_BUILD(env.last().rewards(k, i), rewards[i][k]) << i << " " << k;
+    EXPECT_FIRST_BUILD(env.last().observations.sum(), 13.239437536427591);
   }
   {
     // UAVs around the GBS, all serving users.
@@ -101,7 +106,7 @@ TEST(RewardSchemes, LocalIsBitIdenticalToTheFirstBuild) {
     for (int t = 0; t < 5; ++t) {
       auto r = env.Step({t % 7, (t + 3) % 7, 1, 4});
       ASSERT_TRUE(r.ok());
-      EXPECT_EQ((*r)->total_reward, totals[t]) << t;
+      EXPECT_FIRST_BUILD((*r)->total_reward, totals[t]) << t;
     }
     const double rewards[4][5] = {
         {0.1660282315372251, 0.90088210040109895, 0.68735083532219565, 0, -0.75992125665614663},
@@ -111,8 +116,8 @@ TEST(RewardSchemes, LocalIsBitIdenticalToTheFirstBuild) {
          -0.10281850435285771},
         {0.11170806900890529, 0.99523428160884853, 0.68735083532219565, 1, -0.0}};
     for (int i = 0; i < 4; ++i)
-      for (int k = 0; k < 5; ++k) EXPECT_EQ(env.last().rewards(k, i), rewards[i][k]) << i << " " << k;
-    EXPECT_EQ(env.last().observations.sum(), 9.9192599729432889);
+      for (int k = 0; k < 5; ++k) EXPECT_FIRST_BUILD(env.last().rewards(k, i), rewards[i][k]) << i << " " << k;
+    EXPECT_FIRST_BUILD(env.last().observations.sum(), 9.9192599729432889);
   }
   {
     // A corner start: boundary penalties on UAVs 1 and 2.
@@ -123,14 +128,14 @@ TEST(RewardSchemes, LocalIsBitIdenticalToTheFirstBuild) {
     auto r = env.Step({2, 4, 6, 1});
     ASSERT_TRUE(r.ok());
     EXPECT_EQ((*r)->violations_boundary, 2);
-    EXPECT_EQ((*r)->total_reward, -0.63981868207745096);
+    EXPECT_FIRST_BUILD((*r)->total_reward, -0.63981868207745096);
     const double rewards[4][5] = {{0, 0, 0.28119507908611602, -0.10000000000000001, -1},
                                   {0, 0, 0.28119507908611602, -0.10000000000000001, -1},
                                   {0, 0, 0.28119507908611602, 0, -1},
                                   {0.067946054153030913, 0.97037699990381265, 0.28119507908611602,
                                    0.7142857142857143, -0.076860128872036707}};
     for (int i = 0; i < 4; ++i)
-      for (int k = 0; k < 5; ++k) EXPECT_EQ(env.last().rewards(k, i), rewards[i][k]) << i << " " << k;
+      for (int k = 0; k < 5; ++k) EXPECT_FIRST_BUILD(env.last().rewards(k, i), rewards[i][k]) << i << " " << k;
   }
 }
 
