@@ -125,6 +125,15 @@ training:
   schedule_horizon: run          # clip 0.2 -> 0 linearly and entropy 0.05 x 0.99^episode over the run
   clip_floor: 0
   entropy_floor: 0
+  # The standard PPO recipe's details that Table II does not mention either way (SPEC 8; MAPPO,
+  # CleanRL). On here (and by default) because without them the policy does not learn on this env:
+  # Urban, 100 episodes, seeds 1-5, sampled frozen coverage minus the untrained actor's is -0.019
+  # without observation normalisation and +0.08 to +0.10 with it (docs/learning.md).
+  normalize_observations: true   # running mean / variance per feature, federated at the GBS
+  obs_clip: 10                   # the normalised observation's clip (gym's NormalizeObservation)
+  normalize_values: true         # ValueNorm of the multi-head critic's targets (MAPPO)
+  actor_max_grad_norm: 0.5       # gradient-norm clipping at the GBS (CleanRL's 0.5)
+  critic_max_grad_norm: 0.5
 
 # Fed-MADDPG baseline (SPEC 8); learning rates, hidden sizes and discount as Table II.
 maddpg:

@@ -81,12 +81,12 @@
 //     schedule_horizon: run     clip and entropy schedules over the run | restarted at every task
 //     clip_floor: 0             clip = max(clip_floor, annealed clip), in [0, 0.2]
 //     entropy_floor: 0          entropy weight = max(entropy_floor, annealed weight), >= 0
-//     normalize_observations: false   running observation normalisation, statistics federated
-//                               at the GBS (core/experiment/obs_norm.h)
+//     normalize_observations: true    running observation normalisation, statistics federated
+//                               at the GBS (core/experiment/obs_norm.h); false = the first build
 //     obs_clip: 10              the normalised observation's clip, > 0
-//     normalize_values: false   ValueNorm of the critic's targets (MAPPO)
-//     actor_max_grad_norm: 0    clip |g| of the actor's loss gradient at the GBS, >= 0 (0 = off)
-//     critic_max_grad_norm: 0   the same for each critic minibatch, >= 0 (0 = off)
+//     normalize_values: true    ValueNorm of the critic's targets (MAPPO)
+//     actor_max_grad_norm: 0.5  clip |g| of the actor's loss gradient at the GBS, >= 0 (0 = off)
+//     critic_max_grad_norm: 0.5 the same for each critic minibatch, >= 0 (0 = off)
 //                               (these eleven: docs/training.md, "Learning choices")
 //     kmeans_altitude_m: 100    static K-means hover altitude, > 0 (clipped into C1 by the baseline)
 //   maddpg:                     baselines::FedMaddpgOptions (its sizes num_agents, obs_dim,

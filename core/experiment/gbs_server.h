@@ -66,15 +66,17 @@ struct GbsServerOptions {
   uint64_t seed = 0;                            // run seed: initial weights, critic minibatches
   int max_tasks = 0;                            // cap on the anchors / EWC tasks EndTask stores
                                                 // (the chain's tasks; 0 = no cap)
-  // SPEC 8's standard-recipe choices (docs/training.md, "Learning choices"); off = the first build.
-  bool normalize_observations = false;  // merge the learners' observation moments (obs_norm.h)
-  double obs_clip = 10;                 // the normaliser's clip (the frozen policy uses it), > 0
+  // SPEC 8's standard-recipe choices (docs/training.md, "Learning choices"). On by default, by
+  // measurement (docs/learning.md): without observation normalisation the frozen policy does not
+  // beat its untrained actor; with it, it does. false / 0 = the first build.
+  bool normalize_observations = true;  // merge the learners' observation moments (obs_norm.h)
+  double obs_clip = 10;                // the normaliser's clip (the frozen policy uses it), > 0
   // ValueNorm (MAPPO, Yu et al. 2022): the critic regresses the GAE returns standardised per head
   // with their running mean and variance over every interval so far; its outputs are
   // de-standardised into values for GAE.
-  bool normalize_values = false;
-  double actor_max_grad_norm = 0;   // clip |g| of the actor's loss gradient before Adam; 0 = off
-  double critic_max_grad_norm = 0;  // the same for every critic minibatch gradient; 0 = off
+  bool normalize_values = true;
+  double actor_max_grad_norm = 0.5;   // clip |g| of the actor's loss gradient before Adam; 0 = off
+  double critic_max_grad_norm = 0.5;  // the same for every critic minibatch gradient; 0 = off
 };
 
 // Returns OK or InvalidArgument naming the first bad field.

@@ -44,8 +44,8 @@ struct RunOptions {
   rl::ScheduleHorizon schedule_horizon = rl::ScheduleHorizon::kRun;  // clip / entropy horizon
   double clip_floor = 0;                    // in [0, rl::kInitialClipEpsilon]
   double entropy_floor = 0;                 // >= 0
-  // The standard recipe's details (SPEC 8; MAPPO, Huang et al. 2022, CleanRL), off = the first
-  // build: running observation normalisation with federated statistics (obs_norm.h) clipped at
+  // The standard recipe's details (SPEC 8; MAPPO, Huang et al. 2022, CleanRL), on by default
+  // (false / 0 = the first build): running observation normalisation with federated statistics (obs_norm.h) clipped at
   // +-obs_clip, ValueNorm of the critic's targets, gradient-norm clipping (0 = off).
   bool normalize_observations = GbsServerOptions{}.normalize_observations;
   double obs_clip = GbsServerOptions{}.obs_clip;  // > 0
