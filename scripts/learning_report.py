@@ -2,6 +2,8 @@
 """The learning report of SPEC 9 (the learning protocol) from run folders' evaluations.
 
 Usage: learning_report.py OUT_DIR [--title TEXT] [--command TEXT] > report.md
+       learning_report.py OUT_DIR --summary METHOD     (one compact line per candidate and phase)
+       learning_report.py OUT_DIR --versus scfl:fed_mappo,scfl_no_spatial   (paired, what a stage adds)
 
 OUT_DIR holds one folder per candidate (a "label": a config and its overrides), each holding run
 folders <method>-seed<S> written by `scfl run` (evaluations.csv: greedy, the run's own end-of-phase
@@ -199,16 +201,52 @@ def summary(out_dir, method, out):
             out.write(f"| {label} | {phase} | " + " | ".join(cells) + " |\n")
 
 
+def versus(out_dir, method, others, out):
+    """What the stages add: trained(method) - trained(other), paired by seed (the same evaluation
+    episodes), per candidate, phase and mode, on P_cov and J_load."""
+    out.write(f"\n| candidate | phase | {method} minus | P_cov (greedy) | P_cov (sampled) | "
+              f"J_load (greedy) | J_load (sampled) |\n")
+    out.write("|---|---|---|---|---|---|---|\n")
+    for label in sorted(os.listdir(out_dir)):
+        d = os.path.join(out_dir, label)
+        if not os.path.isdir(d):
+            continue
+        means = collect(d)
+        for phase in ["urban", "suburban", "rural"]:
+            for other in others:
+                cells = []
+                for kpi in ("coverage", "jfi_load"):
+                    for mode in ("greedy", "sampled"):
+                        diffs = []
+                        for (m_, meth, s, pol, ph), v in means.items():
+                            if (m_, meth, pol, ph) != (mode, method, "trained", phase):
+                                continue
+                            b = (mode, other, s, "trained", phase)
+                            if b in means:
+                                diffs.append(v[kpi] - means[b][kpi])
+                        m, h = interval(diffs)
+                        cells.append((fmt(m, h) + mark(m, h) + f" (n={len(diffs)})") if diffs else None)
+                if any(cells):
+                    cells = [c or "-" for c in cells]
+                    out.write(f"| {label} | {phase} | {other} | " + " | ".join(cells[i] for i in (0, 1, 2, 3)) + " |\n")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out_dir")
     ap.add_argument("--summary", metavar="METHOD", help="only the compact table of METHOD per candidate")
+    ap.add_argument("--versus", metavar="METHOD:OTHER,OTHER",
+                    help="only the paired differences METHOD - OTHER per candidate (what a stage adds)")
     ap.add_argument("--title", default="Learning report")
     ap.add_argument("--command", default="")
     a = ap.parse_args()
     out = sys.stdout
     if a.summary:
         summary(a.out_dir, a.summary, out)
+        return
+    if a.versus:
+        method, _, others = a.versus.partition(":")
+        versus(a.out_dir, method, others.split(","), out)
         return
     out.write(f"### {a.title}\n")
     if a.command:
