@@ -754,7 +754,8 @@ absl::Status GbsServer::Restore(std::string_view data) {
     for (align::RewardStats* st : {&obs_stats, &value_stats}) {
       absl::StatusOr<align::RewardStats> read = ParseOptionalStats(&in);
       if (!read.ok()) return fail(read.status().message());
-      if (read->num_objectives() != st->num_objectives()) break;  // refused below
+      // Kept whatever its size: a size other than this server's is refused below, naming the key
+      // (nothing is committed before).
       *st = std::move(*read);
     }
   }
