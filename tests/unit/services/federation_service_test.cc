@@ -73,6 +73,13 @@ maddpg:
 )");
 }
 
+// The config of a test that builds the interval requests by hand: without observation
+// normalisation (on by default), whose statistics such requests would have to carry too; the
+// services' handling of them is NonDefaultLearningChoicesThroughTheServicesEqualTheEmbeddedRun's.
+std::string HandDriven(const std::string& yaml) {
+  return absl::StrReplaceAll(yaml, {{"training:\n", "training:\n  normalize_observations: false\n"}});
+}
+
 experiment::RunConfig ConfigOf(const std::string& yaml) {
   absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml);
   EXPECT_TRUE(c.ok()) << c.status();
@@ -603,7 +610,7 @@ TEST(FederationServiceTest, ServicesRestoredFromAResumeStateContinueAsTheUninter
 TEST(FederationServiceTest, IntervalCallsTakeAtLeastTheQuorumAndJoinGivesTheStatistics) {
   FederationService fed(nullptr);
   v1::ConfigureFederationRequest configure;
-  configure.mutable_config()->set_yaml(ThreeUavYaml("scfl", 2));
+  configure.mutable_config()->set_yaml(HandDriven(ThreeUavYaml("scfl", 2)));
   v1::ConfigureFederationResponse configured;
   ASSERT_OK(fed.Configure(configure, &configured));
   auto stats = [](int uav, double mean) {
@@ -638,7 +645,7 @@ TEST(FederationServiceTest, IntervalCallsTakeAtLeastTheQuorumAndJoinGivesTheStat
   // ComputeAdvantages over one UAV is refused the same way.
   v1::ComputeAdvantagesRequest adv;
   adv.set_interval(0);
-  adv.mutable_states()->set_rows(static_cast<int>(env::StateSize(ConfigOf(ThreeUavYaml("scfl", 2)).run.env)));
+  adv.mutable_states()->set_rows(static_cast<int>(env::StateSize(ConfigOf(HandDriven(ThreeUavYaml("scfl", 2))).run.env)));
   adv.mutable_states()->set_cols(2);
   for (int j = 0; j < 2 * adv.states().rows(); ++j) adv.mutable_states()->add_data(0.1);
   v1::ClientRewards* r = adv.add_clients();
@@ -662,7 +669,7 @@ TEST(FederationServiceTest, IntervalCallsTakeAtLeastTheQuorumAndJoinGivesTheStat
 
 class ConfiguredFederation : public testing::Test {
  protected:
-  void SetUp() override { Init(TinyYaml("scfl")); }
+  void SetUp() override { Init(HandDriven(TinyYaml("scfl"))); }
 
   // Configures the federation and two learners for `yaml` and stores 3 steps in every learner, so
   // that requests can be built from real data.
@@ -914,7 +921,7 @@ TEST_F(ConfiguredFederation, BadTaskEndsAreRefusedAndOutOfOrderIsAPrecondition) 
 
 TEST_F(ConfiguredFederation, EwcFishersAreValidatedAndMergedInIdOrder) {
   // Reconfigure as Fed-MAPPO w/ EWC and take one round so that a task can end.
-  Init(TinyYaml("fed_mappo_ewc"));
+  Init(HandDriven(TinyYaml("fed_mappo_ewc")));
   ASSERT_FALSE(HasFatalFailure());
   v1::SubmitGradientsResponse round;
   ASSERT_OK(h_->fed().SubmitGradients(GradientsRequest(), &round));

@@ -50,9 +50,13 @@ std::string LearnerYaml(const std::string& method = "scfl") {
   horizon: 20
 chain:
   - {preset: urban, episodes: 1, users: {num_users: 10}}
-training: {interval: 10, epochs: 2, minibatch: 4, actor_hidden: [16, 16], critic_hidden: [16]}
+training: {interval: 10, epochs: 2, minibatch: 4, actor_hidden: [16, 16], critic_hidden: [16],
+           normalize_observations: false}
 )");
 }
+// (Observation normalisation, on by default, is off here: the requests are built by hand and the
+// reference is a bare UavLearner; the learner's side of it is FederationServiceTest's
+// NonDefaultLearningChoicesThroughTheServicesEqualTheEmbeddedRun.)
 
 experiment::RunConfig ConfigOf(const std::string& yaml) {
   absl::StatusOr<experiment::RunConfig> c = experiment::ParseRunConfig(yaml);
