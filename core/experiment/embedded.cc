@@ -158,9 +158,12 @@ class EmbeddedRun::Agents final : public AgentsPort {
     return absl::OkStatus();
   }
   bool MayRejoin(int) override { return true; }
-  absl::Status Rejoin(int id, const nn::Vector& actor) override {
-    absl::StatusOr<UavAgent> a = UavAgent::Create(id, options_, method_, actor);
+  absl::Status Rejoin(int id, const JoinState& join) override {
+    absl::StatusOr<UavAgent> a = UavAgent::Create(id, options_, method_, join.actor);
     if (!a.ok()) return a.status();
+    if (a->normalizes_observations()) {
+      if (absl::Status s = a->SetObservationStats(join.observations); !s.ok()) return s;
+    }
     agents_[id] = *std::move(a);
     return absl::OkStatus();
   }
@@ -204,7 +207,9 @@ class EmbeddedRun::Server final : public ServerPort {
     return server_.EndTask(task, fishers.values);  // merged in id order
   }
   absl::StatusOr<std::string> Checkpoint() override { return server_.Save(); }
-  absl::StatusOr<nn::Vector> Join(int) override { return server_.actor_params(); }
+  absl::StatusOr<JoinState> Join(int) override {
+    return JoinState{.actor = server_.actor_params(), .observations = server_.observation_stats()};
+  }
 
   const GbsServer& server() const { return server_; }
   GbsServer& mutable_server() { return server_; }
@@ -284,7 +289,9 @@ absl::Status EmbeddedRun::RestoreState(std::string_view data) {
   for (int i = 0; i < num_agents; ++i) {
     // An agent absent when the state was written starts afresh with the GBS's actor (a rejoin).
     absl::Status s = c->agents[i].empty()
-                         ? agents_->Rejoin(i, server_->server().actor_params())
+                         ? agents_->Rejoin(i, JoinState{.actor = server_->server().actor_params(),
+                                                        .observations =
+                                                            server_->server().observation_stats()})
                          : agents_->agents()[i].RestoreState(c->agents[i]);
     if (!s.ok()) return absl::Status(s.code(), absl::StrCat("agent ", i, ": ", s.message()));
   }

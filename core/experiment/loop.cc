@@ -142,9 +142,9 @@ class Loop {
   absl::Status Rejoin() {
     for (int id : roster_.absent_ids()) {
       if (!ports_.agents->MayRejoin(id)) continue;
-      absl::StatusOr<nn::Vector> actor = ports_.server->Join(id);
-      if (!actor.ok()) return Context(actor.status(), "join");
-      if (!ports_.agents->Rejoin(id, *actor).ok()) continue;
+      absl::StatusOr<JoinState> join = ports_.server->Join(id);
+      if (!join.ok()) return Context(join.status(), "join");
+      if (!ports_.agents->Rejoin(id, *join).ok()) continue;
       roster_.Join(id);
       if (hooks_.on_membership) {
         hooks_.on_membership(MembershipEvent{.episode = episode_,

@@ -48,6 +48,14 @@ class EnvPort {
   virtual const EnvView& view() const = 0;
 };
 
+// What an agent (re)joining the run starts from (ServerPort::Join, AgentsPort::Rejoin): the current
+// global actor and, with observation normalisation, the merged observation statistics the others
+// normalise with (0 features when off), so that it acts as they do from its first step.
+struct JoinState {
+  nn::Vector actor;
+  align::RewardStats observations{0};
+};
+
 // The N G-MAPPO agents (UavAgent each; agent i is UAV i). Every call goes to the agents `ids`
 // (ascending: the loop's present agents, core/experiment/roster.h) and returns their values in
 // that order, as PerAgent (ids, values). An agent whose call fails in a way that is its own (the
@@ -106,7 +114,7 @@ class AgentsPort {
   // Takes the absent agent `id` back as a fresh agent (empty interval, fresh random streams, zero
   // counters) holding `actor`, the current global actor. An error leaves it absent (it is tried
   // again at the next interval); nothing else changes.
-  virtual absl::Status Rejoin(int id, const nn::Vector& actor) = 0;
+  virtual absl::Status Rejoin(int id, const JoinState& join) = 0;
 };
 
 // The GBS of the G-MAPPO methods (GbsServer). The client lists are the agents that answered
@@ -129,7 +137,7 @@ class ServerPort {
   // GbsServer::Save().
   virtual absl::StatusOr<std::string> Checkpoint() = 0;
   // Rejoin: the current global actor, for agent `id` coming back (FederationService.Join).
-  virtual absl::StatusOr<nn::Vector> Join(int id) = 0;
+  virtual absl::StatusOr<JoinState> Join(int id) = 0;
 };
 
 // The central planner of the baselines is baselines::CentralPlanner (core/baselines/planners.h).

@@ -197,6 +197,9 @@ absl::Status FederationService::Join(const pb::JoinRequest& request, pb::JoinRes
   response->set_round((*server)->num_rounds());
   response->set_interval((*server)->num_intervals());
   ToProto((*server)->global_stats(), response->mutable_global());
+  if ((*server)->options().normalize_observations) {
+    ToProto((*server)->observation_stats(), response->mutable_global_obs());
+  }
   return absl::OkStatus();
 }
 

@@ -76,6 +76,17 @@ absl::Status LearnerService::Configure(const pb::ConfigureLearnerRequest& reques
   absl::StatusOr<experiment::UavAgent> agent =
       experiment::UavAgent::Create(request.uav_id(), config->run, *method, *params);
   if (!agent.ok()) return agent.status();
+  if (request.has_obs_stats()) {  // a learner rejoining mid-run: normalise as the others do
+    if (!agent->normalizes_observations()) {
+      return absl::InvalidArgumentError(
+          "obs_stats: observation statistics sent, but observation normalisation is off "
+          "(training.normalize_observations)");
+    }
+    absl::StatusOr<align::RewardStats> obs =
+        FromProto(request.obs_stats(), "obs_stats", agent->obs_dim());
+    if (!obs.ok()) return obs.status();
+    if (absl::Status s = agent->SetObservationStats(*obs); !s.ok()) return s;
+  }
   const std::string env_address =
       env_address_.empty() ? request.env_address() : env_address_;
   std::unique_ptr<EnvApi> env;

@@ -357,12 +357,15 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   bool MayRejoin(int id) override { return !rejoining_.ready || rejoining_.ready(id); }
 
   // A fresh agent at the learner (Configure replaces whatever it held) with the current actor.
-  absl::Status Rejoin(int id, const nn::Vector& actor) override {
+  absl::Status Rejoin(int id, const experiment::JoinState& join) override {
     pb::ConfigureLearnerRequest request;
     request.mutable_config()->set_yaml(rejoining_.yaml);
     request.set_uav_id(id);
     request.set_env_address(rejoining_.env_address);
-    ToProto(actor, request.mutable_actor_params());
+    ToProto(join.actor, request.mutable_actor_params());
+    if (join.observations.num_objectives() > 0) {
+      ToProto(join.observations, request.mutable_obs_stats());
+    }
     pb::ConfigureLearnerResponse response;
     absl::Status s = learners_[id]->Configure(request, &response);
     if (s.ok()) lost_[id] = absl::OkStatus();
@@ -391,9 +394,10 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   }
 
   // Resume: every learner with a state restores it, every other one starts afresh with `actor`.
-  absl::Status RestoreStates(const std::vector<std::string>& states, const nn::Vector& actor) {
+  absl::Status RestoreStates(const std::vector<std::string>& states,
+                             const experiment::JoinState& join) {
     return ForAll([&](int i) -> absl::Status {
-      if (states[i].empty()) return Rejoin(i, actor);
+      if (states[i].empty()) return Rejoin(i, join);
       pb::LearnerState r;
       r.set_uav_id(i);
       r.set_state(states[i]);
@@ -604,17 +608,25 @@ class RemotePorts::Server final : public experiment::ServerPort {
     return std::move(*r.mutable_state());
   }
 
-  absl::StatusOr<nn::Vector> Join(int id) override {
+  absl::StatusOr<experiment::JoinState> Join(int id) override {
     pb::JoinRequest request;
     request.set_uav_id(id);
     pb::JoinResponse r;
     if (absl::Status s = f_->Join(request, &r); !s.ok()) return s;
-    nn::Vector actor;
-    if (absl::Status s = Take(FromProto(r.actor_params(), "actor_params"), "federation", &actor);
+    experiment::JoinState join;
+    if (absl::Status s =
+            Take(FromProto(r.actor_params(), "actor_params"), "federation", &join.actor);
         !s.ok()) {
       return s;
     }
-    return actor;
+    if (r.has_global_obs()) {
+      if (absl::Status s = Take(FromProto(r.global_obs(), "global_obs", r.global_obs().mean_size()),
+                                "federation", &join.observations);
+          !s.ok()) {
+        return s;
+      }
+    }
+    return join;
   }
 
   // Resume: the federation was restored to a state whose counters are these; the ids go on
@@ -802,9 +814,9 @@ absl::Status RemotePorts::RestoreState(std::string_view data) {
   pb::RestoreResponse restored;
   if (absl::Status s = federation_->Restore(request, &restored); !s.ok()) return s;
   server_->ContinueFrom(restored.interval(), restored.round());
-  absl::StatusOr<nn::Vector> actor = server_->Join(0);
-  if (!actor.ok()) return actor.status();
-  return agents_->RestoreStates(c->agents, *actor);
+  absl::StatusOr<experiment::JoinState> join = server_->Join(0);
+  if (!join.ok()) return join.status();
+  return agents_->RestoreStates(c->agents, *join);
 }
 
 }  // namespace scfl::services

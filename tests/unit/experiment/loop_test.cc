@@ -221,7 +221,7 @@ class RecordingAgents final : public AgentsPort {
     return a_->EndInterval(ids, actor, dropped);
   }
   bool MayRejoin(int id) override { return a_->MayRejoin(id); }
-  absl::Status Rejoin(int id, const nn::Vector& actor) override { return a_->Rejoin(id, actor); }
+  absl::Status Rejoin(int id, const JoinState& join) override { return a_->Rejoin(id, join); }
   const std::vector<std::string>& log() const { return log_; }
 
  private:

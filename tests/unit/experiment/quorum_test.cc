@@ -105,12 +105,12 @@ class FlakyAgents final : public AgentsPort {
   bool MayRejoin(int id) override {
     return !(id == victim_ && dead_) || rollouts_ >= killed_at_rollout_ + away_;
   }
-  absl::Status Rejoin(int id, const nn::Vector& actor) override {
+  absl::Status Rejoin(int id, const JoinState& join) override {
     if (id == victim_) dead_ = false;
-    rejoined_with_ = actor;
-    return a_->Rejoin(id, actor);
+    rejoined_with_ = join;
+    return a_->Rejoin(id, join);
   }
-  const nn::Vector& rejoined_with() const { return rejoined_with_; }
+  const JoinState& rejoined_with() const { return rejoined_with_; }
 
  private:
   // `ids` without the victim once it is dead (it is reported dropped when it was asked).
@@ -139,7 +139,7 @@ class FlakyAgents final : public AgentsPort {
   int rollouts_ = 0;
   int killed_at_rollout_ = 0;
   bool dead_ = false;
-  nn::Vector rejoined_with_;
+  JoinState rejoined_with_;
 };
 
 struct Outcome {
@@ -151,7 +151,7 @@ struct Outcome {
 };
 
 Outcome RunFlaky(const RunOptions& o, const char* method, const std::string& kind, int kill_at,
-                 int away, nn::Vector* rejoined_with = nullptr) {
+                 int away, JoinState* rejoined_with = nullptr) {
   auto run = EmbeddedRun::Create(o, *FindMethod(method));
   EXPECT_TRUE(run.ok()) << run.status();
   LoopPorts ports = (*run)->ports();
@@ -178,7 +178,7 @@ Outcome RunFlaky(const RunOptions& o, const char* method, const std::string& kin
 
 TEST(QuorumTest, ADroppedAgentIsLeftOutHoversAndRejoinsWithTheCurrentActor) {
   // Learner 1 dies at its 2nd round of the first interval; it may be back 2 rollouts later.
-  nn::Vector rejoined_with;
+  JoinState rejoined_with;
   const Outcome r = RunFlaky(ThreeUavs(2), "scfl", "update", 2, 2, &rejoined_with);
   ASSERT_TRUE(r.status.ok()) << r.status;
   EXPECT_EQ(r.episodes, 4);
@@ -201,7 +201,11 @@ TEST(QuorumTest, ADroppedAgentIsLeftOutHoversAndRejoinsWithTheCurrentActor) {
   EXPECT_TRUE(r.events[1].joined);
   EXPECT_EQ(r.events[1].episode, 1);  // interval 3 is episode 1's second
   EXPECT_EQ(r.events[1].present, 3);
-  EXPECT_GT(rejoined_with.size(), 0);  // the GBS's actor of that moment
+  EXPECT_GT(rejoined_with.actor.size(), 0);  // the GBS's actor of that moment
+  // ... and its observation statistics (normalisation is on by default): the rejoined agent
+  // normalises as the others do from its first step, with every interval merged so far.
+  EXPECT_EQ(rejoined_with.observations.num_objectives(), env::ObservationSize(ThreeUavs(2).env));
+  EXPECT_GT(rejoined_with.observations.count(), 0);
   // UAV 1 hovers for the 20 steps of intervals 1 and 2 it missed; it moves otherwise.
   ASSERT_EQ(r.actions.size(), 80u);
   for (int t = 10; t < 30; ++t) EXPECT_EQ(r.actions[t][1], env::kHoverAction) << "step " << t;
