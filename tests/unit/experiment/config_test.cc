@@ -12,6 +12,7 @@
 
 #include "absl/strings/match.h"
 #include "gmock/gmock.h"
+#include "tests/unit/experiment/config_test_util.h"
 #include "gtest/gtest.h"
 
 namespace scfl::experiment {
@@ -26,17 +27,10 @@ std::string ConfigPath(const std::string& name) {
 
 // The error message of parsing `yaml` (with `overrides`), or "" when it parsed.
 std::string ErrorOf(const std::string& yaml, const std::vector<std::string>& overrides = {}) {
-  absl::StatusOr<RunConfig> c = ParseRunConfig(yaml, overrides);
-  if (c.ok()) return "";
-  EXPECT_EQ(c.status().code(), absl::StatusCode::kInvalidArgument) << c.status();
-  return std::string(c.status().message());
+  return scfl::testing::ConfigErrorOf(yaml, overrides);
 }
 
-RunConfig ParseOrDie(const std::string& yaml, const std::vector<std::string>& overrides = {}) {
-  absl::StatusOr<RunConfig> c = ParseRunConfig(yaml, overrides);
-  EXPECT_TRUE(c.ok()) << c.status();
-  return c.ok() ? *c : RunConfig{};
-}
+using scfl::testing::ParseOrDie;
 
 bool SameBits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
 

@@ -20,6 +20,7 @@
 #include "core/rl/ppo.h"
 #include "core/rl/schedules.h"
 #include "gmock/gmock.h"
+#include "tests/unit/experiment/config_test_util.h"
 #include "gtest/gtest.h"
 #include "tests/unit/tolerance.h"
 
@@ -29,18 +30,12 @@ namespace {
 using ::testing::HasSubstr;
 using ::testing::StartsWith;
 
+// The error of the default config with `overrides` ("" when it parsed).
 std::string ErrorOf(const std::vector<std::string>& overrides) {
-  absl::StatusOr<RunConfig> c = ParseRunConfig("", overrides);
-  if (c.ok()) return "";
-  EXPECT_EQ(c.status().code(), absl::StatusCode::kInvalidArgument) << c.status();
-  return std::string(c.status().message());
+  return scfl::testing::ConfigErrorOf("", overrides);
 }
 
-RunConfig ParseOrDie(const std::string& yaml, const std::vector<std::string>& overrides = {}) {
-  absl::StatusOr<RunConfig> c = ParseRunConfig(yaml, overrides);
-  EXPECT_TRUE(c.ok()) << c.status();
-  return c.ok() ? *c : RunConfig{};
-}
+using scfl::testing::ParseOrDie;
 
 // ---------------------------------------------------------------------------------------------
 // Config

@@ -32,6 +32,7 @@
 #include "core/nn/value_loss.h"
 #include "core/rl/gae.h"
 #include "gmock/gmock.h"
+#include "tests/unit/experiment/config_test_util.h"
 #include "gtest/gtest.h"
 #include "tests/unit/tolerance.h"
 
@@ -142,18 +143,12 @@ Interval RandomInterval(const GbsServerOptions& o, int t_count, Rng& rng) {
 // ---------------------------------------------------------------------------------------------
 // Config
 
+// The error of the default config with `overrides` ("" when it parsed).
 std::string ErrorOf(const std::vector<std::string>& overrides) {
-  absl::StatusOr<RunConfig> c = ParseRunConfig("", overrides);
-  if (c.ok()) return "";
-  EXPECT_EQ(c.status().code(), absl::StatusCode::kInvalidArgument) << c.status();
-  return std::string(c.status().message());
+  return scfl::testing::ConfigErrorOf("", overrides);
 }
 
-RunConfig ParseOrDie(const std::string& yaml, const std::vector<std::string>& overrides = {}) {
-  absl::StatusOr<RunConfig> c = ParseRunConfig(yaml, overrides);
-  EXPECT_TRUE(c.ok()) << c.status();
-  return c.ok() ? *c : RunConfig{};
-}
+using scfl::testing::ParseOrDie;
 
 TEST(RecipeConfigTest, DefaultsAreTheServersAndWrittenOut) {
   // Whatever the defaults are, the config's are the GbsServer's and ToYaml writes them.
