@@ -232,7 +232,18 @@ grpc::Status UnparseableRequest(std::string_view method, std::string_view type,
 
 grpc::Status ToGrpc(const absl::Status& status) {
   if (status.ok()) return grpc::Status::OK;
-  return grpc::Status(static_cast<grpc::StatusCode>(status.code()), std::string(status.message()));
+  return grpc::Status(static_cast<grpc::StatusCode>(status.code()),
+                      BoundedMessage(status.message()));
+}
+
+std::string BoundedMessage(absl::string_view message) {
+  if (message.size() <= kMaxErrorMessageBytes) return std::string(message);
+  // Cut on a UTF-8 character boundary, naming the whole length.
+  size_t keep = kMaxErrorMessageBytes - 128;  // the note below takes at most about 95 bytes
+  while (keep > 0 && (static_cast<unsigned char>(message[keep]) & 0xC0) == 0x80) --keep;
+  return absl::StrCat(message.substr(0, keep), "... (", message.size(),
+                      " bytes in all, cut: an error echoes at most ", kMaxErrorMessageBytes,
+                      " bytes of a request)");
 }
 
 absl::Status FromGrpc(const grpc::Status& status) {

@@ -11,6 +11,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/string_view.h"
 #include "grpcpp/grpcpp.h"
 #include "services/common/channel_options.h"
 #include "services/common/metrics.h"
@@ -19,7 +20,14 @@
 namespace scfl::services {
 
 // absl::Status <-> grpc::Status (same code, same message).
+// ToGrpc bounds the message (BoundedMessage): an error that echoes a long request (a 200 KB
+// Configure YAML, a long method name) must not exceed a client's metadata limit and turn
+// INVALID_ARGUMENT into RESOURCE_EXHAUSTED (issue 24).
 grpc::Status ToGrpc(const absl::Status& status);
+inline constexpr size_t kMaxErrorMessageBytes = 512;
+// `message` itself when it has at most kMaxErrorMessageBytes bytes; else its start, cut on a
+// character boundary, and its length, in at most kMaxErrorMessageBytes bytes.
+std::string BoundedMessage(absl::string_view message);
 absl::Status FromGrpc(const grpc::Status& status);
 
 // The refusal of a request whose bytes do not parse as its RPC's request type: INVALID_ARGUMENT

@@ -384,9 +384,11 @@ grpc::Status EnvGrpcService::GetState(grpc::ServerContext* context, const pb::Ge
 
 grpc::Status EnvGrpcService::GetSteps(grpc::ServerContext* context, const pb::GetStepsRequest* request,
                                       pb::GetStepsResponse* response) {
+  // The driver's only: GetSteps hands the steps over once (a learner reading them would take them
+  // from the driver; issue 24).
   return ForwardRpc(metrics_, "EnvService", "GetSteps",
                     [&] {
-                      if (absl::Status s = RequireAnyCaller(*context); !s.ok()) return s;
+                      if (absl::Status s = RequireDriver(*context, "GetSteps"); !s.ok()) return s;
                       return impl_->GetSteps(*request, response);
                     });
 }

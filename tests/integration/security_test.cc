@@ -251,6 +251,29 @@ TEST_F(SecurityTest, ALearnerMayOnlyStepItsOwnUav) {
   EXPECT_THAT(s.error_message(), HasSubstr("not UAV 0"));
 }
 
+// Issue 24 item 2: GetSteps hands the steps over once, so a learner that could read them would
+// take them from the driver; it is the driver's only.
+TEST_F(SecurityTest, GetStepsIsTheDriversOnly) {
+  std::vector<std::string> args = TlsArgs(*creds_);
+  args.insert(args.end(), {"--config", Source("configs/smoke.yaml")});
+  absl::StatusOr<std::unique_ptr<services::ServiceProcess>> env =
+      services::ServiceProcess::Start("env", Bin("scfl-env"), args);
+  ASSERT_TRUE(env.ok()) << env.status();
+  auto learner1 = pb::EnvService::NewStub(
+      Channel((*env)->address(), &creds_->tls(), LearnerToken(*creds_, 1)));
+  pb::GetStepsResponse steps;
+  const grpc::Status s =
+      Call([&](grpc::ClientContext* c) { return learner1->GetSteps(c, {}, &steps); });
+  EXPECT_EQ(s.error_code(), grpc::StatusCode::PERMISSION_DENIED) << s.error_message();
+  EXPECT_THAT(s.error_message(), HasSubstr("GetSteps: needs the driver's credential"));
+  auto driver = pb::EnvService::NewStub(
+      Channel((*env)->address(), &creds_->tls(), creds_->driver_token()));
+  // The driver passes the permission check (no episode yet: FAILED_PRECONDITION, not DENIED).
+  EXPECT_EQ(Call([&](grpc::ClientContext* c) { return driver->GetSteps(c, {}, &steps); })
+                .error_code(),
+            grpc::StatusCode::FAILED_PRECONDITION);
+}
+
 TEST(SecurityStartTest, WithoutTlsOrInsecureAServiceRefusesToStart) {
   const std::string dir = TempDir("failclosed");
   std::string out, err;

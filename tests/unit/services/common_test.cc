@@ -336,6 +336,28 @@ TEST(StatusMapping, EveryCodeAndMessageSurviveBothWays) {
             absl::StatusCode::kDeadlineExceeded);
 }
 
+// Issue 24: an error that echoes a long request is cut to kMaxErrorMessageBytes, names the
+// whole length, keeps the start (the field) and never splits a UTF-8 character.
+TEST(StatusMapping, LongMessagesAreCutNamingTheirLength) {
+  const std::string exact(kMaxErrorMessageBytes, 'a');
+  EXPECT_EQ(ToGrpc(absl::InvalidArgumentError(exact)).error_message(), exact);
+  const std::string echo = "config: env.foo: unknown key in \"" + std::string(200000, 'x') + "\"";
+  const grpc::Status g = ToGrpc(absl::InvalidArgumentError(echo));
+  EXPECT_EQ(g.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_LE(g.error_message().size(), kMaxErrorMessageBytes);
+  EXPECT_THAT(g.error_message(), ::testing::StartsWith("config: env.foo: unknown key"));
+  EXPECT_THAT(g.error_message(), HasSubstr(absl::StrCat(echo.size(), " bytes in all")));
+  // A cut inside a multi-byte character backs off to its first byte.
+  std::string utf8(kMaxErrorMessageBytes - 129, 'b');
+  for (int i = 0; i < 200; ++i) utf8 += "\xc3\xa9";  // U+00E9, 2 bytes
+  const std::string cut = BoundedMessage(utf8);
+  EXPECT_LE(cut.size(), kMaxErrorMessageBytes);
+  const size_t dots = cut.find("...");
+  ASSERT_NE(dots, std::string::npos);
+  EXPECT_NE(static_cast<unsigned char>(cut[dots - 1]), 0xc3);  // no lone lead byte
+  EXPECT_EQ((dots - (kMaxErrorMessageBytes - 129)) % 2, 0u);    // whole characters only
+}
+
 TEST(SetDeadline, SetsNowPlusTimeout) {
   grpc::ClientContext c;
   const auto before = std::chrono::system_clock::now();
