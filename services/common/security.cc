@@ -1,5 +1,6 @@
 #include "services/common/security.h"
 
+#include <functional>
 #include <cctype>
 #include <fstream>
 #include <iterator>
@@ -11,6 +12,7 @@
 #include "absl/strings/ascii.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
+#include "absl/strings/str_format.h"
 #include "absl/strings/str_split.h"
 
 namespace scfl::services {
@@ -157,15 +159,19 @@ grpc::Status TokenAuthProcessor::Process(const InputMetadata& auth_metadata,
                         "missing credentials: no \"authorization: Bearer TOKEN\" metadata");
   }
   const std::string_view value(auth->second.data(), auth->second.size());
-  constexpr std::string_view kBearer = "Bearer ";
+  const std::optional<std::string_view> token = BearerToken(value);
   std::optional<Principal> principal;
-  if (value.substr(0, kBearer.size()) == kBearer) principal = table_.Lookup(value.substr(kBearer.size()));
-  consumed_auth_metadata->emplace("authorization", std::string(value));  // not passed on
+  if (token) principal = table_.Lookup(*token);
   if (!principal) {
+    consumed_auth_metadata->emplace("authorization", std::string(value));  // not passed on
     return grpc::Status(grpc::StatusCode::UNAUTHENTICATED, "unknown token");
   }
-  context->AddProperty(kPrincipalProperty, principal->Name());
-  context->SetPeerIdentityPropertyName(kPrincipalProperty);
+  // The auth context is the connection's, shared by every call on it: the principal is recorded
+  // under a name derived from the token, and CallerOf finds it from the call's own token, so a
+  // call is never authorised as an earlier call of the same connection (issue 24). Recorded once
+  // per token and connection.
+  const std::string name = PrincipalPropertyOf(*token);
+  if (context->FindPropertyValues(name).empty()) context->AddProperty(name, principal->Name());
   return grpc::Status::OK;
 }
 
@@ -234,10 +240,27 @@ absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> MakeChannelCredentials
   return grpc::CompositeChannelCredentials(channel, grpc::AccessTokenCredentials(security.token));
 }
 
+std::optional<std::string_view> BearerToken(std::string_view authorization) {
+  constexpr std::string_view kBearer = "Bearer ";
+  if (authorization.substr(0, kBearer.size()) != kBearer) return std::nullopt;
+  return authorization.substr(kBearer.size());
+}
+
+std::string PrincipalPropertyOf(std::string_view token) {
+  return absl::StrCat(kPrincipalProperty, "/", absl::Hex(std::hash<std::string_view>{}(token)));
+}
+
 std::optional<Principal> CallerOf(const grpc::ServerContext& context) {
   const std::shared_ptr<const grpc::AuthContext> auth = context.auth_context();
   if (auth == nullptr) return std::nullopt;
-  const std::vector<grpc::string_ref> values = auth->FindPropertyValues(kPrincipalProperty);
+  // This call's own token (the processor accepted it before the handler ran).
+  const auto& metadata = context.client_metadata();
+  const auto header = metadata.find("authorization");
+  if (header == metadata.end()) return std::nullopt;
+  const std::optional<std::string_view> token =
+      BearerToken(std::string_view(header->second.data(), header->second.size()));
+  if (!token) return std::nullopt;
+  const std::vector<grpc::string_ref> values = auth->FindPropertyValues(PrincipalPropertyOf(*token));
   if (values.empty()) return std::nullopt;
   absl::StatusOr<Principal> p = ParsePrincipal(std::string(values.front().data(), values.front().size()));
   if (!p.ok()) return std::nullopt;

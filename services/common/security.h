@@ -106,9 +106,10 @@ absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> MakeChannelCredentials
     const ClientSecurity& security);
 
 // The AuthMetadataProcessor behind MakeServerCredentials (exposed for tests): accepts a call whose
-// "authorization: Bearer TOKEN" names a principal of the table (recorded in the auth context as
-// property kPrincipalProperty), and health checks without a token; refuses everything else with
-// UNAUTHENTICATED ("missing credentials" / "unknown token").
+// "authorization: Bearer TOKEN" names a principal of the table (recorded in the connection's auth
+// context under PrincipalPropertyOf(TOKEN); the header then reaches the handler, which CallerOf
+// reads), and health checks without a token; refuses everything else with UNAUTHENTICATED
+// ("missing credentials" / "unknown token"; a refused header is consumed).
 class TokenAuthProcessor final : public grpc::AuthMetadataProcessor {
  public:
   explicit TokenAuthProcessor(TokenTable table) : table_(std::move(table)) {}
@@ -123,8 +124,16 @@ class TokenAuthProcessor final : public grpc::AuthMetadataProcessor {
 
 inline constexpr char kPrincipalProperty[] = "scfl-principal";
 
-// Who made a call: the principal the token processor recorded, or nullopt on a plaintext
-// (--insecure) server, where every caller may do everything.
+// TOKEN of "Bearer TOKEN", nullopt for any other header value.
+std::optional<std::string_view> BearerToken(std::string_view authorization);
+// The auth-context property a token's principal is recorded under (a hash of the token: never
+// the token itself).
+std::string PrincipalPropertyOf(std::string_view token);
+
+// Who made a call, decided from THIS call's token (not from the connection: gRPC's auth context
+// is per connection, and a connection may carry calls of several principals): the principal the
+// token processor recorded for it, or nullopt on a plaintext (--insecure) server, where every
+// caller may do everything.
 std::optional<Principal> CallerOf(const grpc::ServerContext& context);
 
 // OK for the driver or a plaintext server; PermissionDenied "RPC: needs the driver's credential

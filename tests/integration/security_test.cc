@@ -251,6 +251,38 @@ TEST_F(SecurityTest, ALearnerMayOnlyStepItsOwnUav) {
   EXPECT_THAT(s.error_message(), HasSubstr("not UAV 0"));
 }
 
+// Issue 24 item 1: identity is decided per call, from that call's token. One connection carries a
+// driver call, then a learner call, then a driver call again: the learner's is denied and the
+// driver's are not (gRPC's auth context is the connection's; the old code took its first value).
+TEST_F(SecurityTest, EachCallIsAuthorisedByItsOwnTokenOnASharedConnection) {
+  auto shared = pb::FederationService::NewStub(Channel(fed_->address(), &creds_->tls(), ""));
+  auto call = [&](const std::string& token) {
+    grpc::ClientContext c;
+    c.set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+    c.set_credentials(grpc::AccessTokenCredentials(token));
+    pb::CheckpointResponse r;
+    return shared->Checkpoint(&c, {}, &r);
+  };
+  const std::string before = CheckpointBytes();
+  EXPECT_TRUE(call(creds_->driver_token()).ok());
+  const grpc::Status learner = call(LearnerToken(*creds_, 1));
+  EXPECT_EQ(learner.error_code(), grpc::StatusCode::PERMISSION_DENIED) << learner.error_message();
+  EXPECT_THAT(learner.error_message(), HasSubstr("caller learner-1"));
+  EXPECT_TRUE(call(creds_->driver_token()).ok());
+  // And the other order on a fresh connection: a learner first does not make the driver a learner.
+  auto fresh = pb::FederationService::NewStub(Channel(fed_->address(), &creds_->tls(), ""));
+  grpc::ClientContext c1, c2;
+  for (grpc::ClientContext* c : {&c1, &c2}) {
+    c->set_deadline(std::chrono::system_clock::now() + std::chrono::seconds(10));
+  }
+  c1.set_credentials(grpc::AccessTokenCredentials(LearnerToken(*creds_, 2)));
+  c2.set_credentials(grpc::AccessTokenCredentials(creds_->driver_token()));
+  pb::CheckpointResponse r1, r2;
+  EXPECT_EQ(fresh->Checkpoint(&c1, {}, &r1).error_code(), grpc::StatusCode::PERMISSION_DENIED);
+  EXPECT_TRUE(fresh->Checkpoint(&c2, {}, &r2).ok());
+  EXPECT_EQ(CheckpointBytes(), before);  // nothing changed
+}
+
 // Issue 24 item 2: GetSteps hands the steps over once, so a learner that could read them would
 // take them from the driver; it is the driver's only.
 TEST_F(SecurityTest, GetStepsIsTheDriversOnly) {
