@@ -79,6 +79,10 @@ if(SCFL_DEBIAN_PYTHON AND TARGET scfl_python_stubs)
              COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/python_client_test.py
                      ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
     set_tests_properties(Deploy.PythonClientAgainstScflEnv PROPERTIES LABELS deploy TIMEOUT 300)
+    add_test(NAME Deploy.ReflectionOnlyWithTheFlag
+             COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/reflection_test.py
+                     ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
+    set_tests_properties(Deploy.ReflectionOnlyWithTheFlag PROPERTIES LABELS deploy TIMEOUT 120)
     # The outside PPO reference (clients/python/examples/train_ppo.py): skipped (77) without
     # Debian's python3-torch, an optional dependency.
     add_test(NAME Deploy.TrainPpoReferenceAgainstScflEnv

@@ -129,6 +129,21 @@ class ReflectionOption : public grpc::ServerBuilderOption {
   }
 };
 
+// Removes server reflection from one builder. Linking gRPC's reflection library registers its
+// plugin for every server of the process (a static initialiser in Debian's libgrpc++_reflection),
+// so a service started without --reflection served it anyway (issue 24); this option drops it.
+class NoReflectionOption : public grpc::ServerBuilderOption {
+ public:
+  void UpdateArguments(grpc::ChannelArguments*) override {}
+  void UpdatePlugins(std::vector<std::unique_ptr<grpc::ServerBuilderPlugin>>* plugins) override {
+    plugins->erase(std::remove_if(plugins->begin(), plugins->end(),
+                                  [](const std::unique_ptr<grpc::ServerBuilderPlugin>& p) {
+                                    return p->name() == "proto_server_reflection";
+                                  }),
+                   plugins->end());
+  }
+};
+
 // Serves a registry and counts the collections (= /metrics requests: the exposer collects once per
 // request), so that an endpoint can wait for one more scrape before it goes.
 class ScrapeCounter : public prometheus::Collectable {
@@ -373,6 +388,8 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   if (options.reflection) {
     // The plugin is process-wide once initialised; added to this builder only.
     builder.SetOption(std::make_unique<ReflectionOption>());
+  } else {
+    builder.SetOption(std::make_unique<NoReflectionOption>());
   }
   auto service_names = std::make_shared<std::vector<std::string>>();
   builder.SetOption(std::make_unique<ServiceNamesOption>(service_names));
