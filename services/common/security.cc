@@ -1,5 +1,7 @@
 #include "services/common/security.h"
 
+#include <sys/stat.h>
+
 #include <functional>
 #include <cctype>
 #include <fstream>
@@ -18,7 +20,8 @@
 namespace scfl::services {
 namespace {
 
-constexpr size_t kMinTokenLength = 16;
+// 128 bits written as hex (issue 24: a 16-character token was accepted silently).
+constexpr size_t kMinTokenLength = 32;
 constexpr std::string_view kHealthPrefix = "/grpc.health.v1.Health/";
 
 // Equal lengths and bytes, in time independent of where they first differ.
@@ -104,6 +107,18 @@ absl::StatusOr<TokenTable> TokenTable::Parse(std::string_view text) {
   return table;
 }
 
+absl::Status CheckPrivateFile(const std::string& path, std::string_view flag) {
+  struct stat st;
+  if (stat(path.c_str(), &st) != 0) return absl::OkStatus();  // the read names it
+  if ((st.st_mode & 077) != 0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "%s %s: readable by its group or others (mode %04o); a private key or token must be "
+        "readable by its owner only (chmod 600)",
+        std::string(flag), path, st.st_mode & 07777));
+  }
+  return absl::OkStatus();
+}
+
 absl::StatusOr<std::string> ReadSecretFile(const std::string& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) return absl::NotFoundError(absl::StrCat("cannot read \"", path, "\""));
@@ -111,6 +126,7 @@ absl::StatusOr<std::string> ReadSecretFile(const std::string& path) {
 }
 
 absl::StatusOr<TokenTable> TokenTable::Load(const std::string& path) {
+  if (absl::Status s = CheckPrivateFile(path, "--tokens"); !s.ok()) return s;
   absl::StatusOr<std::string> text = ReadSecretFile(path);
   if (!text.ok()) return absl::NotFoundError(absl::StrCat("--tokens: ", text.status().message()));
   absl::StatusOr<TokenTable> table = Parse(*text);
@@ -132,6 +148,7 @@ std::optional<Principal> TokenTable::Lookup(std::string_view token) const {
 }
 
 absl::StatusOr<std::string> ReadTokenFile(const std::string& path) {
+  if (absl::Status s = CheckPrivateFile(path, "--token-file"); !s.ok()) return s;
   absl::StatusOr<std::string> text = ReadSecretFile(path);
   if (!text.ok()) return absl::NotFoundError(absl::StrCat("--token-file: ", text.status().message()));
   const absl::string_view stripped =
@@ -192,6 +209,7 @@ absl::Status NeedTlsFlags(const TlsFiles& tls, const char* cert_role, const char
 absl::StatusOr<TlsPem> ReadTls(const TlsFiles& tls, const char* cert_role, const char* ca_role) {
   if (absl::Status s = NeedTlsFlags(tls, cert_role, ca_role); !s.ok()) return s;
   TlsPem pem;
+  if (absl::Status s = CheckPrivateFile(tls.key, "--tls-key"); !s.ok()) return s;
   for (auto [path, flag, out] : {std::tuple{&tls.cert, "--tls-cert", &pem.cert},
                                  std::tuple{&tls.key, "--tls-key", &pem.key},
                                  std::tuple{&tls.ca, "--tls-ca", &pem.ca}}) {

@@ -71,7 +71,7 @@ struct Principal {
 absl::StatusOr<Principal> ParsePrincipal(std::string_view name);
 
 // The server's token table: token -> principal. File format, one entry a line:
-//   PRINCIPAL TOKEN      (PRINCIPAL: driver | learner-I; TOKEN: >= 16 printable characters)
+//   PRINCIPAL TOKEN      (PRINCIPAL: driver | learner-I; TOKEN: >= 32 printable characters, 128 bits as hex)
 // Blank lines and lines starting with '#' are skipped. Errors: InvalidArgument naming the line
 // number (never its token) for a malformed line, a short token or a repeated token or principal.
 class TokenTable {
@@ -92,6 +92,10 @@ absl::StatusOr<std::string> ReadTokenFile(const std::string& path);
 
 // Reads a whole file (PEM, tokens). Errors: NotFound naming the path.
 absl::StatusOr<std::string> ReadSecretFile(const std::string& path);
+// OK unless the file at `path` exists and its group or others may read or write it
+// (InvalidArgument naming `flag`, the path and the mode): private keys, token tables and token
+// files must be the owner's only (issue 24).
+absl::Status CheckPrivateFile(const std::string& path, std::string_view flag);
 
 // Server credentials for `security`: InsecureServerCredentials when insecure, else mutual TLS
 // (client certificates required and verified against tls.ca) with the token processor installed.

@@ -37,6 +37,15 @@ inline void WriteFile(const std::string& path, const std::string& text) {
   std::ofstream(path, std::ios::binary) << text;
 }
 
+// The same, readable by its owner only (0600): a token table or token file, which the services
+// refuse when their group or others may read it.
+inline void WritePrivateFile(const std::string& path, const std::string& text) {
+  WriteFile(path, text);
+  std::filesystem::permissions(path, std::filesystem::perms::owner_read |
+                                         std::filesystem::perms::owner_write,
+                               std::filesystem::perm_options::replace);
+}
+
 // A fresh empty folder under the test temp dir, unique to this process (test binaries of two
 // checkouts may run at the same time on one machine).
 inline std::string TempDir(const std::string& name) {

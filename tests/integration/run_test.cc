@@ -178,7 +178,7 @@ TEST(RunTest, RemoteModeDrivesRunningServices) {
     return p.ok() ? *std::move(p) : nullptr;
   };
   const std::string dir = TempDir("remote");
-  WriteFile(dir + "/driver.token", (*creds)->driver_token() + "\n");
+  WritePrivateFile(dir + "/driver.token", (*creds)->driver_token() + "\n");
   auto env = start("env", "scfl-env", "unix:" + dir + "/env.sock", {});
   auto fed = start("federation", "scfl-federation", "127.0.0.1:0", {});
   std::vector<std::unique_ptr<services::ServiceProcess>> learners;

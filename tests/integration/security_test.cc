@@ -315,7 +315,7 @@ TEST(SecurityStartTest, WithoutTlsOrInsecureAServiceRefusesToStart) {
   // A token table with a short token is refused naming its line (and never printing it).
   absl::StatusOr<std::unique_ptr<services::DevCredentials>> c = services::DevCredentials::Create(1);
   ASSERT_TRUE(c.ok());
-  WriteFile(dir + "/tokens", "driver shorttoken\n");
+  WritePrivateFile(dir + "/tokens", "driver shorttoken\n");
   EXPECT_EQ(RunToEnd({Bin("scfl-env"), "--tls-cert", (*c)->tls().cert, "--tls-key",
                       (*c)->tls().key, "--tls-ca", (*c)->tls().ca, "--tokens", dir + "/tokens"},
                      dir, &out, &err),

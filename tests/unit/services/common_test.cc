@@ -573,9 +573,15 @@ TEST(StartServer, RefusesBadArgumentsNamingThem) {
   EXPECT_EQ(s.status().code(), absl::StatusCode::kUnavailable) << s.status();
 }
 
+// A generated service with every method unimplemented: a server needs one service to start (the
+// reflection plugin, which used to be there in every server, is only added with --reflection).
+class NoopEnvService final : public pb::EnvService::Service {};
+
 TEST(StartServer, PicksFreePortsAndShutsDown) {
   Metrics m;
-  absl::StatusOr<std::unique_ptr<RunningServer>> s = StartServer({"t", "127.0.0.1:0", 0}, {}, &m);
+  NoopEnvService noop;
+  absl::StatusOr<std::unique_ptr<RunningServer>> s =
+      StartServer({"t", "127.0.0.1:0", 0}, {&noop}, &m);
   ASSERT_TRUE(s.ok()) << s.status();
   EXPECT_GT((*s)->port(), 0);
   EXPECT_GT((*s)->metrics_port(), 0);
@@ -583,7 +589,8 @@ TEST(StartServer, PicksFreePortsAndShutsDown) {
   EXPECT_EQ((*s)->address(), "127.0.0.1:" + std::to_string((*s)->port()));
   (*s)->Shutdown();
   (*s)->Shutdown();  // idempotent
-  absl::StatusOr<std::unique_ptr<RunningServer>> none = StartServer({"t", "127.0.0.1:0", -1}, {}, &m);
+  absl::StatusOr<std::unique_ptr<RunningServer>> none =
+      StartServer({"t", "127.0.0.1:0", -1}, {&noop}, &m);
   ASSERT_TRUE(none.ok()) << none.status();
   EXPECT_EQ((*none)->metrics_port(), -1);
 }
@@ -592,8 +599,9 @@ TEST(StartServer, ListensOnAUnixSocket) {
   Metrics m;
   const std::string path = ::testing::TempDir() + "/scfl_common_test.sock";
   std::remove(path.c_str());
+  NoopEnvService noop;
   absl::StatusOr<std::unique_ptr<RunningServer>> s =
-      StartServer({"t", "unix:" + path, -1}, {}, &m);
+      StartServer({"t", "unix:" + path, -1}, {&noop}, &m);
   ASSERT_TRUE(s.ok()) << s.status();
   EXPECT_EQ((*s)->address(), "unix:" + path);
   // A client reaches it there.

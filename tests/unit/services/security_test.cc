@@ -2,6 +2,8 @@
 // table, principals, and the message bound derived from a config.
 #include "services/common/security.h"
 
+#include <sys/stat.h>
+
 #include <fstream>
 #include <sstream>
 
@@ -18,8 +20,8 @@ namespace {
 using ::testing::HasSubstr;
 using ::testing::Not;
 
-const std::string kDriverToken = "0123456789abcdef0123";
-const std::string kLearnerToken = "fedcba9876543210fedc";
+const std::string kDriverToken = "0123456789abcdef0123456789abcdef";   // 32: the shortest
+const std::string kLearnerToken = "fedcba9876543210fedcba9876543210ab";
 
 TEST(TokenTableTest, MapsTokensToPrincipals) {
   absl::StatusOr<TokenTable> t = TokenTable::Parse(
@@ -32,7 +34,7 @@ TEST(TokenTableTest, MapsTokensToPrincipals) {
   EXPECT_EQ(t->Lookup(kLearnerToken)->kind, Principal::Kind::kLearner);
   EXPECT_EQ(t->Lookup(kLearnerToken)->learner_id, 12);
   // A prefix, an extension or an empty token is no token.
-  EXPECT_FALSE(t->Lookup(kDriverToken.substr(0, 19)).has_value());
+  EXPECT_FALSE(t->Lookup(kDriverToken.substr(0, kDriverToken.size() - 1)).has_value());
   EXPECT_FALSE(t->Lookup(kDriverToken + "4").has_value());
   EXPECT_FALSE(t->Lookup("").has_value());
 }
@@ -56,6 +58,52 @@ TEST(TokenTableTest, RefusesMalformedTablesNamingTheLineNeverTheToken) {
     EXPECT_THAT(std::string(t.status().message()), Not(HasSubstr(kDriverToken)));
     EXPECT_THAT(std::string(t.status().message()), Not(HasSubstr(kLearnerToken)));
   }
+}
+
+// Issue 24 item 2: a token shorter than 128 bits (32 hex characters) and a private key, token
+// table or token file readable by its group or others are refused with a clear message.
+TEST(TokenTableTest, RefusesShortTokensAndFilesOthersMayRead) {
+  const std::string short_token(31, 'a');
+  absl::StatusOr<TokenTable> t = TokenTable::Parse("driver " + short_token + "\n");
+  ASSERT_FALSE(t.ok());
+  EXPECT_THAT(std::string(t.status().message()), HasSubstr(">= 32"));
+  EXPECT_TRUE(TokenTable::Parse("driver " + std::string(32, 'a') + "\n").ok());
+
+  const std::string dir = ::testing::TempDir();
+  const std::string tokens = dir + "/scfl_tokens_mode_test";
+  const std::string token_file = dir + "/scfl_token_mode_test";
+  for (const auto& [path, text] : {std::pair{tokens, "driver " + kDriverToken + "\n"},
+                                   std::pair{token_file, kDriverToken + "\n"}}) {
+    std::ofstream(path) << text;
+  }
+  for (mode_t mode : {0644, 0640, 0604, 0660}) {
+    SCOPED_TRACE(mode);
+    ASSERT_EQ(chmod(tokens.c_str(), mode), 0);
+    ASSERT_EQ(chmod(token_file.c_str(), mode), 0);
+    absl::StatusOr<TokenTable> loaded = TokenTable::Load(tokens);
+    ASSERT_FALSE(loaded.ok());
+    EXPECT_THAT(std::string(loaded.status().message()), HasSubstr("--tokens " + tokens));
+    EXPECT_THAT(std::string(loaded.status().message()), HasSubstr("chmod 600"));
+    absl::StatusOr<std::string> read = ReadTokenFile(token_file);
+    ASSERT_FALSE(read.ok());
+    EXPECT_THAT(std::string(read.status().message()), HasSubstr("--token-file"));
+    EXPECT_THAT(std::string(read.status().message()), Not(HasSubstr(kDriverToken)));
+  }
+  ASSERT_EQ(chmod(tokens.c_str(), 0600), 0);
+  ASSERT_EQ(chmod(token_file.c_str(), 0400), 0);
+  EXPECT_TRUE(TokenTable::Load(tokens).ok());
+  EXPECT_TRUE(ReadTokenFile(token_file).ok());
+  // A private key others may read is refused before anything is read (--tls-key names it).
+  const std::string key = dir + "/scfl_key_mode_test.pem";
+  std::ofstream(key) << "not a key\n";
+  ASSERT_EQ(chmod(key.c_str(), 0644), 0);
+  ServerSecurity server{.insecure = false,
+                        .tls = {.cert = key, .key = key, .ca = key},
+                        .tokens_path = tokens};
+  absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> creds = MakeServerCredentials(server);
+  ASSERT_FALSE(creds.ok());
+  EXPECT_THAT(std::string(creds.status().message()), HasSubstr("--tls-key " + key));
+  EXPECT_THAT(std::string(creds.status().message()), HasSubstr("0644"));
 }
 
 TEST(SecurityTest, ServerAndChannelCredentialsFailClosedNamingTheMissingFlag) {
