@@ -62,6 +62,12 @@ absl::Status CheckClientMoments(const align::RewardStats& c, size_t j, const cha
                       absl::StrFormat("%s: clients[%d].m2", where, j));
 }
 
+// ValueNorm's per-head scale of statistics with count > 0: the population standard deviation plus
+// kValueNormEpsilon.
+Eigen::VectorXd ValueNormSigma(const align::RewardStats& stats) {
+  return (stats.M2() / stats.count()).array().sqrt() + kValueNormEpsilon;
+}
+
 // Scales *g to norm max_norm when it is longer (gradient-norm clipping); max_norm 0 = off.
 void ClipNorm(double max_norm, nn::Vector* g) {
   if (max_norm <= 0) return;
@@ -350,9 +356,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   const bool value_norm = options_.normalize_values && value_stats_.count() > 0;
   const Eigen::VectorXd value_mu = value_norm ? value_stats_.Mean() : Eigen::VectorXd();
   const Eigen::VectorXd value_sigma =
-      value_norm ? Eigen::VectorXd((value_stats_.M2() / value_stats_.count()).array().sqrt() +
-                                   kValueNormEpsilon)
-                 : Eigen::VectorXd();
+      value_norm ? ValueNormSigma(value_stats_) : Eigen::VectorXd();
   rl::GaeOptions gae_options{.gamma = options_.gamma, .lambda = options_.gae_lambda};
   AdvantageSummary out;
   out.advantages.reserve(present);
@@ -378,8 +382,7 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   if (options_.normalize_values) {
     if (absl::Status s = value_stats.Update(targets.transpose().cast<double>()); !s.ok()) return s;
     const Eigen::VectorXd mu = value_stats.Mean();
-    const Eigen::VectorXd sigma =
-        (value_stats.M2() / value_stats.count()).array().sqrt() + kValueNormEpsilon;
+    const Eigen::VectorXd sigma = ValueNormSigma(value_stats);
     targets = ((targets.cast<double>().colwise() - mu).array().colwise() / sigma.array())
                   .matrix()
                   .cast<nn::Scalar>();
