@@ -57,6 +57,28 @@ absl::Status SplitHostPort(const std::string& listen, std::string* host, int* po
   return absl::OkStatus();
 }
 
+}  // namespace
+
+absl::Status ValidateAddress(const std::string& address, std::string_view field) {
+  const std::string prefix = field.empty() ? "" : absl::StrCat(std::string(field), ": ");
+  if (address.rfind("unix:", 0) == 0) {
+    if (address.size() > 5) return absl::OkStatus();
+    return absl::InvalidArgumentError(absl::StrCat(prefix, "expected unix:PATH, got \"unix:\""));
+  }
+  const size_t colon = address.rfind(':');
+  int port = -1;
+  if (colon == std::string::npos || colon == 0 ||
+      !absl::SimpleAtoi(absl::string_view(address).substr(colon + 1), &port) || port < 1 ||
+      port > 65535 || address.find_first_of(" \t\n/") != std::string::npos) {
+    return absl::InvalidArgumentError(
+        absl::StrCat(prefix, "expected HOST:PORT with PORT in [1, 65535], or unix:PATH, got \"",
+                     BoundedMessage(address), "\""));
+  }
+  return absl::OkStatus();
+}
+
+namespace {
+
 // The self-pipe that SIGTERM / SIGINT write to; ServeUntilSignal blocks reading it.
 int g_signal_pipe[2] = {-1, -1};
 

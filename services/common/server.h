@@ -20,6 +20,10 @@
 namespace scfl::services {
 
 // absl::Status <-> grpc::Status (same code, same message).
+// OK for "HOST:PORT" (PORT in [1, 65535]) or "unix:PATH"; else InvalidArgument "FIELD: expected
+// ..." ("expected ..." for an empty field): an address to connect to (the learner's env, issue 24).
+absl::Status ValidateAddress(const std::string& address, std::string_view field);
+
 // ToGrpc bounds the message (BoundedMessage): an error that echoes a long request (a 200 KB
 // Configure YAML, a long method name) must not exceed a client's metadata limit and turn
 // INVALID_ARGUMENT into RESOURCE_EXHAUSTED (issue 24).

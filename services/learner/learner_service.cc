@@ -47,6 +47,8 @@ LearnerService::LearnerService(Metrics* metrics, EnvConnector connect, std::stri
     : metrics_(metrics), connect_(std::move(connect)), env_address_(std::move(env_address)) {
   if (!connect_) {
     connect_ = [](const std::string& address) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
+      // A bogus address came back only later, as UNAVAILABLE or UNKNOWN from RunSteps (issue 24).
+      if (absl::Status s = ValidateAddress(address, ""); !s.ok()) return s;
       return std::make_unique<EnvClient>(MakeChannel(address), "env at " + address);
     };
   }

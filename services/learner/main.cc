@@ -37,6 +37,7 @@ int main(int argc, char** argv) {
          // RunSteps reaches the env with this learner's certificate and token.
          LearnerService::EnvConnector connect =
              [outgoing](const std::string& address) -> absl::StatusOr<std::unique_ptr<EnvApi>> {
+           if (absl::Status s = ValidateAddress(address, ""); !s.ok()) return s;
            return std::make_unique<EnvClient>(MakeChannel(address, outgoing), "env at " + address);
          };
          auto service = std::make_shared<LearnerService>(metrics, std::move(connect), env_address);

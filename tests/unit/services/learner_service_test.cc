@@ -582,6 +582,25 @@ TEST_F(LearnerFixture, RunStepsNeedsAnEnvAndRefusesBadRequests) {
     };
     return std::make_unique<Forward>(&env);
   };
+  // Issue 24: with the gRPC connector (the binary's), an env_address that is no address is
+  // refused at Configure, naming the field.
+  for (const char* bogus : {"env-host", "env-host:0", "env-host:70000", ":50051", "unix:",
+                            "env host:1", "http://env:1"}) {
+    LearnerService refusing(nullptr);
+    v1::ConfigureLearnerRequest c = ConfigureRequest();
+    c.set_env_address(bogus);
+    v1::ConfigureLearnerResponse cr;
+    const absl::Status s = refusing.Configure(c, &cr);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << bogus;
+    EXPECT_THAT(std::string(s.message()), StartsWith("env_address: expected ")) << bogus;
+  }
+  {
+    LearnerService accepting(nullptr);  // a well-formed address: accepted (connected lazily)
+    v1::ConfigureLearnerRequest c = ConfigureRequest();
+    c.set_env_address("127.0.0.1:1");
+    v1::ConfigureLearnerResponse cr;
+    ASSERT_OK(accepting.Configure(c, &cr));
+  }
   const int n = config_.run.env.num_uavs;
   std::vector<std::unique_ptr<LearnerService>> learners;
   for (int i = 0; i < n; ++i) {
