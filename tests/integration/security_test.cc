@@ -106,6 +106,13 @@ class SecurityTest : public ::testing::Test {
                                                      creds_->driver_token()));
   }
 
+  // An scfl-env over the same credentials, on the smoke config.
+  absl::StatusOr<std::unique_ptr<services::ServiceProcess>> StartEnv() {
+    std::vector<std::string> args = TlsArgs(*creds_);
+    args.insert(args.end(), {"--config", Source("configs/smoke.yaml")});
+    return services::ServiceProcess::Start("env", Bin("scfl-env"), args);
+  }
+
   std::string CheckpointBytes() {
     pb::CheckpointResponse r;
     const grpc::Status s =
@@ -224,10 +231,7 @@ TEST_F(SecurityTest, PlaintextClientsAndClientsWithoutACertificateAreRefused) {
 }
 
 TEST_F(SecurityTest, ALearnerMayOnlyStepItsOwnUav) {
-  std::vector<std::string> args = TlsArgs(*creds_);
-  args.insert(args.end(), {"--config", Source("configs/smoke.yaml")});
-  absl::StatusOr<std::unique_ptr<services::ServiceProcess>> env =
-      services::ServiceProcess::Start("env", Bin("scfl-env"), args);
+  absl::StatusOr<std::unique_ptr<services::ServiceProcess>> env = StartEnv();
   ASSERT_TRUE(env.ok()) << env.status();
   auto learner2 = pb::EnvService::NewStub(
       Channel((*env)->address(), &creds_->tls(), LearnerToken(*creds_, 2)));
@@ -286,10 +290,7 @@ TEST_F(SecurityTest, EachCallIsAuthorisedByItsOwnTokenOnASharedConnection) {
 // Issue 24 item 2: GetSteps hands the steps over once, so a learner that could read them would
 // take them from the driver; it is the driver's only.
 TEST_F(SecurityTest, GetStepsIsTheDriversOnly) {
-  std::vector<std::string> args = TlsArgs(*creds_);
-  args.insert(args.end(), {"--config", Source("configs/smoke.yaml")});
-  absl::StatusOr<std::unique_ptr<services::ServiceProcess>> env =
-      services::ServiceProcess::Start("env", Bin("scfl-env"), args);
+  absl::StatusOr<std::unique_ptr<services::ServiceProcess>> env = StartEnv();
   ASSERT_TRUE(env.ok()) << env.status();
   auto learner1 = pb::EnvService::NewStub(
       Channel((*env)->address(), &creds_->tls(), LearnerToken(*creds_, 1)));
