@@ -6,12 +6,16 @@
 
 #include <CLI/CLI.hpp>
 
+#include "absl/strings/str_cat.h"
+#include "absl/strings/str_join.h"
+#include "cli/config_check.h"
 #include "cli/demo.h"
 #include "cli/eval.h"
 #include "cli/evaluate.h"
 #include "cli/health.h"
 #include "cli/usage.h"
 #include "core/common/version.h"
+#include "core/experiment/method.h"
 #include "services/common/server.h"
 #include "cli/report.h"
 #include "cli/sweep.h"
@@ -31,7 +35,7 @@ int main(int argc, char** argv) {
   scfl::cli::DemoOptions demo;
   auto* demo_cmd = app.add_subcommand("demo", "Simulator demo: example deployments and a random-policy task chain");
   demo_cmd->add_option("--examples", demo.examples_dir, "Folder of example scenario JSON files");
-  demo_cmd->add_option("--seed", demo.seed, "Run seed");
+  demo_cmd->add_option("--seed", demo.seed, "Run seed")->check(scfl::cli::UnsignedInteger());
   demo_cmd->add_option("--users", demo.num_users, "Users per phase (M)")->check(CLI::Range(1, 100000));
   demo_cmd->add_option("--episodes", demo.episodes_per_phase, "Episodes per phase")->check(CLI::Range(1, 100000));
 
@@ -74,8 +78,12 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0, 65535));
   run_cmd->add_option("--metrics-host", run.metrics_host,
                       "Address the metrics endpoint binds (default 127.0.0.1; 0.0.0.0 in a container)");
-  auto* seed_opt = run_cmd->add_option("--seed", seed, "Run seed (same as --set run.seed=S)");
-  auto* method_opt = run_cmd->add_option("--method", method, "Method of the registry (same as --set run.method=NAME)");
+  auto* seed_opt = run_cmd->add_option("--seed", seed, "Run seed, an unsigned integer (same as --set run.seed=S)")
+                       ->check(scfl::cli::UnsignedInteger());
+  const std::vector<std::string> methods = scfl::experiment::MethodNames();
+  auto* method_opt = run_cmd->add_option(
+      "--method", method,
+      "Method: " + absl::StrJoin(methods, ", ") + " (same as --set run.method=NAME)");
   run_cmd->add_option("--set", run.overrides, "Override a config key: key=value (repeatable), e.g. training.epochs=5");
   run_cmd->add_flag("--no-progress", no_progress, "No progress line");
   // Security and bounds (services/common/security.h, channel_options.h).
@@ -139,8 +147,30 @@ int main(int argc, char** argv) {
     }
     scfl::services::MetricsEndpoint::SetFinalScrapeWait(
         std::chrono::milliseconds(static_cast<int64_t>(final_scrape_wait_s * 1000)));
+    if (*method_opt) {
+      if (const std::string problem = scfl::cli::CheckChoice("--method", method, methods);
+          !problem.empty()) {
+        std::cerr << "scfl run: " << problem << "\n";
+        return 2;
+      }
+    }
     if (*seed_opt) run.seed = seed;
     if (*method_opt) run.method = method;
+    // The config, checked here first so that an error names its source once: the file, or the
+    // override (--set, --seed, --method) that brought the bad value in.
+    const std::string config_path =
+        run.config_path.empty() ? run.resume_dir + "/config.yaml" : run.config_path;
+    if (!run.config_path.empty() || std::ifstream(config_path)) {
+      std::vector<scfl::cli::Override> overrides = scfl::cli::SetOverrides(run.overrides);
+      if (*seed_opt) overrides.push_back({absl::StrCat("--seed ", seed), absl::StrCat("run.seed=", seed)});
+      if (*method_opt) overrides.push_back({"--method " + method, "run.method=" + method});
+      absl::StatusOr<scfl::experiment::RunConfig> config =
+          scfl::cli::LoadConfigNamingTheSource(config_path, overrides);
+      if (!config.ok()) {
+        std::cerr << "scfl run: " << config.status().message() << "\n";
+        return 2;
+      }
+    }
     run.mode = mode == "distributed" ? scfl::services::RunMode::kDistributed
                : mode == "remote"    ? scfl::services::RunMode::kRemote
                                      : scfl::services::RunMode::kEmbedded;

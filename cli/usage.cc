@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <ostream>
 
+#include "absl/strings/numbers.h"
 #include "absl/strings/str_join.h"
 
 namespace scfl::cli {
@@ -136,6 +137,19 @@ std::string CheckChoice(std::string_view option, std::string_view value,
   const std::string nearest = Nearest(value, choices);
   return std::string(option) + " " + std::string(value) + ": expected one of " +
          absl::StrJoin(choices, ", ") + DidYouMean(nearest);
+}
+
+CLI::Validator UnsignedInteger() {
+  return CLI::Validator(
+      [](std::string& text) -> std::string {
+        uint64_t value = 0;
+        const bool digits = !text.empty() && std::all_of(text.begin(), text.end(), [](char c) {
+          return c >= '0' && c <= '9';
+        });
+        if (digits && absl::SimpleAtoi(text, &value)) return "";
+        return "expected an unsigned integer (0 to 18446744073709551615), got " + text;
+      },
+      "UINT");
 }
 
 }  // namespace scfl::cli

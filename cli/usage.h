@@ -36,6 +36,11 @@ int ExitOnParseError(const CLI::App& app, const CLI::ParseError& e, std::ostream
 std::string CheckChoice(std::string_view option, std::string_view value,
                         const std::vector<std::string>& choices);
 
+// A CLI11 check for an unsigned 64-bit option (a seed): digits only, at most 2^64 - 1. CLI11
+// itself turns "-1" into 18446744073709551615; with this check `--seed -1` is refused as
+// `--seed: expected an unsigned integer (0 to 18446744073709551615), got -1`.
+CLI::Validator UnsignedInteger();
+
 }  // namespace scfl::cli
 
 #endif  // SCFL_CLI_USAGE_H_

@@ -1,0 +1,148 @@
+// `scfl run`'s front end (issue 21 item 6): bad input refused naming the flag or the key and
+// nothing written, an error blamed on its source (the file or the --set override, each named
+// once), the resume hint of a run stopped by Ctrl-C, the evaluation commands' names and aliases.
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "core/experiment/method.h"
+
+namespace scfl::cli {
+namespace {
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using ::testing::Not;
+using ::testing::StartsWith;
+
+const std::string kScfl = std::string(SCFL_BIN_DIR) + "/scfl";
+const std::string kSmoke = std::string(SCFL_SOURCE_DIR) + "/configs/smoke.yaml";
+
+std::string Slurp(const std::string& path) {
+  std::ifstream in(path);
+  std::ostringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+std::string Fresh(const std::string& name) {
+  const std::string d = ::testing::TempDir() + "/scfl_runcli_" + std::to_string(getpid()) + "_" + name;
+  fs::remove_all(d);
+  fs::create_directories(d);
+  return d;
+}
+
+struct Result {
+  int code;
+  std::string out, err;
+};
+
+Result Scfl(const std::string& args) {
+  static int calls = 0;
+  const std::string stem = ::testing::TempDir() + "/scfl_runcli_" + std::to_string(getpid()) + "_" +
+                           std::to_string(++calls);
+  const int status = std::system((kScfl + " " + args + " >" + stem + ".out 2>" + stem + ".err").c_str());
+  return {WIFEXITED(status) ? WEXITSTATUS(status) : -1, Slurp(stem + ".out"), Slurp(stem + ".err")};
+}
+
+size_t Count(const std::string& text, const std::string& what) {
+  size_t n = 0;
+  for (size_t p = text.find(what); p != std::string::npos; p = text.find(what, p + 1)) ++n;
+  return n;
+}
+
+// Refused with exit 2, one line on stderr saying `says`, nothing on stdout, no run folder.
+void ExpectRefused(const std::string& args, const std::string& out_dir, const std::string& says) {
+  const Result r = Scfl(args + " --out " + out_dir);
+  EXPECT_EQ(r.code, 2) << args << "\n" << r.out << r.err;
+  EXPECT_THAT(r.err, HasSubstr(says)) << args;
+  EXPECT_EQ(Count(r.err, "\n"), 1u) << "one line: " << r.err;
+  EXPECT_EQ(r.out, "") << args;
+  EXPECT_FALSE(fs::exists(out_dir)) << args << ": nothing may be written";
+}
+
+TEST(RunCli, ANegativeSeedIsRefusedNamingTheFlag) {
+  const std::string d = Fresh("seed");
+  // CLI11 alone turned "-1" into 18446744073709551615 and the run went ahead.
+  ExpectRefused("run --config " + kSmoke + " --seed -1", d + "/a",
+                "scfl run: --seed: expected an unsigned integer (0 to 18446744073709551615), got -1");
+  ExpectRefused("run --config " + kSmoke + " --seed=-1", d + "/b", "--seed: expected an unsigned integer");
+  ExpectRefused("run --config " + kSmoke + " --seed 18446744073709551616", d + "/c",
+                "--seed: expected an unsigned integer");
+  const Result demo = Scfl("demo --seed -3");
+  EXPECT_EQ(demo.code, 2);
+  EXPECT_THAT(demo.err, HasSubstr("--seed: expected an unsigned integer"));
+}
+
+TEST(RunCli, APhaseOfZeroEpisodesIsRefusedNamingTheKey) {
+  const std::string d = Fresh("episodes");
+  // It was accepted and the Urban phase silently left out of the chain.
+  ExpectRefused("run --config " + kSmoke + " --set chain.0.episodes=0", d + "/a",
+                "scfl run: --set chain.0.episodes=0: chain.0.episodes: must be > 0 (got 0)");
+  ExpectRefused("run --config " + kSmoke + " --set chain.2.episodes=-1", d + "/b",
+                "chain.2.episodes: must be > 0 (got -1)");
+}
+
+TEST(RunCli, AnOverrideErrorNamesTheOverrideAndNotTheFile) {
+  const std::string d = Fresh("blame");
+  for (const auto& [set, says] : std::vector<std::pair<std::string, std::string>>{
+           {"run.seed=-1", "scfl run: --set run.seed=-1: run.seed: expected an unsigned integer, got -1"},
+           {"training.epochs=abc", "scfl run: --set training.epochs=abc: training.epochs: expected an integer"},
+           {"nonexist.key=1", "scfl run: --set nonexist.key=1: nonexist: unknown key"},
+           {"'chain=[{preset: urbanx}]'", "scfl run: --set chain=[{preset: urbanx}]: chain.0.preset: unknown preset"}}) {
+    const Result r = Scfl("run --config " + kSmoke + " --set " + set + " --out " + d + "/x");
+    EXPECT_EQ(r.code, 2) << set;
+    EXPECT_THAT(r.err, StartsWith(says)) << set;
+    EXPECT_THAT(r.err, Not(HasSubstr("smoke.yaml"))) << set << ": the file is not to blame: " << r.err;
+  }
+  // The file's own bad value is the file's: named once, no --set blamed.
+  std::ofstream(d + "/bad.yaml") << "training:\n  epochs: 0\n";
+  const Result own = Scfl("run --config " + d + "/bad.yaml --set env.horizon=5 --out " + d + "/y");
+  EXPECT_EQ(own.code, 2);
+  EXPECT_THAT(own.err, StartsWith("scfl run: " + d + "/bad.yaml: training.epochs: must be > 0 (got 0)"));
+  EXPECT_EQ(Count(own.err, "bad.yaml"), 1u) << own.err;
+  EXPECT_THAT(own.err, Not(HasSubstr("--set")));
+  // --method gets the nearest name.
+  const Result m = Scfl("run --config " + kSmoke + " --method scfll --out " + d + "/z");
+  EXPECT_EQ(m.code, 2);
+  EXPECT_THAT(m.err, HasSubstr("--method scfll: expected one of scfl, "));
+  EXPECT_THAT(m.err, HasSubstr("(did you mean scfl?)"));
+}
+
+TEST(RunCli, AMissingConfigFileIsNamedOnce) {
+  const std::string d = Fresh("missing");
+  const std::string path = d + "/no-such.yaml";
+  const Result r = Scfl("run --config " + path + " --out " + d + "/x");
+  EXPECT_EQ(r.code, 2);
+  EXPECT_EQ(r.err, "scfl run: " + path + ": cannot read the config file\n");
+  EXPECT_EQ(Count(r.err, path), 1u) << r.err;
+}
+
+TEST(RunCli, MethodHelpListsTheMethods) {
+  const Result r = Scfl("run --help");
+  EXPECT_EQ(r.code, 0);
+  std::string flat = r.out;  // CLI11 wraps long help lines
+  for (char& c : flat) c = c == '\n' ? ' ' : c;
+  std::string squeezed;
+  for (char c : flat) {
+    if (!(c == ' ' && !squeezed.empty() && squeezed.back() == ' ')) squeezed += c;
+  }
+  std::string list;
+  for (const std::string& m : experiment::MethodNames()) list += (list.empty() ? "" : ", ") + m;
+  EXPECT_THAT(squeezed, HasSubstr("Method: " + list));
+  const Result s = Scfl("sweep --help");
+  EXPECT_THAT(s.out, HasSubstr("fed_maddpg"));
+}
+
+}  // namespace
+}  // namespace scfl::cli
