@@ -13,6 +13,7 @@
 #include "cli/eval.h"
 #include "cli/evaluate.h"
 #include "cli/health.h"
+#include "cli/interrupt_hint.h"
 #include "cli/usage.h"
 #include "core/common/version.h"
 #include "core/experiment/method.h"
@@ -160,6 +161,7 @@ int main(int argc, char** argv) {
     // override (--set, --seed, --method) that brought the bad value in.
     const std::string config_path =
         run.config_path.empty() ? run.resume_dir + "/config.yaml" : run.config_path;
+    std::string run_dir = run.resume_dir.empty() ? run.out_dir : run.resume_dir;
     if (!run.config_path.empty() || std::ifstream(config_path)) {
       std::vector<scfl::cli::Override> overrides = scfl::cli::SetOverrides(run.overrides);
       if (*seed_opt) overrides.push_back({absl::StrCat("--seed ", seed), absl::StrCat("run.seed=", seed)});
@@ -170,6 +172,11 @@ int main(int argc, char** argv) {
         std::cerr << "scfl run: " << config.status().message() << "\n";
         return 2;
       }
+      // RunPlatform's default folder (services/platform/run.cc).
+      if (run_dir.empty()) run_dir = absl::StrCat("runs/", config->method, "-seed", config->seed);
+    }
+    if (!run_dir.empty()) {
+      scfl::cli::InstallInterruptHint(scfl::cli::ResumeCommand(argc, argv, run_dir), run_dir);
     }
     run.mode = mode == "distributed" ? scfl::services::RunMode::kDistributed
                : mode == "remote"    ? scfl::services::RunMode::kRemote

@@ -16,6 +16,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include "cli/interrupt_hint.h"
 #include "core/experiment/method.h"
 
 namespace scfl::cli {
@@ -126,6 +127,71 @@ TEST(RunCli, AMissingConfigFileIsNamedOnce) {
   EXPECT_EQ(r.code, 2);
   EXPECT_EQ(r.err, "scfl run: " + path + ": cannot read the config file\n");
   EXPECT_EQ(Count(r.err, path), 1u) << r.err;
+}
+
+TEST(RunCli, TheResumeCommandKeepsTheTransportAndDropsWhatDefinesTheRun) {
+  const char* argv[] = {"build/bin/scfl", "run",      "--config",       "configs/quick.yaml", "--seed",
+                        "3",              "--set",    "env.horizon=50", "--set=training.epochs=2",
+                        "--mode",         "distributed", "--insecure",  "--overwrite",       "--out",
+                        "runs/my run",    "--no-progress"};
+  EXPECT_EQ(ResumeCommand(16, argv, "runs/my run"),
+            "build/bin/scfl run --mode distributed --insecure --no-progress --resume 'runs/my run'");
+}
+
+// Starts scfl with `args`, stdout and stderr into files; returns its pid.
+pid_t Start(const std::vector<std::string>& args, const std::string& out, const std::string& err) {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    std::vector<char*> argv;
+    std::vector<std::string> copy = args;
+    for (auto& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    if (!freopen(out.c_str(), "w", stdout) || !freopen(err.c_str(), "w", stderr)) _exit(126);
+    signal(SIGINT, SIG_DFL);
+    execv(copy[0].c_str(), argv.data());
+    _exit(127);
+  }
+  return pid;
+}
+
+int DataRows(const std::string& csv) {
+  std::ifstream in(csv);
+  std::string line;
+  int n = -1;
+  while (std::getline(in, line)) n += line.empty() ? 0 : 1;
+  return n;
+}
+
+TEST(RunCli, CtrlCPrintsTheCommandThatResumesTheRun) {
+  const std::string d = Fresh("sigint");
+  const std::string run = d + "/run";
+  // quick.yaml with short episodes: 75 episodes, a second or two.
+  const pid_t pid = Start({kScfl, "run", "--config", std::string(SCFL_SOURCE_DIR) + "/configs/quick.yaml",
+                           "--set", "env.horizon=40", "--out", run, "--no-progress"},
+                          d + "/out.txt", d + "/err.txt");
+  ASSERT_GT(pid, 0);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(60);
+  while (DataRows(run + "/episodes.csv") < 3 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  ASSERT_GE(DataRows(run + "/episodes.csv"), 3);
+  kill(pid, SIGINT);
+  int status = 0;
+  ASSERT_EQ(waitpid(pid, &status, 0), pid);
+  const int rows = DataRows(run + "/episodes.csv");
+  if (WIFEXITED(status) && WEXITSTATUS(status) == 0 && rows == 75) {
+    GTEST_SKIP() << "the run finished before the signal arrived";
+  }
+  // It still dies of the signal (a shell's 130), and now says how to resume.
+  ASSERT_TRUE(WIFSIGNALED(status)) << Slurp(d + "/err.txt");
+  EXPECT_EQ(WTERMSIG(status), SIGINT);
+  const std::string err = Slurp(d + "/err.txt");
+  const std::string command = kScfl + " run --no-progress --resume " + run;
+  EXPECT_EQ(err, "scfl run: interrupted; resume with: " + command + "\n");
+  // The command it prints resumes the run to its end.
+  const int rc = std::system((command + " >" + d + "/resume.txt 2>&1").c_str());
+  EXPECT_EQ(WEXITSTATUS(rc), 0) << Slurp(d + "/resume.txt");
+  EXPECT_EQ(DataRows(run + "/episodes.csv"), 75);
 }
 
 TEST(RunCli, MethodHelpListsTheMethods) {
