@@ -42,7 +42,7 @@ std::string Available(const std::string& dir) {
 
 int RunEval(const EvalOptions& o, std::ostream& out, std::ostream& err) {
   auto fail = [&](int code, const std::string& why) {
-    err << "scfl eval: " << why << "\n";
+    err << "scfl eval-run: " << why << "\n";
     return code;
   };
   if (o.episodes < 0) return fail(2, absl::StrCat("--episodes: must be >= 0 (got ", o.episodes, ")"));

@@ -1,6 +1,6 @@
-// `scfl eval`: frozen-policy evaluation of a saved run (SPEC 9, core/experiment/evaluation.h).
+// `scfl eval-run` (old name `scfl eval`, an alias): frozen-policy evaluation of a saved run (SPEC 9, core/experiment/evaluation.h).
 //
-//   scfl eval --run DIR [--checkpoint TASK] [--phase NAME] [--episodes 10] [--sampled]
+//   scfl eval-run --run DIR [--checkpoint TASK] [--phase NAME] [--episodes 10] [--sampled]
 //             [--untrained] [--out FILE]
 //
 // Reads DIR/config.yaml and DIR/checkpoints/TASK.ckpt (default: the chain's last task, the final
@@ -26,7 +26,7 @@ struct EvalOptions {
   std::string out_path;    // empty = `out`
 };
 
-// Returns 0 and writes the CSV; on an error writes one line "scfl eval: <problem>" to `err`,
+// Returns 0 and writes the CSV; on an error writes one line "scfl eval-run: <problem>" to `err`,
 // nothing to the output, and returns 2 (bad input) or 1 (the evaluation failed).
 int RunEval(const EvalOptions& options, std::ostream& out, std::ostream& err);
 

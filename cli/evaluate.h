@@ -1,4 +1,4 @@
-// `scfl evaluate`: the SPEC 7 contract (core/experiment/scenario.h, shared with the EnvService).
+// `scfl eval-scenario` (old name `scfl evaluate`, an alias): the SPEC 7 contract (core/experiment/scenario.h, shared with the EnvService).
 #ifndef SCFL_CLI_EVALUATE_H_
 #define SCFL_CLI_EVALUATE_H_
 
@@ -16,7 +16,7 @@ using experiment::ParseScenario;
 using experiment::ResultToJson;
 
 // Reads a scenario from `in`, writes the result JSON to `out` and returns 0; on bad input writes one
-// line "scfl evaluate: <problem>" to `err`, nothing to `out`, and returns 2.
+// line "scfl eval-scenario: <problem>" to `err`, nothing to `out`, and returns 2.
 int RunEvaluate(std::istream& in, std::ostream& out, std::ostream& err);
 
 }  // namespace scfl::cli

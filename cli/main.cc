@@ -29,8 +29,14 @@ int main(int argc, char** argv) {
   app.require_subcommand(1);
   app.set_version_flag("--version", scfl::VersionLine("scfl"), "Print the version and git commit");
 
+  // Two evaluations, named for what they take: a scenario (UAV positions, users) or a run folder.
+  // Their first names, `evaluate` and `eval`, stay as aliases.
   std::string scenario;
-  auto* evaluate = app.add_subcommand("evaluate", "Evaluate one frozen deployment (JSON, SPEC 7)");
+  auto* evaluate = app.add_subcommand(
+      "eval-scenario",
+      "KPIs of one fixed deployment given as JSON (UAV positions and users; SPEC 7); no policy, no "
+      "learning. Old name: evaluate (still accepted)");
+  evaluate->alias("evaluate");
   evaluate->add_option("--scenario", scenario, "Scenario JSON file, or - for stdin")->required();
 
   scfl::cli::DemoOptions demo;
@@ -42,7 +48,10 @@ int main(int argc, char** argv) {
 
   scfl::cli::EvalOptions eval;
   auto* eval_cmd = app.add_subcommand(
-      "eval", "Evaluate a run's saved policy frozen, no learning (SPEC 9); CSV on stdout or --out");
+      "eval-run",
+      "Evaluate the policy a training run saved (a run folder of scfl run), frozen, no learning "
+      "(SPEC 9); CSV on stdout or --out. Old name: eval (still accepted)");
+  eval_cmd->alias("eval");
   eval_cmd->add_option("--run", eval.run_dir, "Run folder (written by scfl run)")->required();
   eval_cmd->add_option("--checkpoint", eval.checkpoint,
                        "Task whose end-of-task checkpoint to evaluate (default: the chain's last)");
@@ -129,7 +138,7 @@ int main(int argc, char** argv) {
     if (scenario == "-") return scfl::cli::RunEvaluate(std::cin, std::cout, std::cerr);
     std::ifstream in(scenario);
     if (!in) {
-      std::cerr << "scfl evaluate: cannot open scenario file \"" << scenario << "\"\n";
+      std::cerr << "scfl eval-scenario: cannot open scenario file \"" << scenario << "\"\n";
       return 2;
     }
     return scfl::cli::RunEvaluate(in, std::cout, std::cerr);

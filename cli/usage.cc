@@ -97,8 +97,12 @@ std::string Nearest(std::string_view word, const std::vector<std::string>& candi
 int CheckUsage(const CLI::App& app, int argc, const char* const* argv, std::ostream& err) {
   const std::vector<const CLI::App*> subs =
       app.get_subcommands([](const CLI::App*) { return true; });
-  std::vector<std::string> sub_names;
+  std::vector<std::string> sub_names;  // names, then aliases (an old name still works)
   for (const CLI::App* s : subs) sub_names.push_back(s->get_name());
+  const std::string listed = absl::StrJoin(sub_names, ", ");  // without the aliases
+  for (const CLI::App* s : subs) {
+    for (const std::string& a : s->get_aliases()) sub_names.push_back(a);
+  }
   int i = 1;
   // Options of the program itself (--help, --version) come before the subcommand.
   for (; i < argc && argv[i][0] == '-'; ++i) {
@@ -107,18 +111,21 @@ int CheckUsage(const CLI::App& app, int argc, const char* const* argv, std::ostr
   }
   if (subs.empty()) return CheckOptions(app, 1, argc, argv, err);
   if (i == argc) {
-    err << Program(app) << ": a subcommand is required: " << absl::StrJoin(sub_names, ", ")
+    err << Program(app) << ": a subcommand is required: " << listed
         << "; see " << Program(app) << " --help\n";
     return 2;
   }
   const std::string word = argv[i];
   for (const CLI::App* s : subs) {
-    if (s->get_name() == word) return CheckOptions(*s, i + 1, argc, argv, err);
+    const std::vector<std::string>& aliases = s->get_aliases();
+    if (s->get_name() == word || std::find(aliases.begin(), aliases.end(), word) != aliases.end()) {
+      return CheckOptions(*s, i + 1, argc, argv, err);
+    }
   }
   const std::string nearest = Nearest(word, sub_names);
   err << Program(app) << ": unknown subcommand \"" << word << "\""
       << (nearest.empty() ? "" : " (did you mean \"" + nearest + "\"?)")
-      << "; subcommands: " << absl::StrJoin(sub_names, ", ") << "\n";
+      << "; subcommands: " << listed << "\n";
   return 2;
 }
 

@@ -194,6 +194,29 @@ TEST(RunCli, CtrlCPrintsTheCommandThatResumesTheRun) {
   EXPECT_EQ(DataRows(run + "/episodes.csv"), 75);
 }
 
+TEST(RunCli, TheTwoEvaluationsHaveNamesThatSayWhatTheyTakeAndTheOldNamesStillWork) {
+  const Result help = Scfl("--help");
+  EXPECT_EQ(help.code, 0);
+  EXPECT_THAT(help.out, HasSubstr("eval-run"));
+  EXPECT_THAT(help.out, HasSubstr("Old name: eval (still accepted)"));
+  EXPECT_THAT(help.out, HasSubstr("eval-scenario"));
+  EXPECT_THAT(help.out, HasSubstr("Old name: evaluate (still accepted)"));
+  for (const char* name : {"eval-run", "eval"}) {
+    const Result r = Scfl(std::string(name) + " --help");
+    EXPECT_EQ(r.code, 0) << name;
+    EXPECT_THAT(r.out, HasSubstr("--run")) << name;
+  }
+  const std::string scenario =
+      std::string(SCFL_SOURCE_DIR) + "/configs/examples/" +
+      fs::directory_iterator(std::string(SCFL_SOURCE_DIR) + "/configs/examples")->path().filename().string();
+  const Result a = Scfl("eval-scenario --scenario " + scenario);
+  const Result b = Scfl("evaluate --scenario " + scenario);
+  EXPECT_EQ(a.code, 0) << a.err;
+  EXPECT_EQ(a.out, b.out);
+  EXPECT_THAT(Scfl("eval-scenario --scenario /nonexistent.json").err,
+              StartsWith("scfl eval-scenario: cannot open scenario file"));
+}
+
 TEST(RunCli, MethodHelpListsTheMethods) {
   const Result r = Scfl("run --help");
   EXPECT_EQ(r.code, 0);

@@ -76,7 +76,7 @@ TEST(Usage, EveryUsageErrorOfScflExits2NamingTheProblem) {
                    "--mode distrib: expected one of embedded, distributed, remote (did you mean "
                    "distributed?)");
   ExpectUsageError("run", "scfl run: --config is required");
-  ExpectUsageError("eval --run", "scfl eval: ");
+  ExpectUsageError("eval --run", "scfl eval-run: ");  // the old name, an alias
   ExpectUsageError("evaluate --scenaro x", "did you mean --scenario?");
   ExpectUsageError("demo --episodes 0", "scfl demo: ");
   ExpectUsageError("health", "scfl health: ");
