@@ -89,20 +89,38 @@ absl::Status MaddpgReplayBuffer::Add(const MaddpgTransition& t) {
 }
 
 MaddpgBatch MaddpgReplayBuffer::Sample(int batch_size, Rng& rng) const {
+  MaddpgBatch batch;
+  SampleInto(batch_size, rng, &batch);
+  return batch;
+}
+
+void MaddpgReplayBuffer::SampleInto(int batch_size, Rng& rng, MaddpgBatch* batch) const {
   SCFL_NN_CHECK(size_ >= 1 && batch_size >= 1, "Sample: empty buffer or batch");
-  std::vector<int> indices(batch_size);
-  for (int& index : indices) index = static_cast<int>(rng.UniformInt(size_));
-  return Gather(indices);
+  indices_.resize(batch_size);
+  for (int& index : indices_) index = static_cast<int>(rng.UniformInt(size_));
+  GatherInto(indices_, batch);
 }
 
 MaddpgBatch MaddpgReplayBuffer::Gather(const std::vector<int>& indices) const {
-  const int b = static_cast<int>(indices.size());
   MaddpgBatch batch;
-  batch.state.resize(state_dim_, b);
+  GatherInto(indices, &batch);
+  return batch;
+}
+
+void MaddpgReplayBuffer::GatherInto(const std::vector<int>& indices, MaddpgBatch* out) const {
+  SCFL_NN_CHECK(out != nullptr, "GatherInto: batch is null");
+  const int b = static_cast<int>(indices.size());
+  MaddpgBatch& batch = *out;
+  batch.state.resize(state_dim_, b);  // Eigen's resize keeps the storage when the size is unchanged
   batch.next_state.resize(state_dim_, b);
-  batch.obs.assign(num_agents_, Matrix(obs_dim_, b));
-  batch.next_obs.assign(num_agents_, Matrix(obs_dim_, b));
-  batch.actions.assign(num_agents_, std::vector<int>(b));
+  batch.obs.resize(num_agents_);
+  batch.next_obs.resize(num_agents_);
+  batch.actions.resize(num_agents_);
+  for (int i = 0; i < num_agents_; ++i) {
+    batch.obs[i].resize(obs_dim_, b);
+    batch.next_obs[i].resize(obs_dim_, b);
+    batch.actions[i].resize(b);
+  }
   batch.reward.resize(b);
   batch.done.resize(b);
   for (int k = 0; k < b; ++k) {
@@ -118,10 +136,18 @@ MaddpgBatch MaddpgReplayBuffer::Gather(const std::vector<int>& indices) const {
     batch.reward(k) = rewards_(t);
     batch.done(k) = dones_(t);
   }
-  return batch;
+}
+
+size_t MaddpgReplayBuffer::AppendedBytesBound() const {
+  const size_t per_transition = 2 * static_cast<size_t>(state_dim_) +
+                                2 * static_cast<size_t>(num_agents_) * obs_dim_ + num_agents_ + 2;
+  return 8 * per_transition * static_cast<size_t>(size_) + kReplayTag.size() + 1024;
 }
 
 void MaddpgReplayBuffer::AppendTo(std::string* out) const {
+  // One allocation for the whole buffer (each AppendVector reserves just its own size, which
+  // reallocated and copied everything appended so far, seven times per checkpoint).
+  out->reserve(out->size() + AppendedBytesBound());
   nn::AppendString(out, kReplayTag);
   for (int v : {capacity_, num_agents_, obs_dim_, state_dim_, num_actions_, size_, next_}) {
     nn::AppendInt(out, v);

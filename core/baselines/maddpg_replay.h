@@ -2,7 +2,8 @@
 // (s, o_1..o_N, a_1..a_N, r, s', o'_1..o'_N, done) with seeded uniform sampling (with replacement).
 //
 // Storage is allocated once, at construction, for `capacity` transitions (column t of each matrix is
-// one transition), so Add and Sample never allocate beyond the sampled batch.
+// one transition), so Add and Sample never allocate beyond the sampled batch, and SampleInto into a
+// batch of the same size allocates nothing (Fed-MADDPG's per-step update reuses one).
 #ifndef SCFL_CORE_BASELINES_MADDPG_REPLAY_H_
 #define SCFL_CORE_BASELINES_MADDPG_REPLAY_H_
 
@@ -54,9 +55,14 @@ class MaddpgReplayBuffer {
   // Returns batch_size transitions drawn uniformly with replacement (batch_size UniformInt draws).
   // REQUIRES: size() >= 1, batch_size >= 1.
   MaddpgBatch Sample(int batch_size, Rng& rng) const;
+  // The same draws and the same batch, written into *batch (resized as needed; nothing is allocated
+  // when it already holds a batch of this size). REQUIRES: as Sample; batch != nullptr.
+  void SampleInto(int batch_size, Rng& rng, MaddpgBatch* batch) const;
 
   // Returns the batch of the stored transitions at `indices` (each in [0, size())), in that order.
   MaddpgBatch Gather(const std::vector<int>& indices) const;
+  // The same, written into *batch (resized as needed). REQUIRES: batch != nullptr.
+  void GatherInto(const std::vector<int>& indices, MaddpgBatch* batch) const;
 
   int size() const { return size_; }
   int capacity() const { return capacity_; }
@@ -66,6 +72,9 @@ class MaddpgReplayBuffer {
 
   // Appends the whole buffer (dimensions, ring position, the stored transitions) to *out.
   void AppendTo(std::string* out) const;
+  // An upper bound on the bytes AppendTo appends (to reserve once: 8 bytes per stored number, plus
+  // the tags and headers).
+  size_t AppendedBytesBound() const;
   // Reads a buffer written by AppendTo from the front of *in, advancing it. Returns InvalidArgument
   // on truncation, a malformed item or dimensions that differ from this buffer's; nothing changes
   // then (neither *this nor *in).
@@ -81,6 +90,8 @@ class MaddpgReplayBuffer {
   nn::Matrix obs_, next_obs_;        // (N obs_dim) x capacity, o_1 .. o_N stacked
   Eigen::MatrixXi actions_;          // N x capacity
   nn::Vector rewards_, dones_;       // capacity
+  // SampleInto's index scratch (mutable: sampling is logically const), so a draw allocates nothing.
+  mutable std::vector<int> indices_;
 };
 
 }  // namespace scfl::baselines
