@@ -36,9 +36,57 @@ nn::MlpSpec CriticSpec(const FedMaddpgOptions& o) {
                      .output_gain = 1.0};
 }
 
-// theta' <- (1 - tau) theta' + tau theta.
+// theta' <- (1 - tau) theta' + tau theta, in place (elementwise, so the same bits as forming the
+// new vector first; nothing is allocated).
 void Polyak(const Mlp& online, Scalar tau, Mlp* target) {
-  target->set_params((1.0 - tau) * target->params() + tau * online.params());
+  target->mutable_params() = (1.0 - tau) * target->params() + tau * online.params();
+}
+
+// Fills *g column by column with standard Gumbel draws (SampleGumbel's order).
+void FillGumbel(Matrix* g, Rng& rng) {
+  for (Eigen::Index j = 0; j < g->cols(); ++j) {
+    for (Eigen::Index i = 0; i < g->rows(); ++i) {
+      double u = rng.Uniform();  // in [0, 1 - 2^-53]
+      while (u == 0.0) u = rng.Uniform();  // (0, 1): -log(-log u) finite
+      (*g)(i, j) = GumbelNoise(u);
+    }
+  }
+}
+
+// Where layer l's W_l (out x in) and b_l start in an Mlp's params() (the layout of core/nn/mlp.h).
+struct LayerLayout {
+  int in = 0, out = 0;
+  Eigen::Index w = 0, b = 0;
+};
+std::vector<LayerLayout> Layout(const Mlp& net) {
+  std::vector<int> dims = {net.spec().input};
+  dims.insert(dims.end(), net.spec().hidden.begin(), net.spec().hidden.end());
+  dims.push_back(net.spec().output);
+  std::vector<LayerLayout> layers;
+  Eigen::Index offset = 0;
+  for (size_t l = 0; l + 1 < dims.size(); ++l) {
+    LayerLayout layer{.in = dims[l], .out = dims[l + 1], .w = offset, .b = 0};
+    offset += static_cast<Eigen::Index>(layer.out) * layer.in;
+    layer.b = offset;
+    offset += layer.out;
+    layers.push_back(layer);
+  }
+  SCFL_NN_CHECK(offset == net.num_params(), "Layout: the Mlp's parameter layout changed");
+  return layers;
+}
+
+// Accumulates (+=) into *grad the parameter gradient of columns [col0, col0 + cols) alone, from the
+// activations and the deltas (dL/dz_l, Mlp::BackwardDeltas) of a pass over more columns: the
+// products Mlp::Backward forms, restricted to those columns.
+void AccumulateBlockGradient(const Mlp& net, const MlpCache& cache, Eigen::Index col0,
+                             Eigen::Index cols, Vector* grad) {
+  const std::vector<LayerLayout> layers = Layout(net);
+  for (int l = static_cast<int>(layers.size()) - 1; l >= 0; --l) {
+    const auto delta = cache.delta[l].middleCols(col0, cols);
+    Eigen::Map<Matrix> dw(grad->data() + layers[l].w, layers[l].out, layers[l].in);
+    dw.noalias() += delta * cache.a[l].middleCols(col0, cols).transpose();
+    Eigen::Map<Vector>(grad->data() + layers[l].b, layers[l].out) += delta.rowwise().sum();
+  }
 }
 
 // Reads an Adam state (m, v, t) into a copy of `adam`.
@@ -108,13 +156,7 @@ Scalar GumbelNoise(double u) { return static_cast<Scalar>(-std::log(-std::log(u)
 
 Matrix SampleGumbel(int rows, int cols, Rng& rng) {
   Matrix g(rows, cols);
-  for (Eigen::Index j = 0; j < g.cols(); ++j) {
-    for (Eigen::Index i = 0; i < g.rows(); ++i) {
-      double u = rng.Uniform();  // in [0, 1 - 2^-53]
-      while (u == 0.0) u = rng.Uniform();  // (0, 1): -log(-log u) finite
-      g(i, j) = GumbelNoise(u);
-    }
-  }
+  FillGumbel(&g, rng);
   return g;
 }
 
@@ -252,22 +294,156 @@ std::vector<int> FedMaddpg::ActAll(const Matrix& obs, bool explore, Rng& rng) co
 
 absl::Status FedMaddpg::Store(const MaddpgTransition& t) { return replay_.Add(t); }
 
-absl::StatusOr<MaddpgDiagnostics> FedMaddpg::Update(Rng& rng) {
-  MaddpgDiagnostics d;
-  if (replay_.size() < std::max(options_.warmup, options_.batch_size)) return d;
-  const MaddpgBatch batch = replay_.Sample(options_.batch_size, rng);
-
-  // Both gradients at the current networks, so a failure below leaves everything untouched.
-  const Vector y = CriticTargets(target_actor_, target_critic_, batch, options_.gamma);
-  const LossAndGradient critic = CriticLoss(critic_, batch, y);
-  std::vector<align::ClientUpdate> uploads(options_.num_agents);
-  Scalar actor_loss = 0.0;
+void FedMaddpg::GradientsPerAgent(const MaddpgBatch& batch, Rng& rng, Vector* y,
+                                  LossAndGradient* critic, Scalar* actor_loss,
+                                  std::vector<align::ClientUpdate>* uploads) {
+  *y = CriticTargets(target_actor_, target_critic_, batch, options_.gamma);
+  *critic = CriticLoss(critic_, batch, *y);
+  uploads->resize(options_.num_agents);
+  *actor_loss = 0.0;
   for (int i = 0; i < options_.num_agents; ++i) {
     const Matrix g = SampleGumbel(options_.num_actions, batch.size(), rng);
     LossAndGradient local = ActorLoss(actor_, critic_, batch, i, g, options_.temperature,
                                       options_.logit_l2);
-    actor_loss += local.loss / options_.num_agents;
-    uploads[i] = align::ClientUpdate{.client_id = i, .g = std::move(local.gradient)};
+    *actor_loss += local.loss / options_.num_agents;
+    (*uploads)[i] = align::ClientUpdate{.client_id = i, .g = std::move(local.gradient)};
+  }
+}
+
+// Every expression below is the one of CriticTargets, CriticLoss or ActorLoss (same types, same
+// operands per column); only the column range a product runs over differs.
+void FedMaddpg::GradientsBatched(const MaddpgBatch& batch, Rng& rng, Vector* y,
+                                 LossAndGradient* critic, Scalar* actor_loss,
+                                 std::vector<align::ClientUpdate>* uploads) {
+  Workspace& ws = workspace_;
+  const int n = options_.num_agents;
+  const int num_actions = options_.num_actions;
+  const Eigen::Index bsz = batch.size();
+  const Eigen::Index state_dim = batch.state.rows();
+  const Eigen::Index critic_in = critic_.spec().input;
+  const Scalar b = static_cast<Scalar>(batch.size());
+  const Scalar temperature = static_cast<Scalar>(options_.temperature);
+  const Scalar logit_l2 = static_cast<Scalar>(options_.logit_l2);
+  SCFL_NN_CHECK(batched_update(), "GradientsBatched: B or a layer too small for the batched path");
+
+  // Critic inputs with one-hot actions: [s ; onehot(a_1) ; .. ; onehot(a_N)] (CriticInput).
+  auto fill_one_hot_input = [&](const Matrix& state, auto&& action_of, Eigen::Ref<Matrix> x) {
+    x.topRows(state_dim) = state;
+    x.bottomRows(critic_in - state_dim).setZero();
+    for (int j = 0; j < n; ++j) {
+      for (Eigen::Index c = 0; c < bsz; ++c) {
+        const int a = action_of(j, c);
+        SCFL_NN_CHECK(a >= 0 && a < num_actions, "OneHot: action out of range");
+        x(state_dim + static_cast<Eigen::Index>(j) * num_actions + a, c) = 1.0;
+      }
+    }
+  };
+
+  // Targets (CriticTargets): the target actor over all next observations at once.
+  ws.next_obs.resize(options_.obs_dim, n * bsz);
+  ws.obs.resize(options_.obs_dim, n * bsz);
+  for (int j = 0; j < n; ++j) {
+    ws.next_obs.middleCols(j * bsz, bsz) = batch.next_obs[j];
+    ws.obs.middleCols(j * bsz, bsz) = batch.obs[j];
+  }
+  const Matrix& z_next = target_actor_.Forward(ws.next_obs, &ws.target_actor_cache);
+  ws.target_input.resize(critic_in, bsz);
+  fill_one_hot_input(
+      batch.next_state,
+      [&](int j, Eigen::Index c) { return nn::Greedy(z_next.col(j * bsz + c)); },
+      ws.target_input);
+  const Matrix& q_next = target_critic_.Forward(ws.target_input, &ws.target_critic_cache);
+  const Scalar gamma = static_cast<Scalar>(options_.gamma);
+  *y = batch.reward.array() +
+       gamma * (1.0 - batch.done.array()) * q_next.row(0).transpose().array();
+
+  // The agents' relaxed actions (ActorLoss): the actor over all observations at once, the Gumbel
+  // draws in agent order (agent i's |A| x B block is what SampleGumbel returned for it).
+  ws.gumbel.resize(num_actions, n * bsz);
+  FillGumbel(&ws.gumbel, rng);
+  const Matrix& z = actor_.Forward(ws.obs, &ws.actor_cache);
+  ws.critic_input.resize(critic_in, (n + 1) * bsz);
+  fill_one_hot_input(
+      batch.state, [&](int j, Eigen::Index c) { return batch.actions[j][c]; },
+      ws.critic_input.leftCols(bsz));
+  std::vector<Matrix> relaxed(n);  // y_i, |A| x B
+  for (int i = 0; i < n; ++i) {
+    ws.logits_i = z.middleCols(i * bsz, bsz);
+    const Matrix gumbel_i = ws.gumbel.middleCols(i * bsz, bsz);
+    relaxed[i] = GumbelSoftmax(ws.logits_i, gumbel_i, temperature);
+    auto block = ws.critic_input.middleCols((i + 1) * bsz, bsz);
+    block = ws.critic_input.leftCols(bsz);
+    block.middleRows(state_dim + static_cast<Eigen::Index>(i) * num_actions, num_actions) =
+        relaxed[i];
+  }
+
+  // One critic pass over [stored | relaxed_1 | .. | relaxed_N], one backward pass of its deltas.
+  const Matrix& q = critic_.Forward(ws.critic_input, &ws.critic_cache);
+  const Matrix q_stored = q.leftCols(bsz);
+  const nn::RowVector td = q_stored.row(0) - y->transpose();  // Q - y
+  critic->loss = 0.5 * td.squaredNorm() / b;
+  critic->q_mean = q_stored.mean();
+  ws.critic_dy.resize(1, (n + 1) * bsz);
+  ws.critic_dy.leftCols(bsz) = td / b;                           // dL/dQ = (Q - y) / B
+  ws.critic_dy.rightCols(n * bsz).setConstant(-1.0 / b);         // dL_i/dQ = -1 / B
+  critic_.BackwardDeltas(ws.critic_dy, &ws.critic_cache);
+  critic->gradient = Vector::Zero(critic_.num_params());
+  AccumulateBlockGradient(critic_, ws.critic_cache, 0, bsz, &critic->gradient);
+  const LayerLayout first = Layout(critic_).front();
+  const Eigen::Map<const Matrix> w0(critic_.params().data() + first.w, first.out, first.in);
+  ws.critic_dx.noalias() = w0.transpose() * ws.critic_cache.delta[0].rightCols(n * bsz);
+
+  // Back through the relaxations to the logits, then one backward pass of the actor's deltas and
+  // each agent's parameter gradient from its own columns.
+  const Scalar penalty_scale = logit_l2 / (static_cast<Scalar>(num_actions) * b);
+  ws.dz.resize(num_actions, n * bsz);
+  *actor_loss = 0.0;
+  for (int i = 0; i < n; ++i) {
+    ws.logits_i = z.middleCols(i * bsz, bsz);
+    const Matrix q_i = q.middleCols((i + 1) * bsz, bsz);
+    const double q_mean = q_i.mean();
+    const double loss = -q_mean + penalty_scale * ws.logits_i.squaredNorm();
+    *actor_loss += loss / options_.num_agents;
+    const Matrix dy = ws.critic_dx.block(state_dim + static_cast<Eigen::Index>(i) * num_actions,
+                                         i * bsz, num_actions, bsz);
+    ws.dz.middleCols(i * bsz, bsz) =
+        GumbelSoftmaxBackward(relaxed[i], dy, temperature) + 2.0 * penalty_scale * ws.logits_i;
+  }
+  actor_.BackwardDeltas(ws.dz, &ws.actor_cache);
+  uploads->resize(n);
+  for (int i = 0; i < n; ++i) {
+    Vector g = Vector::Zero(actor_.num_params());
+    AccumulateBlockGradient(actor_, ws.actor_cache, i * bsz, bsz, &g);
+    (*uploads)[i] = align::ClientUpdate{.client_id = i, .g = std::move(g)};
+  }
+}
+
+bool FedMaddpg::batched_update() const {
+  const int bsz = options_.batch_size;
+  if (bsz % 8 != 0) return false;
+  for (const Mlp* net : {&actor_, &critic_}) {
+    for (const LayerLayout& layer : Layout(*net)) {
+      if (layer.in + layer.out + bsz < 20) return false;  // EIGEN_GEMM_TO_COEFFBASED_THRESHOLD
+    }
+  }
+  return true;
+}
+
+absl::StatusOr<MaddpgDiagnostics> FedMaddpg::Update(Rng& rng) {
+  MaddpgDiagnostics d;
+  if (replay_.size() < std::max(options_.warmup, options_.batch_size)) return d;
+  MaddpgBatch& batch = workspace_.batch;
+  replay_.SampleInto(options_.batch_size, rng, &batch);
+
+  // Both gradients at the current networks, so a failure below leaves everything untouched.
+  Vector y;
+  LossAndGradient critic;
+  std::vector<align::ClientUpdate>& uploads = workspace_.uploads;
+  Scalar actor_loss = 0.0;
+  if (batched_update()) {
+    GradientsBatched(batch, rng, &y, &critic, &actor_loss, &uploads);
+  } else {
+    GradientsPerAgent(batch, rng, &y, &critic, &actor_loss, &uploads);
   }
   if (!critic.gradient.allFinite() || !std::isfinite(critic.loss)) {
     return absl::InternalError("FedMaddpg::Update: non-finite critic loss or gradient");
@@ -297,6 +473,10 @@ absl::StatusOr<MaddpgDiagnostics> FedMaddpg::Update(Rng& rng) {
 
 std::string FedMaddpg::Save() const {
   std::string out;
+  // One allocation: networks, targets and Adam moments (4 vectors of each shape, 8 bytes a
+  // number), the replay buffer, and the tags and headers within the 1024 spare bytes.
+  out.reserve(8 * 4 * static_cast<size_t>(actor_.num_params() + critic_.num_params()) + 1024 +
+              replay_.AppendedBytesBound());
   nn::AppendString(&out, kCheckpointTag);
   for (int64_t v : {static_cast<int64_t>(options_.num_agents), int64_t{options_.obs_dim},
                     int64_t{options_.state_dim}, int64_t{options_.num_actions},

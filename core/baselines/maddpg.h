@@ -36,6 +36,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "core/align/fedavg.h"
 #include "core/baselines/maddpg_replay.h"
 #include "core/common/random.h"
 #include "core/nn/adam.h"
@@ -148,7 +149,24 @@ class FedMaddpg {
   // critic and one Adam step of the shared actor along the FedAvg of the agents' gradients; Polyak
   // update both targets. Randomness: the B sample indices, then N |A| B Gumbel draws, from rng.
   // Returns Internal (and changes nothing) if a loss or gradient is not finite.
+  //
+  // Evaluation: when batched_update() (the paper's B = 64), each network runs ONCE over all the
+  // columns it sees in the iteration, into buffers reused across calls: the target actor over the N
+  // agents' next observations (N B columns), the actor over their observations (N B), the critic
+  // over [stored actions | agent 1's relaxed action | .. | agent N's] ((N + 1) B), with one backward
+  // pass through the critic that forms the parameter gradient on the first B columns only and the
+  // input gradient on the others (ActorLoss forms the critic's parameter gradient and drops it).
+  // Per column this is the arithmetic of CriticTargets, CriticLoss and ActorLoss for i = 0..N-1
+  // (Eigen's GEMM computes each column of a product by the same operations whatever the number of
+  // columns, when every block starts at a multiple of its 4-column panel), so the result is bit for
+  // bit the per-agent definition's (FedMaddpgTest.BatchedUpdateIsBitIdenticalToThePerAgentDefinition).
+  // Otherwise those functions are evaluated one agent at a time.
   absl::StatusOr<MaddpgDiagnostics> Update(Rng& rng);
+
+  // True when Update takes the batched evaluation: B % 8 == 0 (Eigen's 4-column GEMM panels and
+  // 32-byte aligned blocks) and in + out + B >= 20 for every layer of both networks (below that
+  // Eigen evaluates a product coefficient by coefficient, whose rounding differs from its GEMM's).
+  bool batched_update() const;
 
   // Returns the whole learner state: networks, targets, both Adam states, the replay buffer and the
   // update count, in the core/nn/serialize.h format.
@@ -171,12 +189,38 @@ class FedMaddpg {
   FedMaddpg(const FedMaddpgOptions& options, nn::Mlp actor, nn::Mlp critic,
             MaddpgReplayBuffer replay);
 
+  // Update's buffers, kept across calls (shapes fixed by the options, so after the first call an
+  // iteration allocates only FedAvg's aggregate). Column blocks of B: agent j's in block j (actors),
+  // the stored actions in block 0 and agent i's relaxed action in block 1 + i (critic).
+  struct Workspace {
+    MaddpgBatch batch;
+    nn::Matrix next_obs, obs;          // obs_dim x N B
+    nn::Matrix target_input;           // critic input at (s', greedy target actions), .. x B
+    nn::Matrix critic_input;           // .. x (N + 1) B
+    nn::Matrix gumbel;                 // |A| x N B, agent i's draws in block i
+    nn::Matrix logits_i, y_i, dz;      // |A| x B (one agent), |A| x N B (dz)
+    nn::Matrix critic_dy, critic_dx;   // 1 x (N + 1) B, (critic input) x N B
+    std::vector<nn::Matrix> critic_delta, actor_delta;  // dL/dz_l per layer
+    nn::MlpCache target_actor_cache, target_critic_cache, actor_cache, critic_cache;
+    std::vector<align::ClientUpdate> uploads;
+    nn::Vector critic_grad;
+  };
+  // The per-agent evaluation (any B): CriticTargets, CriticLoss, then ActorLoss for each agent.
+  void GradientsPerAgent(const MaddpgBatch& batch, Rng& rng, nn::Vector* y,
+                         LossAndGradient* critic, nn::Scalar* actor_loss,
+                         std::vector<align::ClientUpdate>* uploads);
+  // The batched evaluation of the same quantities (REQUIRES: batched_update()), into workspace_.
+  void GradientsBatched(const MaddpgBatch& batch, Rng& rng, nn::Vector* y,
+                        LossAndGradient* critic, nn::Scalar* actor_loss,
+                        std::vector<align::ClientUpdate>* uploads);
+
   FedMaddpgOptions options_;
   nn::Mlp actor_, critic_;
   nn::Mlp target_actor_, target_critic_;
   nn::Adam actor_adam_, critic_adam_;
   MaddpgReplayBuffer replay_;
   int64_t num_updates_ = 0;
+  Workspace workspace_;  // scratch only, no state: never saved or restored
 };
 
 }  // namespace scfl::baselines

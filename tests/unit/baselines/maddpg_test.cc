@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "core/align/fedavg.h"
 #include "core/nn/categorical.h"
 #include "tests/unit/nn/gradient_check.h"
 #include "tests/unit/tolerance.h"
@@ -342,6 +343,115 @@ TEST(FedMaddpgTest, UpdateIsCriticStepFedAvgActorStepAndPolyakTargets) {
   EXPECT_NEAR(d->q_mean, critic.q_mean, 1e-12);
   EXPECT_NEAR(d->target_mean, y.mean(), 1e-12);
   EXPECT_EQ(update_rng.Next(), replay_rng.Next()) << "Update drew a different number of values";
+}
+
+// The old Update, spelled out from the documented pieces exactly as it evaluated them (one agent at
+// a time, align::FedAvg, in-place Adam steps, Polyak): the definition the batched evaluation must
+// reproduce bit for bit.
+struct ReferenceStep {
+  Vector actor, critic, target_actor, target_critic;
+  MaddpgDiagnostics d;
+};
+ReferenceStep PerAgentUpdate(const FedMaddpg& before, Rng& rng) {
+  const FedMaddpgOptions& o = before.options();
+  const MaddpgBatch batch = before.replay().Sample(o.batch_size, rng);
+  const Vector y = CriticTargets(before.target_actor(), before.target_critic(), batch, o.gamma);
+  const LossAndGradient critic = CriticLoss(before.critic(), batch, y);
+  std::vector<align::ClientUpdate> uploads(o.num_agents);
+  Scalar actor_loss = 0.0;
+  for (int i = 0; i < o.num_agents; ++i) {
+    const Matrix g = SampleGumbel(o.num_actions, batch.size(), rng);
+    LossAndGradient local =
+        ActorLoss(before.actor(), before.critic(), batch, i, g, o.temperature, o.logit_l2);
+    actor_loss += local.loss / o.num_agents;
+    uploads[i] = align::ClientUpdate{.client_id = i, .g = std::move(local.gradient)};
+  }
+  const absl::StatusOr<align::Aggregate> actor_grad = align::FedAvg(uploads);
+  EXPECT_TRUE(actor_grad.ok());
+  ReferenceStep r{.actor = before.actor().params(),
+                  .critic = before.critic().params(),
+                  .target_actor = before.target_actor().params(),
+                  .target_critic = before.target_critic().params(),
+                  .d = {}};
+  nn::Adam critic_adam = before.critic_adam(), actor_adam = before.actor_adam();
+  critic_adam.StepInPlace(critic.gradient, r.critic);
+  actor_adam.StepInPlace(actor_grad->g_agg, r.actor);
+  const Scalar tau = static_cast<Scalar>(o.tau_polyak);
+  r.target_actor = ((1.0 - tau) * r.target_actor + tau * r.actor).eval();
+  r.target_critic = ((1.0 - tau) * r.target_critic + tau * r.critic).eval();
+  r.d = {.updated = true,
+         .critic_loss = critic.loss,
+         .actor_loss = actor_loss,
+         .q_mean = critic.q_mean,
+         .target_mean = y.mean(),
+         .critic_grad_norm = critic.gradient.norm(),
+         .actor_grad_norm = actor_grad->g_agg.norm()};
+  return r;
+}
+
+// Update's batched evaluation (one pass per network over every agent's columns) against the
+// per-agent definition, bit for bit, over consecutive iterations: a wrong block, a wrong column of
+// the critic's input gradient or a critic parameter gradient taken over the relaxed columns changes
+// the bits. Both shapes take the batched path (asserted), one of them the paper's critic and actor
+// widths with N = 4.
+TEST(FedMaddpgTest, BatchedUpdateIsBitIdenticalToThePerAgentDefinition) {
+  struct Shape {
+    int agents, obs, state, actions, batch;
+    std::vector<int> hidden;
+  };
+  for (const Shape& shape : {Shape{3, 5, 6, 4, 16, {16, 8}}, Shape{4, 35, 88, 7, 64, {128, 128}}}) {
+    SCOPED_TRACE(shape.batch);
+    FedMaddpgOptions o;
+    o.num_agents = shape.agents;
+    o.obs_dim = shape.obs;
+    o.state_dim = shape.state;
+    o.num_actions = shape.actions;
+    o.actor_hidden = o.critic_hidden = shape.hidden;
+    o.batch_size = shape.batch;
+    o.replay_capacity = 4 * shape.batch;
+    o.warmup = shape.batch;
+    o.tau_polyak = 0.25;
+    o.logit_l2 = 0.05;
+    Rng rng(21);
+    absl::StatusOr<FedMaddpg> learner = FedMaddpg::Create(o, rng);
+    ASSERT_TRUE(learner.ok());
+    ASSERT_TRUE(learner->batched_update());
+    for (int k = 0; k < 3 * shape.batch; ++k) {
+      MaddpgTransition t;
+      t.state = RandomMatrix(o.state_dim, 1, rng);
+      t.next_state = RandomMatrix(o.state_dim, 1, rng);
+      t.obs = RandomMatrix(o.obs_dim, o.num_agents, rng);
+      t.next_obs = RandomMatrix(o.obs_dim, o.num_agents, rng);
+      for (int i = 0; i < o.num_agents; ++i) {
+        t.actions.push_back(static_cast<int>(rng.UniformInt(o.num_actions)));
+      }
+      t.reward = rng.Normal();
+      t.done = rng.Uniform() < 0.2;
+      ASSERT_TRUE(learner->Store(t).ok());
+    }
+    for (int step = 0; step < 4; ++step) {
+      const FedMaddpg before = *learner;
+      Rng update_rng(100 + step);
+      Rng reference_rng = update_rng;
+      const absl::StatusOr<MaddpgDiagnostics> d = learner->Update(update_rng);
+      ASSERT_TRUE(d.ok() && d->updated);
+      const ReferenceStep r = PerAgentUpdate(before, reference_rng);
+      EXPECT_EQ(learner->critic().params(), r.critic) << "step " << step;
+      EXPECT_EQ(learner->actor().params(), r.actor) << "step " << step;
+      EXPECT_EQ(learner->target_critic().params(), r.target_critic) << "step " << step;
+      EXPECT_EQ(learner->target_actor().params(), r.target_actor) << "step " << step;
+      EXPECT_EQ(d->critic_loss, r.d.critic_loss);
+      EXPECT_EQ(d->actor_loss, r.d.actor_loss);
+      EXPECT_EQ(d->q_mean, r.d.q_mean);
+      EXPECT_EQ(d->target_mean, r.d.target_mean);
+      EXPECT_EQ(d->critic_grad_norm, r.d.critic_grad_norm);
+      EXPECT_EQ(d->actor_grad_norm, r.d.actor_grad_norm);
+      EXPECT_EQ(update_rng.Next(), reference_rng.Next()) << "a different number of draws";
+    }
+  }
+  // A batch the GEMM panels do not divide takes the per-agent evaluation.
+  Rng rng(0);
+  EXPECT_FALSE(FedMaddpg::Create(SmallOptions(), rng)->batched_update());
 }
 
 TEST(FedMaddpgTest, SaveRestoreRoundTripsBitExactly) {
