@@ -1,7 +1,13 @@
 // Baselines: KMeans/M (k-means++ and Lloyd, k = 4, M users in 4 blobs, as at an episode reset of
-// Static K-means); FedMaddpgUpdate (one Fed-MADDPG iteration at the paper's sizes: N = 4, obs 35,
-// state 88, 128-128 networks, B = 64); FedMaddpgActAll (the per-step action of all N UAVs).
+// Static K-means); FedMaddpgUpdate/R (one Fed-MADDPG iteration at the paper's sizes: N = 4, obs 35,
+// state 88, 128-128 networks, B = 64, from a replay buffer holding R transitions: 20,000 is
+// paper.yaml's full buffer, whose sampled columns miss the caches); FedMaddpgActAll (the per-step
+// action of all N UAVs); FedMaddpgSave/R (FedMaddpg::Save with R stored transitions: the learner
+// part of the resume state written after every episode).
 #include <benchmark/benchmark.h>
+
+#include <algorithm>
+#include <string>
 
 #include "core/baselines/kmeans.h"
 #include "core/baselines/maddpg.h"
@@ -54,17 +60,34 @@ scfl::baselines::MaddpgTransition RandomTransition(const scfl::baselines::FedMad
 }
 
 void FedMaddpgUpdate(benchmark::State& state) {
-  const auto o = PaperSizes();
+  auto o = PaperSizes();
+  const int stored = static_cast<int>(state.range(0));
+  o.replay_capacity = std::max(o.replay_capacity, stored);
   Rng rng(3);
   auto learner = scfl::baselines::FedMaddpg::Create(o, rng);
   if (!learner.ok()) state.SkipWithError("create failed");
-  for (int k = 0; k < 500; ++k) (void)learner->Store(RandomTransition(o, rng));
+  for (int k = 0; k < stored; ++k) (void)learner->Store(RandomTransition(o, rng));
   for (auto _ : state) {
     auto d = learner->Update(rng);
     benchmark::DoNotOptimize(d);
   }
 }
-BENCHMARK(FedMaddpgUpdate)->Unit(benchmark::kMillisecond);
+BENCHMARK(FedMaddpgUpdate)->Arg(500)->Arg(20000)->Unit(benchmark::kMillisecond);
+
+void FedMaddpgSave(benchmark::State& state) {
+  auto o = PaperSizes();
+  const int stored = static_cast<int>(state.range(0));
+  o.replay_capacity = stored;
+  Rng rng(5);
+  auto learner = scfl::baselines::FedMaddpg::Create(o, rng);
+  if (!learner.ok()) state.SkipWithError("create failed");
+  for (int k = 0; k < stored; ++k) (void)learner->Store(RandomTransition(o, rng));
+  for (auto _ : state) {
+    std::string bytes = learner->Save();
+    benchmark::DoNotOptimize(bytes);
+  }
+}
+BENCHMARK(FedMaddpgSave)->Arg(20000)->Unit(benchmark::kMillisecond);
 
 void FedMaddpgActAll(benchmark::State& state) {
   const auto o = PaperSizes();
