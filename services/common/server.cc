@@ -418,6 +418,10 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   builder.AddListeningPort(options.listen, *credentials, &running->port_);
   for (grpc::Service* service : services) builder.RegisterService(service);
   ApplyServerLimits(options.limits, &builder);
+  // One listening socket, the one announced (issue 24): with SO_REUSEPORT gRPC 1.51 clones the
+  // listener once per poller from the address it was given, so with port 0 the clone bound a
+  // second, free port nobody was told about.
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   {
     std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> creators;
     creators.push_back(std::make_unique<UnparseableRequestInterceptorFactory>(metrics));
