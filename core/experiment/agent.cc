@@ -13,11 +13,12 @@
 namespace scfl::experiment {
 
 UavAgent::UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages,
-                   uint64_t seed, int max_interval_steps, bool normalize_observations,
+                   uint64_t seed, int copies, int max_interval_steps, bool normalize_observations,
                    double obs_clip)
     : learner_(std::move(learner)),
       weights_(std::move(weights)),
       normalize_advantages_(normalize_advantages),
+      copies_(copies),
       max_interval_steps_(max_interval_steps),
       normalize_observations_(normalize_observations),
       obs_norm_(normalize_observations ? learner_.options().obs_dim : 0, obs_clip),
@@ -41,18 +42,38 @@ absl::StatusOr<UavAgent> UavAgent::Create(int id, const RunOptions& options,
       UavLearner::Create(id, LearnerOptionsOf(options), method, actor_params);
   if (!learner.ok()) return learner.status();
   return UavAgent(std::move(*learner), options.env.reward.weights.cast<nn::Scalar>(),
-                  options.normalize_advantages, options.seed, options.interval,
-                  options.normalize_observations, options.obs_clip);
+                  options.normalize_advantages, options.seed, options.rollout_envs,
+                  options.rollout_envs * options.interval, options.normalize_observations,
+                  options.obs_clip);
 }
 
 absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_reward, bool done,
                                                      const nn::Vector* obs, bool greedy) {
+  if (copies_ != 1) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "Step: the agent acts in %d env copies (training.rollout_envs); step all of them at once",
+        copies_));
+  }
+  if (raw_reward != nullptr) one_reward_ = *raw_reward;  // into the kept storage
+  if (obs != nullptr) one_obs_ = *obs;
+  absl::StatusOr<const std::vector<Action>*> a =
+      StepCopies(raw_reward != nullptr ? &one_reward_ : nullptr, done,
+                 obs != nullptr ? &one_obs_ : nullptr, greedy);
+  if (!a.ok()) return a.status();
+  if (*a == nullptr) return std::nullopt;
+  return (**a)[0];
+}
+
+absl::StatusOr<const std::vector<Action>*> UavAgent::StepCopies(const nn::Matrix* raw_reward,
+                                                                bool done, const nn::Matrix* obs,
+                                                                bool greedy) {
   // Validate the whole call before applying any of it.
   if (raw_reward == nullptr && obs == nullptr) {
     if (done) return absl::InvalidArgumentError("feedback.raw_reward: empty, but done is set");
     return absl::InvalidArgumentError(
         "observation: empty, and no feedback.raw_reward either (nothing to do)");
   }
+  const int k = learner_.options().num_objectives;
   if (raw_reward != nullptr) {
     if (!has_pending_) {
       return absl::FailedPreconditionError("feedback: no action is pending (act first)");
@@ -61,59 +82,74 @@ absl::StatusOr<std::optional<Action>> UavAgent::Step(const nn::Vector* raw_rewar
       return absl::FailedPreconditionError(
           "feedback: the interval's advantages are set; call EndInterval before storing steps");
     }
-    if (learner_.num_steps() >= max_interval_steps_) {
+    if (learner_.num_steps() + copies_ > max_interval_steps_) {
       return absl::FailedPreconditionError(absl::StrFormat(
-          "feedback: the interval already holds %d transitions (training.interval); federate it "
-          "and call EndInterval first",
-          learner_.num_steps()));
+          "feedback: the interval already holds %d transitions (training.interval%s); federate "
+          "it and call EndInterval first",
+          learner_.num_steps(), copies_ > 1 ? " x training.rollout_envs" : ""));
+    }
+    if (raw_reward->rows() != k || raw_reward->cols() != copies_) {
+      return absl::InvalidArgumentError(absl::StrFormat(
+          copies_ == 1 ? "feedback.raw_reward: %d x %d values, expected %d"
+                       : "feedback.raw_reward: %d x %d, expected K x E = %d x %d",
+          raw_reward->rows(), raw_reward->cols(), k, copies_));
+    }
+    if (!nn::AllFinite(*raw_reward)) {
+      return absl::InvalidArgumentError("feedback.raw_reward: has a NaN/Inf");
     }
   }
   if (obs != nullptr && has_pending_ && raw_reward == nullptr) {
     return absl::FailedPreconditionError(
         "observation: the previous action is still pending; send its feedback first");
   }
-  // With observation normalisation the actor acts on (and the interval stores) the normalised
-  // observation.
-  const nn::Vector* actor_obs = obs;
-  if (obs != nullptr && normalize_observations_) {
-    if (obs->size() != obs_dim()) {
+  if (obs != nullptr) {
+    if (obs->rows() != obs_dim() || obs->cols() != copies_) {
       return absl::InvalidArgumentError(
-          absl::StrFormat("observation: %d entries, expected %d", obs->size(), obs_dim()));
+          copies_ == 1
+              ? absl::StrFormat("observation: %d entries, expected %d", obs->size(), obs_dim())
+              : absl::StrFormat("observation: %d x %d, expected obs_dim x E = %d x %d",
+                                obs->rows(), obs->cols(), obs_dim(), copies_));
     }
     if (!nn::AllFinite(*obs)) return absl::InvalidArgumentError("observation: has a NaN/Inf");
+  }
+  // With observation normalisation the actor acts on (and the interval stores) the normalised
+  // observations.
+  const nn::Matrix* actor_obs = obs;
+  if (obs != nullptr && normalize_observations_) {
     obs_norm_.Apply(*obs, &normed_obs_);
     actor_obs = &normed_obs_;
   }
   // Act on a copy of the stream, then store and commit.
   Rng rng = act_rng_;
-  std::optional<Action> action;
   if (obs != nullptr) {
-    absl::StatusOr<Action> a = learner_.Act(*actor_obs, greedy, rng);
-    if (!a.ok()) return a.status();
-    action = *a;
+    if (absl::Status s = learner_.ActBatch(*actor_obs, greedy, rng, &acted_); !s.ok()) return s;
   }
   if (raw_reward != nullptr) {
-    if (absl::Status s = learner_.Store(pending_.obs, pending_.action.action,
-                                        pending_.action.log_prob, *raw_reward, done);
-        !s.ok()) {
-      return s;
+    for (int c = 0; c < copies_; ++c) {
+      // Cannot fail on the values checked above (an error here would be a defect).
+      if (absl::Status s = learner_.Store(pending_.obs.col(c), pending_.actions[c].action,
+                                          pending_.actions[c].log_prob, raw_reward->col(c), done);
+          !s.ok()) {
+        return absl::InternalError(absl::StrCat("feedback: ", s.message()));
+      }
     }
     has_pending_ = false;
   }
-  if (action.has_value()) {
-    act_rng_ = rng;
-    pending_.obs = *actor_obs;  // into the kept storage
-    if (normalize_observations_) {
-      if (interval_obs_count_ == interval_raw_obs_.cols()) {  // only beyond training.interval
-        interval_raw_obs_.conservativeResize(Eigen::NoChange, 2 * interval_obs_count_ + 1);
-      }
-      interval_raw_obs_.col(interval_obs_count_++) = obs->cast<double>();
+  if (obs == nullptr) return nullptr;
+  act_rng_ = rng;
+  pending_.obs = *actor_obs;  // into the kept storage
+  std::swap(pending_.actions, acted_);
+  if (normalize_observations_) {
+    if (interval_obs_count_ + copies_ > interval_raw_obs_.cols()) {  // only beyond the interval
+      interval_raw_obs_.conservativeResize(Eigen::NoChange,
+                                           2 * interval_obs_count_ + copies_);
     }
-    pending_.action = *action;
-    has_pending_ = true;
-    ++actions_;
+    interval_raw_obs_.middleCols(interval_obs_count_, copies_) = obs->cast<double>();
+    interval_obs_count_ += copies_;
   }
-  return action;
+  has_pending_ = true;
+  actions_ += copies_;
+  return &pending_.actions;
 }
 
 absl::StatusOr<nn::Matrix> UavAgent::NormalisedRewards(const align::RewardStats& global) const {

@@ -53,9 +53,21 @@ class UavAgent {
 
   // First the feedback of the pending action (when `raw_reward` is given: K raw rewards, stored
   // with `done`), then the action on `obs` (when given: obs_dim values; greedy or sampled), which
-  // stays pending. Returns the action when `obs` is given. Errors: neither given; see above.
+  // stays pending. Returns the action when `obs` is given. Errors: neither given; see above;
+  // FailedPrecondition with copies() > 1 (StepCopies).
   absl::StatusOr<std::optional<Action>> Step(const nn::Vector* raw_reward, bool done,
                                              const nn::Vector* obs, bool greedy);
+  // The same for the E = copies() env copies of training.rollout_envs at once, in lockstep:
+  // `raw_rewards` K x E (copy c's feedback in column c), `obs` obs_dim x E, acted on through one
+  // batched forward (the draws in copy order); the E transitions of a step are stored in copy
+  // order, so the interval's step t of copy c is sample t E + c (the layout
+  // GbsServer::ComputeAdvantages takes). Returns the E actions (valid until the next call) when
+  // `obs` is given, else nullptr. With E = 1 this is Step, bit for bit. Errors: as Step, and
+  // matrices of the wrong shape; a refused call changes nothing.
+  absl::StatusOr<const std::vector<Action>*> StepCopies(const nn::Matrix* raw_rewards, bool done,
+                                                        const nn::Matrix* obs, bool greedy);
+  // E, the env copies the agent acts in (training.rollout_envs).
+  int copies() const { return copies_; }
 
   // The interval's raw-reward statistics (GDPO, eq. 17) and the rewards z-scored with the merged
   // global ones. NormalisedRewards errors: `global` empty or of the wrong K; no step stored.
@@ -112,9 +124,9 @@ class UavAgent {
   int64_t updates() const { return updates_; }
 
  private:
-  struct Pending {  // the last action, waiting for its raw reward
-    nn::Vector obs;
-    Action action;
+  struct Pending {  // the last actions (one per copy), waiting for their raw rewards
+    nn::Matrix obs;  // obs_dim x E, as acted on (normalised with normalize_observations)
+    std::vector<Action> actions;
   };
   struct Round {  // the interval's advantages and the current epoch
     nn::Matrix advantages;  // T x K
@@ -126,17 +138,20 @@ class UavAgent {
   };
 
   UavAgent(UavLearner learner, nn::Vector weights, bool normalize_advantages, uint64_t seed,
-           int max_interval_steps, bool normalize_observations, double obs_clip);
+           int copies, int max_interval_steps, bool normalize_observations, double obs_clip);
 
   UavLearner learner_;
   nn::Vector weights_;         // env.reward.weights
   bool normalize_advantages_;  // training.normalize_advantages
-  int max_interval_steps_;     // training.interval: the most transitions an interval holds
+  int copies_;                 // training.rollout_envs
+  int max_interval_steps_;     // E x training.interval: the most transitions an interval holds
   bool normalize_observations_;  // training.normalize_observations
   ObsNormalizer obs_norm_;       // the merged statistics it normalises with
   Eigen::MatrixXd interval_raw_obs_;  // obs_dim x capacity: the interval's raw observations
   int interval_obs_count_ = 0;        // columns of interval_raw_obs_ in use
-  nn::Vector normed_obs_;             // Step's normalised observation (kept storage)
+  nn::Matrix normed_obs_;             // StepCopies' normalised observations (kept storage)
+  std::vector<Action> acted_;         // StepCopies' new actions, before they become pending
+  nn::Matrix one_reward_, one_obs_;   // Step's vectors as 1-column matrices (kept storage)
   Rng act_rng_, stage1_rng_, minibatch_rng_;
   // The action awaiting its feedback: pending_ when has_pending_. Kept (not destroyed) between
   // actions so that its observation's storage is reused every step.

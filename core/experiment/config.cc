@@ -185,6 +185,7 @@ void VisitTraining(V& v, S& t) {
   v.Bool("normalize_values", t.normalize_values);
   v.Double("actor_max_grad_norm", t.actor_max_grad_norm, kNonNegative);
   v.Double("critic_max_grad_norm", t.critic_max_grad_norm, kNonNegative);
+  v.Int("rollout_envs", t.rollout_envs, Between(1, kMaxRolloutEnvs));
   v.Double("kmeans_altitude_m", t.kmeans_altitude_m, kPositive);
 }
 
@@ -327,6 +328,15 @@ absl::Status CheckCrossFields(const RunConfig& c) {
   if (c.run.quorum > e.num_uavs) {
     return Bad("federation.quorum", absl::StrCat("must be in [1, env.num_uavs] = [1, ", e.num_uavs,
                                                  "] (got ", c.run.quorum, ")"));
+  }
+  // training.rollout_envs: a resume state can only be written between two groups of E episodes
+  // (the phases' episodes are checked by Validate(RunOptions)).
+  const int copies = c.run.rollout_envs;
+  if (copies > 1 && c.checkpoint.every_episodes % copies != 0) {
+    return Bad("checkpoint.every_episodes",
+               absl::StrCat("must be a multiple of training.rollout_envs = ", copies,
+                            " (a resume state is written between two groups of ", copies,
+                            " episodes) (got ", c.checkpoint.every_episodes, ")"));
   }
   const baselines::FedMaddpgOptions& m = c.run.maddpg;
   if (m.replay_capacity < m.batch_size) {

@@ -87,7 +87,12 @@
 //     normalize_values: true    ValueNorm of the critic's targets (MAPPO)
 //     actor_max_grad_norm: 0.5  clip |g| of the actor's loss gradient at the GBS, >= 0 (0 = off)
 //     critic_max_grad_norm: 0.5 the same for each critic minibatch, >= 0 (0 = off)
-//                               (these eleven: docs/training.md, "Learning choices")
+//     rollout_envs: 1           E env copies stepped in lockstep (MAPPO's parallel rollouts), each
+//                               with its own chain episode and users: an interval holds E x
+//                               interval samples per UAV; in [1, 64]; every phase's episodes and
+//                               checkpoint.every_episodes must be multiples of E (the episodes
+//                               count over all copies); the central planners run one copy
+//                               (these twelve: docs/training.md, "Learning choices")
 //     kmeans_altitude_m: 100    static K-means hover altitude, > 0 (clipped into C1 by the baseline)
 //   maddpg:                     baselines::FedMaddpgOptions (its sizes num_agents, obs_dim,
 //                               state_dim, num_actions are set by the trainer and not configurable)

@@ -6,6 +6,7 @@
 #include "core/common/fan_out.h"
 #include "core/experiment/evaluation.h"
 #include "core/experiment/resume.h"
+#include "core/experiment/rollout_envs.h"
 #include "core/experiment/strategy.h"
 #include "core/nn/serialize.h"
 
@@ -13,35 +14,32 @@ namespace scfl::experiment {
 
 class EmbeddedRun::Env final : public EnvPort {
  public:
-  Env(const RunOptions& options, const MethodSpec& method, env::SwarmEnv env)
-      : options_(options), method_(method), env_(std::move(env)) {}
+  explicit Env(RolloutEnvs envs) : envs_(std::move(envs)), views_(envs_.copies()) {}
 
   absl::Status Reset(int episode) override {
-    const env::TaskChain& chain = options_.chain;
-    if (absl::Status s = StartEpisode(options_, method_, env::EpisodeSeed(options_.seed, episode),
-                                      chain.phases[chain.PhaseOf(episode)], env_);
-        !s.ok()) {
-      return s;
+    if (absl::Status s = envs_.Reset(episode); !s.ok()) return s;
+    for (int c = 0; c < envs_.copies(); ++c) {
+      const env::SwarmEnv& e = envs_.env(c);
+      views_[c].last = e.last();
+      views_[c].uav_positions = e.uav_positions();
+      views_[c].user_positions = e.users().positions();
     }
-    view_.last = env_.last();
-    view_.uav_positions = env_.uav_positions();
-    view_.user_positions = env_.users().positions();
     return absl::OkStatus();
   }
-  absl::Status Step(int t, const std::vector<int>& actions) override {
-    absl::StatusOr<const env::StepResult*> step = env_.Step(actions);
-    if (!step.ok()) return step.status();
-    view_.last = **step;
-    view_.uav_positions = env_.uav_positions();
+  absl::Status Step(int, const std::vector<int>& actions) override {
+    if (absl::Status s = envs_.Step(actions); !s.ok()) return s;
+    for (int c = 0; c < envs_.copies(); ++c) {
+      views_[c].last = envs_.env(c).last();
+      views_[c].uav_positions = envs_.env(c).uav_positions();
+    }
     return absl::OkStatus();
   }
-  const EnvView& view() const override { return view_; }
+  int copies() const override { return envs_.copies(); }
+  const EnvView& view(int copy) const override { return views_[copy]; }
 
  private:
-  const RunOptions& options_;
-  const MethodSpec& method_;
-  env::SwarmEnv env_;
-  EnvView view_;
+  RolloutEnvs envs_;
+  std::vector<EnvView> views_;
 };
 
 // The agents of this process: objects, never absent on their own (their errors stop the run), so
@@ -56,27 +54,34 @@ class EmbeddedRun::Agents final : public AgentsPort {
         pool_(std::max(0, static_cast<int>(agents_.size()) - 1)) {}
 
   absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step,
-                       Dropouts*) override {
+                       const std::function<absl::Status()>& on_step, Dropouts*) override {
     const int n = static_cast<int>(agents_.size());
-    actions_.assign(n, env::kHoverAction);  // an agent not in `ids` hovers
+    const int copies = env.copies();
+    actions_.assign(copies * n, env::kHoverAction);  // an agent not in `ids` hovers
     for (int k = 0; k < max_steps; ++k, ++t) {
-      const env::StepResult& before = env.view().last;
       for (int i : ids) {
-        obs_ = before.observations.col(i).cast<nn::Scalar>();
-        absl::StatusOr<std::optional<Action>> a = agents_[i].Step(nullptr, false, &obs_, false);
+        obs_.resize(env.view(0).last.observations.rows(), copies);
+        for (int c = 0; c < copies; ++c) {
+          obs_.col(c) = env.view(c).last.observations.col(i).cast<nn::Scalar>();
+        }
+        absl::StatusOr<const std::vector<Action>*> a =
+            agents_[i].StepCopies(nullptr, false, &obs_, false);
         if (!a.ok()) return a.status();
-        actions_[i] = (*a)->action;
+        for (int c = 0; c < copies; ++c) actions_[c * n + i] = (**a)[c].action;
       }
       if (absl::Status s = env.Step(t, actions_); !s.ok()) return s;
-      const env::StepResult& r = env.view().last;
+      const bool done = env.view(0).last.done;
       for (int i : ids) {
-        reward_ = r.rewards.col(i).cast<nn::Scalar>();
-        absl::StatusOr<std::optional<Action>> a = agents_[i].Step(&reward_, r.done, nullptr, false);
+        reward_.resize(env.view(0).last.rewards.rows(), copies);
+        for (int c = 0; c < copies; ++c) {
+          reward_.col(c) = env.view(c).last.rewards.col(i).cast<nn::Scalar>();
+        }
+        absl::StatusOr<const std::vector<Action>*> a =
+            agents_[i].StepCopies(&reward_, done, nullptr, false);
         if (!a.ok()) return a.status();
       }
-      if (absl::Status s = on_step(r); !s.ok()) return s;
-      if (r.done) break;
+      if (absl::Status s = on_step(); !s.ok()) return s;
+      if (done) break;
     }
     return absl::OkStatus();
   }
@@ -181,7 +186,7 @@ class EmbeddedRun::Agents final : public AgentsPort {
   const MethodSpec& method_;
   std::vector<UavAgent> agents_;
   FanOut pool_;
-  nn::Vector reward_, obs_;   // column scratch
+  nn::Matrix reward_, obs_;   // a UAV's rewards / observations of every copy (scratch)
   std::vector<int> actions_;  // a step's actions
 };
 
@@ -230,10 +235,10 @@ const GbsServer* EmbeddedRun::server() const {
 absl::StatusOr<std::unique_ptr<EmbeddedRun>> EmbeddedRun::Create(const RunOptions& options,
                                                                  const MethodSpec& method) {
   if (absl::Status s = Validate(options); !s.ok()) return s;
-  absl::StatusOr<env::SwarmEnv> env = env::SwarmEnv::Create(options.env);
-  if (!env.ok()) return env.status();
   std::unique_ptr<EmbeddedRun> run(new EmbeddedRun(options, method));
-  run->env_ = std::make_unique<Env>(run->options_, run->method_, std::move(*env));
+  absl::StatusOr<RolloutEnvs> envs = RolloutEnvs::Create(run->options_, run->method_);
+  if (!envs.ok()) return envs.status();
+  run->env_ = std::make_unique<Env>(*std::move(envs));
   run->ports_.env = run->env_.get();
   if (UsesAgents(method)) {
     absl::StatusOr<GbsServer> server = GbsServer::Create(ServerOptionsOf(options), method);

@@ -82,13 +82,13 @@ struct CriticFit {
   int steps = 0;
 };
 
-// An interval's states: state_dim x (T + 1), T >= 1, finite and bounded.
-absl::Status CheckIntervalStates(const nn::Matrix& states, int state_dim) {
-  if (states.rows() != state_dim || states.cols() < 2) {
+// An interval's states: state_dim x E (T + 1) for E copies, T >= 1, finite and bounded.
+absl::Status CheckIntervalStates(const nn::Matrix& states, int state_dim, int copies) {
+  if (states.rows() != state_dim || states.cols() < 2 * copies || states.cols() % copies != 0) {
     return Invalid(absl::StrFormat(
-        "GbsServer::ComputeAdvantages: states is %d x %d, expected state_dim x (T + 1) = %d x "
-        "(>= 2)",
-        states.rows(), states.cols(), state_dim));
+        "GbsServer::ComputeAdvantages: states is %d x %d, expected state_dim x E (T + 1) = %d x "
+        "%d (T + 1) with T >= 1",
+        states.rows(), states.cols(), state_dim, copies));
   }
   return CheckFiniteAndBounded(
       states, kMaxMagnitude, [] { return "GbsServer::ComputeAdvantages: states has a NaN/Inf"; },
@@ -164,6 +164,7 @@ absl::Status Validate(const GbsServerOptions& o) {
     return Invalid("GbsServerOptions.actor_max_grad_norm: must be finite and >= 0");
   if (!(o.critic_max_grad_norm >= 0) || !std::isfinite(o.critic_max_grad_norm))
     return Invalid("GbsServerOptions.critic_max_grad_norm: must be finite and >= 0");
+  if (o.rollout_envs < 1) return Invalid("GbsServerOptions.rollout_envs: must be >= 1");
   return absl::OkStatus();
 }
 
@@ -295,7 +296,10 @@ nn::Matrix GbsServer::CriticInput(const nn::Matrix& states, int agent) const {
 absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     const nn::Matrix& states, const std::vector<nn::Matrix>& rewards, bool done) {
   const int n = options_.num_agents;
-  if (absl::Status s = CheckIntervalStates(states, options_.state_dim); !s.ok()) return s;
+  if (absl::Status s = CheckIntervalStates(states, options_.state_dim, options_.rollout_envs);
+      !s.ok()) {
+    return s;
+  }
   if (static_cast<int>(rewards.size()) != n) {
     return Invalid(absl::StrFormat(
         "GbsServer::ComputeAdvantages: rewards has %d agents, expected %d", rewards.size(), n));
@@ -310,8 +314,10 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     bool done) {
   const int n = options_.num_agents;
   const int k_count = options_.num_objectives;
-  if (absl::Status s = CheckIntervalStates(states, options_.state_dim); !s.ok()) return s;
-  const int t_count = static_cast<int>(states.cols()) - 1;
+  const int copies = options_.rollout_envs;
+  if (absl::Status s = CheckIntervalStates(states, options_.state_dim, copies); !s.ok()) return s;
+  const int t_count = static_cast<int>(states.cols()) / copies - 1;  // steps per copy
+  const int rows = copies * t_count;                                 // an agent's samples
   if (ids.empty()) return Invalid("GbsServer::ComputeAdvantages: ids is empty");
   for (size_t j = 0; j < ids.size(); ++j) {
     if (ids[j] < 0 || ids[j] >= n || (j > 0 && ids[j] <= ids[j - 1])) {
@@ -328,10 +334,10 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   const int present = static_cast<int>(ids.size());
   for (int j = 0; j < present; ++j) {
     const int i = ids[j];
-    if (rewards[j].rows() != t_count || rewards[j].cols() != k_count) {
+    if (rewards[j].rows() != rows || rewards[j].cols() != k_count) {
       return Invalid(absl::StrFormat(
-          "GbsServer::ComputeAdvantages: rewards[%d] is %d x %d, expected T x K = %d x %d", i,
-          rewards[j].rows(), rewards[j].cols(), t_count, k_count));
+          "GbsServer::ComputeAdvantages: rewards[%d] is %d x %d, expected E T x K = %d x %d", i,
+          rewards[j].rows(), rewards[j].cols(), rows, k_count));
     }
     if (absl::Status s = CheckFiniteAndBounded(
             rewards[j], kMaxMagnitude,
@@ -344,9 +350,9 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
     }
   }
 
-  // Values of V_phi before the fit, GAE per agent, and the regression targets.
-  const int samples = present * t_count;
-  nn::Matrix inputs(options_.state_dim + n, samples);  // the present agents' T samples each
+  // Values of V_phi before the fit, GAE per agent and copy, and the regression targets.
+  const int samples = present * rows;
+  nn::Matrix inputs(options_.state_dim + n, samples);  // the present agents' E T samples each
   nn::Matrix targets(k_count, samples);
   nn::Matrix values_before(k_count, samples);  // V_phi(s_t) before the fit, for explained variance
   std::vector<bool> dones(t_count, false);
@@ -360,20 +366,41 @@ absl::StatusOr<AdvantageSummary> GbsServer::ComputeAdvantages(
   rl::GaeOptions gae_options{.gamma = options_.gamma, .lambda = options_.gae_lambda};
   AdvantageSummary out;
   out.advantages.reserve(present);
+  nn::Matrix copy_rewards;  // copy c's T x K rewards (with copies)
   for (int j = 0; j < present; ++j) {
     const nn::Matrix x = CriticInput(states, ids[j]);
-    nn::Matrix values = critic_.Forward(x).transpose();  // (T + 1) x K
+    nn::Matrix values = critic_.Forward(x).transpose();  // E (T + 1) x K
     if (value_norm) {
       values = (values.array().rowwise() * value_sigma.transpose().cast<nn::Scalar>().array())
                    .rowwise() +
                value_mu.transpose().cast<nn::Scalar>().array();
     }
-    absl::StatusOr<rl::GaeResult> gae = rl::VectorGae(rewards[j], values, dones, gae_options);
-    if (!gae.ok()) return gae.status();
-    out.advantages.push_back(std::move(gae->advantages));
-    inputs.middleCols(j * t_count, t_count) = x.leftCols(t_count);
-    targets.middleCols(j * t_count, t_count) = gae->returns.transpose();
-    values_before.middleCols(j * t_count, t_count) = values.topRows(t_count).transpose();
+    nn::Matrix advantages(rows, k_count);
+    for (int c = 0; c < copies; ++c) {
+      // Copy c's steps are rows c, c + E, ... of the agent's rewards (one copy: all of them).
+      const nn::Matrix* r = &rewards[j];
+      if (copies > 1) {
+        copy_rewards.resize(t_count, k_count);
+        for (int t = 0; t < t_count; ++t) copy_rewards.row(t) = rewards[j].row(t * copies + c);
+        r = &copy_rewards;
+      }
+      const int first = c * (t_count + 1);  // copy c's first column of states / row of values
+      absl::StatusOr<rl::GaeResult> gae =
+          rl::VectorGae(*r, values.middleRows(first, t_count + 1), dones, gae_options);
+      if (!gae.ok()) return gae.status();
+      if (copies > 1) {
+        for (int t = 0; t < t_count; ++t) {
+          advantages.row(t * copies + c) = gae->advantages.row(t);
+        }
+      } else {
+        advantages = std::move(gae->advantages);
+      }
+      const int col = j * rows + c * t_count;
+      inputs.middleCols(col, t_count) = x.middleCols(first, t_count);
+      targets.middleCols(col, t_count) = gae->returns.transpose();
+      values_before.middleCols(col, t_count) = values.middleRows(first, t_count).transpose();
+    }
+    out.advantages.push_back(std::move(advantages));
   }
   out.explained_variance = ExplainedVariance(targets, values_before);
   // ValueNorm: the targets' statistics take this interval's returns, and the critic regresses the

@@ -77,6 +77,8 @@ struct GbsServerOptions {
   bool normalize_values = true;
   double actor_max_grad_norm = 0.5;   // clip |g| of the actor's loss gradient before Adam; 0 = off
   double critic_max_grad_norm = 0.5;  // the same for every critic minibatch gradient; 0 = off
+  // training.rollout_envs: E env copies per interval (ComputeAdvantages takes E trajectories).
+  int rollout_envs = 1;
 };
 
 // Returns OK or InvalidArgument naming the first bad field.
@@ -197,8 +199,13 @@ class GbsServer {
   // ended at the last step (no bootstrap). Values come from V_phi before the fit; the critic then
   // takes critic_epochs x ceil(N T / critic_minibatch) Adam steps on the value loss towards the
   // GAE returns (gamma, gae_lambda). Starts a new anchor-extraction interval.
-  // Errors (InvalidArgument): states with the wrong rows, fewer than 2 columns or a NaN/Inf;
-  // rewards not N entries, an entry not T x K or with a NaN/Inf.
+  // With rollout_envs = E > 1 the interval is E trajectories of T steps (the env copies, in
+  // lockstep): states is state_dim x E (T + 1), copy c's s(0..T) in columns c (T + 1) ..; every
+  // rewards entry (and every advantages entry returned) is E T x K in the agent's storage order,
+  // step t of copy c in row t E + c; GAE runs per copy, and the critic fits on the N E T samples
+  // (agent-, then copy-, then step-major).
+  // Errors (InvalidArgument): states with the wrong rows, fewer than 2 columns (2 E with copies) or
+  // a NaN/Inf; rewards not N entries, an entry not T x K (E T x K) or with a NaN/Inf.
   absl::StatusOr<AdvantageSummary> ComputeAdvantages(const nn::Matrix& states,
                                                      const std::vector<nn::Matrix>& rewards,
                                                      bool done);

@@ -33,70 +33,90 @@ class Loop {
 
   absl::Status Run() {
     const env::TaskChain& chain = o_.chain;
-    for (int e = first_episode_; e < chain.total_episodes(); ++e) {  // l. 1-2: every task, every episode
+    const int copies = ports_.env->copies();
+    // l. 1-2: every task, every episode; with E env copies the episodes of a group of E run
+    // together (copy c on the group's episode e + c), their rows written in episode order.
+    for (int e = first_episode_; e < chain.total_episodes(); e += copies) {
       const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e)];
-      EpisodeRow row;
-      row.method = method_.name;
-      row.seed = o_.seed;
-      row.phase = phase.name;
-      row.episode = e;
-      row.episode_in_phase = chain.EpisodeInPhase(e);
-      row.num_users = phase.users.num_users;
-      const bool last_of_phase = row.episode_in_phase == phase.episodes - 1;
+      rows_.assign(copies, EpisodeRow{});
+      for (int c = 0; c < copies; ++c) {
+        EpisodeRow& row = rows_[c];
+        row.method = method_.name;
+        row.seed = o_.seed;
+        row.phase = phase.name;
+        row.episode = e + c;
+        row.episode_in_phase = chain.EpisodeInPhase(e + c);
+        row.num_users = phase.users.num_users;
+      }
+      const bool last_of_phase = rows_.back().episode_in_phase == phase.episodes - 1;
       if (absl::Status s = ports_.env->Reset(e); !s.ok()) return Context(s, "env reset");
-      absl::Status s = ports_.planner != nullptr ? CentralEpisode(last_of_phase, &row)
-                                                 : MappoEpisode(last_of_phase, &row);
+      absl::Status s = ports_.planner != nullptr ? CentralEpisode(last_of_phase, &rows_[0])
+                                                 : MappoEpisode(last_of_phase);
       if (!s.ok()) return s;
-      FinishEpisode(steps_in_episode_, &row);
-      if (hooks_.on_episode) {
-        if (absl::Status h = hooks_.on_episode(row); !h.ok()) return h;
+      for (EpisodeRow& row : rows_) {
+        FinishEpisode(steps_in_episode_, &row);
+        if (hooks_.on_episode) {
+          if (absl::Status h = hooks_.on_episode(row); !h.ok()) return h;
+        }
       }
     }
     return absl::OkStatus();
   }
 
  private:
-  // Takes env step t and adds it to the row.
+  // Takes env step t and adds it to the row (the planners: one env copy).
   absl::Status Step(int t, const std::vector<int>& actions, EpisodeRow* row) {
     if (absl::Status s = ports_.env->Step(t, actions); !s.ok()) return Context(s, "env step");
-    AddStep(ports_.env->view().last, row);
+    AddStep(ports_.env->view(0).last, row);
     ++steps_done_;
     ++steps_in_episode_;
     if (hooks_.on_step) hooks_.on_step(row->episode, t);
     return absl::OkStatus();
   }
 
-  absl::Status MappoEpisode(bool last_of_phase, EpisodeRow* row) {
+  // The group's episodes (rows_), every interval federated over all E copies' samples; its rounds
+  // are counted in the group's first row.
+  absl::Status MappoEpisode(bool last_of_phase) {
     AgentsPort& agents = *ports_.agents;
+    EnvPort& env = *ports_.env;
     const int horizon = o_.env.horizon;
+    const int copies = env.copies();
+    const int span = o_.interval + 1;  // a copy's columns in states_
     steps_in_episode_ = 0;
-    episode_ = row->episode;
+    episode_ = rows_[0].episode;
     int t = 0;
     while (t < horizon) {
       if (absl::Status s = Rejoin(); !s.ok()) return s;
       const int max_steps = std::min(o_.interval, horizon - t);
-      // The interval's global states s(t0) .. s(t) as columns: its first state, then every
-      // step's (held across intervals, so a step allocates nothing).
-      const Eigen::VectorXd& first = ports_.env->view().last.state;
-      if (states_.rows() != first.size() || states_.cols() != o_.interval + 1) {
-        states_.resize(first.size(), o_.interval + 1);
+      // The interval's global states s(t0) .. s(t) of every copy as columns, copy c's from column
+      // c (interval + 1): its first state, then every step's (held across intervals, so a step
+      // allocates nothing).
+      const int state_dim = static_cast<int>(env.view(0).last.state.size());
+      if (states_.rows() != state_dim || states_.cols() != copies * span) {
+        states_.resize(state_dim, copies * span);
       }
-      states_.col(0) = first.cast<nn::Scalar>();
+      for (int c = 0; c < copies; ++c) {
+        states_.col(c * span) = env.view(c).last.state.cast<nn::Scalar>();
+      }
       int taken = 0;
       bool done = false;
       // l. 3-7: up to `interval` steps of decentralised sampling, every UAV storing its
       // transitions locally (an absent UAV hovers).
       Dropouts dropped;
       if (absl::Status s = agents.Rollout(
-              *ports_.env, t, max_steps, roster_.present_ids(),
-              [&](const env::StepResult& r) -> absl::Status {
+              env, t, max_steps, roster_.present_ids(),
+              [&]() -> absl::Status {
                 if (taken == max_steps) return absl::InternalError("rollout: too many steps");
-                AddStep(r, row);
-                states_.col(++taken) = r.state.cast<nn::Scalar>();
-                done = r.done;
-                if (hooks_.on_step) hooks_.on_step(row->episode, t);
+                ++taken;
+                for (int c = 0; c < copies; ++c) {
+                  const env::StepResult& r = env.view(c).last;
+                  AddStep(r, &rows_[c]);
+                  states_.col(c * span + taken) = r.state.cast<nn::Scalar>();
+                  done = r.done;
+                  if (hooks_.on_step) hooks_.on_step(rows_[c].episode, t);
+                }
                 ++t;
-                ++steps_done_;
+                steps_done_ += copies;
                 ++steps_in_episode_;
                 return absl::OkStatus();
               },
@@ -108,15 +128,20 @@ class Loop {
       if (taken == 0) return absl::InternalError("rollout: no step taken");
       // l. 8-25: the federation of the interval (the task's end after its last interval).
       const bool episode_end = done || t == horizon;
-      if (absl::Status s =
-              Federate(states_.leftCols(taken + 1), episode_end && last_of_phase, row);
-          !s.ok()) {
-        return s;
+      if (copies == 1) {
+        interval_states_ = states_.leftCols(taken + 1);  // no allocation while T repeats
+      } else {
+        interval_states_.resize(state_dim, copies * (taken + 1));
+        for (int c = 0; c < copies; ++c) {
+          interval_states_.middleCols(c * (taken + 1), taken + 1) =
+              states_.middleCols(c * span, taken + 1);
+        }
       }
+      if (absl::Status s = Federate(episode_end && last_of_phase, &rows_[0]); !s.ok()) return s;
       if (done) return absl::OkStatus();
     }
     return absl::FailedPreconditionError(
-        absl::StrCat("env: episode ", row->episode, " did not end within the horizon ", horizon));
+        absl::StrCat("env: episode ", rows_[0].episode, " did not end within the horizon ", horizon));
   }
 
   // Quorum and rejoin: the agents a call lost drop out (absent for the rest of the interval); the
@@ -158,8 +183,8 @@ class Loop {
     return absl::OkStatus();
   }
 
-  absl::Status Federate(const Eigen::Ref<const nn::Matrix>& interval_states, bool end_task,
-                        EpisodeRow* row) {
+  // The interval in interval_states_ (state_dim x E (T + 1)); `row` is the group's first.
+  absl::Status Federate(bool end_task, EpisodeRow* row) {
     AgentsPort& agents = *ports_.agents;
     ServerPort& server = *ports_.server;
     Dropouts dropped;
@@ -177,7 +202,6 @@ class Loop {
     if (absl::Status s = Absorb("normalise rewards", dropped); !s.ok()) return s;
     // l. 10-12: the critic's fit and the vector GAE on the interval's global states. Episode ends
     // are time limits: bootstrap from the final state (done = false).
-    interval_states_ = interval_states;  // no allocation while the interval length repeats
     absl::StatusOr<AdvantageSummary> adv =
         server.ComputeAdvantages(interval_states_, *rewards, false);
     if (!adv.ok()) return Context(adv.status(), "advantages");
@@ -250,7 +274,7 @@ class Loop {
     PlannerPort& planner = *ports_.planner;
     const int horizon = o_.env.horizon;
     steps_in_episode_ = 0;
-    const EnvView& view = ports_.env->view();
+    const EnvView& view = ports_.env->view(0);
     for (int t = 0; t < horizon; ++t) {
       baselines::SwarmView sv{.episode = row->episode,
                               .t = t,
@@ -303,7 +327,8 @@ class Loop {
   int steps_in_episode_ = 0;
   int episode_ = 0;             // the running chain episode
   Roster roster_;               // the agents present (quorum and rejoin)
-  nn::Matrix states_;           // state_dim x (interval + 1): the running interval's states
+  std::vector<EpisodeRow> rows_;  // the running group's rows, one per env copy
+  nn::Matrix states_;           // state_dim x E (interval + 1): the running interval's states
   nn::Matrix interval_states_;  // the federated interval's states, as the server takes them
 };
 
@@ -318,6 +343,14 @@ absl::Status RunLoop(const RunOptions& options, const MethodSpec& method, const 
         " steps done) is outside the chain of ", options.chain.total_episodes(), " episodes"));
   }
   if (ports.env == nullptr) return absl::InvalidArgumentError("RunLoop: no env port");
+  const int copies = ports.env->copies();
+  if (copies < 1 || start.first_episode % copies != 0 ||
+      (ports.planner != nullptr && copies != 1)) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "RunLoop: start at episode ", start.first_episode, " with ", copies,
+        " env copies (a group of training.rollout_envs episodes starts at a multiple of it; a "
+        "planner steps one copy)"));
+  }
   const bool central = ports.planner != nullptr;
   if (central == (ports.agents != nullptr || ports.server != nullptr) ||
       (!central && (ports.agents == nullptr || ports.server == nullptr))) {

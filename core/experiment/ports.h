@@ -30,22 +30,28 @@
 
 namespace scfl::experiment {
 
-// The env as the loop sees it: after Reset or Step, `view()` holds the swarm.
+// One env copy as the loop sees it: after Reset or Step, `view(c)` holds copy c's swarm.
 struct EnvView {
   env::StepResult last;        // after Reset: observations and state (rewards empty, kpis zero)
   Eigen::MatrixXd uav_positions;    // 3 x N
   Eigen::MatrixXd user_positions;   // 2 x M, valid after Reset
 };
 
+// The env: E = copies() env copies in lockstep (core/experiment/rollout_envs.h: RolloutCopies,
+// training.rollout_envs for the G-MAPPO methods, 1 for the planners).
 class EnvPort {
  public:
   virtual ~EnvPort() = default;
-  // Starts chain episode `episode` (StartEpisode: its users from EpisodeSeed, the static_kmeans
-  // placement).
+  // Starts the group of chain episodes episode .. episode + E - 1, copy c on episode + c
+  // (StartEpisode: its users from EpisodeSeed, the static_kmeans placement); `episode` is a
+  // multiple of E.
   virtual absl::Status Reset(int episode) = 0;
-  // Takes step t of the episode with one action per UAV (in UAV order).
+  // Takes step t of the episodes with one action per UAV and copy (copy c's N actions, in UAV
+  // order, at [c N, (c + 1) N)).
   virtual absl::Status Step(int t, const std::vector<int>& actions) = 0;
-  virtual const EnvView& view() const = 0;
+  virtual int copies() const = 0;
+  // Copy c's swarm, c in [0, copies()).
+  virtual const EnvView& view(int copy) const = 0;
 };
 
 // What an agent (re)joining the run starts from (ServerPort::Join, AgentsPort::Rejoin): the current
@@ -68,26 +74,29 @@ class AgentsPort {
  public:
   virtual ~AgentsPort() = default;
   // l. 3-7 for up to `max_steps` steps from step t: every agent of `ids` samples a_i(t) on its
-  // o_i(t), the env steps once all their actions are in (the UAVs of the agents not in `ids`, or
-  // dropped during the rollout, take the hover action env::kHoverAction), every agent stores its
-  // transition with r_i(t); stops early at the episode end. `on_step` gets each step's result, in
-  // order; afterwards env.view() is the last step's. The embedded binding steps `env` itself; the
-  // gRPC binding's learners step the env service directly (one hop per step, in parallel) and its
-  // env port then reads the steps back (EnvService.GetSteps). An agent that dropped during the
-  // rollout is in *dropped (the steps are taken without it).
+  // o_i(t) in every env copy (one batched forward for the E copies), the env steps once all their
+  // actions are in (the UAVs of the agents not in `ids`, or dropped during the rollout, take the
+  // hover action env::kHoverAction in every copy), every agent stores its E transitions with
+  // r_i(t) (copy order); stops early at the episode end. `on_step` is called after each step, in
+  // order, with env.view(c) holding copy c's result; afterwards env.view(c) is the last step's.
+  // The embedded binding steps `env` itself; the gRPC binding's learners step the env service
+  // directly (one hop per step for all E copies, in parallel) and its env port then reads the
+  // steps back (EnvService.GetSteps). An agent that dropped during the rollout is in *dropped
+  // (the steps are taken without it).
   virtual absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
-                               const std::function<absl::Status(const env::StepResult&)>& on_step,
+                               const std::function<absl::Status()>& on_step,
                                Dropouts* dropped) = 0;
   // The agents' interval statistics (GDPO's, eq. 17, and the observations' moments).
   virtual absl::StatusOr<PerAgent<IntervalStats>> RewardStats(const std::vector<int>& ids,
                                                               Dropouts* dropped) = 0;
-  // Every agent's interval rewards z-scored with the global statistics, T x K each; with
+  // Every agent's interval rewards z-scored with the global statistics, E T x K each (step t of
+  // copy c in row t E + c); with
   // observation normalisation every agent also takes the merged observation statistics for its
   // next interval.
   virtual absl::StatusOr<PerAgent<nn::Matrix>> Normalise(const std::vector<int>& ids,
                                                          const IntervalStats& global,
                                                          Dropouts* dropped) = 0;
-  // Hands agent advantages.ids[j] its advantages (T x K) and the round hyperparameters; returns
+  // Hands agent advantages.ids[j] its advantages (E T x K) and the round hyperparameters; returns
   // num_batches (the same for every agent that answered).
   virtual absl::StatusOr<int> SetAdvantages(const PerAgent<nn::Matrix>& advantages,
                                             const rl::RoundSchedule& schedule, int minibatch,

@@ -70,6 +70,21 @@ absl::Status Validate(const RunOptions& o) {
   if (!(o.critic_max_grad_norm >= 0) || !std::isfinite(o.critic_max_grad_norm)) {
     return absl::InvalidArgumentError("training.critic_max_grad_norm: must be finite and >= 0");
   }
+  if (o.rollout_envs < 1 || o.rollout_envs > kMaxRolloutEnvs) {
+    return absl::InvalidArgumentError(absl::StrCat("training.rollout_envs: must be in [1, ",
+                                                   kMaxRolloutEnvs, "] (got ", o.rollout_envs,
+                                                   ")"));
+  }
+  if (o.rollout_envs > 1) {
+    for (size_t p = 0; p < o.chain.phases.size(); ++p) {
+      if (o.chain.phases[p].episodes % o.rollout_envs != 0) {
+        return absl::InvalidArgumentError(absl::StrCat(
+            "chain.", p, ".episodes: ", o.chain.phases[p].episodes,
+            " is not a multiple of training.rollout_envs = ", o.rollout_envs,
+            " (the copies run a phase's episodes E at a time)"));
+      }
+    }
+  }
   return absl::OkStatus();
 }
 
@@ -108,6 +123,7 @@ GbsServerOptions ServerOptionsOf(const RunOptions& o) {
   so.normalize_values = o.normalize_values;
   so.actor_max_grad_norm = o.actor_max_grad_norm;
   so.critic_max_grad_norm = o.critic_max_grad_norm;
+  so.rollout_envs = o.rollout_envs;
   so.seed = o.seed;
   so.max_tasks = static_cast<int>(o.chain.phases.size());
   return so;

@@ -52,12 +52,20 @@ struct RunOptions {
   bool normalize_values = GbsServerOptions{}.normalize_values;
   double actor_max_grad_norm = GbsServerOptions{}.actor_max_grad_norm;    // >= 0
   double critic_max_grad_norm = GbsServerOptions{}.critic_max_grad_norm;  // >= 0
+  // training.rollout_envs: E env copies stepped in lockstep (MAPPO's parallel rollouts; SPEC 8),
+  // each running its own chain episode with its own users, so that an interval holds E x interval
+  // samples per UAV. The chain's episodes count over all copies (every phase's episodes and
+  // checkpoint.every_episodes are multiples of E); the central planners run one copy
+  // (RolloutCopies). 1 = one env, the first build.
+  int rollout_envs = 1;                     // in [1, kMaxRolloutEnvs]
   double kmeans_altitude_m = 100.0;         // static K-means hover altitude (SPEC 8)
   baselines::FedMaddpgOptions maddpg;           // Fed-MADDPG; its sizes are set by the trainer
   // federation.quorum: the fewest present agents an interval's calls go on with (the loop, quorum
   // and rejoin); 0 = every agent (env.num_uavs: what the config resolves a missing key to).
   int quorum = 0;
 };
+
+inline constexpr int kMaxRolloutEnvs = 64;
 
 // The quorum in effect: options.quorum, or env.num_uavs when it is 0.
 int QuorumOf(const RunOptions& options);

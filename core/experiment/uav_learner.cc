@@ -87,14 +87,35 @@ absl::StatusOr<Action> UavLearner::Act(const Eigen::Ref<const nn::Vector>& obs, 
                                                       obs.size(), options_.obs_dim));
   }
   if (!nn::AllFinite(obs)) return absl::InvalidArgumentError("UavLearner::Act: obs has a NaN/Inf");
-  // Through the learner's act_* buffers: nothing is allocated per step.
   act_.obs = obs;
-  const nn::Matrix& logits = actor_.Forward(act_.obs, &act_.cache);
   Action a;
-  a.action = greedy ? nn::Greedy(logits.col(0)) : nn::Sample(logits.col(0), rng, &act_.p);
-  nn::LogSoftmax(logits, &act_.log_p, &act_.scratch);
-  a.log_prob = act_.log_p(a.action, 0);
+  ActOnBuffer(greedy, rng, &a);
   return a;
+}
+
+absl::Status UavLearner::ActBatch(const Eigen::Ref<const nn::Matrix>& obs, bool greedy, Rng& rng,
+                                  std::vector<Action>* actions) const {
+  if (obs.rows() != options_.obs_dim || obs.cols() < 1) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("UavLearner::Act: obs is %d x %d, not %d x (>= 1)", obs.rows(),
+                        obs.cols(), options_.obs_dim));
+  }
+  if (!nn::AllFinite(obs)) return absl::InvalidArgumentError("UavLearner::Act: obs has a NaN/Inf");
+  act_.obs = obs;
+  actions->resize(obs.cols());
+  ActOnBuffer(greedy, rng, actions->data());
+  return absl::OkStatus();
+}
+
+void UavLearner::ActOnBuffer(bool greedy, Rng& rng, Action* out) const {
+  // Through the learner's act_* buffers: nothing is allocated per step.
+  const nn::Matrix& logits = actor_.Forward(act_.obs, &act_.cache);
+  nn::LogSoftmax(logits, &act_.log_p, &act_.scratch);
+  for (Eigen::Index c = 0; c < logits.cols(); ++c) {
+    Action& a = out[c];
+    a.action = greedy ? nn::Greedy(logits.col(c)) : nn::Sample(logits.col(c), rng, &act_.p);
+    a.log_prob = act_.log_p(a.action, c);
+  }
 }
 
 absl::Status UavLearner::Store(const Eigen::Ref<const nn::Vector>& obs, int action,

@@ -95,6 +95,11 @@ class UavLearner {
   // draw) or, when greedy, its argmax (no draw), with its log-probability.
   // Errors: obs.size() != obs_dim or a NaN/Inf entry.
   absl::StatusOr<Action> Act(const Eigen::Ref<const nn::Vector>& obs, bool greedy, Rng& rng) const;
+  // The same for the C observations in the columns of `obs` (obs_dim x C, the env copies of
+  // training.rollout_envs) through one batched forward: actions[c] for column c, drawn in column
+  // order. One column gives Act's result bit for bit. Errors: as Act (nothing drawn then).
+  absl::Status ActBatch(const Eigen::Ref<const nn::Matrix>& obs, bool greedy, Rng& rng,
+                        std::vector<Action>* actions) const;
 
   // Stores one transition of the current interval (paper Algorithm 1, "store transition locally").
   // Errors: obs or reward of the wrong size, action outside [0, num_actions), a NaN/Inf value.
@@ -145,6 +150,8 @@ class UavLearner {
 
  private:
   UavLearner(int id, const UavLearnerOptions& options, const MethodSpec& method, nn::Mlp actor);
+  // Act's forward and draws on the observations in act_.obs, one action per column into out[c].
+  void ActOnBuffer(bool greedy, Rng& rng, Action* out) const;
 
   int id_;
   UavLearnerOptions options_;

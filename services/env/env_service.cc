@@ -29,8 +29,9 @@ void EnvService::DropPending(const absl::Status& status) {
 }
 
 bool EnvService::Complete(const PendingStep& p) const {
-  for (size_t i = 0; i < p.actions.size(); ++i) {
-    if (p.actions[i] < 0 && !absent_[i]) return false;
+  const size_t n = absent_.size();
+  for (size_t j = 0; j < p.actions.size(); ++j) {
+    if (p.actions[j] < 0 && !absent_[j % n]) return false;  // UAV j % n of copy j / n
   }
   return true;
 }
@@ -58,9 +59,13 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
   if (!config.ok()) {
     return absl::InvalidArgumentError(absl::StrCat("config: ", config.status().message()));
   }
-  absl::StatusOr<env::SwarmEnv> env = env::SwarmEnv::Create(config->run.env);
-  if (!env.ok()) {
-    return absl::InvalidArgumentError(absl::StrCat("config: env: ", env.status().message()));
+  absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config->method);
+  if (!method.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("config: run.method: ", method.status().message()));
+  }
+  absl::StatusOr<experiment::RolloutEnvs> envs = experiment::RolloutEnvs::Create(config->run, *method);
+  if (!envs.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("config: env: ", envs.status().message()));
   }
 
   absl::MutexLock lock(&mu_);
@@ -69,18 +74,19 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
         "Step t=", pending_->t, ": dropped, the env was reconfigured while it waited")));
   }
   config_ = std::move(*config);
-  env_.emplace(std::move(*env));
+  envs_.emplace(std::move(*envs));
   reset_ = false;
   episode_ = -1;
-  row_ = experiment::EpisodeRow{};
+  rows_.clear();
   absent_.assign(config_->run.env.num_uavs, false);
+  const env::SwarmEnv& env0 = envs_->env(0);
 
   const env::SwarmConfig& sc = config_->run.env;
   const env::TaskChain& chain = config_->run.chain;
   response->Clear();
   response->set_num_uavs(sc.num_uavs);
-  response->set_obs_dim(env_->obs_dim());
-  response->set_state_dim(env_->state_dim());
+  response->set_obs_dim(env0.obs_dim());
+  response->set_state_dim(env0.state_dim());
   response->set_num_actions(env::kNumActions);
   response->set_num_objectives(env::kNumObjectives);
   response->set_horizon(sc.horizon);
@@ -92,6 +98,7 @@ absl::Status EnvService::Configure(const pb::ConfigureEnvRequest& request,
     p->set_num_users(phase.users.num_users);
     p->set_environment(phase.environment);
   }
+  response->set_rollout_envs(envs_->copies());
   return absl::OkStatus();
 }
 
@@ -100,21 +107,19 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   if (!config_) return absl::FailedPreconditionError("Reset: not configured (call Configure first)");
   const env::TaskChain& chain = config_->run.chain;
   const int e = request.episode();
+  const int copies = envs_->copies();
   if (e < 0 || e >= chain.total_episodes()) {
     return absl::InvalidArgumentError(absl::StrCat("episode: ", e, " not in [0, ",
                                                    chain.total_episodes(), ")"));
   }
-  const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e)];
-  // As every mode starts an episode: the users from EpisodeSeed(run seed, episode).
-  // StartEpisode also places static_kmeans at its centroids (SPEC 8).
-  absl::StatusOr<experiment::MethodSpec> method = experiment::FindMethod(config_->method);
-  if (!method.ok()) return method.status();
-  if (absl::Status s = experiment::StartEpisode(config_->run, *method,
-                                                env::EpisodeSeed(config_->run.seed, e), phase,
-                                                *env_);
-      !s.ok()) {
-    return s;
+  if (e % copies != 0) {
+    return absl::InvalidArgumentError(absl::StrCat(
+        "episode: ", e, " does not start a group of ", copies,
+        " episodes (training.rollout_envs = ", copies, ": a multiple of it)"));
   }
+  // As every mode starts an episode: the users from EpisodeSeed(run seed, episode), static_kmeans
+  // at its centroids (SPEC 8); copy c on episode e + c.
+  if (absl::Status s = envs_->Reset(e); !s.ok()) return s;
   if (pending_ != nullptr) {
     DropPending(absl::AbortedError(absl::StrCat(
         "Step t=", pending_->t, ": dropped, the env was reset while it waited")));
@@ -122,55 +127,63 @@ absl::Status EnvService::Reset(const pb::ResetRequest& request, pb::ResetRespons
   reset_ = true;
   episode_ = e;
   steps_.clear();
-  row_ = experiment::EpisodeRow{};
-  row_.method = config_->method;
-  row_.seed = config_->run.seed;
-  row_.phase = phase.name;
-  row_.episode = e;
-  row_.episode_in_phase = chain.EpisodeInPhase(e);
-  row_.num_users = phase.users.num_users;
-
+  rows_.assign(copies, experiment::EpisodeRow{});
   response->Clear();
-  response->set_episode(e);
-  response->set_phase(phase.name);
-  response->set_episode_in_phase(row_.episode_in_phase);
-  response->set_num_users(phase.users.num_users);
-  const env::StepResult& last = env_->last();
-  ToProto(last.observations, response->mutable_observations());
-  ToProto(last.state, response->mutable_state());
-  ToProto(Eigen::MatrixXd(env_->uav_positions()), response->mutable_uav_positions());
-  const Eigen::Matrix2Xd& users = env_->users().positions();
-  Eigen::MatrixXd user_xyz = Eigen::MatrixXd::Zero(3, users.cols());
-  user_xyz.topRows(2) = users;
-  ToProto(user_xyz, response->mutable_user_positions());
-  response->set_last_of_phase(row_.episode_in_phase == phase.episodes - 1);
+  for (int c = 0; c < copies; ++c) {
+    const env::PhaseSpec& phase = chain.phases[chain.PhaseOf(e + c)];
+    experiment::EpisodeRow& row = rows_[c];
+    row.method = config_->method;
+    row.seed = config_->run.seed;
+    row.phase = phase.name;
+    row.episode = e + c;
+    row.episode_in_phase = chain.EpisodeInPhase(e + c);
+    row.num_users = phase.users.num_users;
+
+    pb::ResetResponse* out = c == 0 ? response : response->add_other_copies();
+    out->set_episode(e + c);
+    out->set_phase(phase.name);
+    out->set_episode_in_phase(row.episode_in_phase);
+    out->set_num_users(phase.users.num_users);
+    const env::SwarmEnv& env = envs_->env(c);
+    const env::StepResult& last = env.last();
+    ToProto(last.observations, out->mutable_observations());
+    ToProto(last.state, out->mutable_state());
+    ToProto(Eigen::MatrixXd(env.uav_positions()), out->mutable_uav_positions());
+    const Eigen::Matrix2Xd& users = env.users().positions();
+    Eigen::MatrixXd user_xyz = Eigen::MatrixXd::Zero(3, users.cols());
+    user_xyz.topRows(2) = users;
+    ToProto(user_xyz, out->mutable_user_positions());
+    out->set_last_of_phase(row.episode_in_phase == phase.episodes - 1);
+  }
   return absl::OkStatus();
 }
 
 absl::Status EnvService::TakeStep(PendingStep* pending) {
   const auto start = std::chrono::steady_clock::now();
-  absl::StatusOr<const env::StepResult*> step = env_->Step(pending->actions);
-  if (!step.ok()) return step.status();  // the env changed nothing
+  if (absl::Status s = envs_->Step(pending->actions); !s.ok()) return s;  // nothing changed
   if (metrics_ != nullptr) metrics_->RecordEnvStep(SecondsSince(start));
-  const env::StepResult& r = **step;
-  experiment::AddStep(r, &row_);  // the episode's sums, as the Trainer forms them
-
   pb::StepResponse& out = pending->response;
-  out.set_t(env_->t());
-  ToProto(r.observations, out.mutable_observations());
-  ToProto(r.state, out.mutable_state());
-  ToProto(r.rewards, out.mutable_rewards());
-  ToProto(r.kpis, out.mutable_kpis());
-  out.set_total_reward(r.total_reward);
-  ToProto(r.energy_j, out.mutable_energy_j());
-  out.set_violations_boundary(r.violations_boundary);
-  out.set_violations_collision(r.violations_collision);
-  out.set_done(r.done);
-  ToProto(Eigen::MatrixXd(env_->uav_positions()), out.mutable_uav_positions());
-  if (r.done) {
-    experiment::EpisodeRow row = row_;
-    experiment::FinishEpisode(env_->t(), &row);
-    ToProto(row, env_->t(), out.mutable_episode());
+  for (int c = 0; c < envs_->copies(); ++c) {
+    const env::SwarmEnv& env = envs_->env(c);
+    const env::StepResult& r = env.last();
+    experiment::AddStep(r, &rows_[c]);  // the episode's sums, as the loop forms them
+    pb::StepResponse& copy = c == 0 ? out : *out.add_other_copies();
+    copy.set_t(env.t());
+    ToProto(r.observations, copy.mutable_observations());
+    ToProto(r.state, copy.mutable_state());
+    ToProto(r.rewards, copy.mutable_rewards());
+    ToProto(r.kpis, copy.mutable_kpis());
+    copy.set_total_reward(r.total_reward);
+    ToProto(r.energy_j, copy.mutable_energy_j());
+    copy.set_violations_boundary(r.violations_boundary);
+    copy.set_violations_collision(r.violations_collision);
+    copy.set_done(r.done);
+    ToProto(Eigen::MatrixXd(env.uav_positions()), copy.mutable_uav_positions());
+    if (r.done) {
+      experiment::EpisodeRow row = rows_[c];
+      experiment::FinishEpisode(env.t(), &row);
+      ToProto(row, env.t(), copy.mutable_episode());
+    }
   }
   steps_.push_back(out);
   return absl::OkStatus();
@@ -180,19 +193,21 @@ absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* 
   absl::MutexLock lock(&mu_);
   if (!reset_) return absl::FailedPreconditionError("Step: no episode started (call Reset first)");
   const int horizon = config_->run.env.horizon;
-  if (env_->t() >= horizon) {
+  const int env_t = envs_->t();
+  if (env_t >= horizon) {
     return absl::FailedPreconditionError(absl::StrCat(
-        "Step: episode ", episode_, " ended at t=", env_->t(), " (call Reset for the next one)"));
+        "Step: episode ", episode_, " ended at t=", env_t, " (call Reset for the next one)"));
   }
-  if (request.t() != env_->t()) {
-    return absl::InvalidArgumentError(absl::StrCat("t: expected ", env_->t(),
+  if (request.t() != env_t) {
+    return absl::InvalidArgumentError(absl::StrCat("t: expected ", env_t,
                                                    " (the env's current step), got ", request.t()));
   }
   if (request.actions_size() == 0) {
     return absl::InvalidArgumentError("actions: empty (expected at least one UAV's action)");
   }
-  const int n = env_->num_uavs();
-  std::vector<bool> seen(n, false);
+  const int n = config_->run.env.num_uavs;
+  const int copies = envs_->copies();
+  std::vector<bool> seen(copies * n, false);
   for (int j = 0; j < request.actions_size(); ++j) {
     const pb::UavAction& a = request.actions(j);
     if (a.uav_id() < 0 || a.uav_id() >= n) {
@@ -203,30 +218,40 @@ absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* 
       return absl::InvalidArgumentError(absl::StrCat("actions[", j, "].action: ", a.action(),
                                                      " not in [0, ", env::kNumActions, ")"));
     }
-    if (seen[a.uav_id()]) {
-      return absl::InvalidArgumentError(absl::StrCat("actions[", j, "].uav_id: UAV ", a.uav_id(),
-                                                     " appears twice in the request"));
+    if (a.copy() < 0 || a.copy() >= copies) {
+      return absl::InvalidArgumentError(
+          absl::StrCat("actions[", j, "].copy: ", a.copy(), " not in [0, ", copies,
+                       ") (training.rollout_envs = ", copies, " env copies)"));
+    }
+    const int slot = a.copy() * n + a.uav_id();
+    if (seen[slot]) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "actions[", j, "].uav_id: UAV ", a.uav_id(),
+          copies > 1 ? absl::StrCat(" of copy ", a.copy()) : std::string(),
+          " appears twice in the request"));
     }
     if (absent_[a.uav_id()]) {
       return absl::FailedPreconditionError(absl::StrCat(
           "actions[", j, "].uav_id: UAV ", a.uav_id(),
           " is absent (its learner dropped out: it hovers until the driver marks it present)"));
     }
-    if (pending_ != nullptr && pending_->actions[a.uav_id()] >= 0) {
-      return absl::InvalidArgumentError(absl::StrCat("actions[", j, "].uav_id: UAV ", a.uav_id(),
-                                                     " already submitted for t=", pending_->t));
+    if (pending_ != nullptr && pending_->actions[slot] >= 0) {
+      return absl::InvalidArgumentError(absl::StrCat(
+          "actions[", j, "].uav_id: UAV ", a.uav_id(),
+          copies > 1 ? absl::StrCat(" of copy ", a.copy()) : std::string(),
+          " already submitted for t=", pending_->t));
     }
-    seen[a.uav_id()] = true;
+    seen[slot] = true;
   }
 
   // The request is valid: add it to the step's submissions.
   if (pending_ == nullptr) {
     pending_ = std::make_shared<PendingStep>();
-    pending_->t = env_->t();
-    pending_->actions.assign(n, -1);
+    pending_->t = env_t;
+    pending_->actions.assign(copies * n, -1);
   }
   std::shared_ptr<PendingStep> p = pending_;
-  for (const pb::UavAction& a : request.actions()) p->actions[a.uav_id()] = a.action();
+  for (const pb::UavAction& a : request.actions()) p->actions[a.copy() * n + a.uav_id()] = a.action();
   p->submitted += request.actions_size();
 
   if (Complete(*p)) {
@@ -238,7 +263,12 @@ absl::Status EnvService::Step(const pb::StepRequest& request, pb::StepResponse* 
       if (step_done_.WaitWithDeadline(&mu_, deadline) && !p->finished) {
         std::vector<int> missing;
         for (int i = 0; i < n; ++i) {
-          if (p->actions[i] < 0 && !absent_[i]) missing.push_back(i);
+          for (int c = 0; c < copies; ++c) {
+            if (p->actions[c * n + i] < 0 && !absent_[i]) {
+              missing.push_back(i);
+              break;
+            }
+          }
         }
         p->finished = true;
         p->status = absl::DeadlineExceededError(absl::StrCat(
@@ -285,7 +315,7 @@ absl::Status EnvService::SetAbsent(const pb::SetAbsentRequest& request,
     FinishPending();
     response->set_step_taken(true);
   }
-  response->set_t(reset_ ? env_->t() : 0);
+  response->set_t(reset_ ? envs_->t() : 0);
   return absl::OkStatus();
 }
 
@@ -297,8 +327,8 @@ absl::Status EnvService::GetState(const pb::GetStateRequest& request,
   }
   response->Clear();
   response->set_episode(episode_);
-  response->set_t(env_->t());
-  ToProto(env_->last().state, response->mutable_state());
+  response->set_t(envs_->t());
+  ToProto(envs_->env(0).last().state, response->mutable_state());
   return absl::OkStatus();
 }
 

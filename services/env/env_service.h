@@ -1,7 +1,9 @@
-// The EnvService (protos/scfl/v1/env.proto) over core/env: one env::SwarmEnv built from the run
-// config, reset as every mode resets it (experiment::StartEpisode, env::EpisodeSeed(seed, episode)
-// and the chain's phase of the episode), stepped through the barrier of env.proto, with the
-// episode's row accumulated as the embedded Trainer accumulates it. No algorithm of its own
+// The EnvService (protos/scfl/v1/env.proto) over core/env: the run's env copies
+// (experiment::RolloutEnvs: one env::SwarmEnv, or E of them in lockstep with
+// training.rollout_envs) built from the run config, reset as every mode resets them
+// (experiment::StartEpisode, env::EpisodeSeed(seed, episode) and the chain's phase of the
+// episode), stepped through the barrier of env.proto, with each copy's episode row accumulated as
+// the embedded loop accumulates it. No algorithm of its own
 // (ARCHITECTURE principle 2): validation, the barrier, conversions and metrics.
 //
 // The Step barrier: a request carries actions for step t (the env's current t) of some UAVs. The
@@ -31,6 +33,7 @@
 #include "core/env/swarm_env.h"
 #include "core/experiment/config.h"
 #include "core/experiment/results.h"
+#include "core/experiment/rollout_envs.h"
 #include "scfl/v1/env.grpc.pb.h"
 #include "services/common/api.h"
 #include "services/common/grpc_adapter.h"
@@ -78,7 +81,7 @@ class EnvService final : public EnvApi {
   // The submissions for one step t; shared with the callers waiting on it.
   struct PendingStep {
     int t = 0;
-    std::vector<int> actions;  // N, -1 = not yet submitted
+    std::vector<int> actions;  // E x N (copy c's UAV i at c N + i), -1 = not yet submitted
     int submitted = 0;
     bool finished = false;
     absl::Status status;       // the outcome, once finished
@@ -101,10 +104,10 @@ class EnvService final : public EnvApi {
   absl::Mutex mu_;
   absl::CondVar step_done_;
   std::optional<experiment::RunConfig> config_ ABSL_GUARDED_BY(mu_);
-  std::optional<env::SwarmEnv> env_ ABSL_GUARDED_BY(mu_);
+  std::optional<experiment::RolloutEnvs> envs_ ABSL_GUARDED_BY(mu_);
   bool reset_ ABSL_GUARDED_BY(mu_) = false;  // an episode has been started
   int episode_ ABSL_GUARDED_BY(mu_) = -1;
-  experiment::EpisodeRow row_ ABSL_GUARDED_BY(mu_);  // the running episode's sums
+  std::vector<experiment::EpisodeRow> rows_ ABSL_GUARDED_BY(mu_);  // per copy, the episode's sums
   std::shared_ptr<PendingStep> pending_ ABSL_GUARDED_BY(mu_);
   std::vector<pb::StepResponse> steps_ ABSL_GUARDED_BY(mu_);  // since Reset / GetSteps
   std::vector<bool> absent_ ABSL_GUARDED_BY(mu_);  // per UAV: its learner dropped out (hovers)

@@ -120,45 +120,62 @@ absl::Status LearnerService::RunSteps(const pb::RunStepsRequest& request,
     return absl::InvalidArgumentError(
         absl::StrFormat("max_steps: %d, must be >= 1", request.max_steps()));
   }
-  absl::StatusOr<nn::Vector> obs = FromProto(request.observation(), "observation", a.obs_dim());
-  if (!obs.ok()) return obs.status();
+  const int copies = a.copies();
+  const int obs_dim = a.obs_dim();
+  absl::StatusOr<nn::Vector> first =
+      FromProto(request.observation(), "observation", copies * obs_dim);
+  if (!first.ok()) return first.status();
+  nn::Matrix obs = Eigen::Map<const nn::Matrix>(first->data(), obs_dim, copies);  // copy c: col c
   const int id = a.id();
   const int k = a.learner().options().num_objectives;
   pb::StepRequest step;
   pb::StepResponse result;
-  nn::Vector reward(k);
+  nn::Matrix reward(k, copies);
   int t = request.t();
   int steps = 0;
   bool done = false;
-  // Algorithm 1, l. 4-7 for this UAV: act on o_i(t), submit a_i(t) to the env's barrier, store
-  // the transition with r_i(t), go on with o_i(t + 1).
+  // Algorithm 1, l. 4-7 for this UAV: act on o_i(t) in every env copy (one batched forward),
+  // submit the E actions to the env's barrier, store the transitions with r_i(t), go on with
+  // o_i(t + 1).
   while (steps < request.max_steps() && !done) {
-    absl::StatusOr<std::optional<experiment::Action>> act = a.Step(nullptr, false, &*obs, false);
+    absl::StatusOr<const std::vector<experiment::Action>*> act =
+        a.StepCopies(nullptr, false, &obs, false);
     if (!act.ok()) return act.status();
     step.Clear();
     step.set_t(t);
-    pb::UavAction* ua = step.add_actions();
-    ua->set_uav_id(id);
-    ua->set_action((**act).action);
-    if (absl::Status s = env_->Step(step, &result); !s.ok()) return Prefixed(s, "env: ");
-    const pb::Matrix& r = result.rewards();
-    const pb::Matrix& o = result.observations();
-    if (r.rows() != k || r.cols() <= id || r.data_size() != r.rows() * r.cols() ||
-        o.rows() != a.obs_dim() || o.cols() <= id || o.data_size() != o.rows() * o.cols()) {
-      return absl::InternalError("env: Step answered rewards or observations of the wrong shape");
+    for (int c = 0; c < copies; ++c) {
+      pb::UavAction* ua = step.add_actions();
+      ua->set_uav_id(id);
+      ua->set_action((**act)[c].action);
+      ua->set_copy(c);
     }
-    // The env's double values, rounded to the networks' scalars as the embedded mode does.
-    reward = Eigen::Map<const Eigen::VectorXd>(r.data().data() + static_cast<ptrdiff_t>(id) * k, k)
-                 .cast<nn::Scalar>();
+    if (absl::Status s = env_->Step(step, &result); !s.ok()) return Prefixed(s, "env: ");
+    if (result.other_copies_size() != copies - 1) {
+      return absl::InternalError(absl::StrCat("env: Step answered ", result.other_copies_size() + 1,
+                                              " env copies, expected ", copies));
+    }
+    for (int c = 0; c < copies; ++c) {
+      const pb::StepResponse& copy = c == 0 ? result : result.other_copies(c - 1);
+      const pb::Matrix& r = copy.rewards();
+      const pb::Matrix& o = copy.observations();
+      if (r.rows() != k || r.cols() <= id || r.data_size() != r.rows() * r.cols() ||
+          o.rows() != obs_dim || o.cols() <= id || o.data_size() != o.rows() * o.cols()) {
+        return absl::InternalError("env: Step answered rewards or observations of the wrong shape");
+      }
+      // The env's double values, rounded to the networks' scalars as the embedded mode does.
+      reward.col(c) =
+          Eigen::Map<const Eigen::VectorXd>(r.data().data() + static_cast<ptrdiff_t>(id) * k, k)
+              .cast<nn::Scalar>();
+      obs.col(c) = Eigen::Map<const Eigen::VectorXd>(
+                       o.data().data() + static_cast<ptrdiff_t>(id) * obs_dim, obs_dim)
+                       .cast<nn::Scalar>();
+    }
     done = result.done();
-    if (absl::StatusOr<std::optional<experiment::Action>> stored = a.Step(&reward, done, nullptr,
-                                                                         false);
+    if (absl::StatusOr<const std::vector<experiment::Action>*> stored =
+            a.StepCopies(&reward, done, nullptr, false);
         !stored.ok()) {
       return stored.status();
     }
-    *obs = Eigen::Map<const Eigen::VectorXd>(
-               o.data().data() + static_cast<ptrdiff_t>(id) * a.obs_dim(), a.obs_dim())
-               .cast<nn::Scalar>();
     ++t;
     ++steps;
   }

@@ -10,6 +10,7 @@
 #include "absl/synchronization/mutex.h"
 #include "core/experiment/evaluation.h"
 #include "core/experiment/resume.h"
+#include "core/experiment/rollout_envs.h"
 #include "core/experiment/strategy.h"
 #include "services/common/convert.h"
 
@@ -40,35 +41,47 @@ absl::Status Take(absl::StatusOr<T> value, const std::string& service, T* out) {
 
 class RemotePorts::Env final : public experiment::EnvPort {
  public:
-  Env(EnvApi* env, int num_uavs, int obs_dim, int state_dim)
-      : env_(env), n_(num_uavs), obs_dim_(obs_dim), state_dim_(state_dim) {}
+  Env(EnvApi* env, int num_uavs, int obs_dim, int state_dim, int copies)
+      : env_(env), n_(num_uavs), obs_dim_(obs_dim), state_dim_(state_dim), views_(copies) {}
 
   absl::Status Reset(int episode) override {
     pb::ResetRequest request;
     request.set_episode(episode);
     pb::ResetResponse r;
     if (absl::Status s = env_->Reset(request, &r); !s.ok()) return s;
-    view_.last = env::StepResult{};
-    if (absl::Status s = TakeSwarm(r.observations(), r.state(), r.uav_positions()); !s.ok()) {
-      return s;
+    if (r.other_copies_size() != copies() - 1) {
+      return BadReply("env", absl::InvalidArgumentError(absl::StrCat(
+                                 "Reset answered ", r.other_copies_size() + 1,
+                                 " env copies, expected ", copies())));
     }
-    Eigen::MatrixXd users;
-    if (absl::Status s =
-            Take(FromProtoDouble(r.user_positions(), "user_positions", 3), "env", &users);
-        !s.ok()) {
-      return s;
+    for (int c = 0; c < copies(); ++c) {
+      const pb::ResetResponse& copy = c == 0 ? r : r.other_copies(c - 1);
+      experiment::EnvView& view = views_[c];
+      view.last = env::StepResult{};
+      if (absl::Status s =
+              TakeSwarm(copy.observations(), copy.state(), copy.uav_positions(), &view);
+          !s.ok()) {
+        return s;
+      }
+      Eigen::MatrixXd users;
+      if (absl::Status s =
+              Take(FromProtoDouble(copy.user_positions(), "user_positions", 3), "env", &users);
+          !s.ok()) {
+        return s;
+      }
+      view.user_positions = users.topRows(2);
     }
-    view_.user_positions = users.topRows(2);
     return absl::OkStatus();
   }
 
   absl::Status Step(int t, const std::vector<int>& actions) override {
     request_.Clear();
     request_.set_t(t);
-    for (int i = 0; i < static_cast<int>(actions.size()); ++i) {
+    for (int j = 0; j < static_cast<int>(actions.size()); ++j) {
       pb::UavAction* a = request_.add_actions();
-      a->set_uav_id(i);
-      a->set_action(actions[i]);
+      a->set_uav_id(j % n_);
+      a->set_copy(j / n_);
+      a->set_action(actions[j]);
     }
     response_.Clear();
     if (absl::Status s = env_->Step(request_, &response_); !s.ok()) return s;
@@ -76,19 +89,19 @@ class RemotePorts::Env final : public experiment::EnvPort {
   }
 
   // The steps the learners took since the last Reset or TakeSteps (EnvService.GetSteps), each
-  // absorbed into the view and handed to `on_step`; returns how many.
-  absl::StatusOr<int> TakeSteps(
-      const std::function<absl::Status(const env::StepResult&)>& on_step) {
+  // absorbed into the views and then announced to `on_step`; returns how many.
+  absl::StatusOr<int> TakeSteps(const std::function<absl::Status()>& on_step) {
     pb::GetStepsResponse steps;
     if (absl::Status s = env_->GetSteps(pb::GetStepsRequest(), &steps); !s.ok()) return s;
     for (const pb::StepResponse& step : steps.steps()) {
       if (absl::Status s = Absorb(step); !s.ok()) return s;
-      if (absl::Status s = on_step(view_.last); !s.ok()) return s;
+      if (absl::Status s = on_step(); !s.ok()) return s;
     }
     return steps.steps_size();
   }
 
-  const experiment::EnvView& view() const override { return view_; }
+  int copies() const override { return static_cast<int>(views_.size()); }
+  const experiment::EnvView& view(int copy) const override { return views_[copy]; }
 
  private:
   EnvApi* env_;
@@ -96,44 +109,56 @@ class RemotePorts::Env final : public experiment::EnvPort {
   // What a reset and a step both give: the observations, the state and the UAVs' positions.
   absl::Status TakeSwarm(const pb::Matrix& observations,
                          const google::protobuf::RepeatedField<double>& state,
-                         const pb::Matrix& uav_positions) {
+                         const pb::Matrix& uav_positions, experiment::EnvView* view) {
     if (absl::Status s = Take(FromProtoDouble(observations, "observations", obs_dim_, n_), "env",
-                              &view_.last.observations);
+                              &view->last.observations);
         !s.ok()) {
       return s;
     }
-    if (absl::Status s = Take(FromProtoDouble(state, "state", state_dim_), "env", &view_.last.state);
+    if (absl::Status s = Take(FromProtoDouble(state, "state", state_dim_), "env", &view->last.state);
         !s.ok()) {
       return s;
     }
     return Take(FromProtoDouble(uav_positions, "uav_positions", 3, n_), "env",
-                &view_.uav_positions);
+                &view->uav_positions);
   }
 
-  // One step's answer into the view.
+  // One step's answer (every copy's) into the views.
   absl::Status Absorb(const pb::StepResponse& r) {
-    env::StepResult& last = view_.last;
-    if (absl::Status s = TakeSwarm(r.observations(), r.state(), r.uav_positions()); !s.ok()) {
-      return s;
+    if (r.other_copies_size() != copies() - 1) {
+      return BadReply("env", absl::InvalidArgumentError(absl::StrCat(
+                                 "Step answered ", r.other_copies_size() + 1,
+                                 " env copies, expected ", copies())));
     }
-    if (absl::Status s = Take(FromProtoDouble(r.rewards(), "rewards", env::kNumObjectives, n_), "env",
-                              &last.rewards);
-        !s.ok()) {
-      return s;
+    for (int c = 0; c < copies(); ++c) {
+      const pb::StepResponse& copy = c == 0 ? r : r.other_copies(c - 1);
+      experiment::EnvView& view = views_[c];
+      env::StepResult& last = view.last;
+      if (absl::Status s =
+              TakeSwarm(copy.observations(), copy.state(), copy.uav_positions(), &view);
+          !s.ok()) {
+        return s;
+      }
+      if (absl::Status s = Take(FromProtoDouble(copy.rewards(), "rewards", env::kNumObjectives, n_),
+                                "env", &last.rewards);
+          !s.ok()) {
+        return s;
+      }
+      if (absl::Status s =
+              Take(FromProtoDouble(copy.energy_j(), "energy_j", n_), "env", &last.energy_j);
+          !s.ok()) {
+        return s;
+      }
+      last.kpis = FromProto(copy.kpis());
+      last.total_reward = copy.total_reward();
+      last.violations_boundary = copy.violations_boundary();
+      last.violations_collision = copy.violations_collision();
+      last.done = copy.done();
     }
-    if (absl::Status s = Take(FromProtoDouble(r.energy_j(), "energy_j", n_), "env", &last.energy_j);
-        !s.ok()) {
-      return s;
-    }
-    last.kpis = FromProto(r.kpis());
-    last.total_reward = r.total_reward();
-    last.violations_boundary = r.violations_boundary();
-    last.violations_collision = r.violations_collision();
-    last.done = r.done();
     return absl::OkStatus();
   }
 
-  experiment::EnvView view_;
+  std::vector<experiment::EnvView> views_;
   pb::StepRequest request_;
   pb::StepResponse response_;
 };
@@ -167,12 +192,12 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
   // The env hovers the other UAVs; a learner that fails is marked absent at the env at once, so
   // the others' steps go on without it.
   absl::Status Rollout(experiment::EnvPort&, int t, int max_steps, const std::vector<int>& ids,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step,
+                       const std::function<absl::Status()>& on_step,
                        experiment::Dropouts* dropped) override {
     std::vector<bool> absent(size(), true);
     for (int i : ids) absent[i] = !lost_[i].ok();  // a lost learner is dropped without a call
     if (absl::Status s = SetEnvAbsent(absent); !s.ok()) return s;
-    const Eigen::MatrixXd& obs = env_->view().last.observations;
+    const int copies = env_->copies();
     std::vector<int> steps(size(), -1);
     absl::Status env_error;  // a SetAbsent the env refused while the rollout ran
     const std::vector<int> answered = Fan(
@@ -180,7 +205,9 @@ class RemotePorts::Agents final : public experiment::AgentsPort {
         [&](int i) -> absl::Status {
           pb::RunStepsRequest r;
           r.set_t(t);
-          AppendColumn(obs, i, r.mutable_observation());
+          for (int c = 0; c < copies; ++c) {  // o_i(t) of every env copy, copy 0 first
+            AppendColumn(env_->view(c).last.observations, i, r.mutable_observation());
+          }
           r.set_max_steps(max_steps);
           pb::RunStepsResponse out;
           absl::Status c = learners_[i]->RunSteps(r, &out);
@@ -746,7 +773,13 @@ absl::StatusOr<std::unique_ptr<RemotePorts>> RemotePorts::Configure(
   std::unique_ptr<RemotePorts> p(new RemotePorts());
   p->federation_ = services.federation;
   p->num_learners_ = static_cast<int>(services.learners.size());
-  p->env_ = std::make_unique<Env>(services.env, dims.num_uavs(), dims.obs_dim(), dims.state_dim());
+  if (dims.rollout_envs() != experiment::RolloutCopies(config.run, *method)) {
+    return absl::FailedPreconditionError(absl::StrCat(
+        "env: configured with ", dims.rollout_envs(), " env copies, the run needs ",
+        experiment::RolloutCopies(config.run, *method), " (training.rollout_envs)"));
+  }
+  p->env_ = std::make_unique<Env>(services.env, dims.num_uavs(), dims.obs_dim(), dims.state_dim(),
+                                  dims.rollout_envs());
   p->ports_.env = p->env_.get();
   if (!experiment::UsesAgents(*method)) {
     p->planner_ = std::make_unique<Planner>(services.federation, experiment::Learns(*method));

@@ -220,7 +220,8 @@ class TimedEnv final : public experiment::EnvPort {
     if (s.ok()) metrics_->RecordEnvStep(std::chrono::duration<double>(Clock::now() - start).count());
     return s;
   }
-  const experiment::EnvView& view() const override { return env_->view(); }
+  int copies() const override { return env_->copies(); }
+  const experiment::EnvView& view(int copy) const override { return env_->view(copy); }
 
  private:
   experiment::EnvPort* env_;

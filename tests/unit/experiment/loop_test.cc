@@ -172,14 +172,14 @@ class RecordingAgents final : public AgentsPort {
  public:
   explicit RecordingAgents(AgentsPort* agents) : a_(agents) {}
   absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step,
+                       const std::function<absl::Status()>& on_step,
                        Dropouts* dropped) override {
     int steps = 0;
     absl::Status s = a_->Rollout(
         env, t, max_steps, ids,
-        [&](const env::StepResult& r) {
+        [&]() {
           ++steps;
-          return on_step(r);
+          return on_step();
         },
         dropped);
     log_.push_back(absl::StrCat("rollout ", t, "+", max_steps, ": ", steps));

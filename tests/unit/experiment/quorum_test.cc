@@ -46,7 +46,8 @@ class RecordingEnv final : public EnvPort {
     actions_.push_back(actions);
     return env_->Step(t, actions);
   }
-  const EnvView& view() const override { return env_->view(); }
+  int copies() const override { return env_->copies(); }
+  const EnvView& view(int copy) const override { return env_->view(copy); }
   const std::vector<std::vector<int>>& actions() const { return actions_; }
 
  private:
@@ -62,7 +63,7 @@ class FlakyAgents final : public AgentsPort {
       : a_(agents), victim_(victim), kind_(std::move(kind)), kill_at_(kill_at), away_(away) {}
 
   absl::Status Rollout(EnvPort& env, int t, int max_steps, const std::vector<int>& ids,
-                       const std::function<absl::Status(const env::StepResult&)>& on_step,
+                       const std::function<absl::Status()>& on_step,
                        Dropouts* dropped) override {
     ++rollouts_;
     return a_->Rollout(env, t, max_steps, Alive("rollout", ids, dropped), on_step, dropped);

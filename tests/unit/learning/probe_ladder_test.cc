@@ -126,7 +126,8 @@ class BanditEnv final : public EnvPort {
     Observe(t + 1);
     return absl::OkStatus();
   }
-  const EnvView& view() const override { return view_; }
+  int copies() const override { return 1; }
+  const EnvView& view(int) const override { return view_; }
 
  private:
   void Observe(int t) {

@@ -130,7 +130,8 @@ class RecordingEnv final : public experiment::EnvPort {
     actions_.push_back(actions);
     return env_->Step(t, actions);
   }
-  const experiment::EnvView& view() const override { return env_->view(); }
+  int copies() const override { return env_->copies(); }
+  const experiment::EnvView& view(int copy) const override { return env_->view(copy); }
   const std::vector<std::vector<int>>& actions() const { return actions_; }
 
  private:
