@@ -55,6 +55,7 @@ struct EvRow {
 
 struct RunData {
   std::string id, point, method, status = "ok", detail;
+  std::string dir;  // the run folder; "" = SWEEP_DIR/<id>
   uint64_t seed = 0;
   std::vector<std::string> phases;
   std::vector<int> phase_users;
@@ -288,6 +289,8 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
   };
   const std::string dir = o.sweep_dir;
   if (!fs::is_directory(dir)) return fail(2, absl::StrCat(dir, ": not a folder"));
+  // One run folder (written by scfl run) is reported as a sweep of that one run.
+  const bool one_run = !fs::exists(dir + "/sweep.json") && fs::exists(dir + "/config.yaml");
   if (o.terminal_episodes < 1) return fail(2, "--terminal-episodes: must be >= 1");
 
   // The runs: from the manifest, else every subfolder with a config.yaml.
@@ -312,6 +315,12 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
     } catch (const nlohmann::json::exception& e) {
       return fail(2, absl::StrCat(dir, "/sweep.json: not a sweep manifest (", e.what(), ")"));
     }
+  } else if (one_run) {
+    RunData d;
+    d.id = fs::path(dir).lexically_normal().filename().string();
+    if (d.id.empty() || d.id == ".") d.id = fs::absolute(dir).lexically_normal().parent_path().filename().string();
+    d.dir = dir;
+    runs.push_back(d);
   } else {
     std::vector<std::string> names;
     for (const auto& e : fs::directory_iterator(dir)) {
@@ -349,10 +358,11 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
 
   int problems = 0;
   for (RunData& r : runs) {
-    LoadRun(dir + "/" + r.id, has_manifest, &r);
+    LoadRun(r.dir.empty() ? dir + "/" + r.id : r.dir, has_manifest, &r);
     if (r.status != "ok") {
       ++problems;
-      err << "scfl report: " << r.status << " run " << dir << "/" << r.id << ": " << r.detail << "\n";
+      err << "scfl report: " << r.status << " run " << (r.dir.empty() ? dir + "/" + r.id : r.dir) << ": "
+          << r.detail << "\n";
     }
   }
   std::vector<const RunData*> ok;
@@ -631,7 +641,7 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
 
   // report.md
   std::ostringstream md;
-  md << "# Sweep report: " << dir << "\n\n";
+  md << (one_run ? "# Run report: " : "# Sweep report: ") << dir << "\n\n";
   if (has_manifest) {
     md << "Config `" << manifest.value("config", std::string("?")) << "`, methods "
        << absl::StrJoin(methods, ", ") << "; " << ok.size() << " of " << runs.size() << " runs read";
@@ -644,6 +654,10 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
     // (No wall time here: a resumed sweep's report is byte-identical to an uninterrupted one's;
     // sweep.json's last_sweep has the timing.)
     md << ".\n";
+  } else if (one_run) {
+    md << "One run folder (" << (ok.empty() ? std::string("?") : ok.front()->method + " seed " +
+                                 std::to_string(ok.front()->seed))
+       << "); with one seed there is no interval (n = 1).\n";
   } else {
     md << ok.size() << " of " << runs.size() << " run folders read (no sweep.json).\n";
   }
@@ -802,8 +816,12 @@ int RunReport(const ReportOptions& o, std::ostream& out, std::ostream& err) {
 }
 
 CLI::App* AddReportCommand(CLI::App& app, ReportOptions* o) {
-  auto* cmd = app.add_subcommand("report", "Tidy CSVs, report.md and the paper's figures from a sweep folder");
-  cmd->add_option("SWEEP_DIR", o->sweep_dir, "Sweep folder (written by scfl sweep)")->required();
+  auto* cmd = app.add_subcommand(
+      "report", "Tidy CSVs, report.md and the paper's figures from a sweep folder or one run folder");
+  cmd->add_option("SWEEP_DIR", o->sweep_dir,
+                  "Sweep folder (written by scfl sweep), or one run folder (written by scfl run); "
+                  "tidy/, report.md and figures/ are written into it")
+      ->required();
   cmd->add_option("--reference", o->reference, "Paired differences: each method minus this one (default scfl)");
   cmd->add_option("--terminal-episodes", o->terminal_episodes,
                   "Fig. 5: the last phase's last N training episodes (SPEC 9: 10)")

@@ -1,4 +1,5 @@
-// `scfl report SWEEP_DIR`: the paper's Section VI from a sweep folder (docs/experiments.md).
+// `scfl report SWEEP_DIR`: the paper's Section VI from a sweep folder (docs/experiments.md), or the
+// same tables of one run folder (SWEEP_DIR holds config.yaml and no sweep.json: that one run).
 //
 // Reads the run folders (SWEEP_DIR/sweep.json names them, and when it has no grid, any other
 // finished run folder there, from an earlier sweep into the same folder, is added; without

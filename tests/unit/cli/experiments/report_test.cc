@@ -257,6 +257,37 @@ TEST(Report, WritesTheMarkdownAloneSayingSoWithoutMatplotlib) {
   EXPECT_THAT(out.str(), HasSubstr("no python3 with matplotlib"));
 }
 
+// One run folder of `scfl run` (no sweep): reported as a sweep of that one run.
+TEST(Report, TakesOneRunFolder) {
+  const std::string base = ::testing::TempDir() + "/scfl_report_one_run";
+  fs::remove_all(base);
+  fs::create_directories(base);
+  const std::string run = base + "/scfl-seed4";
+  const std::string cmd = std::string(SCFL_BIN_DIR) + "/scfl run --config " + SCFL_SOURCE_DIR +
+                          "/configs/smoke.yaml --seed 4 --set env.horizon=5 --out " + run +
+                          " --no-progress >" + base + "/run.log 2>&1";
+  ASSERT_EQ(std::system(cmd.c_str()), 0) << Slurp(base + "/run.log");
+  for (const std::string& dir : {run, run + "/"}) {
+    ReportOptions o;
+    o.sweep_dir = dir;
+    o.no_figures = true;
+    std::ostringstream out, err;
+    ASSERT_EQ(RunReport(o, out, err), 0) << err.str();
+    EXPECT_EQ(err.str(), "");
+    const auto runs = ReadTidy(run + "/tidy/runs.csv");
+    ASSERT_EQ(runs.size(), 1u);
+    EXPECT_EQ(runs[0].at("run_id"), "scfl-seed4");
+    EXPECT_EQ(runs[0].at("method"), "scfl");
+    EXPECT_EQ(runs[0].at("seed"), "4");
+    EXPECT_EQ(runs[0].at("status"), "ok");
+    EXPECT_EQ(ReadTidy(run + "/tidy/episodes.csv").size(), 6u);  // smoke: 3 phases x 2 episodes
+    const std::string md = Slurp(run + "/report.md");
+    EXPECT_THAT(md, HasSubstr("# Run report: "));
+    EXPECT_THAT(md, HasSubstr("One run folder (scfl seed 4)"));
+    EXPECT_THAT(out.str(), HasSubstr("urban"));
+  }
+}
+
 TEST(Report, BadInputExitsTwo) {
   ReportOptions o;
   o.sweep_dir = "/nonexistent-sweep";
