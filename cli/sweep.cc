@@ -29,6 +29,8 @@
 #include "absl/strings/str_cat.h"
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
+#include "cli/config_check.h"
+#include "cli/usage.h"
 #include "core/experiment/config.h"
 #include "core/experiment/method.h"
 
@@ -243,8 +245,10 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
     for (const std::string& name : SplitTopLevel(m)) {
       if (name.empty()) return Bad(absl::StrCat("--methods: an empty name in \"", m, "\""));
       if (!experiment::FindMethod(name).ok()) {
-        return Bad(absl::StrCat("--methods: unknown method \"", name, "\" (known: ",
-                                absl::StrJoin(experiment::MethodNames(), ", "), ")"));
+        const std::string nearest = Nearest(name, experiment::MethodNames());
+        return Bad(absl::StrCat("--methods: unknown method \"", name, "\"",
+                                nearest.empty() ? "" : absl::StrCat(" (did you mean ", nearest, "?)"),
+                                "; known: ", absl::StrJoin(experiment::MethodNames(), ", ")));
       }
       if (std::find(plan.methods.begin(), plan.methods.end(), name) != plan.methods.end()) {
         return Bad(absl::StrCat("--methods: \"", name, "\" given twice"));
@@ -255,8 +259,12 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
   plan.sets = sets;
 
   // The base config (with the sweep's --set): the chain length for `chain.*` and a first check.
-  absl::StatusOr<experiment::RunConfig> base = experiment::LoadRunConfig(plan.config_path, sets);
-  if (!base.ok()) return Bad(absl::StrCat("--config: ", base.status().message()));
+  // An error names its source once: the file (--config FILE: ...) or the --set that brought it in.
+  absl::StatusOr<experiment::RunConfig> base = LoadConfigNamingTheSource(plan.config_path, SetOverrides(sets));
+  if (!base.ok()) {
+    const std::string m(base.status().message());
+    return Bad(m.rfind(plan.config_path, 0) == 0 ? absl::StrCat("--config ", m) : m);
+  }
   if (plan.methods.empty()) plan.methods.push_back(base->method);
   const int num_phases = static_cast<int>(base->run.chain.phases.size());
 
@@ -300,12 +308,18 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
   std::set<std::string> ids;
   for (const auto& point : points) {
     std::vector<std::string> point_sets;
+    std::vector<Override> point_overrides;  // the same, labelled as the user wrote them
     std::string suffix;
     for (const auto& [key, value] : point) {
+      const std::string label = absl::StrCat("--grid ", key, "=", value);
       if (key.rfind("chain.*.", 0) == 0) {
-        for (int j = 0; j < num_phases; ++j) point_sets.push_back(absl::StrCat("chain.", j, ".", key.substr(8), "=", value));
+        for (int j = 0; j < num_phases; ++j) {
+          point_sets.push_back(absl::StrCat("chain.", j, ".", key.substr(8), "=", value));
+          point_overrides.push_back({label, point_sets.back()});
+        }
       } else {
         point_sets.push_back(absl::StrCat(key, "=", value));
+        point_overrides.push_back({label, point_sets.back()});
       }
       suffix += absl::StrCat("-", short_name(key), "=", Safe(value));
     }
@@ -323,10 +337,11 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
         run.dir = absl::StrCat(plan.out_dir, "/", run.id);
         run.sets = sets;
         run.sets.insert(run.sets.end(), point_sets.begin(), point_sets.end());
-        std::vector<std::string> overrides = run.sets;
-        overrides.push_back(absl::StrCat("run.seed=", seed));
-        overrides.push_back(absl::StrCat("run.method=", method));
-        absl::StatusOr<experiment::RunConfig> cfg = experiment::LoadRunConfig(plan.config_path, overrides);
+        std::vector<Override> overrides = SetOverrides(sets);
+        overrides.insert(overrides.end(), point_overrides.begin(), point_overrides.end());
+        overrides.push_back({absl::StrCat("--seeds ", seed), absl::StrCat("run.seed=", seed)});
+        overrides.push_back({absl::StrCat("--methods ", method), absl::StrCat("run.method=", method)});
+        absl::StatusOr<experiment::RunConfig> cfg = LoadConfigNamingTheSource(plan.config_path, overrides);
         if (!cfg.ok()) return Bad(absl::StrCat("run ", run.id, ": ", cfg.status().message()));
         run.resolved_yaml = experiment::ToYaml(*cfg);
         run.expected_episodes = cfg->run.chain.total_episodes();
@@ -588,7 +603,9 @@ CLI::App* AddSweepCommand(CLI::App& app, SweepOptions* o) {
       "sweep", "Run a grid of `scfl run`s (methods x seeds x config keys) as parallel processes, resumable");
   cmd->add_option("--config", o->config_path, "Run config (YAML) of every run, e.g. configs/paper.yaml");
   cmd->add_option("--spec", o->spec_path, "Sweep YAML (config, methods, seeds, grid, set); flags win");
-  cmd->add_option("--methods", o->methods, "Methods, comma-separated (default: the config's run.method)");
+  cmd->add_option("--methods", o->methods,
+                  "Methods, comma-separated (default: the config's run.method): " +
+                      absl::StrJoin(experiment::MethodNames(), ", "));
   cmd->add_option("--seeds", o->seeds, "Seeds: 1-10, 1,3,5 or 1-3,7 (default 1)");
   cmd->add_option("--grid", o->grid,
                   "Grid axis KEY=V1,V2,... (repeatable; chain.*.KEY sets every phase), e.g. "

@@ -21,6 +21,7 @@ namespace {
 namespace fs = std::filesystem;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
+using ::testing::Not;
 
 const std::string kSmoke = std::string(SCFL_SOURCE_DIR) + "/configs/smoke.yaml";
 const std::string kScfl = std::string(SCFL_BIN_DIR) + "/scfl";
@@ -124,6 +125,14 @@ TEST(SweepPlan, BadInputIsRefusedNamingTheProblem) {
   o.methods = {"scfl,nope"};
   EXPECT_THAT(std::string(PlanSweep(o).status().message()), HasSubstr("unknown method \"nope\""));
   o.methods = {"scfl"};
+  // An override's error names the override, not the config file.
+  o.sets = {"chain.0.episodes=0"};
+  EXPECT_EQ(std::string(PlanSweep(o).status().message()),
+            "--set chain.0.episodes=0: chain.0.episodes: must be > 0 (got 0)");
+  o.sets = {};
+  o.grid = {"chain.*.episodes=2,0"};
+  EXPECT_EQ(std::string(PlanSweep(o).status().message()),
+            "run scfl-seed1-episodes=0: --grid chain.*.episodes=0: chain.0.episodes: must be > 0 (got 0)");
   o.grid = {"training.epochs=2,-1"};
   EXPECT_THAT(std::string(PlanSweep(o).status().message()), HasSubstr("run scfl-seed1-epochs=-1: "));
   o.grid = {"training.nokey=1"};
@@ -138,6 +147,17 @@ TEST(SweepPlan, BadInputIsRefusedNamingTheProblem) {
   o.out_dir = "";
   EXPECT_EQ(RunSweep(o, out, err), 2);
   EXPECT_THAT(err.str(), HasSubstr("--out"));
+}
+
+TEST(SweepPlan, AnUnknownMethodGetsTheNearestName) {
+  SweepOptions o;
+  o.config_path = kSmoke;
+  o.out_dir = "x";
+  o.methods = {"scfl,fed_mapo"};
+  EXPECT_THAT(std::string(PlanSweep(o).status().message()),
+              HasSubstr("--methods: unknown method \"fed_mapo\" (did you mean fed_mappo?); known: scfl, "));
+  o.methods = {"zzzzzz"};
+  EXPECT_THAT(std::string(PlanSweep(o).status().message()), Not(HasSubstr("did you mean")));
 }
 
 TEST(Sweep, ResumesSkippingFinishedRunsAndRedoingHalfWrittenOnes) {
