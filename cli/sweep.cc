@@ -30,9 +30,11 @@
 #include "absl/strings/str_join.h"
 #include "absl/strings/str_split.h"
 #include "cli/config_check.h"
+#include "cli/sweep_schedule.h"
 #include "cli/usage.h"
 #include "core/experiment/config.h"
 #include "core/experiment/method.h"
+#include "core/experiment/resume.h"
 
 namespace scfl::cli {
 namespace fs = std::filesystem;
@@ -345,6 +347,7 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& o) {
         if (!cfg.ok()) return Bad(absl::StrCat("run ", run.id, ": ", cfg.status().message()));
         run.resolved_yaml = experiment::ToYaml(*cfg);
         run.expected_episodes = cfg->run.chain.total_episodes();
+        run.model_seconds = ModelSeconds(*cfg, *experiment::FindMethod(method));
         run.args = {"run", "--config", plan.config_path, "--method", method, "--seed", absl::StrCat(seed)};
         for (const std::string& s : run.sets) {
           run.args.push_back("--set");
@@ -377,6 +380,24 @@ bool RunFinished(const SweepRun& run, std::string* why) {
   }
   if (!fs::exists(run.dir + "/evaluations.csv")) return no("no evaluations.csv");
   return true;
+}
+
+bool Resumable(const SweepRun& run, int* episodes_done) {
+  bool ok = false;
+  if (ReadFile(run.dir + "/config.yaml", &ok) != run.resolved_yaml || !ok) return false;
+  const std::string state = ReadFile(run.dir + "/" + experiment::kResumeStateFile, &ok);
+  if (!ok) return false;
+  absl::StatusOr<experiment::ResumeState> s = experiment::ParseResumeState(state);
+  if (!s.ok() || s->next_episode >= run.expected_episodes) return false;
+  // `scfl run --resume` refuses a state written with another config than the folder's.
+  absl::StatusOr<experiment::RunConfig> state_config = experiment::ParseRunConfig(s->config_yaml);
+  if (!state_config.ok() || experiment::ToYaml(*state_config) != run.resolved_yaml) return false;
+  if (episodes_done) *episodes_done = s->next_episode;
+  return true;
+}
+
+std::vector<std::string> ResumeArgs(const SweepRun& run) {
+  return {"run", "--resume", run.dir, "--no-progress"};
 }
 
 std::string ManifestJson(const SweepPlan& plan, const std::string& status_json) {
@@ -412,7 +433,8 @@ struct Child {
 };
 
 // Starts `binary args...` with stdout and stderr going to `log`; the child dies with the sweep.
-pid_t Spawn(const std::string& binary, const std::vector<std::string>& args, const std::string& log) {
+pid_t Spawn(const std::string& binary, const std::vector<std::string>& args, const std::string& log,
+            bool append) {
   std::vector<std::string> argv_s = {binary};
   argv_s.insert(argv_s.end(), args.begin(), args.end());
   std::vector<char*> argv;
@@ -425,7 +447,7 @@ pid_t Spawn(const std::string& binary, const std::vector<std::string>& args, con
   if (getppid() != parent) _exit(127);
   signal(SIGINT, SIG_DFL);
   signal(SIGTERM, SIG_DFL);
-  const int fd = open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  const int fd = open(log.c_str(), O_WRONLY | O_CREAT | (append ? O_APPEND : O_TRUNC), 0644);
   if (fd >= 0) {
     dup2(fd, 1);
     dup2(fd, 2);
@@ -456,12 +478,42 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
         << " (kubectl apply -f " << o.emit_k8s_dir << ")\n";
     return 0;
   }
+  // Expected seconds of every run: the cost model, scaled by the times recorded in the folder.
+  CostCalibration calibration = ReadRecordedTimes(plan->out_dir);
+  auto expected = [&](const SweepRun& r) { return calibration.Factor(r.method) * r.model_seconds; };
   if (o.dry_run) {
-    for (const SweepRun& r : plan->runs) {
-      std::string why;
-      const bool done = RunFinished(r, &why);
-      out << r.id << "\t" << (done ? "finished" : why) << "\tscfl " << absl::StrJoin(r.args, " ") << "\n";
+    // In the order the sweep would start them: the unfinished runs longest first, then the rest.
+    std::vector<size_t> left, finished;
+    std::vector<double> left_s;
+    for (size_t i = 0; i < plan->runs.size(); ++i) {
+      if (RunFinished(plan->runs[i], nullptr)) {
+        finished.push_back(i);
+      } else {
+        left.push_back(i);
+        left_s.push_back(expected(plan->runs[i]));
+      }
     }
+    std::vector<double> queued;
+    for (size_t k : LongestFirst(left_s)) {
+      const SweepRun& r = plan->runs[left[k]];
+      std::string why;
+      RunFinished(r, &why);
+      int from = 0;
+      const bool resume = Resumable(r, &from);
+      if (resume) why += absl::StrCat("; resumes at episode ", from, " of ", r.expected_episodes);
+      queued.push_back(left_s[k]);
+      out << r.id << "\t" << why << "\texpected " << Duration(left_s[k]) << "\tscfl "
+          << absl::StrJoin(resume ? ResumeArgs(r) : r.args, " ") << "\n";
+    }
+    for (size_t i : finished) {
+      const SweepRun& r = plan->runs[i];
+      out << r.id << "\tfinished\t-\tscfl " << absl::StrJoin(r.args, " ") << "\n";
+    }
+    out << "sweep (dry run): " << left.size() << " to run, " << jobs << " at a time, ETA "
+        << Duration(ListScheduleMakespan({}, queued, jobs)) << " (cost model"
+        << (calibration.records() > 0 ? absl::StrCat(" scaled by ", calibration.records(), " recorded run times")
+                                      : std::string(", no recorded run times"))
+        << "; docs/experiments.md)\n";
     return 0;
   }
 
@@ -476,25 +528,47 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
   if (absl::Status s = WriteManifest(*plan, ""); !s.ok()) return fail(2, std::string(s.message()));
   const std::string binary = o.scfl_binary.empty() ? SelfExe() : o.scfl_binary;
 
-  // Which runs are left.
-  std::vector<size_t> todo;
+  // Which runs are left, and whether each is resumed or run from its start; longest first.
+  std::vector<size_t> left;
+  std::vector<double> left_s;
   int skipped = 0;
   for (size_t i = 0; i < plan->runs.size(); ++i) {
-    std::string why;
-    if (RunFinished(plan->runs[i], &why)) {
+    if (RunFinished(plan->runs[i], nullptr)) {
       ++skipped;
     } else {
-      if (fs::exists(plan->runs[i].dir)) {
-        out << "sweep: " << plan->runs[i].id << ": " << why << "; running it again\n";
-      }
-      todo.push_back(i);
+      left.push_back(i);
+      left_s.push_back(expected(plan->runs[i]));
+    }
+  }
+  std::vector<size_t> todo;
+  std::vector<bool> resumed(plan->runs.size(), false);
+  std::vector<int> resumed_from(plan->runs.size(), 0);
+  for (size_t k : LongestFirst(left_s)) todo.push_back(left[k]);
+  for (size_t i : todo) {
+    const SweepRun& r = plan->runs[i];
+    if (!fs::exists(r.dir)) continue;
+    std::string why;
+    RunFinished(r, &why);
+    int from = 0;
+    if (Resumable(r, &from)) {
+      resumed[i] = true;
+      resumed_from[i] = from;
+      out << "sweep: " << r.id << ": " << why << "; resuming it at episode " << from << " of "
+          << r.expected_episodes << "\n";
+    } else {
+      out << "sweep: " << r.id << ": " << why << "; running it again from its start\n";
     }
   }
   const size_t total = plan->runs.size();
-  out << "sweep: " << total << " runs (" << plan->methods.size() << " methods x " << plan->seeds.size()
-      << " seeds x " << (total / std::max<size_t>(1, plan->methods.size() * plan->seeds.size()))
-      << " grid point(s)), " << skipped << " already finished, " << todo.size() << " to run, " << jobs
-      << " at a time; logs in " << plan->out_dir << "/logs/\n";
+  {
+    std::vector<double> queued;
+    for (size_t i : todo) queued.push_back(expected(plan->runs[i]));
+    out << "sweep: " << total << " runs (" << plan->methods.size() << " methods x " << plan->seeds.size()
+        << " seeds x " << (total / std::max<size_t>(1, plan->methods.size() * plan->seeds.size()))
+        << " grid point(s)), " << skipped << " already finished, " << todo.size() << " to run, " << jobs
+        << " at a time, longest first, ETA " << Duration(ListScheduleMakespan({}, queued, jobs))
+        << "; logs in " << plan->out_dir << "/logs/\n";
+  }
   out.flush();
 
   struct sigaction sa {};
@@ -510,19 +584,22 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
   std::map<pid_t, Child> running;
   size_t next = 0;
   int done = 0, failed = 0;
-  double busy_seconds = 0;
   std::vector<std::string> failures;
   auto progress = [&] {
     if (o.no_progress) return;
     const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const size_t left = todo.size() - done - failed;
-    double eta = -1;
-    if (done + failed > 0) {
-      eta = busy_seconds / (done + failed) * left / std::min<double>(jobs, std::max<size_t>(1, left));
+    // The ETA: the list schedule of the runs left (the same model that ordered them).
+    const auto now = std::chrono::steady_clock::now();
+    std::vector<double> running_left, queued;
+    for (const auto& [pid, child] : running) {
+      running_left.push_back(expected(plan->runs[child.run]) -
+                             std::chrono::duration<double>(now - child.start).count());
     }
+    for (size_t k = next; k < todo.size(); ++k) queued.push_back(expected(plan->runs[todo[k]]));
+    const double eta = ListScheduleMakespan(running_left, queued, jobs);
     std::string line = absl::StrCat("sweep: ", skipped + done, "/", total, " done, ", failed, " failed, ",
                                     running.size(), " running, elapsed ", Duration(elapsed), ", ETA ",
-                                    left == 0 ? "0s" : Duration(eta));
+                                    Duration(eta));
     if (tty) {
       out << "\r" << line << "\x1b[K" << std::flush;
     } else {
@@ -532,9 +609,11 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
   while ((next < todo.size() || !running.empty()) && !g_interrupted) {
     while (next < todo.size() && static_cast<int>(running.size()) < jobs && !g_interrupted) {
       const SweepRun& r = plan->runs[todo[next]];
-      fs::remove_all(r.dir, ec);  // a half-written folder: `scfl run` starts from nothing
+      const bool resume = resumed[todo[next]];
+      // A folder that cannot be resumed: `scfl run` starts from nothing.
+      if (!resume) fs::remove_all(r.dir, ec);
       const std::string log = absl::StrCat(plan->out_dir, "/logs/", r.id, ".log");
-      const pid_t pid = Spawn(binary, r.args, log);
+      const pid_t pid = Spawn(binary, resume ? ResumeArgs(r) : r.args, log, /*append=*/resume);
       if (pid < 0) return fail(1, absl::StrCat("cannot start a process: ", std::strerror(errno)));
       running[pid] = Child{todo[next], std::chrono::steady_clock::now()};
       ++next;
@@ -548,15 +627,18 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
     }
     auto it = running.find(pid);
     if (it == running.end()) continue;
-    const SweepRun& r = plan->runs[it->second.run];
+    const size_t it_run = it->second.run;
+    const SweepRun& r = plan->runs[it_run];
     const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - it->second.start).count();
-    busy_seconds += secs;
     running.erase(it);
     const std::string log = absl::StrCat(plan->out_dir, "/logs/", r.id, ".log");
     std::string why;
     bool ok = WIFEXITED(status) && WEXITSTATUS(status) == 0;
+    const size_t index = it_run;
     if (ok) {
       nlohmann::ordered_json m = {{"id", r.id}, {"seconds", secs}, {"args", r.args}};
+      // A resumed run's seconds are those of its last part: no record for the cost model.
+      if (resumed[index]) m["resumed_from_episode"] = resumed_from[index];
       (void)WriteFileAtomically(r.dir + "/" + kMarker, m.dump() + "\n");  // checked below
       ok = RunFinished(r, &why);
     } else {
@@ -565,6 +647,7 @@ int RunSweep(const SweepOptions& o, std::ostream& out, std::ostream& err) {
     }
     if (ok) {
       ++done;
+      if (!resumed[index]) calibration.Add(r.method, r.model_seconds, secs);
     } else {
       ++failed;
       const std::string msg = absl::StrCat(r.id, ": ", why, "; log ", log, ": ", LastLine(log));
@@ -612,7 +695,13 @@ CLI::App* AddSweepCommand(CLI::App& app, SweepOptions* o) {
                   "chain.*.users.num_users=40,60,80,100,120,140");
   cmd->add_option("--set", o->sets, "Override a config key in every run: key=value (repeatable)");
   cmd->add_option("--out", o->out_dir, "Sweep folder: one run folder per run, logs/, sweep.json");
-  cmd->add_option("--jobs", o->jobs, "Runs at a time (default: the number of cores)")->check(CLI::Range(1, 1024));
+  cmd->add_option("--jobs", o->jobs,
+                  "Runs at a time (default: the number of cores). The runs left start longest "
+                  "expected time first; the ETA is their list schedule on these slots. Expected "
+                  "time: a cost model of each run's config (learner kind, N, M, episodes, horizon, "
+                  "evaluation) scaled by the run times recorded in this sweep folder "
+                  "(docs/experiments.md, \"Order and ETA\")")
+      ->check(CLI::Range(1, 1024));
   cmd->add_option("--emit-k8s", o->emit_k8s_dir,
                   "Write a Kubernetes Indexed Job of the grid into this folder instead of running it");
   cmd->add_option("--image", o->image, "--emit-k8s: the image built from deploy/Dockerfile");

@@ -15,9 +15,15 @@
 // Resumable: a run folder is *finished* when it holds the marker SWEEP_DIR/<run-id>/sweep-done.json
 // (written by the sweep after `scfl run` exited 0), a config.yaml equal to the resolved config this
 // sweep would run, an episodes.csv with one row per episode of the chain and an evaluations.csv. A
-// finished run is skipped; any other existing folder (half-written, or of another config) is
-// deleted and run again. SWEEP_DIR/sweep.json describes the grid and every run (the manifest
-// `scfl report` reads); SWEEP_DIR/.lock keeps a second sweep out of the same folder.
+// finished run is skipped; a half-done one of this config with a resume state short of the chain's
+// end (a run killed or interrupted) is resumed (`scfl run --resume DIR --no-progress`); any other
+// existing folder (of another config, or without a usable resume state) is deleted and run again.
+// SWEEP_DIR/sweep.json describes the grid and every run (the manifest `scfl report` reads);
+// SWEEP_DIR/.lock keeps a second sweep out of the same folder.
+//
+// Order: the runs left start longest expected time first (cli/sweep_schedule.h: a cost model of
+// each run's config scaled by the run times recorded in SWEEP_DIR), and the progress line's ETA is
+// the list schedule of what is left under the same model.
 #ifndef SCFL_CLI_SWEEP_H_
 #define SCFL_CLI_SWEEP_H_
 
@@ -64,6 +70,7 @@ struct SweepRun {
   std::string dir;                    // SWEEP_DIR/<id>
   std::string resolved_yaml;          // ToYaml of the config this run resolves to
   int expected_episodes = 0;          // rows episodes.csv must have
+  double model_seconds = 0;           // the cost model's time of this run (sweep_schedule.h)
 };
 
 struct SweepPlan {
@@ -88,6 +95,12 @@ absl::StatusOr<SweepPlan> PlanSweep(const SweepOptions& options);
 
 // True if `run`'s folder is finished (see above); otherwise `why` says what is missing.
 bool RunFinished(const SweepRun& run, std::string* why);
+
+// True if `run`'s unfinished folder can be resumed: its config.yaml is this run's and its resume
+// state parses, is of that config and is short of the chain's end (`episodes_done` gets where).
+bool Resumable(const SweepRun& run, int* episodes_done);
+// The `scfl run` arguments that resume `run`.
+std::vector<std::string> ResumeArgs(const SweepRun& run);
 
 // The manifest: the grid and every run (id, method, seed, point, args); `status_json` (a JSON object,
 // or "") goes under "last_sweep". WriteManifest writes it to SWEEP_DIR/sweep.json (atomically).

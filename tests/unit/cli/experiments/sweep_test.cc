@@ -160,6 +160,71 @@ TEST(SweepPlan, AnUnknownMethodGetsTheNearestName) {
   EXPECT_THAT(std::string(PlanSweep(o).status().message()), Not(HasSubstr("did you mean")));
 }
 
+int DataRows(const std::string& csv) {
+  std::ifstream in(csv);
+  std::string line;
+  int n = -1;
+  while (std::getline(in, line)) n += line.empty() ? 0 : 1;
+  return n;
+}
+
+// A run killed part-way (the sweep killed with it, a machine lost) is resumed from its resume
+// state, not deleted and run again from its first episode; it ends with the uninterrupted bytes.
+TEST(Sweep, AHalfDoneRunIsResumedNotRestarted) {
+  const std::string base = Fresh("halfdone");
+  fs::create_directories(base);
+  SweepOptions o = Tiny(base + "/sweep");
+  o.seeds = "1";
+  o.sets = {"env.horizon=20", "evaluation.episodes=1"};
+  o.grid = {"chain.*.episodes=10"};  // 30 episodes
+  o.jobs = 1;
+  auto plan = PlanSweep(o);
+  ASSERT_TRUE(plan.ok()) << plan.status();
+  const SweepRun& run = plan->runs[0];
+  // The uninterrupted run, for its bytes.
+  SweepOptions whole = o;
+  whole.out_dir = base + "/whole";
+  std::ostringstream wo, we;
+  ASSERT_EQ(RunSweep(whole, wo, we), 0) << wo.str() << we.str();
+  const std::string whole_dir = base + "/whole/" + run.id;
+  // A stand-in scfl that kills the real run (SIGKILL) once it has a resume state and 5 episodes.
+  const std::string wrapper = base + "/killing-scfl.sh";
+  std::ofstream(wrapper) << "#!/bin/sh\n" << kScfl << " \"$@\" &\npid=$!\n"
+                         << "while kill -0 $pid 2>/dev/null; do\n"
+                         << "  n=$(grep -c . '" << run.dir << "/episodes.csv' 2>/dev/null || echo 0)\n"
+                         << "  if [ -f '" << run.dir << "/checkpoints/resume.state' ] && [ \"$n\" -ge 6 ]; then\n"
+                         << "    kill -9 $pid; exit 9\n  fi\n  sleep 0.005\ndone\nwait $pid\n";
+  fs::permissions(wrapper, fs::perms::owner_all);
+  SweepOptions killing = o;
+  killing.scfl_binary = wrapper;
+  std::ostringstream ko, ke;
+  const int first = RunSweep(killing, ko, ke);
+  if (first == 0) GTEST_SKIP() << "the run finished before it could be killed";
+  ASSERT_EQ(first, 1) << ko.str() << ke.str();
+  const int rows = DataRows(run.dir + "/episodes.csv");
+  ASSERT_GE(rows, 5);
+  ASSERT_LT(rows, 30);
+  int from = -1;
+  ASSERT_TRUE(Resumable(run, &from));
+  EXPECT_GT(from, 0);
+  std::ofstream(run.dir + "/untouched") << "x";  // survives only if the folder is kept
+
+  std::ostringstream ro, re;
+  ASSERT_EQ(RunSweep(o, ro, re), 0) << ro.str() << re.str();
+  EXPECT_THAT(ro.str(), HasSubstr(run.id + ": half-written (no sweep-done.json); resuming it at episode " +
+                                  std::to_string(from) + " of 30"));
+  EXPECT_TRUE(fs::exists(run.dir + "/untouched")) << "the folder was deleted and the run restarted";
+  std::string why;
+  EXPECT_TRUE(RunFinished(run, &why)) << why;
+  for (const char* f : {"/episodes.csv", "/evaluations.csv", "/rounds.jsonl"}) {
+    EXPECT_EQ(Slurp(run.dir + f), Slurp(whole_dir + f)) << f;
+  }
+  EXPECT_THAT(Slurp(base + "/sweep/logs/" + run.id + ".log"), HasSubstr("resum"));
+  // Its marker says it was resumed: its seconds are not a whole run's (no cost-model record).
+  const nlohmann::json marker = nlohmann::json::parse(Slurp(run.dir + "/sweep-done.json"));
+  EXPECT_EQ(marker["resumed_from_episode"], from);
+}
+
 TEST(Sweep, ResumesSkippingFinishedRunsAndRedoingHalfWrittenOnes) {
   const std::string out = Fresh("resume");
   SweepOptions o = Tiny(out);
