@@ -1,7 +1,10 @@
 #include "core/baselines/maddpg_replay.h"
 
 #include <algorithm>
+#include <bit>
 #include <cmath>
+#include <cstdint>
+#include <cstring>
 
 #include "absl/strings/str_format.h"
 #include "core/nn/check.h"
@@ -16,9 +19,35 @@ using nn::Vector;
 
 constexpr std::string_view kReplayTag = "scfl.MaddpgReplay.v1";
 
-// The first `cols` columns of m as one flat vector (column-major).
-Vector Flatten(const Matrix& m, int cols) {
-  return Eigen::Map<const Vector>(m.data(), m.rows() * cols);
+// Appends the n entries at `data` as one core/nn/serialize.h vector item: magic 0xA5, tag 'v', the
+// 8-byte little-endian count, then each entry as the 8 little-endian bytes of a double. The bytes of
+// nn::AppendVector of those entries (MaddpgReplayTest.ColumnsAppendLikeAppendVector), without its
+// per-entry appends and a flattened copy: a full paper.yaml buffer (9.6 million numbers) is written
+// after every episode. The stored columns [0, size_) of a matrix are contiguous (column-major).
+template <typename T>
+void AppendEntries(std::string* out, const T* data, Eigen::Index n) {
+  if constexpr (std::endian::native != std::endian::little) {
+    nn::AppendVector(out, Eigen::Map<const Eigen::Matrix<T, Eigen::Dynamic, 1>>(data, n)
+                              .template cast<Scalar>()
+                              .eval());
+  } else {
+    out->push_back(static_cast<char>(0xA5));
+    out->push_back('v');
+    const uint64_t count = static_cast<uint64_t>(n);
+    char bytes[8];
+    std::memcpy(bytes, &count, 8);
+    out->append(bytes, 8);
+    constexpr Eigen::Index kChunk = 1024;
+    double chunk[kChunk];
+    for (Eigen::Index start = 0; start < n; start += kChunk) {
+      const Eigen::Index k = std::min(kChunk, n - start);
+      // As AppendVector: the entry as a Scalar, widened exactly to double.
+      for (Eigen::Index j = 0; j < k; ++j) {
+        chunk[j] = static_cast<double>(static_cast<Scalar>(data[start + j]));
+      }
+      out->append(reinterpret_cast<const char*>(chunk), static_cast<size_t>(k) * 8);
+    }
+  }
 }
 
 }  // namespace
@@ -152,14 +181,12 @@ void MaddpgReplayBuffer::AppendTo(std::string* out) const {
   for (int v : {capacity_, num_agents_, obs_dim_, state_dim_, num_actions_, size_, next_}) {
     nn::AppendInt(out, v);
   }
-  nn::AppendVector(out, Flatten(states_, size_));
-  nn::AppendVector(out, Flatten(next_states_, size_));
-  nn::AppendVector(out, Flatten(obs_, size_));
-  nn::AppendVector(out, Flatten(next_obs_, size_));
-  const Matrix actions = actions_.leftCols(size_).cast<Scalar>();
-  nn::AppendVector(out, Flatten(actions, size_));
-  nn::AppendVector(out, rewards_.head(size_));
-  nn::AppendVector(out, dones_.head(size_));
+  for (const Matrix* m : {&states_, &next_states_, &obs_, &next_obs_}) {
+    AppendEntries(out, m->data(), m->rows() * size_);
+  }
+  AppendEntries(out, actions_.data(), actions_.rows() * size_);
+  AppendEntries(out, rewards_.data(), size_);
+  AppendEntries(out, dones_.data(), size_);
 }
 
 absl::Status MaddpgReplayBuffer::ReadFrom(std::string_view* in) {

@@ -1,9 +1,11 @@
 #include "core/baselines/maddpg_replay.h"
 
 #include <cmath>
+#include <limits>
 #include <string>
 #include <vector>
 
+#include "core/nn/serialize.h"
 #include "gtest/gtest.h"
 
 namespace scfl::baselines {
@@ -132,6 +134,46 @@ TEST(MaddpgReplayTest, SerialisationRoundTripsAndValidates) {
   MaddpgReplayBuffer fresh = MakeBuffer(4);
   EXPECT_FALSE(fresh.ReadFrom(&truncated).ok());
   EXPECT_EQ(fresh.size(), 0);
+}
+
+// AppendTo writes each stored matrix itself (no per-entry appends, no flattened copy): its bytes
+// are those of the generic writer, nn::AppendVector of the flattened columns, spelled out here as
+// AppendTo wrote them before; -0.0 and a subnormal float included.
+TEST(MaddpgReplayTest, ColumnsAppendLikeAppendVector) {
+  MaddpgReplayBuffer buffer = MakeBuffer(4);
+  std::vector<MaddpgTransition> stored;  // column c holds stored[c]
+  for (int k = 0; k < 3; ++k) stored.push_back(Numbered(k));
+  stored[1].state(0) = -0.0;
+  stored[1].state(1) = std::numeric_limits<nn::Scalar>::denorm_min();
+  stored[2].next_obs(1, 0) = -std::numeric_limits<nn::Scalar>::min() / 8;
+  for (const MaddpgTransition& t : stored) ASSERT_TRUE(buffer.Add(t).ok());
+  std::string bytes = "head";
+  buffer.AppendTo(&bytes);
+
+  const int n = static_cast<int>(stored.size());
+  Matrix states(kState, n), next_states(kState, n), obs(kObs * kAgents, n),
+      next_obs(kObs * kAgents, n), actions(kAgents, n);
+  Vector rewards(n), dones(n);
+  for (int c = 0; c < n; ++c) {
+    states.col(c) = stored[c].state;
+    next_states.col(c) = stored[c].next_state;
+    obs.col(c) = Eigen::Map<const Vector>(stored[c].obs.data(), kObs * kAgents);
+    next_obs.col(c) = Eigen::Map<const Vector>(stored[c].next_obs.data(), kObs * kAgents);
+    for (int i = 0; i < kAgents; ++i) actions(i, c) = stored[c].actions[i];
+    rewards(c) = stored[c].reward;
+    dones(c) = stored[c].done ? 1.0 : 0.0;
+  }
+  auto flat = [](const Matrix& m) { return Vector(Eigen::Map<const Vector>(m.data(), m.size())); };
+  std::string expected = "head";
+  nn::AppendString(&expected, "scfl.MaddpgReplay.v1");
+  for (int v : {4, kAgents, kObs, kState, kActions, n, n}) nn::AppendInt(&expected, v);
+  for (const Matrix* m : {&states, &next_states, &obs, &next_obs, &actions}) {
+    nn::AppendVector(&expected, flat(*m));
+  }
+  nn::AppendVector(&expected, rewards);
+  nn::AppendVector(&expected, dones);
+  EXPECT_EQ(bytes, expected);
+  EXPECT_LE(bytes.size() - 4, buffer.AppendedBytesBound());
 }
 
 }  // namespace
