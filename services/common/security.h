@@ -18,7 +18,9 @@
 #ifndef SCFL_SERVICES_COMMON_SECURITY_H_
 #define SCFL_SERVICES_COMMON_SECURITY_H_
 
+#include <functional>
 #include <map>
+#include <mutex>
 #include <memory>
 #include <optional>
 #include <string>
@@ -41,10 +43,15 @@ struct TlsFiles {
 };
 
 // How a server authenticates its callers.
+// What the token processor reports of each refused call (a metric, issue 24): `reason` is
+// "missing_token", "unknown_token" or "rate_limited".
+using AuthFailureSink = std::function<void(std::string_view reason)>;
+
 struct ServerSecurity {
   bool insecure = true;      // plaintext, no authentication (in-process tests; --insecure)
   TlsFiles tls;              // required unless insecure
-  std::string tokens_path;   // the token table, required unless insecure (format: ParseTokenTable)
+  std::string tokens_path;   // the token table, required unless insecure (format: TokenTable)
+  AuthFailureSink on_auth_failure;  // optional (StartServer counts them in its Metrics)
 };
 
 // How a client reaches a server.
@@ -70,24 +77,42 @@ struct Principal {
 // Parses "driver" or "learner-I" (I >= 0). Errors: InvalidArgument naming the text.
 absl::StatusOr<Principal> ParsePrincipal(std::string_view name);
 
+// The shortest token accepted anywhere (a table entry, a --token-file): 32 characters, 128 bits
+// written as hex (issue 24). The platform's own tokens are 64 hex characters (256 bits).
+inline constexpr size_t kMinTokenLength = 32;
+
+// SHA-256 of `data` as 64 lowercase hex characters (FIPS 180-4).
+std::string Sha256Hex(std::string_view data);
+
+// The table line of a principal whose token is `token`, holding its hash only:
+// "learner-3 sha256:HEX" (what DevCredentials and scripts/dev-certs.sh write).
+std::string HashedTokenLine(const Principal& principal, std::string_view token);
+
 // The server's token table: token -> principal. File format, one entry a line:
-//   PRINCIPAL TOKEN      (PRINCIPAL: driver | learner-I; TOKEN: >= 32 printable characters, 128 bits as hex)
-// Blank lines and lines starting with '#' are skipped. Errors: InvalidArgument naming the line
-// number (never its token) for a malformed line, a short token or a repeated token or principal.
+//   PRINCIPAL sha256:HEX   (the token's SHA-256, 64 hex digits: the table holds no token)
+//   PRINCIPAL TOKEN        (the token itself, >= kMinTokenLength printable characters)
+// PRINCIPAL: driver | learner-I. A service needs to recognise tokens, not to present them, so the
+// tables the platform writes hold hashes only: a stolen table lets nobody call anything (the
+// tokens are 256 random bits, not guessable from their hash). Plain entries are still read (old
+// tables) and hashed on load; only hashes are kept in memory. Blank lines and lines starting with
+// '#' are skipped. Errors: InvalidArgument naming the line number (never its token) for a
+// malformed line, a token shorter than 128 bits ("shorter than 128 bits: ... >= 32 ..."), a
+// malformed hash, or a repeated token or principal.
 class TokenTable {
  public:
   static absl::StatusOr<TokenTable> Parse(std::string_view text);
   static absl::StatusOr<TokenTable> Load(const std::string& path);
-  // The principal of `token`, compared in constant time over every entry; nullopt when unknown.
+  // The principal of `token`: its hash compared in constant time with every entry's; nullopt
+  // when unknown.
   std::optional<Principal> Lookup(std::string_view token) const;
   size_t size() const { return entries_.size(); }
 
  private:
-  std::vector<std::pair<std::string, Principal>> entries_;
+  std::vector<std::pair<std::string, Principal>> entries_;  // (SHA-256 hex, principal)
 };
 
 // Reads a client's token file: its first line, surrounding whitespace trimmed. Errors: NotFound /
-// InvalidArgument naming the path (empty, shorter than 16 characters).
+// InvalidArgument naming the path (empty, shorter than 128 bits: kMinTokenLength characters).
 absl::StatusOr<std::string> ReadTokenFile(const std::string& path);
 
 // Reads a whole file (PEM, tokens). Errors: NotFound naming the path.
@@ -109,21 +134,64 @@ absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> MakeServerCredentials(
 absl::StatusOr<std::shared_ptr<grpc::ChannelCredentials>> MakeChannelCredentials(
     const ClientSecurity& security);
 
+// The bidirectional streams that only the driver may open: FederationService/CentralAct and
+// LearnerService/Act (full method names, "/scfl.v1.FederationService/CentralAct"). The token
+// processor refuses a learner's such stream before any handler thread or stream slot is taken
+// (issue 24: a learner filled the stream cap with CentralAct streams it could not even use); the
+// handlers' own RequireDriver stays the rule, this is its early copy for streams. EnvService/Step
+// is open to every principal (a learner steps its own UAV).
+bool DriverOnlyStream(std::string_view method);
+
+// Failed authentications per client, as a token bucket: each client (the certificate it
+// presented: every caller of a TLS server has one, and every principal its own) may fail `burst`
+// times at once and then `per_second` times a second; beyond that every call of that client, with
+// any token, is refused (UNAUTHENTICATED "too many failed authentications") until the bucket
+// refills, so a guess made while limited cannot succeed. Thread-safe; at most `max_clients`
+// buckets are kept (the fullest are dropped first).
+class AuthFailureLimiter {
+ public:
+  AuthFailureLimiter(double burst = 20, double per_second = 2, size_t max_clients = 4096)
+      : burst_(burst), per_second_(per_second), max_clients_(max_clients) {}
+  // Whether `client` may try now (false while its bucket is empty); `now_s` a monotonic clock.
+  bool Allowed(const std::string& client, double now_s);
+  // Records one failure of `client`.
+  void Failed(const std::string& client, double now_s);
+
+ private:
+  struct Bucket {
+    double tokens = 0, at_s = 0;
+  };
+  void Refill(Bucket* b, double now_s) const;
+  const double burst_, per_second_;
+  const size_t max_clients_;
+  std::mutex mu_;
+  std::map<std::string, Bucket> buckets_;
+};
+
 // The AuthMetadataProcessor behind MakeServerCredentials (exposed for tests): accepts a call whose
 // "authorization: Bearer TOKEN" names a principal of the table (recorded in the connection's auth
 // context under PrincipalPropertyOf(TOKEN); the header then reaches the handler, which CallerOf
 // reads), and health checks without a token; refuses everything else with UNAUTHENTICATED
-// ("missing credentials" / "unknown token"; a refused header is consumed).
+// ("missing credentials" / "unknown token" / "too many failed authentications"; a refused header
+// is consumed), and a learner's DriverOnlyStream with PERMISSION_DENIED. Each refusal is reported
+// to `on_failure` (when set) and counted against the caller's certificate (AuthFailureLimiter).
 class TokenAuthProcessor final : public grpc::AuthMetadataProcessor {
  public:
-  explicit TokenAuthProcessor(TokenTable table) : table_(std::move(table)) {}
+  explicit TokenAuthProcessor(TokenTable table, AuthFailureSink on_failure = {},
+                              std::shared_ptr<AuthFailureLimiter> limiter = nullptr)
+      : table_(std::move(table)),
+        on_failure_(std::move(on_failure)),
+        limiter_(limiter ? std::move(limiter) : std::make_shared<AuthFailureLimiter>()) {}
   bool IsBlocking() const override { return false; }
   grpc::Status Process(const InputMetadata& auth_metadata, grpc::AuthContext* context,
                        OutputMetadata* consumed_auth_metadata,
                        OutputMetadata* response_metadata) override;
 
  private:
+  grpc::Status Refuse(const std::string& client, std::string_view reason, std::string message);
   TokenTable table_;
+  AuthFailureSink on_failure_;
+  std::shared_ptr<AuthFailureLimiter> limiter_;
 };
 
 inline constexpr char kPrincipalProperty[] = "scfl-principal";

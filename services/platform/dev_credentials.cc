@@ -1,11 +1,14 @@
 #include "services/platform/dev_credentials.h"
 
 #include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <cstdlib>
 #include <filesystem>
+#include <stdexcept>
 
 #include "absl/strings/escaping.h"
 #include "absl/strings/str_cat.h"
@@ -114,6 +117,76 @@ absl::StatusOr<std::string> RandomToken() {
       absl::string_view(reinterpret_cast<const char*>(bytes), sizeof(bytes)));
 }
 
+namespace {
+
+// Starts the process that removes `dir` once this process is gone: /bin/sh waiting on a pipe whose
+// only write end this process holds (close-on-exec, so no child started later holds it); when it
+// reads end-of-file (this process closed it or ended in any way) it removes the folder. It leaves
+// the terminal's process group and ignores SIGINT, SIGTERM and SIGHUP, so a Ctrl-C that stops the
+// run does not stop it first. Between fork and exec only async-signal-safe calls.
+pid_t StartWatcher(const std::string& dir, int* write_fd) {
+  int fds[2];
+  if (pipe2(fds, O_CLOEXEC) != 0) return -1;
+  const char* argv[] = {"/bin/sh", "-c", "read _ignored; rm -rf -- \"$0\"", dir.c_str(), nullptr};
+  const pid_t pid = fork();
+  if (pid < 0) {
+    close(fds[0]);
+    close(fds[1]);
+    return -1;
+  }
+  if (pid == 0) {
+    setsid();
+    signal(SIGINT, SIG_IGN);
+    signal(SIGTERM, SIG_IGN);
+    signal(SIGHUP, SIG_IGN);
+    signal(SIGPIPE, SIG_IGN);
+    dup2(fds[0], STDIN_FILENO);  // dup2 clears close-on-exec on the copy
+    const int null = open("/dev/null", O_WRONLY);
+    if (null >= 0) {
+      dup2(null, STDOUT_FILENO);
+      dup2(null, STDERR_FILENO);
+    }
+    execv(argv[0], const_cast<char* const*>(argv));
+    _exit(127);
+  }
+  close(fds[0]);
+  *write_fd = fds[1];
+  return pid;
+}
+
+constexpr const char* kCertFile = "cert.pem";
+constexpr const char* kKeyFile = "key.pem";
+constexpr const char* kCaFile = "ca.pem";
+constexpr const char* kTokensFile = "tokens";
+constexpr const char* kTokenFile = "token";
+
+}  // namespace
+
+std::vector<std::string> DevCredentials::names() const {
+  std::vector<std::string> out = {"driver", "env", "federation"};
+  for (int i = 0; i < num_learners_; ++i) out.push_back(absl::StrCat("learner-", i));
+  return out;
+}
+
+std::string DevCredentials::folder(std::string_view name) const {
+  return absl::StrCat(dir_, "/", std::string(name));
+}
+
+TlsFiles DevCredentials::tls_of(std::string_view name) const {
+  const std::string f = folder(name);
+  return {.cert = f + "/" + kCertFile, .key = f + "/" + kKeyFile, .ca = f + "/" + kCaFile};
+}
+
+std::vector<std::string> DevCredentials::ServiceArgs(std::string_view name) const {
+  const TlsFiles tls = tls_of(name);
+  std::vector<std::string> args = {"--tls-cert", tls.cert, "--tls-key", tls.key, "--tls-ca", tls.ca,
+                                   "--tokens", folder(name) + "/" + kTokensFile};
+  if (name.substr(0, 8) == "learner-") {
+    args.insert(args.end(), {"--token-file", folder(name) + "/" + kTokenFile});
+  }
+  return args;
+}
+
 absl::StatusOr<std::unique_ptr<DevCredentials>> DevCredentials::Create(int num_learners) {
   const char* tmp = std::getenv("TMPDIR");
   std::string pattern = absl::StrCat(tmp != nullptr && *tmp ? tmp : "/tmp", "/scfl-creds-XXXXXX");
@@ -122,52 +195,88 @@ absl::StatusOr<std::unique_ptr<DevCredentials>> DevCredentials::Create(int num_l
   }
   std::unique_ptr<DevCredentials> c(new DevCredentials());
   c->dir_ = pattern;  // mkdtemp makes it 0700
+  c->num_learners_ = num_learners;
+  c->watcher_pid_ = StartWatcher(c->dir_, &c->watcher_fd_);
 
+  // The CA: its key lives in this function only.
   Owned<EVP_PKEY> ca_key(EVP_EC_gen("P-256"));
-  Owned<EVP_PKEY> key(EVP_EC_gen("P-256"));
-  if (!ca_key || !key) return OpenSslError("EVP_EC_gen");
+  if (!ca_key) return OpenSslError("EVP_EC_gen");
   absl::StatusOr<Owned<X509>> ca = MakeCert(ca_key.get(), "scfl dev CA", nullptr, nullptr, 1);
   if (!ca.ok()) return ca.status();
-  absl::StatusOr<Owned<X509>> leaf = MakeCert(key.get(), "localhost", ca->get(), ca_key.get(), 2);
-  if (!leaf.ok()) return leaf.status();
   absl::StatusOr<std::string> ca_pem = Pem([&](BIO* b) { return PEM_write_bio_X509(b, ca->get()); });
-  absl::StatusOr<std::string> cert_pem =
-      Pem([&](BIO* b) { return PEM_write_bio_X509(b, leaf->get()); });
-  absl::StatusOr<std::string> key_pem = Pem([&](BIO* b) {
-    return PEM_write_bio_PrivateKey(b, key.get(), nullptr, nullptr, 0, nullptr, nullptr);
-  });
   if (!ca_pem.ok()) return ca_pem.status();
-  if (!cert_pem.ok()) return cert_pem.status();
-  if (!key_pem.ok()) return key_pem.status();
-  c->tls_ = {.cert = c->dir_ + "/node.pem", .key = c->dir_ + "/node.key", .ca = c->dir_ + "/ca.pem"};
-  if (absl::Status s = WritePrivate(c->tls_.ca, *ca_pem); !s.ok()) return s;
-  if (absl::Status s = WritePrivate(c->tls_.cert, *cert_pem); !s.ok()) return s;
-  if (absl::Status s = WritePrivate(c->tls_.key, *key_pem); !s.ok()) return s;
 
+  // The tokens, and the table of their hashes.
   absl::StatusOr<std::string> driver = RandomToken();
   if (!driver.ok()) return driver.status();
   c->driver_token_ = *driver;
-  std::string table = absl::StrCat("# scfl run: throw-away tokens of one distributed run\ndriver ",
-                                   *driver, "\n");
+  std::vector<std::string> learner_tokens;
+  std::string table = absl::StrCat(
+      "# scfl run: the token hashes of one distributed run (PRINCIPAL sha256:HEX)\n",
+      HashedTokenLine(Principal{Principal::Kind::kDriver, -1}, *driver), "\n");
   for (int i = 0; i < num_learners; ++i) {
     absl::StatusOr<std::string> t = RandomToken();
     if (!t.ok()) return t.status();
-    absl::StrAppend(&table, "learner-", i, " ", *t, "\n");
-    const std::string path = absl::StrCat(c->dir_, "/learner-", i, ".token");
-    if (absl::Status s = WritePrivate(path, *t + "\n"); !s.ok()) return s;
-    c->learner_token_paths_.push_back(path);
+    learner_tokens.push_back(*t);
+    absl::StrAppend(&table, HashedTokenLine(Principal{Principal::Kind::kLearner, i}, *t), "\n");
   }
-  c->tokens_path_ = c->dir_ + "/tokens";
-  if (absl::Status s = WritePrivate(c->tokens_path_, table); !s.ok()) return s;
+
+  long serial = 2;
+  for (const std::string& name : c->names()) {
+    const std::string f = c->folder(name);
+    if (mkdir(f.c_str(), 0700) != 0) {
+      return absl::InternalError(absl::StrCat("dev credentials: cannot create ", f));
+    }
+    Owned<EVP_PKEY> key(EVP_EC_gen("P-256"));
+    if (!key) return OpenSslError("EVP_EC_gen");
+    absl::StatusOr<Owned<X509>> leaf = MakeCert(key.get(), name.c_str(), ca->get(), ca_key.get(), serial++);
+    if (!leaf.ok()) return leaf.status();
+    absl::StatusOr<std::string> cert_pem =
+        Pem([&](BIO* b) { return PEM_write_bio_X509(b, leaf->get()); });
+    absl::StatusOr<std::string> key_pem = Pem([&](BIO* b) {
+      return PEM_write_bio_PrivateKey(b, key.get(), nullptr, nullptr, 0, nullptr, nullptr);
+    });
+    if (!cert_pem.ok()) return cert_pem.status();
+    if (!key_pem.ok()) return key_pem.status();
+    const TlsFiles tls = c->tls_of(name);
+    if (absl::Status s = WritePrivate(tls.ca, *ca_pem); !s.ok()) return s;
+    if (absl::Status s = WritePrivate(tls.cert, *cert_pem); !s.ok()) return s;
+    if (absl::Status s = WritePrivate(tls.key, *key_pem); !s.ok()) return s;
+    if (name != "driver") {
+      if (absl::Status s = WritePrivate(f + "/" + kTokensFile, table); !s.ok()) return s;
+    }
+    std::string token;
+    if (name == "driver") {
+      token = *driver;
+    } else if (name.rfind("learner-", 0) == 0) {
+      token = learner_tokens[std::stoi(name.substr(8))];
+    }
+    if (!token.empty()) {
+      if (absl::Status s = WritePrivate(f + "/" + kTokenFile, token + "\n"); !s.ok()) return s;
+    }
+  }
+  c->driver_tls_ = c->tls_of("driver");
+  c->tokens_path_ = c->folder("env") + "/" + kTokensFile;
   return c;
 }
 
-std::string DevCredentials::learner_token_path(int i) const { return learner_token_paths_.at(i); }
+std::string DevCredentials::learner_token_path(int i) const {
+  if (i < 0 || i >= num_learners_) {
+    throw std::out_of_range(absl::StrCat("learner_token_path: no learner ", i));
+  }
+  return absl::StrCat(folder(absl::StrCat("learner-", i)), "/", kTokenFile);
+}
 
 DevCredentials::~DevCredentials() {
-  if (dir_.empty()) return;
-  std::error_code ec;
-  std::filesystem::remove_all(dir_, ec);
+  if (!dir_.empty()) {
+    std::error_code ec;
+    std::filesystem::remove_all(dir_, ec);
+  }
+  if (watcher_fd_ >= 0) close(watcher_fd_);  // the watcher wakes, finds nothing left, and ends
+  if (watcher_pid_ > 0) {
+    int status = 0;
+    waitpid(watcher_pid_, &status, 0);
+  }
 }
 
 }  // namespace scfl::services

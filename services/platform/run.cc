@@ -118,17 +118,14 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners,
   std::vector<std::string> args = {"--listen", "127.0.0.1:0", "--metrics-port", "0",
                                    "--max-message-bytes",
                                    std::to_string(config.limits.max_message_bytes)};
-  if (creds != nullptr) {
-    args.insert(args.end(), {"--tls-cert", creds->tls().cert, "--tls-key", creds->tls().key,
-                             "--tls-ca", creds->tls().ca, "--tokens", creds->tokens_path()});
-  } else {
-    args.push_back("--insecure");
-  }
-  int learner = 0;
-  auto start = [&](const std::string& name, const std::string& binary) -> absl::Status {
+  if (creds == nullptr) args.push_back("--insecure");
+  // Each process gets its own principal's files only (DevCredentials::ServiceArgs, issue 24).
+  auto start = [&](const std::string& name, const std::string& binary,
+                   const std::string& principal) -> absl::Status {
     std::vector<std::string> own = args;
-    if (binary == "scfl-learner" && creds != nullptr) {
-      own.insert(own.end(), {"--token-file", creds->learner_token_path(learner++)});
+    if (creds != nullptr) {
+      const std::vector<std::string> files = creds->ServiceArgs(principal);
+      own.insert(own.end(), files.begin(), files.end());
     }
     absl::StatusOr<std::unique_ptr<ServiceProcess>> p =
         ServiceProcess::Start(name, bin_dir + "/" + binary, own);
@@ -136,10 +133,13 @@ absl::Status StartDistributed(const std::string& bin_dir, int num_learners,
     d->processes.push_back(*std::move(p));
     return absl::OkStatus();
   };
-  if (absl::Status s = start("env", "scfl-env"); !s.ok()) return s;
-  if (absl::Status s = start("federation", "scfl-federation"); !s.ok()) return s;
+  if (absl::Status s = start("env", "scfl-env", "env"); !s.ok()) return s;
+  if (absl::Status s = start("federation", "scfl-federation", "federation"); !s.ok()) return s;
   for (int i = 0; i < num_learners; ++i) {
-    if (absl::Status s = start(absl::StrCat("learner ", i), "scfl-learner"); !s.ok()) return s;
+    if (absl::Status s = start(absl::StrCat("learner ", i), "scfl-learner", absl::StrCat("learner-", i));
+        !s.ok()) {
+      return s;
+    }
   }
   for (size_t k = 0; k < d->processes.size(); ++k) {
     const ServiceProcess& p = *d->processes[k];
