@@ -21,6 +21,34 @@ bool Covers(const std::string& override_key, const std::string& error_key) {
          within(error_key, override_key);
 }
 
+// The source of a problem with `error_key`: the overrides of that key ("LABEL: message"), else
+// the file ("PATH: message").
+std::string Blame(const std::string& path, const std::vector<Override>& overrides,
+                  const std::string& error_key, const std::string& message) {
+  std::vector<std::string> sources;
+  for (const Override& o : overrides) {
+    if (Covers(KeyOf(o.assignment), error_key)) sources.push_back(o.label);
+  }
+  return absl::StrCat(sources.empty() ? path : absl::StrJoin(sources, ", "), ": ", message);
+}
+
+// What a run may not have although the config format allows it (core/experiment/config.h keeps a
+// phase of 0 episodes loadable): a phase of 0 episodes would be left out of the run silently.
+absl::Status CheckRunnable(const experiment::RunConfig& c, const std::string& path,
+                           const std::vector<Override>& overrides) {
+  const auto& phases = c.run.chain.phases;
+  for (size_t p = 0; p < phases.size(); ++p) {
+    if (phases[p].episodes <= 0) {
+      const std::string key = absl::StrCat("chain.", p, ".episodes");
+      return absl::InvalidArgumentError(Blame(
+          path, overrides, key,
+          absl::StrCat(key, ": must be > 0 (got ", phases[p].episodes, "; a phase of 0 episodes "
+                       "would be left out of the run)")));
+    }
+  }
+  return absl::OkStatus();
+}
+
 }  // namespace
 
 std::vector<Override> SetOverrides(const std::vector<std::string>& sets) {
@@ -37,7 +65,10 @@ absl::StatusOr<experiment::RunConfig> LoadConfigNamingTheSource(
   std::vector<std::string> assignments;
   for (const Override& o : overrides) assignments.push_back(o.assignment);
   absl::StatusOr<experiment::RunConfig> config = experiment::ParseRunConfig(*text, assignments);
-  if (config.ok()) return config;
+  if (config.ok()) {
+    if (absl::Status s = CheckRunnable(*config, path, overrides); !s.ok()) return s;
+    return config;
+  }
   const absl::Status& s = config.status();
   const std::string message(s.message());
   // The file alone is refused with the same message: the file's own value is wrong.

@@ -7,6 +7,7 @@
 //   --set run.seed=-1: run.seed: expected an unsigned integer, got -1
 //   configs/bad.yaml: training.epochs: must be > 0 (got 0)      (the file's own value)
 //   nonexistent.yaml: cannot read the config file
+// It also refuses what the format allows but a run may not have: a phase of 0 episodes.
 #ifndef SCFL_CLI_CONFIG_CHECK_H_
 #define SCFL_CLI_CONFIG_CHECK_H_
 

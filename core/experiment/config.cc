@@ -154,7 +154,7 @@ template <class V, class S>
 void VisitPhase(V& v, S& p) {
   v.String("name", p.name, NotEmpty);
   v.String("environment", p.environment, KnownEnvironment);
-  v.Int("episodes", p.episodes, kPositive);  // a phase of 0 episodes would be dropped silently
+  v.Int("episodes", p.episodes, kNonNegative);
   v.Uint64("users_seed", p.users_seed);
   v.Map("users", [&](auto& m) { VisitUsers(m, p.users); });
 }

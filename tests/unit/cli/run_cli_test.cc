@@ -89,9 +89,14 @@ TEST(RunCli, APhaseOfZeroEpisodesIsRefusedNamingTheKey) {
   const std::string d = Fresh("episodes");
   // It was accepted and the Urban phase silently left out of the chain.
   ExpectRefused("run --config " + kSmoke + " --set chain.0.episodes=0", d + "/a",
-                "scfl run: --set chain.0.episodes=0: chain.0.episodes: must be > 0 (got 0)");
+                "scfl run: --set chain.0.episodes=0: chain.0.episodes: must be > 0 (got 0; a phase of 0 "
+                "episodes would be left out of the run)");
   ExpectRefused("run --config " + kSmoke + " --set chain.2.episodes=-1", d + "/b",
-                "chain.2.episodes: must be > 0 (got -1)");
+                "scfl run: --set chain.2.episodes=-1: chain.2.episodes: must be");
+  // A file's own phase of 0 episodes is the file's.
+  std::ofstream(d + "/zero.yaml") << "chain:\n  - {preset: urban, episodes: 0}\n  - {preset: rural, episodes: 2}\n";
+  ExpectRefused("run --config " + d + "/zero.yaml", d + "/c",
+                "scfl run: " + d + "/zero.yaml: chain.0.episodes: must be > 0 (got 0;");
 }
 
 TEST(RunCli, AnOverrideErrorNamesTheOverrideAndNotTheFile) {

@@ -128,11 +128,13 @@ TEST(SweepPlan, BadInputIsRefusedNamingTheProblem) {
   // An override's error names the override, not the config file.
   o.sets = {"chain.0.episodes=0"};
   EXPECT_EQ(std::string(PlanSweep(o).status().message()),
-            "--set chain.0.episodes=0: chain.0.episodes: must be > 0 (got 0)");
+            "--set chain.0.episodes=0: chain.0.episodes: must be > 0 (got 0; a phase of 0 episodes would be "
+            "left out of the run)");
   o.sets = {};
   o.grid = {"chain.*.episodes=2,0"};
   EXPECT_EQ(std::string(PlanSweep(o).status().message()),
-            "run scfl-seed1-episodes=0: --grid chain.*.episodes=0: chain.0.episodes: must be > 0 (got 0)");
+            "run scfl-seed1-episodes=0: --grid chain.*.episodes=0: chain.0.episodes: must be > 0 (got 0; a "
+            "phase of 0 episodes would be left out of the run)");
   o.grid = {"training.epochs=2,-1"};
   EXPECT_THAT(std::string(PlanSweep(o).status().message()), HasSubstr("run scfl-seed1-epochs=-1: "));
   o.grid = {"training.nokey=1"};
