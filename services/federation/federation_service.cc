@@ -272,12 +272,17 @@ absl::Status FederationService::ComputeAdvantages(const pb::ComputeAdvantagesReq
   const int n = state_->num_agents;
   absl::StatusOr<nn::Matrix> states = FromProto(request.states(), "states", state_->state_dim);
   if (!states.ok()) return states.status();
-  if (states->cols() < 2) {
+  // With E env copies (training.rollout_envs) the states are every copy's T + 1, and a client's
+  // rewards its E T steps (GbsServer::ComputeAdvantages).
+  const int copies = (*server)->options().rollout_envs;
+  if (states->cols() < 2 * copies || states->cols() % copies != 0) {
     return absl::InvalidArgumentError(absl::StrFormat(
-        "states: %d columns; needs T + 1 >= 2 (the interval's states and the bootstrap state)",
-        states->cols()));
+        copies == 1
+            ? "states: %d columns; needs T + 1 >= 2 (the interval's states and the bootstrap state)"
+            : "states: %d columns; needs E (T + 1) with T >= 1 for E = %d env copies",
+        states->cols(), copies));
   }
-  const int t_count = static_cast<int>(states->cols()) - 1;
+  const int t_count = copies * (static_cast<int>(states->cols()) / copies - 1);
   absl::StatusOr<std::vector<int>> index = IndexById(request.clients(), "clients", n, false);
   if (!index.ok()) return index.status();
   if (absl::Status q = CheckQuorum(*index, "clients", experiment::QuorumOf(st.config.run)); !q.ok()) {

@@ -9,6 +9,7 @@
 #include <fstream>
 #include <optional>
 #include <iomanip>
+#include <map>
 #include <memory>
 #include <ostream>
 #include <sstream>
@@ -465,8 +466,13 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   Progress progress(err, options.progress, total);
   int64_t steps = 0;
   const Clock::time_point start = Clock::now();
-  Clock::time_point episode_start = start;
-  int64_t episode_steps = 0;
+  // The steps of each episode (with training.rollout_envs > 1 the E episodes of a group run
+  // together and their rows come at its end), and the step rate since the last row that had new
+  // steps.
+  Clock::time_point rate_start = start;
+  int64_t rate_steps = 0;
+  double rate = 0;
+  std::map<int, int64_t> episode_steps;
   // Quorum and rejoin: drop-outs and rejoins seen, and the first episode the folder can resume
   // from (its last resume state; -1: none yet).
   int dropouts = 0, rejoins = 0;
@@ -474,18 +480,21 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   // The resume states' writes (and fsyncs) off the loop's thread: ~25-35 ms per episode here.
   BackgroundWriter state_writer;
   experiment::LoopHooks hooks;
-  hooks.on_step = [&](int, int) {
+  hooks.on_step = [&](int episode, int) {
     ++steps;
-    ++episode_steps;
+    ++episode_steps[episode];
   };
   hooks.on_episode = [&](const experiment::EpisodeRow& row) -> absl::Status {
     const Clock::time_point now = Clock::now();
-    const double secs = std::chrono::duration<double>(now - episode_start).count();
-    const double rate = secs > 0 ? static_cast<double>(episode_steps) / secs : 0.0;
+    const double secs = std::chrono::duration<double>(now - rate_start).count();
+    if (steps > rate_steps && secs > 0) {
+      rate = static_cast<double>(steps - rate_steps) / secs;
+      rate_start = now;
+      rate_steps = steps;
+    }
     pb::EpisodeSummary e;
-    ToProto(row, static_cast<int>(episode_steps), &e);
-    episode_start = now;
-    episode_steps = 0;
+    ToProto(row, static_cast<int>(episode_steps[row.episode]), &e);
+    episode_steps.erase(row.episode);
     metrics.RecordEpisode(e, rate);
     progress.Episode(e, rate);
     if (absl::Status s = folder->AppendEpisode(row); !s.ok()) return s;

@@ -472,6 +472,39 @@ std::string ThreeUavYaml(const std::string& method, int quorum) {
        {"maddpg:\n", absl::StrCat("federation: {quorum: ", quorum, "}\nmaddpg:\n")}});
 }
 
+// training.rollout_envs = 2 (MAPPO's parallel rollouts): the env service steps two env copies,
+// every learner's one Step call carries its UAV's action in both and stores both transitions;
+// the rows, and the whole GBS, are the embedded run's bit for bit.
+TEST(FederationServiceTest, RolloutEnvsThroughTheServicesEqualTheEmbeddedRunBitForBit) {
+  for (const char* method : {"scfl", "fed_mappo_ewc"}) {
+    SCOPED_TRACE(method);
+    const std::string yaml = absl::StrReplaceAll(
+        ThreeUavYaml(method, 3),
+        {{"training:\n", "training:\n  rollout_envs: 2\n"},
+         {"maddpg:\n", "checkpoint: {every_episodes: 2}\nmaddpg:\n"}});
+    const EmbeddedResult expected = RunEmbedded(yaml);
+    const EmbeddedResult one_env = RunEmbedded(ThreeUavYaml(method, 3));
+    ServicesRun h(yaml);
+    h.Setup();
+    h.Run();
+    ASSERT_FALSE(testing::Test::HasFatalFailure());
+    const std::vector<experiment::EpisodeRow>& got = h.rows();
+    ASSERT_EQ(got.size(), 4u);
+    ASSERT_EQ(expected.rows.size(), 4u);
+    for (size_t e = 0; e < got.size(); ++e) {
+      EXPECT_EQ(experiment::EpisodeCsvLine(got[e]), experiment::EpisodeCsvLine(expected.rows[e]))
+          << "episode " << e;
+      // A group's 2 intervals x 2 epochs x ceil(2 copies x 10 / 8) minibatches, on its first row.
+      EXPECT_EQ(got[e].rounds, e % 2 == 0 ? 12 : 0);
+    }
+    EXPECT_TRUE(h.Checkpoint() == expected.server_state);
+    EXPECT_FALSE(expected.server_state == one_env.server_state);
+    // One Step call per lockstep step and learner: 2 groups x 20 steps.
+    EXPECT_EQ(h.actions().size(), 0u);  // the driver never steps the env itself
+    EXPECT_EQ(h.Status().rounds(), 24);
+  }
+}
+
 // The gRPC binding with a learner that dies mid-rollout (the env is told at once and its UAV
 // hovers; the learner still stepping goes on), is left out of the interval's merges and rounds,
 // and, restarted, rejoins as a fresh agent with the current actor.
@@ -537,9 +570,17 @@ TEST(FederationServiceTest, BelowTheQuorumTheServicesRunStops) {
 // the uninterrupted run: the same rows, rounds and final GBS, the round ids going on. A state
 // saved with a learner absent restores it afresh. The format is the embedded run's.
 TEST(FederationServiceTest, ServicesRestoredFromAResumeStateContinueAsTheUninterruptedRun) {
-  for (const char* method : {"scfl", "fed_mappo_ewc", "fed_maddpg", "static_kmeans"}) {
+  for (const char* method :
+       {"scfl", "fed_mappo_ewc", "fed_maddpg", "static_kmeans", "scfl/rollout_envs=2"}) {
     SCOPED_TRACE(method);
-    const std::string yaml = ThreeUavYaml(method, 3);
+    // The last: two env copies, the state written after the first group (episodes 0 and 1).
+    const bool copies = std::string(method) == "scfl/rollout_envs=2";
+    if (copies) method = "scfl";
+    const std::string yaml =
+        copies ? absl::StrReplaceAll(ThreeUavYaml(method, 3),
+                                     {{"training:\n", "training:\n  rollout_envs: 2\n"},
+                                      {"maddpg:\n", "checkpoint: {every_episodes: 2}\nmaddpg:\n"}})
+               : ThreeUavYaml(method, 3);
     ServicesRun whole(yaml);
     whole.Setup();
     ASSERT_OK(whole.RunFrom({}));
