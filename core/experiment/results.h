@@ -44,7 +44,8 @@ struct EpisodeRow {
   double total_reward = 0;   // sum over steps of sum_i w . r_i
   double energy_j = 0;       // sum over steps and UAVs of (P_fly + P_tx) dt
   int violations = 0;        // C1/C2 clips + C3 cancellations over the episode
-  int rounds = 0;            // federated rounds applied during the episode
+  int rounds = 0;            // federated rounds applied during the episode (with
+                             // training.rollout_envs > 1: its group's, on the group's first row)
 };
 
 // One frozen-policy evaluation episode (one row of evaluations.csv, SPEC 9).
