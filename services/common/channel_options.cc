@@ -1,5 +1,11 @@
 #include "services/common/channel_options.h"
 
+#include <optional>
+#include <string>
+
+#include "absl/strings/str_cat.h"
+#include "services/common/security.h"
+
 #include <algorithm>
 
 #include "absl/strings/str_cat.h"
@@ -114,10 +120,30 @@ StreamWatchdog::StreamWatchdog() {
   thread_.detach();  // lives as long as the process
 }
 
-std::unique_ptr<StreamWatchdog::Registration> StreamWatchdog::Watch(grpc::ServerContext* context) {
+std::unique_ptr<StreamWatchdog::Registration> StreamWatchdog::Watch(grpc::ServerContext* context,
+                                                                     std::string* why) {
+  // Whose stream: the driver's (or any caller of a plaintext server, where every caller may do
+  // everything) or a learner's, decided from this call's own token (CallerOf).
+  const std::optional<Principal> caller = context != nullptr ? CallerOf(*context) : std::nullopt;
+  const bool learner = caller && caller->kind == Principal::Kind::kLearner;
+  const std::string key = learner ? caller->Name() : "";
+  const int max = max_streams_.load();
+  const int learners_max = LearnersMax(max), per_learner = PerLearnerMax(max);
   absl::MutexLock lock(&mu_);
-  if (static_cast<int64_t>(entries_.size()) >= max_streams_.load()) {
+  std::string reason;
+  if (static_cast<int64_t>(entries_.size()) >= max) {
+    reason = absl::StrCat(max, " streams are open, the most this process serves at once "
+                               "(--max-open-streams)");
+  } else if (learner && learner_streams_ >= learners_max) {
+    reason = absl::StrCat("the learners hold ", learner_streams_, " streams, the most they may hold "
+                          "at once (half of --max-open-streams; the rest is the driver's)");
+  } else if (learner && per_principal_[key] >= per_learner) {
+    reason = absl::StrCat(key, " holds ", per_principal_[key], " streams, the most one learner may "
+                          "hold at once (--max-open-streams / 8)");
+  }
+  if (!reason.empty()) {
     refused_.fetch_add(1);
+    if (why != nullptr) *why = std::move(reason);
     return nullptr;
   }
   auto r = std::make_unique<Registration>();
@@ -126,6 +152,11 @@ std::unique_ptr<StreamWatchdog::Registration> StreamWatchdog::Watch(grpc::Server
   r->it_ = std::prev(entries_.end());
   r->it_->context = context;
   r->it_->last_ms = NowMs();
+  r->it_->principal = key;
+  if (learner) {
+    ++learner_streams_;
+    ++per_principal_[key];
+  }
   return r;
 }
 
@@ -139,6 +170,10 @@ int StreamWatchdog::open() {
 StreamWatchdog::Registration::~Registration() {
   if (owner_ == nullptr) return;
   absl::MutexLock lock(&owner_->mu_);
+  if (!it_->principal.empty()) {
+    --owner_->learner_streams_;
+    if (--owner_->per_principal_[it_->principal] <= 0) owner_->per_principal_.erase(it_->principal);
+  }
   owner_->entries_.erase(it_);
 }
 

@@ -33,7 +33,10 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <algorithm>
 #include <list>
+#include <map>
+#include <string>
 #include <memory>
 #include <thread>
 
@@ -102,12 +105,19 @@ class StreamWatchdog {
       grpc::ServerContext* context;
       std::atomic<int64_t> last_ms;
       bool cancelled = false;
+      std::string principal;  // "learner-I", or "" for the driver / a plaintext server's caller
     };
     StreamWatchdog* owner_ = nullptr;
     std::list<Entry>::iterator it_;
   };
-  // nullptr when max_streams() streams are registered already (the stream is to be refused).
-  std::unique_ptr<Registration> Watch(grpc::ServerContext* context);
+  // nullptr when the stream is to be refused, with the reason in *why: max_streams() streams are
+  // registered already, or the caller is a learner (CallerOf) and the learners together hold
+  // LearnersMax() streams or this learner PerLearnerMax() (issue 24: streams are counted per
+  // principal, so the learners can never take the slots the driver needs; the driver, and every
+  // caller of a plaintext server, is bounded by max_streams() alone).
+  std::unique_ptr<Registration> Watch(grpc::ServerContext* context, std::string* why = nullptr);
+  static int LearnersMax(int max_streams) { return std::max(1, max_streams / 2); }
+  static int PerLearnerMax(int max_streams) { return std::max(1, max_streams / 8); }
 
   int64_t cancelled() const { return cancelled_.load(); }  // streams cancelled so far
   int64_t refused() const { return refused_.load(); }      // streams refused by the cap so far
@@ -122,6 +132,8 @@ class StreamWatchdog {
   std::atomic<int> max_streams_{ChannelLimits{}.max_open_streams};
   absl::Mutex mu_;
   std::list<Registration::Entry> entries_ ABSL_GUARDED_BY(mu_);
+  int learner_streams_ ABSL_GUARDED_BY(mu_) = 0;
+  std::map<std::string, int> per_principal_ ABSL_GUARDED_BY(mu_);
   std::atomic<int64_t> cancelled_{0};
   std::atomic<int64_t> refused_{0};
   std::thread thread_;

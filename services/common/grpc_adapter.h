@@ -96,14 +96,12 @@ grpc::Status ServeStream(Metrics* metrics, std::string_view service, std::string
   grpc::ByteBuffer bytes;
   Request request;
   Response response;
+  std::string refused;
   const std::unique_ptr<StreamWatchdog::Registration> watch =
-      StreamWatchdog::Global().Watch(context);
+      StreamWatchdog::Global().Watch(context, &refused);
   if (watch == nullptr) {
-    return grpc::Status(
-        grpc::StatusCode::RESOURCE_EXHAUSTED,
-        absl::StrCat(std::string(rpc), ": ", StreamWatchdog::Global().max_streams(),
-                     " streams are open, the most this process serves at once "
-                     "(--max-open-streams); retry later"));
+    return grpc::Status(grpc::StatusCode::RESOURCE_EXHAUSTED,
+                        absl::StrCat(std::string(rpc), ": ", refused, "; retry later"));
   }
   for (int64_t n = 1; stream->Read(&bytes); ++n) {
     watch->Touch();

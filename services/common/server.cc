@@ -5,6 +5,11 @@
 #include <malloc.h>
 
 #include <fcntl.h>
+#include <netinet/in.h>
+#include <netinet/tcp.h>
+#include <poll.h>
+#include <sys/resource.h>
+#include <sys/stat.h>
 #include <netdb.h>
 #include <signal.h>
 #include <sys/socket.h>
@@ -15,12 +20,14 @@
 #include <cstdio>
 #include <algorithm>
 #include <atomic>
+#include <map>
 #include <set>
 #include <exception>
 #include <iostream>
 #include <thread>
 #include <utility>
 
+#include "absl/base/thread_annotations.h"
 #include "absl/strings/numbers.h"
 #include "absl/strings/str_cat.h"
 #include "grpc/health/v1/health.grpc.pb.h"
@@ -32,6 +39,8 @@
 #include "grpcpp/support/server_interceptor.h"
 #include "google/protobuf/descriptor.h"
 #include "prometheus/collectable.h"
+#include "prometheus/counter.h"
+#include "prometheus/family.h"
 #include "prometheus/exposer.h"
 
 namespace scfl::services {
@@ -109,6 +118,215 @@ void Poke(std::string host, int port) {
   }
   freeaddrinfo(res);
 }
+
+// --- ConnectionGate ----------------------------------------------------------------------------
+
+// Raises this process's soft limit of open files to its hard limit (issue 24), so that the
+// connection cap, not the fd limit, is what a flood of connections meets. Returns the soft limit.
+int64_t RaiseFdLimit() {
+  rlimit lim{};
+  if (getrlimit(RLIMIT_NOFILE, &lim) != 0) return 1024;
+  rlim_t want = lim.rlim_max == RLIM_INFINITY ? rlim_t{1} << 20 : lim.rlim_max;
+  if (lim.rlim_cur != RLIM_INFINITY && lim.rlim_cur < want) {
+    rlimit raised = lim;
+    raised.rlim_cur = want;
+    if (setrlimit(RLIMIT_NOFILE, &raised) == 0) lim = raised;
+  }
+  return lim.rlim_cur == RLIM_INFINITY ? int64_t{1} << 20 : static_cast<int64_t>(lim.rlim_cur);
+}
+
+int64_t FdLimit() {
+  rlimit lim{};
+  if (getrlimit(RLIMIT_NOFILE, &lim) != 0) return 1024;
+  return lim.rlim_cur == RLIM_INFINITY ? int64_t{1} << 20 : static_cast<int64_t>(lim.rlim_cur);
+}
+
+}  // namespace
+
+int ConnectionCap(int max_connections) {
+  const int64_t by_fds = std::max<int64_t>(16, FdLimit() - kFdReserve);
+  return static_cast<int>(std::min<int64_t>(max_connections, by_fds));
+}
+
+// Accepts a TCP server's connections itself and hands each to gRPC (ExternalConnectionAcceptor),
+// at most `cap` at once: gRPC 1.51 has no connection limit, and once accept4 fails with EMFILE
+// its listener never accepts again (grpc/grpc#20418), so a flood of raw connections stopped a
+// service for good (issue 24). Here, with `cap` connections open, the gate stops accepting (new
+// ones wait in the kernel's backlog) until gRPC closes some: a connection is counted from accept
+// until its socket is closed (its fd no longer refers to the socket accepted, checked by inode).
+class ConnectionGate {
+ public:
+  static absl::StatusOr<std::unique_ptr<ConnectionGate>> Listen(const std::string& host, int port,
+                                                                int cap) {
+    std::string h = host;
+    if (h.size() >= 2 && h.front() == '[' && h.back() == ']') h = h.substr(1, h.size() - 2);
+    std::unique_ptr<ConnectionGate> gate(new ConnectionGate());
+    gate->cap_ = cap;
+    const bool wildcard = h.empty() || h == "0.0.0.0" || h == "::" || h == "*";
+    int fd = -1;
+    if (wildcard) {  // both families, as gRPC binds a wildcard
+      fd = socket(AF_INET6, SOCK_STREAM | SOCK_NONBLOCK | SOCK_CLOEXEC, 0);
+      if (fd >= 0) {
+        const int off = 0, on = 1;
+        setsockopt(fd, IPPROTO_IPV6, IPV6_V6ONLY, &off, sizeof(off));
+        setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &on, sizeof(on));
+        sockaddr_in6 a{};
+        a.sin6_family = AF_INET6;
+        a.sin6_addr = in6addr_any;
+        a.sin6_port = htons(static_cast<uint16_t>(port));
+        if (bind(fd, reinterpret_cast<sockaddr*>(&a), sizeof(a)) != 0) {
+          close(fd);
+          fd = -1;
+        }
+      }
+      if (fd < 0 && h != "::") h = "0.0.0.0";
+    }
+    if (fd < 0) {
+      addrinfo hints{};
+      hints.ai_socktype = SOCK_STREAM;
+      hints.ai_flags = AI_PASSIVE | AI_NUMERICSERV;
+      addrinfo* res = nullptr;
+      if (getaddrinfo(h.c_str(), std::to_string(port).c_str(), &hints, &res) != 0 || res == nullptr) {
+        return absl::UnavailableError(absl::StrCat("cannot resolve ", host));
+      }
+      for (addrinfo* a = res; a != nullptr && fd < 0; a = a->ai_next) {
+        fd = socket(a->ai_family, a->ai_socktype | SOCK_NONBLOCK | SOCK_CLOEXEC, a->ai_protocol);
+        if (fd < 0) continue;
+        const int on = 1;
+        setsockopt(fd, SOL_SOCKET, SO_REUSEADDR, &on, sizeof(on));
+        if (bind(fd, a->ai_addr, a->ai_addrlen) != 0) {
+          close(fd);
+          fd = -1;
+        }
+      }
+      freeaddrinfo(res);
+    }
+    if (fd < 0 || listen(fd, SOMAXCONN) != 0) {
+      if (fd >= 0) close(fd);
+      return absl::UnavailableError(
+          absl::StrCat("cannot listen on ", host, ":", port, ": ", std::strerror(errno)));
+    }
+    sockaddr_storage bound{};
+    socklen_t len = sizeof(bound);
+    getsockname(fd, reinterpret_cast<sockaddr*>(&bound), &len);
+    gate->port_ = ntohs(bound.ss_family == AF_INET6
+                            ? reinterpret_cast<sockaddr_in6*>(&bound)->sin6_port
+                            : reinterpret_cast<sockaddr_in*>(&bound)->sin_port);
+    gate->listen_fd_ = fd;
+    if (pipe2(gate->stop_, O_CLOEXEC | O_NONBLOCK) != 0) {
+      return absl::InternalError(absl::StrCat("pipe: ", std::strerror(errno)));
+    }
+    return gate;
+  }
+
+  ~ConnectionGate() {
+    Stop();
+    if (listen_fd_ >= 0) close(listen_fd_);
+    for (int fd : stop_) {
+      if (fd >= 0) close(fd);
+    }
+  }
+
+  int port() const { return port_; }
+  int cap() const { return cap_; }
+  int64_t accepted() const { return accepted_.load(); }
+  int64_t deferred() const { return deferred_.load(); }  // times the cap held accepting back
+  int open() {
+    absl::MutexLock lock(&mu_);
+    Prune();
+    return static_cast<int>(live_.size());
+  }
+
+  void Start(std::unique_ptr<grpc::experimental::ExternalConnectionAcceptor> acceptor) {
+    acceptor_ = std::move(acceptor);
+    thread_ = std::thread([this] { Loop(); });
+  }
+
+  void Stop() {
+    if (!thread_.joinable()) return;
+    const char byte = 1;
+    [[maybe_unused]] ssize_t n = write(stop_[1], &byte, 1);
+    thread_.join();
+  }
+
+ private:
+  ConnectionGate() = default;
+
+  // Forgets the connections gRPC has closed.
+  void Prune() ABSL_EXCLUSIVE_LOCKS_REQUIRED(mu_) {
+    for (auto it = live_.begin(); it != live_.end();) {
+      struct stat st;
+      if (fstat(it->first, &st) != 0 || st.st_ino != it->second) {
+        it = live_.erase(it);
+      } else {
+        ++it;
+      }
+    }
+  }
+
+  void Loop() {
+    auto last_prune = std::chrono::steady_clock::now();
+    while (true) {
+      bool full = false;
+      {
+        absl::MutexLock lock(&mu_);
+        const auto now = std::chrono::steady_clock::now();
+        if (static_cast<int>(live_.size()) >= cap_ || now - last_prune > std::chrono::seconds(1)) {
+          Prune();
+          last_prune = now;
+        }
+        full = static_cast<int>(live_.size()) >= cap_;
+      }
+      pollfd fds[2] = {{stop_[0], POLLIN, 0}, {listen_fd_, POLLIN, 0}};
+      // At the cap only the stop pipe is watched, for 20 ms, then the count is checked again.
+      const int r = poll(fds, full ? 1 : 2, full ? 20 : 1000);
+      if (r < 0 && errno != EINTR) break;
+      if (fds[0].revents != 0) break;
+      if (full) {
+        deferred_.fetch_add(1);
+        continue;
+      }
+      if (r <= 0 || (fds[1].revents & POLLIN) == 0) continue;
+      const int fd = accept4(listen_fd_, nullptr, nullptr, SOCK_NONBLOCK | SOCK_CLOEXEC);
+      if (fd < 0) {
+        if (errno == EMFILE || errno == ENFILE || errno == ENOBUFS || errno == ENOMEM) {
+          deferred_.fetch_add(1);
+          std::this_thread::sleep_for(std::chrono::milliseconds(20));
+        }
+        continue;
+      }
+      struct stat st;
+      if (fstat(fd, &st) != 0) {
+        close(fd);
+        continue;
+      }
+      const int on = 1;
+      setsockopt(fd, IPPROTO_TCP, TCP_NODELAY, &on, sizeof(on));
+      {
+        absl::MutexLock lock(&mu_);
+        live_[fd] = st.st_ino;
+      }
+      accepted_.fetch_add(1);
+      grpc::experimental::ExternalConnectionAcceptor::NewConnectionParameters p;
+      p.listener_fd = listen_fd_;
+      p.fd = fd;
+      acceptor_->HandleNewConnection(&p);  // gRPC owns the fd from here
+    }
+  }
+
+  int listen_fd_ = -1;
+  int stop_[2] = {-1, -1};
+  int port_ = 0;
+  int cap_ = 0;
+  std::unique_ptr<grpc::experimental::ExternalConnectionAcceptor> acceptor_;
+  std::thread thread_;
+  absl::Mutex mu_;
+  std::map<int, ino_t> live_ ABSL_GUARDED_BY(mu_);  // fd -> the inode of the socket accepted
+  std::atomic<int64_t> accepted_{0};
+  std::atomic<int64_t> deferred_{0};
+};
+
+namespace {
 
 // Records the full names of the services a server was built with ("scfl.v1.EnvService", ...), which
 // only a builder plugin can read (grpc::Service does not expose its name), so that health checking
@@ -294,6 +512,9 @@ void SetDeadline(grpc::ClientContext* context, std::chrono::milliseconds timeout
 
 RunningServer::~RunningServer() { Shutdown(); }
 
+int RunningServer::connection_cap() const { return gate_ ? gate_->cap() : 0; }
+int RunningServer::open_connections() { return gate_ ? gate_->open() : 0; }
+
 std::string RunningServer::address() const {
   return unix_.empty() ? absl::StrCat(host_, ":", port_) : unix_;
 }
@@ -305,6 +526,7 @@ void RunningServer::Shutdown(std::chrono::milliseconds grace) {
     health_metrics_->RemoveHealthSink(health_sink_);
     health_metrics_ = nullptr;
   }
+  if (gate_) gate_->Stop();  // no new connections from here
   if (server_) {
     if (grpc::HealthCheckServiceInterface* health = server_->GetHealthCheckService()) {
       health->SetServingStatus(false);
@@ -393,9 +615,37 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
                      options.metrics_port));
   }
 
+  ServerSecurity security = options.security;
+  if (metrics != nullptr && !security.insecure) {
+    // Refused authentications, by reason (issue 24: token guessing went uncounted).
+    prometheus::Family<prometheus::Counter>& family =
+        prometheus::BuildCounter()
+            .Name("scfl_auth_failures_total")
+            .Help("Calls refused by the token check, by reason (missing_token, unknown_token, "
+                  "rate_limited: too many failures from one client certificate)")
+            .Register(*metrics->registry());
+    std::map<std::string, prometheus::Counter*> counters;
+    for (const char* reason : {"missing_token", "unknown_token", "rate_limited"}) {
+      counters[reason] = &family.Add({{"reason", reason}});
+    }
+    AuthFailureSink previous = security.on_auth_failure;
+    security.on_auth_failure = [counters, previous](std::string_view reason) {
+      const auto it = counters.find(std::string(reason));
+      if (it != counters.end()) it->second->Increment();
+      if (previous) previous(reason);
+    };
+  }
   absl::StatusOr<std::shared_ptr<grpc::ServerCredentials>> credentials =
-      MakeServerCredentials(options.security);
+      MakeServerCredentials(security);
   if (!credentials.ok()) return credentials.status();
+  RaiseFdLimit();
+  std::unique_ptr<grpc::experimental::ExternalConnectionAcceptor> acceptor;
+  if (running->unix_.empty()) {
+    absl::StatusOr<std::unique_ptr<ConnectionGate>> gate =
+        ConnectionGate::Listen(running->host_, requested_port, ConnectionCap(options.max_connections));
+    if (!gate.ok()) return gate.status();
+    running->gate_ = *std::move(gate);
+  }
 
   if (options.metrics_port >= 0) {
     absl::StatusOr<std::unique_ptr<MetricsEndpoint>> endpoint =
@@ -415,7 +665,14 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   }
   auto service_names = std::make_shared<std::vector<std::string>>();
   builder.SetOption(std::make_unique<ServiceNamesOption>(service_names));
-  builder.AddListeningPort(options.listen, *credentials, &running->port_);
+  if (running->gate_) {
+    acceptor = builder.experimental().AddExternalConnectionAcceptor(
+        grpc::ServerBuilder::experimental_type::ExternalConnectionType::FROM_FD, *credentials);
+  } else {
+    builder.AddListeningPort(options.listen, *credentials, &running->port_);
+  }
+  builder.AddChannelArgument(GRPC_ARG_SERVER_HANDSHAKE_TIMEOUT_MS,
+                             static_cast<int>(kHandshakeTimeout.count()));
   for (grpc::Service* service : services) builder.RegisterService(service);
   ApplyServerLimits(options.limits, &builder);
   // One listening socket, the one announced (issue 24): with SO_REUSEPORT gRPC 1.51 clones the
@@ -430,7 +687,12 @@ absl::StatusOr<std::unique_ptr<RunningServer>> StartServer(
   StreamWatchdog::Global().SetIdleTimeout(options.limits.stream_idle_timeout);
   StreamWatchdog::Global().SetMaxStreams(options.limits.max_open_streams);
   running->server_ = builder.BuildAndStart();
+  if (running->server_ != nullptr && running->gate_) {
+    running->port_ = running->gate_->port();
+    running->gate_->Start(std::move(acceptor));
+  }
   if (running->server_ == nullptr || (running->unix_.empty() && running->port_ == 0)) {
+    running->gate_.reset();
     running->server_.reset();
     running->metrics_.reset();
     running->shut_down_ = true;

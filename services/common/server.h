@@ -50,6 +50,17 @@ void SetDeadline(grpc::ClientContext* context, std::chrono::milliseconds timeout
 // detection off); ServeUntilSignal and scfl run call it first.
 void TuneProcess();
 
+// Connections a TCP server holds at once by default (--max-connections); at most the process's
+// open-file limit (raised to its hard limit at start) less kFdReserve (ConnectionCap).
+inline constexpr int kDefaultMaxConnections = 1024;
+inline constexpr int kFdReserve = 256;  // files kept for everything else of the process
+// The cap a server started with `max_connections` applies here: min(max_connections, the open
+// file limit - kFdReserve), at least 16 (issue 24: the cap must be met before the fd limit).
+int ConnectionCap(int max_connections);
+// A raw connection that has not completed its TLS handshake (or, plaintext, its HTTP/2 preface)
+// within this is closed by the server (gRPC's default is 120 s).
+inline constexpr std::chrono::milliseconds kHandshakeTimeout{10'000};
+
 struct ServeOptions {
   std::string name;          // "scfl-env", ... (logs)
   std::string listen = "127.0.0.1:0";  // host:port (port 0 picks a free one) or unix:PATH
@@ -58,11 +69,19 @@ struct ServeOptions {
   ServerSecurity security;   // default: plaintext (in-process tests); the binaries fail closed
   ChannelLimits limits;      // message size, keepalive, streams (channel_options.h)
   bool reflection = false;   // gRPC server reflection (--reflection)
+  int max_connections = kDefaultMaxConnections;  // TCP connections held at once (--max-connections)
 };
 
 // Serves `services` (plus gRPC health checking and, with options.reflection, server reflection)
 // with options.security's credentials and options.limits' bounds, and the metrics registry on
 // metrics_host:metrics_port, until SIGTERM or SIGINT, then shuts down gracefully (in-flight calls get up to 5 s).
+// A TCP listen address is accepted by a ConnectionGate of this process (not by gRPC's own
+// listener): at most ConnectionCap(options.max_connections) connections at once, more wait in the
+// kernel's backlog until some close, so a flood of connections (with or without a certificate)
+// never exhausts the file descriptors, and the server accepts again as soon as the flood stops
+// (issue 24); a connection that does not finish its handshake within kHandshakeTimeout is closed.
+// The process's open-file limit is raised to its hard limit first. Failed authentications are
+// counted in `metrics` (scfl_auth_failures_total{reason}).
 // A unary request that does not parse is answered with UnparseableRequest (INVALID_ARGUMENT naming
 // the RPC and the type) instead of gRPC's INTERNAL with an empty message; with `metrics` it is
 // recorded as that RPC's INVALID_ARGUMENT (a client fault: health is unchanged).
@@ -121,6 +140,8 @@ absl::StatusOr<std::string> CheckHealth(
 // tests and for hosts that own their lifetime: the same builder, health service, reflection and
 // exposer. Shutdown() (or the destructor) stops the gRPC server (in-flight calls get up to
 // `grace`) and then the exposer.
+class ConnectionGate;
+
 class RunningServer {
  public:
   ~RunningServer();
@@ -132,6 +153,8 @@ class RunningServer {
   std::string host() const { return host_; }          // the host part of ServeOptions.listen
   std::string address() const;                        // host:port or unix:PATH, for a channel
   grpc::Server* server() { return server_.get(); }
+  int connection_cap() const;         // 0 on a Unix domain socket (no gate)
+  int open_connections();             // connections held now (TCP)
   void Shutdown(std::chrono::milliseconds grace = std::chrono::seconds(5));
 
  private:
@@ -143,6 +166,7 @@ class RunningServer {
   std::string unix_;  // "unix:PATH" when listening on a Unix domain socket
   int port_ = 0;
   int metrics_port_ = -1;
+  std::unique_ptr<ConnectionGate> gate_;  // TCP: accepts the connections for server_
   std::unique_ptr<grpc::Server> server_;
   std::unique_ptr<MetricsEndpoint> metrics_;
   Metrics* health_metrics_ = nullptr;  // the registry whose health sink health_sink_ is

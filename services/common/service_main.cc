@@ -60,6 +60,10 @@ int ServiceMain(int argc, char** argv, const ServiceMainSpec& spec) {
                  "gRPC memory quota of the server (default: 2 x the message bound + 64 MiB, at "
                  "least 256 MiB)")
       ->check(CLI::Range(int64_t{1} << 20, int64_t{1} << 40));
+  app.add_option("--max-connections", options.max_connections,
+                 "TCP connections held at once (default 1024, at most the open-file limit - 256); "
+                 "more wait until some close")
+      ->check(CLI::Range(1, 1 << 20));
   app.add_flag("--reflection", options.reflection, "Serve gRPC server reflection (off by default)");
   if (spec.add_options) spec.add_options(app);
   try {

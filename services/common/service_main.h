@@ -2,7 +2,8 @@
 //   NAME (--tls-cert F --tls-key F --tls-ca F --tokens F | --insecure) [--listen HOST:PORT]
 //        [--metrics-port P] [--metrics-host H] [--config FILE] [--max-message-bytes B]
 //        [--stream-idle-timeout S] [--max-streams N] [--max-open-streams N]
-//        [--max-buffered-bytes B] [--reflection] [--version] [the binary's own]
+//        [--max-buffered-bytes B] [--max-connections N] [--reflection] [--version]
+//        [the binary's own]
 // Security fails closed (services/common/security.h): a service starts only with the TLS files
 // and a token table, or with an explicit --insecure (plaintext, no authentication; a warning on
 // stderr). --listen defaults to 127.0.0.1:0 (loopback; port 0: a free port); --metrics-port -1
