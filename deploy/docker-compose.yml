@@ -7,11 +7,15 @@
 #   SCFL_UID=$(id -u) SCFL_GID=$(id -g) docker compose -f deploy/docker-compose.yml up --build \
 #       --exit-code-from driver     # the stack stops when the driver is done, with its status
 #
-# Every gRPC link is mutual TLS with per-learner tokens (docs/reliability.md, "Security"): make the
-# development credentials first, into deploy/certs (mounted read-only at /certs):
+# Every gRPC link is mutual TLS with a credential per principal (docs/reliability.md, "Security"):
+# make the development credentials first, into deploy/certs:
 #
-#   scripts/dev-certs.sh deploy/certs   # CA, a certificate per service, the token table
+#   scripts/dev-certs.sh deploy/certs   # the CA (deploy/certs/ca, never mounted) and a folder
+#                                       # per container: its own key, certificate and token
 #
+# Each container mounts only its own folder (deploy/certs/NAME) read-only at /certs: no learner
+# sees the driver's token, another learner's, or the CA key; the services' token tables are
+# hashes only.
 # The files are 0600 and owned by you, so the services run as SCFL_UID/SCFL_GID too. Only the
 # metrics endpoints (9100) are plain HTTP, for Prometheus on the compose network.
 # The driver starts only once every service answers its gRPC health check (scfl health), and
@@ -21,7 +25,6 @@ x-service: &service
   image: scfl:0.1.0
   restart: unless-stopped
   user: "${SCFL_UID:-10001}:${SCFL_GID:-10001}"
-  volumes: ["./certs:/certs:ro"]
   healthcheck: &health
     test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--timeout", "2"]
     interval: 5s
@@ -32,71 +35,77 @@ x-service: &service
 services:
   env:
     <<: *service
+    volumes: ["./certs/env:/certs:ro"]
     build:
       context: ..
       dockerfile: deploy/Dockerfile
       args: {SCFL_GIT_COMMIT: "${SCFL_GIT_COMMIT:-unknown}"}
     command: ["scfl-env", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
-              "--tls-cert", "/certs/env.pem", "--tls-key", "/certs/env.key", "--tls-ca", "/certs/ca.pem",
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem", "--tls-ca", "/certs/ca.pem",
               "--tokens", "/certs/tokens"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.EnvService",
-             "--timeout", "2", "--tls-cert", "/certs/env.pem", "--tls-key", "/certs/env.key",
+             "--timeout", "2", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
              "--tls-ca", "/certs/ca.pem"]
   federation:
     <<: *service
+    volumes: ["./certs/federation:/certs:ro"]
     command: ["scfl-federation", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
-              "--tls-cert", "/certs/federation.pem", "--tls-key", "/certs/federation.key", "--tls-ca", "/certs/ca.pem",
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem", "--tls-ca", "/certs/ca.pem",
               "--tokens", "/certs/tokens"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.FederationService",
-             "--timeout", "2", "--tls-cert", "/certs/federation.pem", "--tls-key", "/certs/federation.key",
+             "--timeout", "2", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
              "--tls-ca", "/certs/ca.pem"]
   learner-0:
     <<: *service
+    volumes: ["./certs/learner-0:/certs:ro"]
     command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
-              "--tls-cert", "/certs/learner-0.pem", "--tls-key", "/certs/learner-0.key", "--tls-ca", "/certs/ca.pem",
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem", "--tls-ca", "/certs/ca.pem",
               "--tokens", "/certs/tokens", "--token-file",
-              "/certs/learner-0.token"]
+              "/certs/token"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
-             "--timeout", "2", "--tls-cert", "/certs/learner-0.pem", "--tls-key", "/certs/learner-0.key",
+             "--timeout", "2", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
              "--tls-ca", "/certs/ca.pem"]
   learner-1:
     <<: *service
+    volumes: ["./certs/learner-1:/certs:ro"]
     command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
-              "--tls-cert", "/certs/learner-1.pem", "--tls-key", "/certs/learner-1.key", "--tls-ca", "/certs/ca.pem",
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem", "--tls-ca", "/certs/ca.pem",
               "--tokens", "/certs/tokens", "--token-file",
-              "/certs/learner-1.token"]
+              "/certs/token"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
-             "--timeout", "2", "--tls-cert", "/certs/learner-1.pem", "--tls-key", "/certs/learner-1.key",
+             "--timeout", "2", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
              "--tls-ca", "/certs/ca.pem"]
   learner-2:
     <<: *service
+    volumes: ["./certs/learner-2:/certs:ro"]
     command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
-              "--tls-cert", "/certs/learner-2.pem", "--tls-key", "/certs/learner-2.key", "--tls-ca", "/certs/ca.pem",
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem", "--tls-ca", "/certs/ca.pem",
               "--tokens", "/certs/tokens", "--token-file",
-              "/certs/learner-2.token"]
+              "/certs/token"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
-             "--timeout", "2", "--tls-cert", "/certs/learner-2.pem", "--tls-key", "/certs/learner-2.key",
+             "--timeout", "2", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
              "--tls-ca", "/certs/ca.pem"]
   learner-3:
     <<: *service
+    volumes: ["./certs/learner-3:/certs:ro"]
     command: ["scfl-learner", "--listen", "0.0.0.0:50051", "--metrics-host", "0.0.0.0", "--metrics-port", "9100",
-              "--tls-cert", "/certs/learner-3.pem", "--tls-key", "/certs/learner-3.key", "--tls-ca", "/certs/ca.pem",
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem", "--tls-ca", "/certs/ca.pem",
               "--tokens", "/certs/tokens", "--token-file",
-              "/certs/learner-3.token"]
+              "/certs/token"]
     healthcheck:
       <<: *health
       test: ["CMD", "scfl", "health", "127.0.0.1:50051", "--service", "scfl.v1.LearnerService",
-             "--timeout", "2", "--tls-cert", "/certs/learner-3.pem", "--tls-key", "/certs/learner-3.key",
+             "--timeout", "2", "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
              "--tls-ca", "/certs/ca.pem"]
   driver:
     image: scfl:0.1.0
@@ -116,10 +125,10 @@ services:
               "--learner-address", "learner-2:50051", "--learner-address", "learner-3:50051",
               "--metrics-host", "0.0.0.0", "--metrics-port", "9100", "--final-scrape-wait", "15",
               "--out", "/runs/quick-scfl", "--no-progress",
-              "--tls-cert", "/certs/driver.pem", "--tls-key", "/certs/driver.key",
-              "--tls-ca", "/certs/ca.pem", "--token-file", "/certs/driver.token"]
+              "--tls-cert", "/certs/cert.pem", "--tls-key", "/certs/key.pem",
+              "--tls-ca", "/certs/ca.pem", "--token-file", "/certs/token"]
     healthcheck: {disable: true}
-    volumes: ["../runs:/runs", "./certs:/certs:ro"]
+    volumes: ["../runs:/runs", "./certs/driver:/certs:ro"]
   prometheus:
     image: prom/prometheus:v2.42.0
     command: ["--config.file=/etc/prometheus/prometheus.yml", "--storage.tsdb.path=/prometheus"]

@@ -3,8 +3,9 @@
 Every service whose command is an SCFL binary is started on loopback from its compose `command`
 (the binary from the build tree; `0.0.0.0:50051` and `--metrics-port 9100` become free loopback
 ports; a peer's `NAME:50051` becomes NAME's address; `/runs` a temporary folder; relative paths
-resolve against the source tree, which the image copies to its WORKDIR; `/certs` a folder made by
-scripts/dev-certs.sh), its compose healthcheck is
+resolve against the source tree, which the image copies to its WORKDIR; `/certs` the folder of a
+scripts/dev-certs.sh output that the service's compose volume mounts there, its own), its compose
+healthcheck is
 run the same way until it passes, and `depends_on: condition: service_healthy` is honoured before
 the driver starts. deploy/prometheus.yml becomes a loopback config with the same jobs and labels.
 So the compose file and what the tests run cannot drift apart.
@@ -63,7 +64,17 @@ class Topology:
         return next(n for n, s in self.services.items()
                     if s.get("command") and s["command"][0] == "scfl")
 
-    def _map(self, argv, own=None, metrics_port=None):
+    def certs_of(self, name):
+        """The local folder the compose file mounts at /certs in service `name`'s container."""
+        for volume in self.services[name].get("volumes", []):
+            source, target = volume.split(":")[:2]
+            if target == "/certs":
+                assert source.startswith("./certs"), volume
+                return os.path.join(self.certs, source[len("./certs"):].lstrip("/"))
+        return None
+
+    def _map(self, argv, own=None, metrics_port=None, certs=None):
+        certs = certs or (self.certs_of(own) if own else None)
         out = []
         for i, a in enumerate(argv):
             if i == 0 and a in SCFL_BINARIES:
@@ -81,7 +92,8 @@ class Topology:
             elif a.startswith("/runs/"):
                 a = os.path.join(self.runs, a[len("/runs/"):])
             elif a.startswith("/certs/"):
-                a = os.path.join(self.certs, a[len("/certs/"):])
+                assert certs, f"{argv[0]} names {a} but mounts no /certs"
+                a = os.path.join(certs, a[len("/certs/"):])
             out.append(a)
         return out
 
@@ -118,8 +130,8 @@ class Topology:
                 assert self.healthcheck(dep), dep
         if self.driver_metrics_port is None:
             self.driver_metrics_port = free_port()
-        return self._map(d["command"], metrics_port=self.driver_metrics_port) + \
-            self.driver_extra_args
+        return self._map(d["command"], metrics_port=self.driver_metrics_port,
+                         certs=self.certs_of(name)) + self.driver_extra_args
 
     def start_driver(self):
         argv = self.driver_argv()

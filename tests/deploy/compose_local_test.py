@@ -92,6 +92,60 @@ class ComposeFileTest(unittest.TestCase):
             self.assertIn(entry, ignored)
 
 
+    def test_each_container_is_given_only_its_own_credential(self):
+        """Issue 24: compose mounted the whole certs folder (CA key, driver token) everywhere.
+        Each container now mounts its own dev-certs.sh folder; read what each one is given."""
+        tmp = tempfile.mkdtemp(prefix="scfl_compose_certs_")
+        try:
+            certs = os.path.join(tmp, "certs")
+            subprocess.run([os.path.join(SOURCE, "scripts", "dev-certs.sh"), certs],
+                           check=True, capture_output=True)
+            with open(os.path.join(certs, "ca", "ca.key")) as f:
+                ca_key = f.read()
+            tokens = {}
+            for name in os.listdir(certs):
+                path = os.path.join(certs, name, "token")
+                if os.path.exists(path):
+                    with open(path) as f:
+                        tokens[name] = f.read().strip()
+            self.assertEqual(sorted(tokens), ["driver", "learner-0", "learner-1", "learner-2",
+                                              "learner-3"])
+            scfl = [n for n, s in self.services.items()
+                    if s.get("command", [""])[0].startswith("scfl")]
+            self.assertEqual(len(scfl), 7)
+            for n in scfl:
+                mounts = [v for v in self.services[n].get("volumes", [])
+                          if v.split(":")[0].startswith("./certs")]
+                self.assertEqual(mounts, [f"./certs/{n}:/certs:ro"], n)
+                given = ""
+                folder = os.path.join(certs, n)
+                files = sorted(os.listdir(folder))
+                for f in files:
+                    self.assertEqual(os.stat(os.path.join(folder, f)).st_mode & 0o077, 0, (n, f))
+                    with open(os.path.join(folder, f)) as fh:
+                        given += fh.read()
+                # Every /certs path of its command and healthcheck is one of its own files.
+                argv = self.services[n]["command"] + self.services[n].get(
+                    "healthcheck", {}).get("test", [])
+                for a in argv:
+                    if a.startswith("/certs/"):
+                        self.assertIn(a[len("/certs/"):], files, (n, a))
+                self.assertNotIn(ca_key.strip(), given, n)
+                self.assertNotIn("ca.key", files, n)
+                for other, token in tokens.items():
+                    if other == n:
+                        self.assertIn(token, given)
+                    else:
+                        self.assertNotIn(token, given, f"{n} is given {other}'s token")
+                if "tokens" in files:
+                    with open(os.path.join(folder, "tokens")) as fh:
+                        for line in fh:
+                            if line.strip() and not line.startswith("#"):
+                                self.assertRegex(line.strip(), r"^\S+ sha256:[0-9a-f]{64}$", n)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
 class ComposeTopologyTest(unittest.TestCase):
     def test_the_topology_runs_to_completion_as_local_processes(self):
         tmp = tempfile.mkdtemp(prefix="scfl_compose_")

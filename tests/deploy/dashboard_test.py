@@ -148,12 +148,13 @@ class DashboardTest(unittest.TestCase):
             # One failing call, so that the errors panel has a series.
             # (Over mutual TLS with the driver's credentials, as every compose link.)
             address = topo.ports["env"][0]
-            with open(os.path.join(topo.certs, "driver.token")) as f:
+            driver_certs = os.path.join(topo.certs, "driver")
+            with open(os.path.join(driver_certs, "token")) as f:
                 token = f.read().strip()
             channel = scfl_client.tls_channel(
-                address, ca=os.path.join(topo.certs, "ca.pem"),
-                cert=os.path.join(topo.certs, "driver.pem"),
-                key=os.path.join(topo.certs, "driver.key"), token=token)
+                address, ca=os.path.join(driver_certs, "ca.pem"),
+                cert=os.path.join(driver_certs, "cert.pem"),
+                key=os.path.join(driver_certs, "key.pem"), token=token)
             with scfl_client.EnvClient(address, channel=channel) as env:
                 with self.assertRaises(scfl_client.ServiceError):
                     env.evaluate_deployment("{\"environment\": \"urban\"")
