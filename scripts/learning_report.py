@@ -231,18 +231,52 @@ def versus(out_dir, method, others, out):
                     out.write(f"| {label} | {phase} | {other} | " + " | ".join(cells[i] for i in (0, 1, 2, 3)) + " |\n")
 
 
+def candidates(out_dir, method, pairs, out):
+    """What a learning choice adds: trained(method) in candidate A - trained(method) in candidate
+    B, paired by seed (the same evaluation episodes), and the same for the gain over the untrained
+    actor, per phase and mode, on P_cov and J_load. pairs: [(A, B), ...] of candidate labels."""
+    out.write(f"\n| {method}: candidate minus candidate | phase | P_cov (greedy) | P_cov (sampled) | "
+              f"J_load (greedy) | J_load (sampled) |\n")
+    out.write("|---|---|---|---|---|---|\n")
+    for a, b in pairs:
+        ma, mb = collect(os.path.join(out_dir, a)), collect(os.path.join(out_dir, b))
+        for phase in ["urban", "suburban", "rural"]:
+            cells = []
+            for kpi in ("coverage", "jfi_load"):
+                for mode in ("greedy", "sampled"):
+                    diffs = []
+                    for (m_, meth, s, pol, ph), v in ma.items():
+                        if (m_, meth, pol, ph) != (mode, method, "trained", phase):
+                            continue
+                        k = (mode, method, s, "trained", phase)
+                        if k in mb:
+                            diffs.append(v[kpi] - mb[k][kpi])
+                    m, h = interval(diffs)
+                    cells.append((fmt(m, h) + mark(m, h) + f" (n={len(diffs)})") if diffs else "-")
+            if any(c != "-" for c in cells):
+                out.write(f"| {a} − {b} | {phase} | " + " | ".join(cells) + " |\n")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("out_dir")
     ap.add_argument("--summary", metavar="METHOD", help="only the compact table of METHOD per candidate")
     ap.add_argument("--versus", metavar="METHOD:OTHER,OTHER",
                     help="only the paired differences METHOD - OTHER per candidate (what a stage adds)")
+    ap.add_argument("--candidates", metavar="METHOD:A~B,C~D",
+                    help="only the paired differences of METHOD between candidates A and B (what a "
+                         "learning choice adds), each pair written A~B")
     ap.add_argument("--title", default="Learning report")
     ap.add_argument("--command", default="")
     a = ap.parse_args()
     out = sys.stdout
     if a.summary:
         summary(a.out_dir, a.summary, out)
+        return
+    if a.candidates:
+        method, _, spec = a.candidates.partition(":")
+        pairs = [tuple(p.split("~")) for p in spec.split(",")]
+        candidates(a.out_dir, method, pairs, out)
         return
     if a.versus:
         method, _, others = a.versus.partition(":")
