@@ -28,7 +28,7 @@ while [[ $# -gt 0 ]]; do
     *) echo "learning-report.sh: unknown option $1" >&2; exit 2 ;;
   esac
 done
-scfl=build/bin/scfl
+scfl=${SCFL:-build/bin/scfl}  # SCFL=PATH: a frozen binary, so that builds during a long protocol do not change it
 [[ -x $scfl ]] || { echo "learning-report.sh: $scfl not built (make build)" >&2; exit 2; }
 if [[ $seeds =~ ^([0-9]+)-([0-9]+)$ ]]; then
   seed_list=$(seq "${BASH_REMATCH[1]}" "${BASH_REMATCH[2]}")
