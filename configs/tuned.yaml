@@ -15,12 +15,9 @@
 #     per-UAV credit. Urban, 300 episodes: J_load +0.129 against +0.107 shared (coverage +0.116
 #     against +0.130); at 100 episodes the seed-to-seed spread halves (coverage interval +-0.037
 #     against +-0.061).
-#   training.rollout_envs: 1 -> 4 (MAPPO's parallel rollouts; SPEC 8), checkpoint.every_episodes 4
-#     4 env copies in lockstep: an interval learns from 4 x 50 samples per UAV, the budget is the
-#     same. Paired over seeds 1-5 against one env at 300 episodes: Urban sampled coverage +0.013 +-
-#     0.011, Suburban J_load +0.039 +- 0.014, Rural -0.007 +- 0.008 (docs/learning.md). At the
-#     paper's 100 episodes it does not help (Urban J_load greedy -0.056 +- 0.041): 4x fewer
-#     critic fits and policy updates between samples.
+#   Not departed from: training.rollout_envs stays 1 (one env). 4 env copies gained on seeds 1-5
+#     (Urban sampled coverage +0.013 +- 0.011 paired against one env) but not on the held-out
+#     seeds 6-10 (-0.022 +- 0.030), nor at 100 episodes (docs/learning.md, "Parallel rollouts").
 #
 # Everything else is paper.yaml's: Table II's actor lr 1e-4 (the first tuned.yaml took 1e-3, which
 # learns less once observations are normalised: +0.077 against +0.096), the reward scheme
@@ -50,10 +47,6 @@ training:
   normalize_values: true
   actor_max_grad_norm: 0.5
   critic_max_grad_norm: 0.5
-  rollout_envs: 4                # departure: 4 env copies (see above)
-
-checkpoint:
-  every_episodes: 4              # a resume state between two groups of 4 episodes
 
 maddpg:
   replay_capacity: 60000         # the phase's 300 episodes of 200 steps, as paper.yaml's 100
