@@ -4,8 +4,13 @@
 #include <benchmark/benchmark.h>
 
 #include <string>
+#include <vector>
+
+#include "absl/strings/str_cat.h"
 
 #include "core/common/random.h"
+#include "core/experiment/config.h"
+#include "core/experiment/embedded.h"
 #include "core/experiment/method.h"
 #include "core/experiment/networks.h"
 #include "core/experiment/uav_learner.h"
@@ -49,6 +54,60 @@ void UavLearnerComputeUpdate(benchmark::State& state, const char* method_name) {
 }
 BENCHMARK_CAPTURE(UavLearnerComputeUpdate, scfl, "scfl")->Unit(benchmark::kMicrosecond);
 BENCHMARK_CAPTURE(UavLearnerComputeUpdate, fed_mappo, "fed_mappo")->Unit(benchmark::kMicrosecond);
+
+// The acting of one UAV in E env copies (training.rollout_envs): one batched forward of the
+// E observations and E draws (UavLearner::ActBatch); items = samples, so the per-sample cost is
+// comparable across E.
+void UavLearnerActBatch(benchmark::State& state) {
+  const int copies = static_cast<int>(state.range(0));
+  Rng rng(5);
+  const UavLearnerOptions options{.obs_dim = kObsDim, .num_actions = kActions,
+                                  .num_objectives = kObjectives};
+  const nn::Mlp actor(ActorSpec(kObsDim, kActions, options.actor_hidden), rng);
+  absl::StatusOr<UavLearner> learner =
+      UavLearner::Create(0, options, *FindMethod("scfl"), actor.params());
+  nn::Matrix obs(kObsDim, copies);
+  for (Eigen::Index j = 0; j < obs.size(); ++j) obs.data()[j] = static_cast<nn::Scalar>(rng.Normal());
+  std::vector<Action> actions;
+  for (auto _ : state) {
+    if (absl::Status s = learner->ActBatch(obs, /*greedy=*/false, rng, &actions); !s.ok()) {
+      state.SkipWithError(std::string(s.message()).c_str());
+      return;
+    }
+    benchmark::DoNotOptimize(actions.data());
+  }
+  state.SetItemsProcessed(state.iterations() * copies);
+}
+BENCHMARK(UavLearnerActBatch)->Arg(1)->Arg(4)->Arg(16)->Unit(benchmark::kMicrosecond);
+
+// One Urban phase of 4 episodes (8 with 8 copies) of configs/tuned.yaml's learning (Table II
+// sizes, M = 100, 4 UAVs, 200 steps), embedded, with E env copies: the whole of Algorithm 1 per
+// env step (acting, env, federation, rounds); items = env steps, so items/s is the embedded run's
+// sample rate.
+void EmbeddedTunedPhase(benchmark::State& state) {
+  const int copies = static_cast<int>(state.range(0));
+  const int episodes = copies > 4 ? copies : 4;
+  absl::StatusOr<RunConfig> c = LoadRunConfig(
+      "configs/tuned.yaml",
+      {absl::StrCat("training.rollout_envs=", copies),
+       absl::StrCat("checkpoint.every_episodes=", copies), "chain=[{preset: urban, episodes: " +
+                                                               std::to_string(episodes) + "}]"});
+  if (!c.ok()) {
+    state.SkipWithError(std::string(c.status().message()).c_str());
+    return;
+  }
+  const MethodSpec method = *FindMethod("scfl");
+  for (auto _ : state) {
+    absl::StatusOr<std::vector<EpisodeRow>> rows = RunEmbedded(c->run, method, {});
+    if (!rows.ok()) {
+      state.SkipWithError(std::string(rows.status().message()).c_str());
+      return;
+    }
+    benchmark::DoNotOptimize(rows->data());
+  }
+  state.SetItemsProcessed(state.iterations() * episodes * c->run.env.horizon);
+}
+BENCHMARK(EmbeddedTunedPhase)->Arg(1)->Arg(4)->Arg(8)->Unit(benchmark::kMillisecond)->Iterations(2);
 
 }  // namespace
 }  // namespace scfl::experiment
