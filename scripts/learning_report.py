@@ -201,6 +201,19 @@ def summary(out_dir, method, out):
             out.write(f"| {label} | {phase} | " + " | ".join(cells) + " |\n")
 
 
+def paired_cell(ma, method_a, mb, method_b, mode, phase, kpi):
+    """The table cell of trained(method_a in ma) - trained(method_b in mb), paired by seed."""
+    diffs = []
+    for (m_, meth, s, pol, ph), v in ma.items():
+        if (m_, meth, pol, ph) != (mode, method_a, "trained", phase):
+            continue
+        k = (mode, method_b, s, "trained", phase)
+        if k in mb:
+            diffs.append(v[kpi] - mb[k][kpi])
+    m, h = interval(diffs)
+    return (fmt(m, h) + mark(m, h) + f" (n={len(diffs)})") if diffs else "-"
+
+
 def versus(out_dir, method, others, out):
     """What the stages add: trained(method) - trained(other), paired by seed (the same evaluation
     episodes), per candidate, phase and mode, on P_cov and J_load."""
@@ -217,17 +230,8 @@ def versus(out_dir, method, others, out):
                 cells = []
                 for kpi in ("coverage", "jfi_load"):
                     for mode in ("greedy", "sampled"):
-                        diffs = []
-                        for (m_, meth, s, pol, ph), v in means.items():
-                            if (m_, meth, pol, ph) != (mode, method, "trained", phase):
-                                continue
-                            b = (mode, other, s, "trained", phase)
-                            if b in means:
-                                diffs.append(v[kpi] - means[b][kpi])
-                        m, h = interval(diffs)
-                        cells.append((fmt(m, h) + mark(m, h) + f" (n={len(diffs)})") if diffs else None)
-                if any(cells):
-                    cells = [c or "-" for c in cells]
+                        cells.append(paired_cell(means, method, means, other, mode, phase, kpi))
+                if any(c != "-" for c in cells):
                     out.write(f"| {label} | {phase} | {other} | " + " | ".join(cells[i] for i in (0, 1, 2, 3)) + " |\n")
 
 
@@ -244,15 +248,7 @@ def candidates(out_dir, method, pairs, out):
             cells = []
             for kpi in ("coverage", "jfi_load"):
                 for mode in ("greedy", "sampled"):
-                    diffs = []
-                    for (m_, meth, s, pol, ph), v in ma.items():
-                        if (m_, meth, pol, ph) != (mode, method, "trained", phase):
-                            continue
-                        k = (mode, method, s, "trained", phase)
-                        if k in mb:
-                            diffs.append(v[kpi] - mb[k][kpi])
-                    m, h = interval(diffs)
-                    cells.append((fmt(m, h) + mark(m, h) + f" (n={len(diffs)})") if diffs else "-")
+                    cells.append(paired_cell(ma, method, mb, method, mode, phase, kpi))
             if any(c != "-" for c in cells):
                 out.write(f"| {a} − {b} | {phase} | " + " | ".join(cells) + " |\n")
 
