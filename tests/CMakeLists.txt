@@ -79,6 +79,11 @@ if(SCFL_DEBIAN_PYTHON AND TARGET scfl_python_stubs)
              COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/python_client_test.py
                      ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
     set_tests_properties(Deploy.PythonClientAgainstScflEnv PROPERTIES LABELS deploy TIMEOUT 300)
+    # ScflParallelEnv against PettingZoo's parallel_api_test / parallel_seed_test checks.
+    add_test(NAME Deploy.ParallelEnvPettingZooApiContract
+             COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/parallel_env_api_test.py
+                     ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
+    set_tests_properties(Deploy.ParallelEnvPettingZooApiContract PROPERTIES LABELS deploy TIMEOUT 300)
     add_test(NAME Deploy.ReflectionOnlyWithTheFlag
              COMMAND ${SCFL_DEBIAN_PYTHON} ${CMAKE_CURRENT_SOURCE_DIR}/deploy/reflection_test.py
                      ${PROJECT_SOURCE_DIR} ${CMAKE_RUNTIME_OUTPUT_DIRECTORY} ${SCFL_PYTHON_STUBS})
