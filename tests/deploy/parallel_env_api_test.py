@@ -9,10 +9,10 @@ PettingZoo is not a Debian package, so the checks of pettingzoo/test/parallel_te
 this env, stricter where PettingZoo only warns (a live agent's missing key, a dead agent's extra
 key, no agents left while some were never done are failures here). When PettingZoo is installed,
 its own two tests are run too (PYTHONPATH=DIR with DIR holding the `gymnasium` and `pettingzoo`
-packages of their sources runs them on Debian's python3 and numpy). On top: the observations and states lie in bounded spaces that
-match docs/model.md (the env's raw values, before the client's rounding clip), the spaces are
-the same objects across calls and seeded resets, and the plain Box / Discrete stand-ins used
-without gymnasium keep their contract.
+packages of their sources runs them on Debian's python3 and numpy). On top: the observations
+and states lie in bounded spaces that match docs/model.md (the env's raw values, before the
+client's rounding clip), the spaces are the same objects across calls and seeded resets, and the
+plain Box / Discrete stand-ins used without gymnasium keep their contract.
 """
 import math
 import os

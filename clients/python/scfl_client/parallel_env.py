@@ -140,7 +140,8 @@ class PlainBox:
             self.high = _np.asarray(high, dtype=_np.float64)
             self.dtype = _np.dtype(_np.float64)
         else:
-            self.low, self.high, self.dtype = list(map(float, low)), list(map(float, high)), "float64"
+            self.low, self.high = list(map(float, low)), list(map(float, high))
+            self.dtype = "float64"
         self._rng = random.Random(seed)
 
     def seed(self, seed: Optional[int] = None) -> List[Optional[int]]:
@@ -225,9 +226,11 @@ def _grids(env: Dict[str, Any], num_uavs: int, obs_dim: int,
     s = int(env.get("state_grid", DEFAULT_STATE_GRID))
     rest = obs_dim - 6 - 3 * (num_uavs - 1) - 2
     if 2 * g * g + 2 * gg * gg != rest:
-        found = [(a, b) for b in range(0, 17) for a in range(1, 16) if 2 * a * a + 2 * b * b == rest]
+        found = [(a, b) for b in range(0, 17) for a in range(1, 16)
+                 if 2 * a * a + 2 * b * b == rest]
         if not found:
-            raise ValueError(f"obs_dim {obs_dim} is not 6 + 3(N-1) + 2G^2 + 2 + 2G_g^2 for N = {num_uavs}")
+            raise ValueError(f"obs_dim {obs_dim} is not 6 + 3(N-1) + 2G^2 + 2 + 2G_g^2 "
+                             f"for N = {num_uavs}")
         g, gg = found[0]
     if 6 * num_uavs + s * s != state_dim:
         s = int(round(math.sqrt(max(state_dim - 6 * num_uavs, 0))))
@@ -341,7 +344,8 @@ class ScflParallelEnv(_ParallelEnvBase):
             raise ValueError(f"step: no action for {', '.join(missing)}")
         for a in self.agents:
             if not self._action_spaces[a].contains(actions[a]):
-                raise ValueError(f"step: action {actions[a]!r} of {a} is not in {self._action_spaces[a]}")
+                raise ValueError(
+                    f"step: action {actions[a]!r} of {a} is not in {self._action_spaces[a]}")
         response = self.client.step(
             self._t, {self.possible_agents.index(a): int(actions[a]) for a in self.agents})
         self._t = response.t
