@@ -477,6 +477,20 @@ std::string FedMaddpg::Save() const {
   // number), the replay buffer, and the tags and headers within the 1024 spare bytes.
   out.reserve(8 * 4 * static_cast<size_t>(actor_.num_params() + critic_.num_params()) + 1024 +
               replay_.AppendedBytesBound());
+  AppendWithoutReplay(&out);
+  replay_.AppendTo(&out);
+  return out;
+}
+
+std::string FedMaddpg::SaveWithoutReplay() const {
+  std::string out;
+  out.reserve(8 * 4 * static_cast<size_t>(actor_.num_params() + critic_.num_params()) + 1024);
+  AppendWithoutReplay(&out);
+  return out;
+}
+
+void FedMaddpg::AppendWithoutReplay(std::string* out_ptr) const {
+  std::string& out = *out_ptr;
   nn::AppendString(&out, kCheckpointTag);
   for (int64_t v : {static_cast<int64_t>(options_.num_agents), int64_t{options_.obs_dim},
                     int64_t{options_.state_dim}, int64_t{options_.num_actions},
@@ -491,8 +505,6 @@ std::string FedMaddpg::Save() const {
   AppendAdam(&out, actor_adam_);
   AppendAdam(&out, critic_adam_);
   nn::AppendInt(&out, num_updates_);
-  replay_.AppendTo(&out);
-  return out;
 }
 
 absl::Status FedMaddpg::Restore(std::string_view data) {

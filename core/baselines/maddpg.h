@@ -171,6 +171,9 @@ class FedMaddpg {
   // Returns the whole learner state: networks, targets, both Adam states, the replay buffer and the
   // update count, in the core/nn/serialize.h format.
   std::string Save() const;
+  // Save() up to its replay buffer: Save() == SaveWithoutReplay() followed by replay().AppendTo's
+  // bytes (a run folder keeps the transitions in a log of their own, core/experiment/resume.h).
+  std::string SaveWithoutReplay() const;
   // Restores a state written by Save of a learner with the same dimensions and network shapes.
   // Returns InvalidArgument on a malformed or mismatching checkpoint; nothing changes then.
   absl::Status Restore(std::string_view data);
@@ -188,6 +191,7 @@ class FedMaddpg {
  private:
   FedMaddpg(const FedMaddpgOptions& options, nn::Mlp actor, nn::Mlp critic,
             MaddpgReplayBuffer replay);
+  void AppendWithoutReplay(std::string* out) const;
 
   // Update's buffers, kept across calls (shapes fixed by the options, so after the first call an
   // iteration allocates only FedAvg's aggregate). Column blocks of B: agent j's in block j (actors),

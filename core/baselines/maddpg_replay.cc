@@ -50,6 +50,20 @@ void AppendEntries(std::string* out, const T* data, Eigen::Index n) {
   }
 }
 
+// A replay-log entry: the 8 little-endian bytes of the double v.
+void PutDouble(double v, std::string* out) {
+  const uint64_t bits = std::bit_cast<uint64_t>(v);
+  char b[8];
+  for (int k = 0; k < 8; ++k) b[k] = static_cast<char>((bits >> (8 * k)) & 0xFF);
+  out->append(b, 8);
+}
+
+double GetDouble(const char* p) {
+  uint64_t bits = 0;
+  for (int k = 0; k < 8; ++k) bits |= static_cast<uint64_t>(static_cast<unsigned char>(p[k])) << (8 * k);
+  return std::bit_cast<double>(bits);
+}
+
 }  // namespace
 
 MaddpgReplayBuffer::MaddpgReplayBuffer(int capacity, int num_agents, int obs_dim, int state_dim,
@@ -114,6 +128,7 @@ absl::Status MaddpgReplayBuffer::Add(const MaddpgTransition& t) {
   dones_(next_) = t.done ? 1.0 : 0.0;
   next_ = (next_ + 1) % capacity_;
   size_ = std::min(size_ + 1, capacity_);
+  ++added_;
   return absl::OkStatus();
 }
 
@@ -189,6 +204,96 @@ void MaddpgReplayBuffer::AppendTo(std::string* out) const {
   AppendEntries(out, dones_.data(), size_);
 }
 
+size_t MaddpgReplayBuffer::record_bytes() const {
+  return 8 * (2 * static_cast<size_t>(state_dim_) + 2 * static_cast<size_t>(num_agents_) * obs_dim_ +
+              num_agents_ + 2);
+}
+
+void MaddpgReplayBuffer::AppendRecords(int64_t from, std::string* out) const {
+  SCFL_NN_CHECK(from >= added_ - size_ && from <= added_,
+                "AppendRecords: the transitions asked for are no longer (or not yet) stored");
+  out->reserve(out->size() + static_cast<size_t>(added_ - from) * record_bytes());
+  const Eigen::Index nobs = static_cast<Eigen::Index>(num_agents_) * obs_dim_;
+  for (int64_t g = from; g < added_; ++g) {
+    const Eigen::Index c = static_cast<Eigen::Index>(g % capacity_);
+    // As AppendTo: each entry as a Scalar, widened exactly to double.
+    for (Eigen::Index k = 0; k < state_dim_; ++k) PutDouble(static_cast<double>(states_(k, c)), out);
+    for (Eigen::Index k = 0; k < nobs; ++k) PutDouble(static_cast<double>(obs_(k, c)), out);
+    for (int i = 0; i < num_agents_; ++i) {
+      PutDouble(static_cast<double>(static_cast<Scalar>(actions_(i, c))), out);
+    }
+    PutDouble(static_cast<double>(rewards_(c)), out);
+    for (Eigen::Index k = 0; k < state_dim_; ++k) {
+      PutDouble(static_cast<double>(next_states_(k, c)), out);
+    }
+    for (Eigen::Index k = 0; k < nobs; ++k) PutDouble(static_cast<double>(next_obs_(k, c)), out);
+    PutDouble(static_cast<double>(dones_(c)), out);
+  }
+}
+
+absl::Status MaddpgReplayBuffer::ReadRecords(std::string_view records, int64_t total) {
+  const size_t r = record_bytes();
+  if (total < 0) {
+    return absl::InvalidArgumentError(
+        absl::StrFormat("MaddpgReplayBuffer: a negative transition count (%d)", total));
+  }
+  if (records.size() % r != 0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgReplayBuffer: %d bytes of records are not a whole number of %d-byte records "
+        "(a truncated record)",
+        records.size(), r));
+  }
+  const int64_t available = static_cast<int64_t>(records.size() / r);
+  const int64_t keep = std::min<int64_t>(total, capacity_);
+  if (available < keep) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "MaddpgReplayBuffer: %d records, the buffer of %d transitions (capacity %d) needs its last %d",
+        available, total, capacity_, keep));
+  }
+  MaddpgReplayBuffer b(capacity_, num_agents_, obs_dim_, state_dim_, num_actions_);
+  b.next_ = static_cast<int>((total - keep) % capacity_);
+  MaddpgTransition t;
+  t.state.resize(state_dim_);
+  t.next_state.resize(state_dim_);
+  t.obs.resize(obs_dim_, num_agents_);
+  t.next_obs.resize(obs_dim_, num_agents_);
+  t.actions.resize(num_agents_);
+  const Eigen::Index nobs = static_cast<Eigen::Index>(num_agents_) * obs_dim_;
+  for (int64_t j = available - keep; j < available; ++j) {
+    const char* p = records.data() + static_cast<size_t>(j) * r;
+    auto next = [&p]() {
+      const double v = GetDouble(p);
+      p += 8;
+      return v;
+    };
+    for (Eigen::Index k = 0; k < state_dim_; ++k) t.state(k) = static_cast<Scalar>(next());
+    for (Eigen::Index k = 0; k < nobs; ++k) t.obs.data()[k] = static_cast<Scalar>(next());
+    for (int i = 0; i < num_agents_; ++i) {
+      const double a = next();
+      if (!(a >= 0 && a < num_actions_ && a == std::floor(a))) {
+        return absl::InvalidArgumentError(absl::StrFormat(
+            "MaddpgReplayBuffer: record %d: action %d is %g, not in [0, %d)", j, i, a, num_actions_));
+      }
+      t.actions[i] = static_cast<int>(a);
+    }
+    t.reward = static_cast<Scalar>(next());
+    for (Eigen::Index k = 0; k < state_dim_; ++k) t.next_state(k) = static_cast<Scalar>(next());
+    for (Eigen::Index k = 0; k < nobs; ++k) t.next_obs.data()[k] = static_cast<Scalar>(next());
+    const double done = next();
+    if (done != 0.0 && done != 1.0) {
+      return absl::InvalidArgumentError(
+          absl::StrFormat("MaddpgReplayBuffer: record %d: done is %g, not 0 or 1", j, done));
+    }
+    t.done = done == 1.0;
+    if (absl::Status s = b.Add(t); !s.ok()) {
+      return absl::InvalidArgumentError(absl::StrFormat("record %d: %s", j, s.message()));
+    }
+  }
+  b.added_ = total;
+  *this = std::move(b);
+  return absl::OkStatus();
+}
+
 absl::Status MaddpgReplayBuffer::ReadFrom(std::string_view* in) {
   std::string_view rest = *in;
   absl::StatusOr<std::string> tag = nn::ReadString(&rest);
@@ -255,6 +360,7 @@ absl::Status MaddpgReplayBuffer::ReadFrom(std::string_view* in) {
   dones_.head(n) = *dones;
   size_ = n;
   next_ = static_cast<int>(next);
+  added_ = size_ < capacity_ ? size_ : int64_t{capacity_} + next_;
   *in = rest;
   return absl::OkStatus();
 }

@@ -77,8 +77,33 @@ class MaddpgReplayBuffer {
   size_t AppendedBytesBound() const;
   // Reads a buffer written by AppendTo from the front of *in, advancing it. Returns InvalidArgument
   // on truncation, a malformed item or dimensions that differ from this buffer's; nothing changes
-  // then (neither *this nor *in).
+  // then (neither *this nor *in). The transitions read are numbered as added() says.
   absl::Status ReadFrom(std::string_view* in);
+
+  // The transitions as a tape: Add gives the transition it stores the number added() and then
+  // increments it, and transition g is in column g % capacity, so the buffer holds the transitions
+  // [added() - size(), added()) and size() == min(added(), capacity) always. A new buffer starts at
+  // 0; one read by ReadFrom (which records only the ring: size and next column) numbers its
+  // transitions as though it had been filled from empty: added() = size() when it is not full,
+  // capacity + next column when it is. Not part of AppendTo's bytes (checkpoints are unchanged);
+  // the replay log of a run folder (core/experiment/resume.h) counts on it.
+  int64_t added() const { return added_; }
+
+  // A transition as one record of a replay log: state, the N observations (o_1 .. o_N), the N
+  // actions, reward, next state, the N next observations, done (1 or 0), each entry as the 8
+  // little-endian bytes of the double it widens to (as AppendTo writes them): record_bytes() bytes.
+  size_t record_bytes() const;
+  // Appends the records of the transitions [from, added()) to *out, oldest first.
+  // REQUIRES: added() - size() <= from <= added() (they are still stored).
+  void AppendRecords(int64_t from, std::string* out) const;
+  // Replaces the contents by the transitions of `records` (records of this buffer's dimensions,
+  // oldest first) numbered so that the last is total - 1: the last min(total, capacity) of them are
+  // stored, through Add, from the empty ring, so the buffer is the one that had those transitions
+  // added in that order (and added() == total). Returns InvalidArgument, and changes nothing, when
+  // total < 0, records.size() is not a whole number of records, there are fewer than
+  // min(total, capacity) records, or one is malformed (Add's checks: NaN or Inf, an action out of
+  // range); the message says which record.
+  absl::Status ReadRecords(std::string_view records, int64_t total);
 
  private:
   MaddpgReplayBuffer(int capacity, int num_agents, int obs_dim, int state_dim, int num_actions);
@@ -86,6 +111,7 @@ class MaddpgReplayBuffer {
   int capacity_, num_agents_, obs_dim_, state_dim_, num_actions_;
   int size_ = 0;  // stored transitions; they occupy columns [0, size_)
   int next_ = 0;  // column the next Add writes
+  int64_t added_ = 0;  // added(): next_ == added_ % capacity_, size_ == min(added_, capacity_)
   nn::Matrix states_, next_states_;  // state_dim x capacity
   nn::Matrix obs_, next_obs_;        // (N obs_dim) x capacity, o_1 .. o_N stacked
   Eigen::MatrixXi actions_;          // N x capacity

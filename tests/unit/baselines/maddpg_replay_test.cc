@@ -1,11 +1,14 @@
 #include "core/baselines/maddpg_replay.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <limits>
 #include <string>
 #include <vector>
 
 #include "core/nn/serialize.h"
+#include "gmock/gmock.h"
 #include "gtest/gtest.h"
 
 namespace scfl::baselines {
@@ -174,6 +177,94 @@ TEST(MaddpgReplayTest, ColumnsAppendLikeAppendVector) {
   nn::AppendVector(&expected, dones);
   EXPECT_EQ(bytes, expected);
   EXPECT_LE(bytes.size() - 4, buffer.AppendedBytesBound());
+}
+
+std::string Bytes(const MaddpgReplayBuffer& b) {
+  std::string out;
+  b.AppendTo(&out);
+  return out;
+}
+
+// The replay log: the records of every transition ever added, of which the buffer is the last
+// `capacity`, rebuild the buffer bit for bit (its bytes and where each transition sits), however
+// often the ring has wrapped and from whichever first record the log starts.
+TEST(MaddpgReplayTest, RecordsOfEveryTransitionRebuildTheRing) {
+  MaddpgReplayBuffer buffer = MakeBuffer(4);
+  std::string log;
+  for (int k = 0; k < 11; ++k) {
+    ASSERT_TRUE(buffer.Add(Numbered(k)).ok());
+    EXPECT_EQ(buffer.added(), k + 1);
+    buffer.AppendRecords(buffer.added() - 1, &log);
+    EXPECT_EQ(log.size(), (k + 1) * buffer.record_bytes());
+    // The whole log, and just the records the ring holds.
+    const size_t held = static_cast<size_t>(k + 1 - std::min(k + 1, 4)) * buffer.record_bytes();
+    for (const size_t skip : {size_t{0}, held}) {
+      SCOPED_TRACE(::testing::Message() << "after " << k + 1 << ", skipping " << skip << " bytes");
+      MaddpgReplayBuffer rebuilt = MakeBuffer(4);
+      ASSERT_TRUE(rebuilt.ReadRecords(std::string_view(log).substr(skip), buffer.added()).ok());
+      EXPECT_EQ(Bytes(rebuilt), Bytes(buffer));
+      EXPECT_EQ(rebuilt.added(), buffer.added());
+      EXPECT_EQ(rebuilt.size(), buffer.size());
+      // The same draws from the same columns.
+      Rng a(3), b(3);
+      EXPECT_EQ(rebuilt.Sample(8, a).reward, buffer.Sample(8, b).reward);
+    }
+  }
+  // The same records as AppendRecords of the buffer's stored ones, oldest first.
+  std::string stored;
+  buffer.AppendRecords(buffer.added() - buffer.size(), &stored);
+  EXPECT_EQ(stored, log.substr(log.size() - 4 * buffer.record_bytes()));
+  EXPECT_EQ(buffer.record_bytes(), 8u * (2 * kState + 2 * kAgents * kObs + kAgents + 2));
+}
+
+TEST(MaddpgReplayTest, ReadFromNumbersTheRingAsIfFilledFromEmpty) {
+  for (int n : {3, 4, 6, 9}) {
+    MaddpgReplayBuffer buffer = MakeBuffer(4);
+    for (int k = 0; k < n; ++k) ASSERT_TRUE(buffer.Add(Numbered(k)).ok());
+    std::string_view in;
+    const std::string bytes = Bytes(buffer);
+    in = bytes;
+    MaddpgReplayBuffer read = MakeBuffer(4);
+    ASSERT_TRUE(read.ReadFrom(&in).ok());
+    // Not the count (9 > 4 + 1), but the same column for the next transition and the same size.
+    EXPECT_EQ(read.added() % 4, buffer.added() % 4);
+    EXPECT_EQ(read.added(), n < 4 ? n : 4 + n % 4);
+    std::string a, b;
+    read.AppendRecords(read.added() - read.size(), &a);
+    buffer.AppendRecords(buffer.added() - buffer.size(), &b);
+    EXPECT_EQ(a, b);
+  }
+}
+
+TEST(MaddpgReplayTest, ReadRecordsRefusesBadRecordsAndChangesNothing) {
+  MaddpgReplayBuffer buffer = MakeBuffer(4);
+  for (int k = 0; k < 6; ++k) ASSERT_TRUE(buffer.Add(Numbered(k)).ok());
+  std::string log;
+  buffer.AppendRecords(buffer.added() - buffer.size(), &log);
+  MaddpgReplayBuffer target = MakeBuffer(4);
+  ASSERT_TRUE(target.Add(Numbered(42)).ok());
+  const std::string before = Bytes(target);
+  auto refused = [&](std::string_view records, int64_t total, const char* why) {
+    const absl::Status s = target.ReadRecords(records, total);
+    EXPECT_EQ(s.code(), absl::StatusCode::kInvalidArgument) << why;
+    EXPECT_THAT(std::string(s.message()), ::testing::HasSubstr(why));
+    EXPECT_EQ(Bytes(target), before);
+    EXPECT_EQ(target.added(), 1);
+  };
+  refused(std::string_view(log).substr(0, log.size() - 1), 6, "truncated");
+  refused(std::string_view(log).substr(buffer.record_bytes()), 6, "needs its last 4");
+  refused(log, -1, "negative");
+  const size_t r = buffer.record_bytes();
+  std::string bad = log;
+  const double nan = std::numeric_limits<double>::quiet_NaN(), seven = 7, half = 0.5;
+  std::memcpy(bad.data() + 2 * r, &nan, 8);  // record 2's first state entry
+  refused(bad, 6, "record 2");
+  bad = log;
+  std::memcpy(bad.data() + r + 8 * (kState + kAgents * kObs), &seven, 8);  // record 1's action 0
+  refused(bad, 6, "action 0 is 7");
+  bad = log;
+  std::memcpy(bad.data() + 4 * r - 8, &half, 8);  // record 3's done
+  refused(bad, 6, "done is 0.5");
 }
 
 }  // namespace
