@@ -1,5 +1,6 @@
 #include "core/baselines/planners.h"
 
+#include <algorithm>
 #include <utility>
 
 #include "absl/strings/str_cat.h"
@@ -242,6 +243,176 @@ absl::Status FedMaddpgPlanner::RestoreState(std::string_view data) {
   if (absl::Status s = Restore(*learnt); !s.ok()) return s;
   rng_ = *rng;
   return absl::OkStatus();
+}
+
+// ---------------------------------------------------------------------------------------------
+// Fed-MADDPG's logged state and replay log.
+
+namespace {
+
+// A logged state, parsed.
+struct LoggedState {
+  std::string rng;         // Rng::Save()
+  int64_t generation = 0;  // of the log
+  int64_t records = 0;     // of the log
+  int64_t added = 0;    // the buffer's added() when it was written
+  int64_t capacity = 0, num_agents = 0, obs_dim = 0, state_dim = 0, num_actions = 0;
+  std::string learner_head;  // FedMaddpg::SaveWithoutReplay()
+  align::RewardStats stats{env::kNumObjectives};
+};
+
+std::string LogHeader(int64_t generation, int64_t num_agents, int64_t obs_dim, int64_t state_dim,
+                      int64_t num_actions) {
+  std::string out;
+  nn::AppendString(&out, kFedMaddpgReplayLogTag);
+  for (int64_t v : {generation, num_agents, obs_dim, state_dim, num_actions}) nn::AppendInt(&out, v);
+  return out;
+}
+
+absl::StatusOr<LoggedState> ParseLogged(std::string_view bytes) {
+  auto bad = [](absl::string_view what) {
+    return absl::InvalidArgumentError(absl::StrCat("Fed-MADDPG logged state: ", what));
+  };
+  std::string_view in = bytes;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  if (!tag.ok()) return bad(tag.status().message());
+  if (*tag != kFedMaddpgLoggedStateTag) {
+    return bad(absl::StrFormat("a \"%s\" record, expected \"%s\"", *tag,
+                               std::string(kFedMaddpgLoggedStateTag)));
+  }
+  LoggedState s;
+  absl::StatusOr<std::string> rng = nn::ReadString(&in);
+  if (!rng.ok()) return bad(rng.status().message());
+  s.rng = *std::move(rng);
+  for (int64_t* v : {&s.generation, &s.records, &s.added, &s.capacity, &s.num_agents, &s.obs_dim, &s.state_dim,
+                     &s.num_actions}) {
+    absl::StatusOr<int64_t> i = nn::ReadInt(&in);
+    if (!i.ok()) return bad(i.status().message());
+    *v = *i;
+  }
+  if (s.capacity < 1 || s.capacity > (int64_t{1} << 30) || s.num_agents < 1 ||
+      s.num_agents > 4096 || s.obs_dim < 1 || s.obs_dim > (1 << 20) || s.state_dim < 1 ||
+      s.state_dim > (1 << 20) || s.num_actions < 1 || s.num_actions > (1 << 20)) {
+    return bad(absl::StrFormat("replay dimensions (capacity %d, N %d, obs %d, state %d, actions %d) "
+                               "out of range",
+                               s.capacity, s.num_agents, s.obs_dim, s.state_dim, s.num_actions));
+  }
+  // (The records may outnumber `added`: a resumed planner numbers its ring afresh, ReadFrom.)
+  if (s.generation < 0) return bad(absl::StrFormat("a negative log generation (%d)", s.generation));
+  if (s.added < 0 || s.records < std::min(s.added, s.capacity)) {
+    return bad(absl::StrFormat("a log of %d records cannot hold a buffer of %d transitions "
+                               "(capacity %d)",
+                               s.records, s.added, s.capacity));
+  }
+  absl::StatusOr<std::string> head = nn::ReadString(&in);
+  if (!head.ok()) return bad(head.status().message());
+  s.learner_head = *std::move(head);
+  absl::StatusOr<align::RewardStats> stats = align::RewardStats::Parse(&in);
+  if (!stats.ok()) return bad(stats.status().message());
+  s.stats = *std::move(stats);
+  if (!in.empty()) return bad(absl::StrFormat("%d trailing bytes", in.size()));
+  return s;
+}
+
+}  // namespace
+
+bool IsFedMaddpgLoggedState(std::string_view planner_state) {
+  std::string_view in = planner_state;
+  absl::StatusOr<std::string> tag = nn::ReadString(&in);
+  return tag.ok() && *tag == kFedMaddpgLoggedStateTag;
+}
+
+absl::StatusOr<FedMaddpgReplayLogInfo> ParseFedMaddpgReplayLogInfo(std::string_view logged_state) {
+  absl::StatusOr<LoggedState> s = ParseLogged(logged_state);
+  if (!s.ok()) return s.status();
+  FedMaddpgReplayLogInfo info;
+  info.generation = s->generation;
+  info.records = s->records;
+  info.header_bytes = static_cast<int64_t>(
+      LogHeader(s->generation, s->num_agents, s->obs_dim, s->state_dim, s->num_actions).size());
+  info.record_bytes = 8 * (2 * s->state_dim + 2 * s->num_agents * s->obs_dim + s->num_agents + 2);
+  // MaddpgReplayBuffer::ReadFrom's numbering of the ring the state holds.
+  info.end = s->added < s->capacity ? s->added : s->capacity + s->added % s->capacity;
+  return info;
+}
+
+absl::StatusOr<std::string> ExpandFedMaddpgLoggedState(std::string_view logged_state,
+                                                       std::string_view log) {
+  absl::StatusOr<LoggedState> s = ParseLogged(logged_state);
+  if (!s.ok()) return s.status();
+  absl::StatusOr<FedMaddpgReplayLogInfo> info = ParseFedMaddpgReplayLogInfo(logged_state);
+  if (!info.ok()) return info.status();
+  const std::string header = LogHeader(s->generation, s->num_agents, s->obs_dim, s->state_dim, s->num_actions);
+  if (static_cast<int64_t>(log.size()) != info->bytes()) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "replay log: %d bytes, the state covers %d (a header of %d and %d records of %d)",
+        log.size(), info->bytes(), info->header_bytes, info->records, info->record_bytes));
+  }
+  if (log.substr(0, header.size()) != header) {
+    std::string_view in = log;
+    absl::StatusOr<std::string> tag = nn::ReadString(&in);
+    return absl::InvalidArgumentError(
+        tag.ok() && *tag == kFedMaddpgReplayLogTag
+            ? std::string("replay log: its header's generation or dimensions differ from the "
+                          "state's")
+            : absl::StrFormat("replay log: not a \"%s\" file",
+                              std::string(kFedMaddpgReplayLogTag)));
+  }
+  absl::StatusOr<MaddpgReplayBuffer> replay = MaddpgReplayBuffer::Create(
+      static_cast<int>(s->capacity), static_cast<int>(s->num_agents), static_cast<int>(s->obs_dim),
+      static_cast<int>(s->state_dim), static_cast<int>(s->num_actions));
+  if (!replay.ok()) return replay.status();
+  if (absl::Status r = replay->ReadRecords(log.substr(header.size()), s->added); !r.ok()) {
+    return absl::InvalidArgumentError(absl::StrCat("replay log: ", r.message()));
+  }
+  // SaveState's bytes: the tag, the stream, then Save() (SerializeFedMaddpgCheckpoint of
+  // FedMaddpg::Save(), i.e. the learner without its buffer, then the buffer).
+  std::string learner = std::move(s->learner_head);
+  replay->AppendTo(&learner);
+  const std::string learnt = SerializeFedMaddpgCheckpoint(learner, s->stats);
+  learner = std::string();
+  std::string out;
+  out.reserve(learnt.size() + s->rng.size() + 256);
+  nn::AppendString(&out, kFedMaddpgStateTag);
+  nn::AppendString(&out, s->rng);
+  nn::AppendString(&out, learnt);
+  return out;
+}
+
+std::string FedMaddpgPlanner::ReplayLogHeader(int64_t generation) const {
+  const FedMaddpgOptions& o = maddpg_.options();
+  return LogHeader(generation, o.num_agents, o.obs_dim, o.state_dim, o.num_actions);
+}
+
+void FedMaddpgPlanner::AppendReplayRecords(int64_t from, std::string* out) const {
+  maddpg_.replay().AppendRecords(from, out);
+}
+
+absl::StatusOr<std::string> FedMaddpgPlanner::SaveLoggedState(int64_t log_generation,
+                                                              int64_t log_records) const {
+  if (pending_.has_value()) {
+    return absl::FailedPreconditionError(absl::StrFormat(
+        "Checkpoint: the transition of episode %d t %d is pending (send its rewards first)",
+        pending_->episode, pending_->t));
+  }
+  const MaddpgReplayBuffer& replay = maddpg_.replay();
+  if (log_records < replay.size() || log_generation < 0) {
+    return absl::InvalidArgumentError(absl::StrFormat(
+        "SaveLoggedState: a log (generation %d) of %d records cannot hold the %d stored "
+        "transitions",
+        log_generation, log_records, replay.size()));
+  }
+  const FedMaddpgOptions& o = maddpg_.options();
+  std::string out;
+  nn::AppendString(&out, kFedMaddpgLoggedStateTag);
+  nn::AppendString(&out, rng_.Save());
+  for (int64_t v : {log_generation, log_records, replay.added(), int64_t{replay.capacity()}, int64_t{o.num_agents},
+                    int64_t{o.obs_dim}, int64_t{o.state_dim}, int64_t{o.num_actions}}) {
+    nn::AppendInt(&out, v);
+  }
+  nn::AppendString(&out, maddpg_.SaveWithoutReplay());
+  stats_.AppendTo(&out);
+  return out;
 }
 
 // ---------------------------------------------------------------------------------------------

@@ -91,6 +91,45 @@ std::string SerializeFedMaddpgCheckpoint(const std::string& learner,
 // another number of objectives than env::kNumObjectives, trailing bytes.
 absl::StatusOr<FedMaddpgCheckpoint> ParseFedMaddpgCheckpoint(std::string_view bytes);
 
+// Fed-MADDPG's resume state with the replay buffer's transitions kept in a log of their own (a run
+// folder's replay.log, core/experiment/resume.h): the buffer is a ring of the transitions in the
+// order they were added, so an append-only log of them, of which the ring is the last `capacity`,
+// holds it, and the per-episode state shrinks from SaveState's whole buffer (76 MB at paper sizes,
+// full) to the networks, optimisers, statistics and stream (~1.7 MB).
+//
+// The log: a header (a tag, the log's generation and the buffer's dimensions), then one record per
+// transition (MaddpgReplayBuffer::AppendRecords), oldest first. A logged state
+// (FedMaddpgPlanner::SaveLoggedState) records how many records of the log it covers and the
+// buffer's added() count; ExpandFedMaddpgLoggedState turns it and those bytes of the log back into
+// the exact bytes SaveState wrote at that instant, which every mode restores (RestoreState).
+inline constexpr std::string_view kFedMaddpgLoggedStateTag =
+    "scfl.baselines.FedMaddpgPlanner.logged_state.v1";
+inline constexpr std::string_view kFedMaddpgReplayLogTag = "scfl.baselines.FedMaddpg.replay_log.v1";
+
+// Whether `planner_state` (a CentralPlanner state) is a logged Fed-MADDPG state.
+bool IsFedMaddpgLoggedState(std::string_view planner_state);
+
+// What a logged state says of its log.
+struct FedMaddpgReplayLogInfo {
+  int64_t generation = 0;    // the log's (a run folder names the file after it)
+  int64_t records = 0;       // the records of the log it covers (the first ones)
+  int64_t header_bytes = 0;  // the log's header
+  int64_t record_bytes = 0;  // one record
+  // The MaddpgReplayBuffer::added() of the planner restored from the expanded state, i.e. the
+  // number the planner gives the transition after the log's last (ReadFrom's numbering).
+  int64_t end = 0;
+  int64_t bytes() const { return header_bytes + records * record_bytes; }  // the log's length
+};
+// Errors (InvalidArgument, naming what is wrong): not a logged state, a truncated one.
+absl::StatusOr<FedMaddpgReplayLogInfo> ParseFedMaddpgReplayLogInfo(std::string_view logged_state);
+
+// The SaveState bytes of the logged state `logged_state` whose log begins with `log` (exactly
+// info.bytes() bytes: the header, then the records). Errors (InvalidArgument, naming what is
+// wrong): a malformed state, a log of another length, a header of another tag or dimensions, a
+// malformed record, fewer records than the buffer holds.
+absl::StatusOr<std::string> ExpandFedMaddpgLoggedState(std::string_view logged_state,
+                                                       std::string_view log);
+
 class FedMaddpgPlanner final : public CentralPlanner {
  public:
   // `options` with the swarm's sizes set, `weights` the K objective weights w, `seed` the run seed.
@@ -106,6 +145,18 @@ class FedMaddpgPlanner final : public CentralPlanner {
   absl::StatusOr<std::string> SaveState() const override;
   absl::Status RestoreState(std::string_view data) override;
   const FedMaddpg& maddpg() const { return maddpg_; }
+
+  // The replay log (above). The header of this planner's log of generation `generation`.
+  std::string ReplayLogHeader(int64_t generation) const;
+  // Appends the records of the replay buffer's transitions [from, added()) (numbered as
+  // MaddpgReplayBuffer::added() says). REQUIRES: added() - size() <= from <= added().
+  void AppendReplayRecords(int64_t from, std::string* out) const;
+  // The resume state of the log of generation `log_generation` that holds `log_records` records
+  // whose last is the buffer's newest transition (log_records >= the buffer's size).
+  // FailedPrecondition mid-episode (as SaveState), InvalidArgument for log_records < the buffer's
+  // size or a negative generation. Expanded with the log's bytes it gives
+  // SaveState()'s (FedMaddpgPlannerTest.LoggedStateExpandsToSaveState).
+  absl::StatusOr<std::string> SaveLoggedState(int64_t log_generation, int64_t log_records) const;
 
  private:
   struct Transition {  // a step waiting for its rewards

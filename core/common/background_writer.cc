@@ -1,5 +1,7 @@
 #include "core/common/background_writer.h"
 
+#include <filesystem>
+#include <system_error>
 #include <utility>
 
 #include "core/common/atomic_file.h"
@@ -19,11 +21,11 @@ BackgroundWriter::~BackgroundWriter() {
 }
 
 absl::Status BackgroundWriter::Submit(std::vector<std::string> sync_first, std::string path,
-                                      std::string bytes) {
+                                      std::string bytes, std::vector<std::string> remove_after) {
   std::unique_lock<std::mutex> lock(mu_);
   cv_.wait(lock, [this] { return !queued_.has_value() || !error_.ok(); });
   if (!error_.ok()) return error_;
-  queued_ = Job{std::move(sync_first), std::move(path), std::move(bytes)};
+  queued_ = Job{std::move(sync_first), std::move(path), std::move(bytes), std::move(remove_after)};
   cv_.notify_all();
   return absl::OkStatus();
 }
@@ -50,6 +52,12 @@ void BackgroundWriter::Work() {
       if (!s.ok()) break;
     }
     if (s.ok()) s = WriteFileAtomically(job.path, job.bytes);
+    if (s.ok()) {
+      for (const std::string& p : job.remove_after) {
+        std::error_code ec;
+        std::filesystem::remove(p, ec);  // a leftover is harmless: the state no longer names it
+      }
+    }
     lock.lock();
     busy_ = false;
     if (!s.ok() && error_.ok()) {

@@ -29,10 +29,13 @@ class BackgroundWriter {
   BackgroundWriter(const BackgroundWriter&) = delete;
   BackgroundWriter& operator=(const BackgroundWriter&) = delete;
 
-  // Queues: SyncFile(p) for every p of `sync_first`, then WriteFileAtomically(path, bytes). Waits
-  // while another job is queued. Returns the error of an earlier job if one failed (the first
-  // error is kept and returned again by every later call; nothing more is written after it).
-  absl::Status Submit(std::vector<std::string> sync_first, std::string path, std::string bytes);
+  // Queues: SyncFile(p) for every p of `sync_first`, then WriteFileAtomically(path, bytes), then
+  // the removal of every file of `remove_after` (files the new content makes obsolete, such as an
+  // older replay log; one that is already gone is no error). Waits while another job is queued.
+  // Returns the error of an earlier job if one failed (the first error is kept and returned again
+  // by every later call; nothing more is written after it).
+  absl::Status Submit(std::vector<std::string> sync_first, std::string path, std::string bytes,
+                      std::vector<std::string> remove_after = {});
 
   // Waits until every submitted job is on disk; returns the first error of any job, or OK.
   absl::Status Flush();
@@ -42,6 +45,7 @@ class BackgroundWriter {
     std::vector<std::string> sync_first;
     std::string path;
     std::string bytes;
+    std::vector<std::string> remove_after;
   };
   void Work();
 

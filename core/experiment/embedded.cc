@@ -285,6 +285,39 @@ absl::StatusOr<std::string> EmbeddedRun::SaveState() const {
   return SerializeComponents(c);
 }
 
+absl::StatusOr<std::string> EmbeddedRun::SaveState(std::optional<ReplayLogPosition>* log,
+                                                   ReplayLogUpdate* update) const {
+  *update = ReplayLogUpdate();
+  const auto* maddpg = dynamic_cast<const baselines::FedMaddpgPlanner*>(planner_.get());
+  if (maddpg == nullptr) return SaveState();
+  const baselines::MaddpgReplayBuffer& replay = maddpg->maddpg().replay();
+  const int64_t added = replay.added(), stored = replay.size();
+  const std::optional<ReplayLogPosition>& at = *log;
+  const bool continues = at.has_value() && at->end >= added - stored && at->end <= added &&
+                         at->records + (added - at->end) < 2 * int64_t{replay.capacity()};
+  const ReplayLogPosition next =
+      continues ? ReplayLogPosition{.generation = at->generation,
+                                    .records = at->records + (added - at->end),
+                                    .end = added}
+                : ReplayLogPosition{.generation = at.has_value() ? at->generation + 1 : 0,
+                                    .records = stored,
+                                    .end = added};
+  absl::StatusOr<std::string> p = maddpg->SaveLoggedState(next.generation, next.records);
+  if (!p.ok()) return p.status();
+  if (continues) {
+    maddpg->AppendReplayRecords(at->end, &update->bytes);
+  } else {
+    update->start = true;
+    update->bytes = maddpg->ReplayLogHeader(next.generation);
+    maddpg->AppendReplayRecords(added - stored, &update->bytes);
+  }
+  *log = next;
+  ComponentStates c;
+  c.planner = true;
+  c.planner_state = *std::move(p);
+  return SerializeComponents(c);
+}
+
 absl::Status EmbeddedRun::RestoreState(std::string_view data) {
   const int num_agents = planner_ != nullptr ? 0 : static_cast<int>(agents_->agents().size());
   absl::StatusOr<ComponentStates> c = ParseComponents(data, num_agents);

@@ -45,6 +45,20 @@ class EmbeddedRun {
   // from one episode to the next (every Reset re-seeds it from EpisodeSeed). FailedPrecondition
   // mid-episode.
   absl::StatusOr<std::string> SaveState() const;
+  // What SaveState(log, update) adds to the run folder's replay log.
+  struct ReplayLogUpdate {
+    bool start = false;  // start the log of generation (*log)->generation with `bytes`
+    std::string bytes;   // else: append them (records) to the open one; none: nothing to do
+  };
+  // SaveState for a run folder that keeps Fed-MADDPG's replay transitions in a log
+  // (core/experiment/resume.h): for Fed-MADDPG, the state without the transitions
+  // (FedMaddpgPlanner::SaveLoggedState) and in *update what to write to the log so that it holds
+  // them; *log (nullopt: no log yet) is where the log stands, and is advanced. The log starts
+  // afresh, at the next generation, with the buffer's transitions when there is none, when it
+  // misses transitions that are no longer stored, or when it would reach twice the buffer's
+  // capacity. Every other method: SaveState()'s bytes, *update empty, *log untouched.
+  absl::StatusOr<std::string> SaveState(std::optional<ReplayLogPosition>* log,
+                                        ReplayLogUpdate* update) const;
   // Restores a SaveState of a run with the same options and method, so that Run from the next
   // episode continues exactly as the saved run would have. InvalidArgument on malformed or
   // mismatching bytes (a component may then be left restored: discard the run).

@@ -1,5 +1,6 @@
 #include "core/experiment/results.h"
 
+#include <algorithm>
 #include <cerrno>
 #include <cmath>
 #include <cstring>
@@ -151,10 +152,12 @@ absl::StatusOr<RunFolder> RunFolder::Create(const std::string& dir, const RunCon
     return absl::OkStatus();
   };
   if (absl::Status s = make_dir(dir); !s.ok()) return s;
-  // A new run never inherits an earlier run's resume state (core/experiment/resume.h).
+  // A new run never inherits an earlier run's resume state (core/experiment/resume.h), nor its
+  // replay logs.
   {
     std::error_code ec;
     std::filesystem::remove(std::filesystem::path(dir) / kResumeStateFile, ec);
+    for (const std::string& stale : f.StaleReplayLogs()) std::filesystem::remove(stale, ec);
   }
   // config.yaml first: a run killed at any instant of the folder's creation leaves either no run
   // (an empty folder: a plain run starts it) or one with its config (--resume starts it again).
@@ -201,8 +204,10 @@ absl::StatusOr<RunFolder> RunFolder::Reopen(const std::string& dir, const RunCon
   const std::pair<std::string, int64_t> logs[] = {{f.episodes_path(), lengths.episodes},
                                                   {f.rounds_path(), lengths.rounds},
                                                   {f.evaluations_path(), lengths.evaluations}};
+  std::vector<std::pair<std::string, int64_t>> cut(std::begin(logs), std::end(logs));
+  if (lengths.replay >= 0) cut.emplace_back(f.replay_path(lengths.replay_generation), lengths.replay);
   // Check every log before cutting any.
-  for (const auto& [path, length] : logs) {
+  for (const auto& [path, length] : cut) {
     std::error_code ec;
     const auto size = std::filesystem::file_size(path, ec);
     if (ec) return absl::InvalidArgumentError(absl::StrCat(path, ": cannot resume (", ec.message(), ")"));
@@ -211,8 +216,13 @@ absl::StatusOr<RunFolder> RunFolder::Reopen(const std::string& dir, const RunCon
                                                      length, " the resume state recorded"));
     }
   }
-  for (const auto& [path, length] : logs) {
+  for (const auto& [path, length] : cut) {
     if (absl::Status s = TruncateFile(path, length); !s.ok()) return s;
+  }
+  if (lengths.replay >= 0) {
+    const std::string path = f.replay_path(lengths.replay_generation);
+    f.replay_ = std::make_unique<std::ofstream>(path, std::ios::binary | std::ios::app);
+    if (!*f.replay_) return IoError(path, "append to");
   }
   f.episodes_ = std::make_unique<std::ofstream>(f.episodes_path(), std::ios::binary | std::ios::app);
   f.rounds_ = std::make_unique<std::ofstream>(f.rounds_path(), std::ios::binary | std::ios::app);
@@ -234,7 +244,50 @@ absl::StatusOr<std::vector<std::string>> RunFolder::FlushLogs() {
     if (!*stream) return IoError(path, "write");
     paths.push_back(path);
   }
+  if (replay_ != nullptr) {
+    const std::string path = replay_path(lengths_.replay_generation);
+    replay_->flush();
+    if (!*replay_) return IoError(path, "write");
+    paths.push_back(path);
+  }
   return paths;
+}
+
+absl::Status RunFolder::StartReplayLog(int64_t generation, std::string_view bytes) {
+  const std::string path = replay_path(generation);
+  replay_.reset();
+  lengths_.replay = -1;
+  auto log = std::make_unique<std::ofstream>(path, std::ios::binary | std::ios::trunc);
+  if (!*log) return IoError(path, "write");
+  log->write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  if (!*log) return IoError(path, "write");
+  replay_ = std::move(log);
+  lengths_.replay = static_cast<int64_t>(bytes.size());
+  lengths_.replay_generation = generation;
+  return absl::OkStatus();
+}
+
+absl::Status RunFolder::AppendReplay(std::string_view bytes) {
+  if (replay_ == nullptr) return absl::FailedPreconditionError(dir_ + ": no replay log is open");
+  replay_->write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  if (!*replay_) return IoError(replay_path(lengths_.replay_generation), "append to");
+  lengths_.replay += static_cast<int64_t>(bytes.size());
+  return absl::OkStatus();
+}
+
+std::vector<std::string> RunFolder::StaleReplayLogs() const {
+  std::vector<std::string> stale;
+  std::error_code ec;
+  for (const auto& e : std::filesystem::directory_iterator(dir_, ec)) {
+    const std::string name = e.path().filename().string();
+    if (name.size() < 12 || name.rfind("replay.", 0) != 0 || !name.ends_with(".log")) continue;
+    const std::string digits = name.substr(7, name.size() - 11);
+    if (digits.empty() || digits.find_first_not_of("0123456789") != std::string::npos) continue;
+    if (replay_ != nullptr && name == ReplayLogFile(lengths_.replay_generation)) continue;
+    stale.push_back(e.path().string());
+  }
+  std::sort(stale.begin(), stale.end());
+  return stale;
 }
 
 absl::Status RunFolder::Sync() {

@@ -9,6 +9,8 @@
 //   DIR/evaluations.csv        EvaluationsCsvHeader() then one line per frozen-policy evaluation
 //                              episode at the end of every phase (core/experiment/evaluation.h)
 //   DIR/checkpoints/<task>.ckpt  binary checkpoints (e.g. GbsServer::Save() at a task end)
+//   DIR/replay.<g>.log         Fed-MADDPG's replay transitions, for the resume state of an
+//                              embedded run (core/experiment/resume.h)
 //
 // Doubles are written so that they read back bit-exactly (%.17g in the CSV, nlohmann_json's shortest
 // round-trip form in the JSON), so two runs that agree bit for bit give byte-identical files.
@@ -20,6 +22,7 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <vector>
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
@@ -99,7 +102,9 @@ class RunFolder {
 
   // Reopens the run folder `dir` of `config` to continue it (a resumed run, core/experiment/
   // resume.h): cuts episodes.csv, rounds.jsonl and evaluations.csv back to `lengths` and appends
-  // from there; config.yaml, run.json and the checkpoints stay. Errors: InvalidArgument naming a
+  // from there; config.yaml, run.json and the checkpoints stay. With lengths.replay >= 0 the
+  // replay log of lengths.replay_generation is cut back and continued too (other generations
+  // stay, until the next StartReplayLog's state removes them). Errors: InvalidArgument naming a
   // log that is missing or shorter than its recorded length (the folder is then unchanged).
   static absl::StatusOr<RunFolder> Reopen(const std::string& dir, const RunConfig& config,
                                           const LogLengths& lengths);
@@ -112,6 +117,16 @@ class RunFolder {
   // before it writes a state recording their lengths (scfl run's BackgroundWriter). Error: a
   // write failed (names the file).
   absl::StatusOr<std::vector<std::string>> FlushLogs();
+
+  // Starts the replay log of generation `generation` (creating or replacing the file) with
+  // `bytes` (its header and first records); it is the folder's replay log from now on (appended
+  // to, flushed and listed by FlushLogs and Sync). Error: the write failed (names the file).
+  absl::Status StartReplayLog(int64_t generation, std::string_view bytes);
+  // Appends records to the replay log. Errors: none open (FailedPrecondition); the write failed.
+  absl::Status AppendReplay(std::string_view bytes);
+  // The replay log files of the folder other than the open one's (DIR/replay.<g>.log): what a
+  // state that records the open one makes obsolete once it is on disk.
+  std::vector<std::string> StaleReplayLogs() const;
 
   // Appends EpisodeCsvLine(row) to episodes.csv. Error: the write failed (names the file).
   absl::Status AppendEpisode(const EpisodeRow& row);
@@ -128,6 +143,7 @@ class RunFolder {
   std::string rounds_path() const { return dir_ + "/rounds.jsonl"; }
   std::string evaluations_path() const { return dir_ + "/evaluations.csv"; }
   std::string config_path() const { return dir_ + "/config.yaml"; }
+  std::string replay_path(int64_t generation) const { return dir_ + "/" + ReplayLogFile(generation); }
   std::string checkpoint_path(const std::string& task) const {
     return dir_ + "/checkpoints/" + task + ".ckpt";
   }
@@ -142,6 +158,7 @@ class RunFolder {
   std::unique_ptr<std::ofstream> episodes_;
   std::unique_ptr<std::ofstream> rounds_;
   std::unique_ptr<std::ofstream> evaluations_;
+  std::unique_ptr<std::ofstream> replay_;  // null: no replay log (lengths_.replay == -1)
   LogLengths lengths_;
 };
 

@@ -1,9 +1,11 @@
 #include "core/experiment/resume.h"
 
 #include <filesystem>
+#include <fstream>
 #include <system_error>
 
 #include "absl/strings/str_cat.h"
+#include "core/baselines/planners.h"
 #include "core/nn/serialize.h"
 
 namespace scfl::experiment {
@@ -108,6 +110,44 @@ absl::StatusOr<ComponentStates> ParseComponents(std::string_view data, int num_a
   }
   if (!in.empty()) return bad("trailing bytes");
   return c;
+}
+
+std::string ReplayLogFile(int64_t generation) { return absl::StrCat("replay.", generation, ".log"); }
+
+absl::StatusOr<ResumeState> ParseResumeState(std::string_view bytes, const std::string& dir) {
+  absl::StatusOr<ResumeState> s = ParseResumeState(bytes);
+  if (!s.ok()) return s;
+  // A planner's state (a G-MAPPO one has agents: RestoreState checks it).
+  absl::StatusOr<ComponentStates> c = ParseComponents(s->components, 0);
+  if (!c.ok() || !baselines::IsFedMaddpgLoggedState(c->planner_state)) return s;
+  absl::StatusOr<baselines::FedMaddpgReplayLogInfo> info =
+      baselines::ParseFedMaddpgReplayLogInfo(c->planner_state);
+  if (!info.ok()) return Bad(std::string(info.status().message()));
+  const std::string path = dir + "/" + ReplayLogFile(info->generation);
+  std::error_code ec;
+  const auto size = std::filesystem::file_size(path, ec);
+  if (ec) return absl::InvalidArgumentError(absl::StrCat(path, ": cannot resume (", ec.message(), ")"));
+  if (static_cast<int64_t>(size) < info->bytes()) {
+    return absl::InvalidArgumentError(absl::StrCat(path, ": has ", size, " bytes, fewer than the ",
+                                                   info->bytes(), " the resume state recorded"));
+  }
+  std::string log(static_cast<size_t>(info->bytes()), '\0');
+  {
+    std::ifstream in(path, std::ios::binary);
+    if (!in.read(log.data(), static_cast<std::streamsize>(log.size()))) {
+      return absl::InvalidArgumentError(absl::StrCat(path, ": cannot read its first ", log.size(),
+                                                     " bytes"));
+    }
+  }
+  absl::StatusOr<std::string> full = baselines::ExpandFedMaddpgLoggedState(c->planner_state, log);
+  if (!full.ok()) return absl::InvalidArgumentError(absl::StrCat(path, ": ", full.status().message()));
+  log = std::string();
+  c->planner_state = *std::move(full);
+  s->components = SerializeComponents(*c);
+  s->logs.replay = info->bytes();
+  s->logs.replay_generation = info->generation;
+  s->replay_log = ReplayLogPosition{info->generation, info->records, info->end};
+  return s;
 }
 
 bool HoldsRun(const std::string& dir, std::string* what) {

@@ -13,10 +13,23 @@
 //     states, GDPO statistics, anchors, EWC tasks and counters; every agent's actor and random
 //     streams; Fed-MADDPG's networks, replay buffer, statistics and stream; K-means' stream).
 // The env needs nothing: each episode re-seeds it from EpisodeSeed(run seed, episode).
+//
+// Fed-MADDPG's replay buffer (76 MB at paper sizes when full, 200 new transitions an episode) is
+// not written into the state by an embedded run: its transitions go to an append-only log,
+// DIR/replay.<generation>.log (the format: core/baselines/planners.h, "the replay log"), fsynced
+// with the other logs before the state, and the state holds the planner without them
+// (FedMaddpgPlanner::SaveLoggedState: ~1.7 MB) and the number of records it covers. Resuming,
+// ParseResumeState(bytes, dir) rebuilds the planner's full state (SaveState's exact bytes) from
+// the log's first records, and the run folder cuts the log back to them, as it cuts the other
+// logs. When the log reaches twice the buffer's capacity the next state starts a new generation
+// with just the buffer's transitions; the older file is removed once that state is on disk. A
+// state of the distributed mode holds the whole buffer, as before, and needs no log.
+// (EmbeddedRun::SaveState(log, update); scfl run's on_episode hook.)
 #ifndef SCFL_CORE_EXPERIMENT_RESUME_H_
 #define SCFL_CORE_EXPERIMENT_RESUME_H_
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -28,12 +41,27 @@ namespace scfl::experiment {
 
 // The file, relative to the run folder.
 inline constexpr char kResumeStateFile[] = "checkpoints/resume.state";
+// Fed-MADDPG's replay log of generation `generation`, relative to the run folder:
+// "replay.<generation>.log".
+std::string ReplayLogFile(int64_t generation);
 
 // The lengths of a run folder's logs, in bytes.
 struct LogLengths {
   int64_t episodes = 0;     // episodes.csv
   int64_t rounds = 0;       // rounds.jsonl
   int64_t evaluations = 0;  // evaluations.csv
+  // Fed-MADDPG's replay log, -1: none. Not part of SerializeResumeState's record (a logged
+  // Fed-MADDPG state records it; ParseResumeState(bytes, dir) sets it).
+  int64_t replay = -1;
+  int64_t replay_generation = 0;  // the replay log's file (ReplayLogFile)
+};
+
+// Where a replay log stands: its generation, the records it holds, and the number the planner's
+// replay buffer gives the transition after the last of them (MaddpgReplayBuffer::added()).
+struct ReplayLogPosition {
+  int64_t generation = 0;
+  int64_t records = 0;
+  int64_t end = 0;
 };
 
 struct ResumeState {
@@ -42,6 +70,9 @@ struct ResumeState {
   LogLengths logs;
   std::string config_yaml;  // ToYaml of the run's config
   std::string components;   // SerializeComponents: EmbeddedRun::SaveState / RemotePorts::SaveState
+  // Set by ParseResumeState(bytes, dir) for a logged Fed-MADDPG state (then `components` is the
+  // rebuilt full state): where the log stands for the restored planner. Not serialised.
+  std::optional<ReplayLogPosition> replay_log;
 };
 
 // The components' state in a resume state, one format for every mode (a run saved in one mode
@@ -64,6 +95,12 @@ std::string SerializeResumeState(const ResumeState& state);
 // Errors: InvalidArgument naming what is wrong (another format, a truncated record, a negative
 // episode, step count or length, trailing bytes).
 absl::StatusOr<ResumeState> ParseResumeState(std::string_view bytes);
+// ParseResumeState, then, when the components are a logged Fed-MADDPG state, the full state
+// rebuilt from the first logs.replay bytes of DIR/<ReplayLogFile> (see the top of this file):
+// components becomes what EmbeddedRun::SaveState() returns at that instant (every mode restores
+// it), logs.replay and replay_log are set. Errors: ParseResumeState's, and InvalidArgument naming
+// the log file when it is missing, shorter than the state records, or malformed (header, record).
+absl::StatusOr<ResumeState> ParseResumeState(std::string_view bytes, const std::string& dir);
 
 // Whether `dir` holds (part of) a run: any of config.yaml, run.json, episodes.csv, rounds.jsonl,
 // evaluations.csv or checkpoints/ in it. A missing or empty folder holds none. `what` (optional)

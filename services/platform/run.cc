@@ -319,7 +319,7 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     bool ok = false;
     const std::string bytes = ReadText(dir + "/" + experiment::kResumeStateFile, &ok);
     if (ok) {
-      absl::StatusOr<experiment::ResumeState> state = experiment::ParseResumeState(bytes);
+      absl::StatusOr<experiment::ResumeState> state = experiment::ParseResumeState(bytes, dir);
       if (!state.ok()) {
         err << "scfl run: --resume " << dir << ": " << state.status().message() << "\n";
         return 2;
@@ -479,6 +479,9 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
   int resumable_from = resume.has_value() ? resume->next_episode : -1;
   // The resume states' writes (and fsyncs) off the loop's thread: ~25-35 ms per episode here.
   BackgroundWriter state_writer;
+  // Where Fed-MADDPG's replay log stands (embedded; none yet: the first state starts one).
+  std::optional<experiment::ReplayLogPosition> replay_log =
+      resume.has_value() ? resume->replay_log : std::nullopt;
   experiment::LoopHooks hooks;
   hooks.on_step = [&](int episode, int) {
     ++steps;
@@ -503,10 +506,21 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     const int every = config->checkpoint.every_episodes;
     const int next = row.episode + 1;
     if (every == 0 || (next % every != 0 && next != total)) return absl::OkStatus();
+    // Embedded, Fed-MADDPG's replay transitions go to the folder's replay log, not into the
+    // state (core/experiment/resume.h); a new log's older generations are removed once the state
+    // that no longer needs them is on disk.
+    experiment::EmbeddedRun::ReplayLogUpdate replay;
+    absl::StatusOr<std::string> components =
+        embedded != nullptr ? embedded->SaveState(&replay_log, &replay) : remote->SaveState(present);
+    if (components.ok() && replay.start) {
+      if (absl::Status s = folder->StartReplayLog(replay_log->generation, replay.bytes); !s.ok()) {
+        return s;
+      }
+    } else if (components.ok() && !replay.bytes.empty()) {
+      if (absl::Status s = folder->AppendReplay(replay.bytes); !s.ok()) return s;
+    }
     absl::StatusOr<std::vector<std::string>> logs = folder->FlushLogs();
     if (!logs.ok()) return logs.status();
-    absl::StatusOr<std::string> components =
-        embedded != nullptr ? embedded->SaveState() : remote->SaveState(present);
     if (!components.ok() && remote != nullptr) {
       // A learner (or the federation) that died since its last call: the loop's next call finds
       // it (a drop-out, or the run's failure). The last complete resume state stays.
@@ -530,9 +544,10 @@ int RunPlatform(const PlatformOptions& options, std::ostream& out, std::ostream&
     // Written by the state writer's thread while the loop goes on: the logs fsynced first, then
     // the state atomically (core/common/background_writer.h); an earlier write's failure stops
     // the run here.
-    if (absl::Status s = state_writer.Submit(*std::move(logs),
-                                             folder->dir() + "/" + experiment::kResumeStateFile,
-                                             experiment::SerializeResumeState(state));
+    if (absl::Status s = state_writer.Submit(
+            *std::move(logs), folder->dir() + "/" + experiment::kResumeStateFile,
+            experiment::SerializeResumeState(state),
+            replay.start ? folder->StaleReplayLogs() : std::vector<std::string>());
         !s.ok()) {
       return absl::Status(s.code(), absl::StrCat("resume state: ", s.message()));
     }

@@ -39,6 +39,28 @@ TEST(BackgroundWriterTest, JobsLandInOrderAndTheLastWins) {
   EXPECT_EQ(files, 3);
 }
 
+// A job's obsolete files (an older replay log) go once its state is written, not before, and not
+// when the write fails.
+TEST(BackgroundWriterTest, ObsoleteFilesAreRemovedAfterTheWriteOnly) {
+  const std::string dir = Fresh("remove");
+  std::ofstream(dir + "/replay.0.log") << "old";
+  std::ofstream(dir + "/replay.1.log") << "older";
+  {
+    BackgroundWriter w;
+    ASSERT_TRUE(w.Submit({}, dir + "/resume.state", "state",
+                         {dir + "/replay.0.log", dir + "/gone.log"})
+                    .ok());
+    ASSERT_TRUE(w.Flush().ok());
+  }
+  EXPECT_EQ(Read(dir + "/resume.state"), "state");
+  EXPECT_FALSE(fs::exists(dir + "/replay.0.log"));
+  EXPECT_TRUE(fs::exists(dir + "/replay.1.log"));
+  BackgroundWriter w;
+  ASSERT_TRUE(w.Submit({}, dir + "/missing/resume.state", "state", {dir + "/replay.1.log"}).ok());
+  EXPECT_FALSE(w.Flush().ok());
+  EXPECT_TRUE(fs::exists(dir + "/replay.1.log"));
+}
+
 TEST(BackgroundWriterTest, TheDestructorFinishesWhatWasSubmitted) {
   const std::string dir = Fresh("dtor");
   {

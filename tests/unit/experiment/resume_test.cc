@@ -3,8 +3,12 @@
 // an uninterrupted run, for every method of the registry; and the resume state's own format.
 #include "core/experiment/resume.h"
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <map>
+#include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -181,6 +185,181 @@ TEST(ResumeTest, ReopenCutsTheLogsBackAndRefusesShortOnes) {
   absl::StatusOr<RunFolder> f = RunFolder::Reopen(dir, c, at);
   ASSERT_TRUE(f.ok()) << f.status();
   EXPECT_EQ(std::filesystem::file_size(dir + "/episodes.csv"), static_cast<uintmax_t>(at.episodes));
+}
+
+// Fed-MADDPG's replay log (resume.h): a smoke run whose buffer of 30 transitions wraps four times
+// (120 transitions), so that the log starts new generations (at 60 records) too.
+RunConfig SmallReplay() {
+  absl::StatusOr<RunConfig> c = LoadRunConfig(std::string(SCFL_SOURCE_DIR) + "/configs/smoke.yaml",
+                                              {"run.method=fed_maddpg",
+                                               "maddpg.replay_capacity=30"});
+  EXPECT_TRUE(c.ok()) << c.status();
+  return *c;
+}
+
+// A run folder's replay logs kept in memory, as scfl run's on_episode writes them.
+struct ReplayLogs {
+  std::optional<ReplayLogPosition> at;
+  std::map<int64_t, std::string> files;  // generation -> bytes
+  // The resume state's bytes after `episode` (next_episode = episode + 1).
+  std::string state;
+  absl::Status Save(const EmbeddedRun& run, int episode) {
+    EmbeddedRun::ReplayLogUpdate update;
+    absl::StatusOr<std::string> c = run.SaveState(&at, &update);
+    if (!c.ok()) return c.status();
+    if (update.start) files[at->generation] = update.bytes;
+    else files[at->generation] += update.bytes;
+    state = SerializeResumeState(ResumeState{.next_episode = episode + 1, .components = *c});
+    return absl::OkStatus();
+  }
+  // Writes the files into `dir` (emptied first).
+  void Write(const std::string& dir) const {
+    std::filesystem::remove_all(dir);
+    std::filesystem::create_directories(dir);
+    for (const auto& [g, bytes] : files) std::ofstream(dir + "/" + ReplayLogFile(g), std::ios::binary) << bytes;
+  }
+};
+
+TEST(ReplayLogTest, TheLoggedStateAndItsLogGiveTheFullStateAfterEveryEpisode) {
+  const RunConfig c = SmallReplay();
+  const std::string dir = ::testing::TempDir() + "/scfl_replay_log";
+  std::unique_ptr<EmbeddedRun> run = Make(c);
+  ReplayLogs logs;
+  std::set<int64_t> generations;
+  int checked = 0;
+  LoopHooks hooks;
+  hooks.on_episode = [&](const EpisodeRow& row) -> absl::Status {
+    if (absl::Status s = logs.Save(*run, row.episode); !s.ok()) return s;
+    generations.insert(logs.at->generation);
+    EXPECT_LT(logs.at->records, 60);  // a new generation at twice the capacity
+    // The state's components are the planner without its transitions: small.
+    absl::StatusOr<ResumeState> plain = ParseResumeState(logs.state);
+    EXPECT_TRUE(plain.ok());
+    absl::StatusOr<std::string> full = run->SaveState();
+    EXPECT_TRUE(full.ok());
+    EXPECT_LT(plain->components.size(), full->size());
+    logs.Write(dir);
+    absl::StatusOr<ResumeState> back = ParseResumeState(logs.state, dir);
+    EXPECT_TRUE(back.ok()) << back.status();
+    if (!back.ok()) return back.status();
+    EXPECT_EQ(back->components, *full) << "after episode " << row.episode;
+    EXPECT_EQ(back->logs.replay, static_cast<int64_t>(logs.files[logs.at->generation].size()));
+    EXPECT_EQ(back->replay_log->records, logs.at->records);
+    // Records appended after the state (a run killed later) are not read.
+    std::ofstream(dir + "/" + ReplayLogFile(logs.at->generation), std::ios::binary | std::ios::app)
+        << std::string(1000, 'x');
+    absl::StatusOr<ResumeState> longer = ParseResumeState(logs.state, dir);
+    EXPECT_TRUE(longer.ok() && longer->components == *full);
+    ++checked;
+    return absl::OkStatus();
+  };
+  ASSERT_TRUE(run->Run(hooks).ok());
+  EXPECT_EQ(checked, c.run.chain.total_episodes());
+  EXPECT_GE(generations.size(), 2u);
+}
+
+// Stopped after an episode, resumed from the logged state and its log cut back, the run goes on
+// as the uninterrupted one, its own logged states and log included.
+TEST(ReplayLogTest, AResumedRunContinuesTheLogAndEndsInTheUninterruptedState) {
+  const RunConfig c = SmallReplay();
+  const std::string dir = ::testing::TempDir() + "/scfl_replay_resume";
+  Output full;
+  std::string final_state;
+  std::vector<ReplayLogPosition> positions;  // the uninterrupted run's log after each episode
+  {
+    std::unique_ptr<EmbeddedRun> run = Make(c);
+    ReplayLogs logs;
+    LoopHooks hooks = Recording(c, &full);
+    auto record = hooks.on_episode;
+    hooks.on_episode = [&, record](const EpisodeRow& row) -> absl::Status {
+      if (absl::Status s = logs.Save(*run, row.episode); !s.ok()) return s;
+      positions.push_back(*logs.at);
+      return record(row);
+    };
+    ASSERT_TRUE(run->Run(hooks).ok());
+    final_state = *run->SaveState();
+  }
+  const int total = c.run.chain.total_episodes();
+  for (int stop : {0, 2, 3, total - 2}) {
+    SCOPED_TRACE("stopped after episode " + std::to_string(stop));
+    Output out;
+    ReplayLogs logs;
+    {
+      std::unique_ptr<EmbeddedRun> first = Make(c);
+      LoopHooks hooks = Recording(c, &out, stop);
+      auto record = hooks.on_episode;
+      hooks.on_episode = [&, record](const EpisodeRow& row) -> absl::Status {
+        if (absl::Status s = logs.Save(*first, row.episode); !s.ok()) return s;
+        return record(row);
+      };
+      ASSERT_EQ(first->Run(hooks).code(), absl::StatusCode::kCancelled);
+    }
+    logs.Write(dir);
+    absl::StatusOr<ResumeState> state = ParseResumeState(logs.state, dir);
+    ASSERT_TRUE(state.ok()) << state.status();
+    std::unique_ptr<EmbeddedRun> second = Make(c);
+    ASSERT_TRUE(second->RestoreState(state->components).ok());
+    ReplayLogs more;
+    more.at = state->replay_log;
+    more.files = logs.files;
+    LoopHooks hooks = Recording(c, &out);
+    auto record = hooks.on_episode;
+    hooks.on_episode = [&, record](const EpisodeRow& row) -> absl::Status {
+      if (absl::Status s = more.Save(*second, row.episode); !s.ok()) return s;
+      // The resumed run continues the log: the same generations and records as the
+      // uninterrupted run's (only the planner's numbering of its transitions may differ).
+      EXPECT_EQ(more.at->generation, positions[row.episode].generation) << row.episode;
+      EXPECT_EQ(more.at->records, positions[row.episode].records) << row.episode;
+      return record(row);
+    };
+    ASSERT_TRUE(second->Run(hooks, LoopStart{stop + 1, out.steps}).ok());
+    EXPECT_EQ(out.lines, full.lines);
+    EXPECT_EQ(*second->SaveState(), final_state);
+    more.Write(dir);
+    absl::StatusOr<ResumeState> end = ParseResumeState(more.state, dir);
+    ASSERT_TRUE(end.ok()) << end.status();
+    EXPECT_EQ(end->components, final_state);
+  }
+}
+
+TEST(ReplayLogTest, AMissingShortOrMalformedLogIsRefusedNamingTheFile) {
+  const RunConfig c = SmallReplay();
+  const std::string dir = ::testing::TempDir() + "/scfl_replay_bad";
+  ReplayLogs logs;
+  std::unique_ptr<EmbeddedRun> run = Make(c);
+  LoopHooks hooks;
+  hooks.on_episode = [&](const EpisodeRow& row) -> absl::Status {
+    if (row.episode == 1) {
+      if (absl::Status s = logs.Save(*run, row.episode); !s.ok()) return s;
+      return absl::CancelledError("stopped");
+    }
+    return absl::OkStatus();
+  };
+  ASSERT_EQ(run->Run(hooks).code(), absl::StatusCode::kCancelled);
+  const std::string path = dir + "/" + ReplayLogFile(logs.at->generation);
+  const std::string good = logs.files[logs.at->generation];
+  logs.Write(dir);
+  ASSERT_TRUE(ParseResumeState(logs.state, dir).ok());
+  auto refused = [&](const std::string& bytes) {
+    std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes;
+    absl::StatusOr<ResumeState> s = ParseResumeState(logs.state, dir);
+    EXPECT_EQ(s.status().code(), absl::StatusCode::kInvalidArgument);
+    EXPECT_THAT(s.status().message(), HasSubstr(path));
+    return std::string(s.status().message());
+  };
+  EXPECT_THAT(refused(good.substr(0, good.size() - 1)), HasSubstr("fewer than"));
+  std::string header = good;
+  header[20] ^= 1;  // inside the tag
+  EXPECT_THAT(refused(header), HasSubstr("not a"));
+  // The last record's last entry (done) made 0.5.
+  std::string record = good;
+  const double half = 0.5;
+  std::memcpy(record.data() + record.size() - 8, &half, 8);
+  EXPECT_THAT(refused(record), HasSubstr("record"));
+  std::filesystem::remove(path);
+  absl::StatusOr<ResumeState> missing = ParseResumeState(logs.state, dir);
+  EXPECT_THAT(missing.status().message(), HasSubstr(path));
+  EXPECT_THAT(missing.status().message(), HasSubstr("cannot resume"));
 }
 
 }  // namespace
