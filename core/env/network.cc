@@ -60,6 +60,10 @@ double NetworkModel::GbsRxMw(double d, double shadowing_gain) const {
   return gbs_scale_mw_ * std::pow(ratio, -params_.channel.gbs_kappa) * shadowing_gain;  // eq. 1
 }
 
+namespace {
+namespace ei = Eigen::internal;
+}  // namespace
+
 void NetworkModel::Evaluate(const Eigen::Matrix3Xd& uavs, const Eigen::Matrix2Xd& users,
                             const Eigen::VectorXd& shadowing_gain, NetworkSnapshot* out) const {
   const int n = static_cast<int>(uavs.cols());
@@ -70,11 +74,17 @@ void NetworkModel::Evaluate(const Eigen::Matrix3Xd& uavs, const Eigen::Matrix2Xd
   out->serving.resize(m);
   out->sinr.resize(m);
   out->rate_bps.resize(m);
+  out->serving_mw.resize(m);
+  out->interference_mw.resize(m);
+  out->second_mw.resize(m);
+  out->second.resize(m);
   out->loads.assign(nodes, 0);
   out->noise_mw = noise_mw_;
   if (m == 0) return;
-  // Node by node over all users, as arrays (vectorised exp/log/atan), then user by user; the
-  // temporaries live in out->scratch.
+  // Node by node over all users, as arrays (vectorised exp/log/atan), then the association over
+  // packets of users; the temporaries live in out->scratch. (Fusing the node's statements into one
+  // pass over packets of users, with the same bits, measured 3 % slower: the exp, log, sqrt and
+  // divisions bound it, not the passes.)
   NetworkSnapshot::Scratch& w = out->scratch;
   w.ux = users.row(0).transpose().array();
   w.uy = users.row(1).transpose().array();
@@ -100,28 +110,83 @@ void NetworkModel::Evaluate(const Eigen::Matrix3Xd& uavs, const Eigen::Matrix2Xd
     w.excess_db = e.eta_nlos_db + w.p_los * (e.eta_los_db - e.eta_nlos_db);       // eq. 3
     out->rx_mw.col(i + 1) = uav_scale_mw_ / (w.r2 + h * h) * (-kLn10Over10 * w.excess_db).exp();
   }
-  for (int u = 0; u < m; ++u) {
-    double best = out->rx_mw(u, 0), total = best;
+  // Association (largest rx, ties: the lowest index), the total and the interference summed in node
+  // order (directly, not total - best, which cancels when it is tiny), the second node. Exact
+  // operations only (+, compare, one division), so packets and scalars agree.
+  const double* rx = out->rx_mw.data();  // column-major: rx[k * m + u]
+  const int packet_end = m - m % kPacketSize;
+  const Packet noise = ei::pset1<Packet>(noise_mw_);
+  alignas(64) double best_k_buf[kPacketSize], second_k_buf[kPacketSize];
+  for (int u = 0; u < packet_end; u += kPacketSize) {
+    Packet best = ei::ploadu<Packet>(rx + u), total = best, best_k = ei::pzero(best);
+    for (int k = 1; k < nodes; ++k) {
+      const Packet p = ei::ploadu<Packet>(rx + static_cast<size_t>(k) * m + u);
+      total = ei::padd(total, p);
+      const Packet above = ei::pcmp_lt(best, p);  // strict: ties go to the lowest index
+      best = ei::pselect(above, p, best);
+      best_k = ei::pselect(above, ei::pset1<Packet>(k), best_k);
+    }
+    Packet interference = ei::pzero(best), second_p = ei::pset1<Packet>(-std::numeric_limits<double>::infinity());
+    Packet second_k = ei::pset1<Packet>(-1.0);
+    for (int k = 0; k < nodes; ++k) {
+      const Packet p = ei::ploadu<Packet>(rx + static_cast<size_t>(k) * m + u);
+      const Packet serving = ei::pcmp_eq(best_k, ei::pset1<Packet>(k));
+      interference = ei::padd(interference, ei::pandnot(p, serving));  // + p, or + 0 for the server
+      const Packet above = ei::pandnot(ei::pcmp_lt(second_p, p), serving);
+      second_p = ei::pselect(above, p, second_p);
+      second_k = ei::pselect(above, ei::pset1<Packet>(k), second_k);
+    }
+    ei::pstoreu(out->total_mw.data() + u, total);
+    ei::pstoreu(out->serving_mw.data() + u, best);
+    ei::pstoreu(out->interference_mw.data() + u, interference);
+    ei::pstoreu(out->second_mw.data() + u, second_p);
+    ei::pstoreu(out->sinr.data() + u, ei::pdiv(best, ei::padd(noise, interference)));  // eq. 4
+    ei::pstore(best_k_buf, best_k);
+    ei::pstore(second_k_buf, second_k);
+    for (int j = 0; j < kPacketSize; ++j) {
+      out->serving[u + j] = static_cast<int>(best_k_buf[j]);
+      out->second[u + j] = static_cast<int>(second_k_buf[j]);
+    }
+  }
+  for (int u = packet_end; u < m; ++u) {
+    double best = rx[u], total = best;
     int best_k = 0;
     for (int k = 1; k < nodes; ++k) {
-      const double p = out->rx_mw(u, k);
+      const double p = rx[static_cast<size_t>(k) * m + u];
       total += p;
-      if (p > best) {  // strict: ties go to the lowest index
+      if (p > best) {
         best = p;
         best_k = k;
       }
     }
-    // Interference summed directly (not total - best, which cancels when it is tiny).
-    double interference = 0.0;
-    for (int k = 0; k < nodes; ++k)
-      if (k != best_k) interference += out->rx_mw(u, k);
+    double interference = 0.0, second_p = -std::numeric_limits<double>::infinity();
+    int second = -1;
+    for (int k = 0; k < nodes; ++k) {
+      if (k == best_k) continue;
+      const double p = rx[static_cast<size_t>(k) * m + u];
+      interference += p;
+      if (p > second_p) {
+        second_p = p;
+        second = k;
+      }
+    }
     out->total_mw[u] = total;
     out->serving[u] = best_k;
+    out->serving_mw[u] = best;
+    out->interference_mw[u] = interference;
+    out->second_mw[u] = second_p;
+    out->second[u] = second;
     out->sinr[u] = best / (noise_mw_ + interference);  // eq. 4
-    ++out->loads[best_k];
   }
-  out->rate_bps = out->sinr.array().log1p() * (c.bandwidth_hz / std::log(2.0));
-  for (int u = 0; u < m; ++u) out->rate_bps[u] /= out->loads[out->serving[u]];  // equal share
+  for (int u = 0; u < m; ++u) ++out->loads[out->serving[u]];
+  // R_u = (B / M_k) log2(1 + SINR_u): log1p (not vectorised by Eigen for double: std::log1p) times
+  // B / ln 2, then the equal share.
+  const double bits_per_hz = c.bandwidth_hz / std::log(2.0);
+  for (int u = 0; u < m; ++u) {
+    double r = std::log1p(out->sinr[u]) * bits_per_hz;
+    Materialise(r);
+    out->rate_bps[u] = r / out->loads[out->serving[u]];
+  }
 }
 
 Kpis NetworkModel::ComputeKpis(const NetworkSnapshot& s) const {

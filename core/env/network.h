@@ -44,6 +44,12 @@ struct NetworkSnapshot {
   Eigen::VectorXd rate_bps;    // per user
   std::vector<int> loads;      // per node: M_k
   double noise_mw = 0.0;
+  // Per user, for the counterfactuals of the difference rewards (core/env/rewards.h): the rx of its
+  // serving node, its interference (the rx of every other node summed in node order, the SINR's
+  // denominator less the noise), its second node (the strongest other than the serving one, ties:
+  // the lowest index; -1 with no other node) and that node's rx (-inf with no other node).
+  Eigen::VectorXd serving_mw, interference_mw, second_mw;
+  std::vector<int> second;
   // Evaluate's per-user temporaries (not results): kept here so that they are not reallocated.
   struct Scratch {
     Eigen::ArrayXd ux, uy, d2, r2, psi, p_los, excess_db;

@@ -55,10 +55,6 @@ void Counterfactuals::Compute(const NetworkSnapshot& s, const ChannelParams& cha
     }
     return;
   }
-  second_.resize(m);
-  interference_mw_.resize(m);
-  serving_mw_.resize(m);
-  second_mw_.resize(m);
   load_.resize(m);
   one_plus_.resize(m);
   signal_mw_.resize(m);
@@ -66,28 +62,15 @@ void Counterfactuals::Compute(const NetworkSnapshot& s, const ChannelParams& cha
   sinr_.resize(m);
   value_.resize(m);
   const double* rx = s.rx_mw.data();  // column-major M x (N+1): rx[k * m + u]
-  // One pass over the users: each user's interference (summed directly in node order, exactly as
-  // NetworkModel::Evaluate), its second-strongest node (ties: the lowest index), the node it moves
-  // to when its own is removed, and how many users each UAV hands to each other node.
+  // Each user's serving rx, interference (summed directly in node order) and second-strongest node
+  // (ties: the lowest index) come with the snapshot (NetworkModel::Evaluate); count how many users
+  // each UAV hands to each other node when it is removed.
   for (int u = 0; u < m; ++u) {
     const int best = s.serving[u];
-    double interference = 0.0, second_p = -kInf;
-    int second = -1;
-    for (int k = 0; k <= n; ++k) {
-      if (k == best) continue;
-      const double p = rx[k * m + u];
-      interference += p;
-      if (p > second_p) {
-        second_p = p;
-        second = k;
-      }
-    }
-    second_[u] = second;
-    interference_mw_[u] = interference;
-    serving_mw_[u] = rx[best * m + u];
-    second_mw_[u] = second_p;
-    if (best > 0) ++moved_[(best - 1) * (n + 1) + second];
+    if (best > 0) ++moved_[(best - 1) * (n + 1) + s.second[u]];
   }
+  const double* serving_mw = s.serving_mw.data();
+  const double* second_mw = s.second_mw.data();
   const double bits_per_hz = channel.bandwidth_hz / std::log(2.0);  // as Evaluate: log1p * B / ln 2
   const double r_th = channel.rate_threshold_bps;
   for (int i = 0; i < n; ++i) {
@@ -98,20 +81,15 @@ void Counterfactuals::Compute(const NetworkSnapshot& s, const ChannelParams& cha
     loads_[removed] = 0;
     // A user of the removed node is served by its second node, which no longer interferes; every
     // other user keeps its node and loses the removed node's power from its interference.
-    for (int u = 0; u < m; ++u) {
-      if (s.serving[u] == removed) {
-        signal_mw_[u] = second_mw_[u];
-        minus_mw_[u] = second_mw_[u];
-        load_[u] = loads_[second_[u]];
-      } else {
-        signal_mw_[u] = serving_mw_[u];
-        minus_mw_[u] = rx_removed[u];
-        load_[u] = loads_[s.serving[u]];
-      }
+    for (int u = 0; u < m; ++u) {  // without branches: the removed node's users are scattered
+      const bool moves = s.serving[u] == removed;
+      signal_mw_[u] = moves ? second_mw[u] : serving_mw[u];
+      minus_mw_[u] = moves ? second_mw[u] : rx_removed[u];
+      load_[u] = loads_[moves ? s.second[u] : s.serving[u]];
     }
     // SINR_{-i}; the difference cannot go below 0 but for rounding, whose effect the noise floor
     // bounds.
-    sinr_ = signal_mw_ / (s.noise_mw + (interference_mw_ - minus_mw_).max(0.0));
+    sinr_ = signal_mw_ / (s.noise_mw + (s.interference_mw.array() - minus_mw_).max(0.0));
     // R_u = (B / M_k) log2(1 + SINR_u), in the operation order of NetworkModel::Evaluate (with a
     // vectorised log1p).
     Log1pNonNegative(sinr_, &one_plus_, &value_);

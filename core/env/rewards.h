@@ -28,10 +28,11 @@
 // In every scheme the constraint penalties are subtracted (SPEC 6): penalty_boundary x (C1/C2
 // violations of UAV i) from r_Cov and penalty_collision x (C3 violations of UAV i) from r_QoS.
 //
-// Cost: local and team O(N M); difference O(N M) as well: one pass keeps each user's serving and
-// second-strongest node and its interference sum, then each counterfactual only swaps the removed
-// node's users to their second node and subtracts the removed node's power. No allocation once the
-// buffers have the sizes of the episode (M and N fixed).
+// Cost: local and team O(N M); difference O(N M) as well: the snapshot keeps each user's serving
+// and second-strongest node and its interference sum (NetworkModel::Evaluate), so each
+// counterfactual only swaps the removed node's users to their second node and subtracts the
+// removed node's power. No allocation once the buffers have the sizes of the episode (M and N
+// fixed).
 #ifndef SCFL_CORE_ENV_REWARDS_H_
 #define SCFL_CORE_ENV_REWARDS_H_
 
@@ -82,12 +83,8 @@ class Counterfactuals {
  private:
   std::vector<Kpis> kpis_;
   std::vector<double> min_rate_bps_;
-  std::vector<int> second_;          // per user: the strongest node other than its serving one
   std::vector<int> loads_;           // N + 1: the loads of one counterfactual
   std::vector<int> moved_;           // N x (N+1): users UAV i hands to node k when removed
-  Eigen::ArrayXd interference_mw_;   // per user: sum of rx over the nodes that do not serve it
-  Eigen::ArrayXd serving_mw_;        // per user: rx of its serving node
-  Eigen::ArrayXd second_mw_;         // per user: rx of its second node
   Eigen::ArrayXd load_;              // per user: M_k of its node in one counterfactual
   // Per user, in one counterfactual: the received power of its node, the power that leaves its
   // interference sum, SINR_{-i}, 1 + SINR_{-i} (scratch) and the rate_{-i} in bit/s.

@@ -1,10 +1,33 @@
-// Element-wise math on Eigen arrays that Eigen 3.4 does not vectorise itself.
+// Element-wise math on Eigen arrays that Eigen 3.4 does not vectorise itself, and the packet
+// helpers of the env's fused loops.
 #ifndef SCFL_CORE_ENV_VECTOR_MATH_H_
 #define SCFL_CORE_ENV_VECTOR_MATH_H_
 
 #include <Eigen/Core>
 
 namespace scfl::env {
+
+// Eigen's packet of doubles (4 with AVX2) and its size: the fused loops of the env go over the
+// users one packet at a time with Eigen's own packet functions (pexp, plog, pdiv ...), so that a
+// user in a full packet gets exactly the bits an Eigen array expression gives it, and the users
+// after the last full packet (M mod packet size, Eigen's scalar tail: std::exp, std::log) get the
+// scalar code's.
+using Packet = Eigen::internal::packet_traits<double>::type;
+inline constexpr int kPacketSize = Eigen::internal::packet_traits<double>::size;
+
+// Keeps v as computed, rounded to double: the compiler may not contract the operation that
+// produced it with the one that consumes it into an FMA. A fused loop puts one after each value
+// the unfused formulation stored into an array (where no contraction could cross), so that both
+// round the same.
+template <typename T>
+inline void Materialise(T& v) {
+#if defined(__GNUC__) && (defined(__x86_64__) || defined(__i386__))
+  asm("" : "+x"(v));
+#else
+  volatile T keep = v;
+  v = keep;
+#endif
+}
 
 // The temporaries of AtanNonNegative, kept by the caller so that repeated calls of one size
 // allocate nothing.
