@@ -6,8 +6,10 @@
 #include <signal.h>
 #include <sys/wait.h>
 
+#include <algorithm>
 #include <chrono>
 #include <filesystem>
+#include <fstream>
 #include <map>
 #include <iostream>
 #include <random>
@@ -15,6 +17,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/experiment/resume.h"
 #include "gmock/gmock.h"
 #include "gtest/gtest.h"
 #include "tests/integration/process_util.h"
@@ -126,6 +129,82 @@ TEST(RunFolderTest, KillNineAtRandomInstantsThenResumeGivesTheSameFiles) {
       }
     }
     EXPECT_GE(killed_mid_run, 2);  // the instants fall inside the run
+  }
+}
+
+// The replay log files of a run folder (replay.<g>.log).
+std::vector<std::string> ReplayLogs(const std::string& dir) {
+  std::vector<std::string> logs;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string name = e.path().filename().string();
+    if (name.rfind("replay.", 0) == 0 && name.ends_with(".log")) logs.push_back(e.path().string());
+  }
+  return logs;
+}
+
+// Fed-MADDPG's replay log (core/experiment/resume.h) with a buffer of 30 transitions that wraps
+// 20 times and a log that starts new generations: a run killed after its 12th row, whose replay log
+// then gets bytes past the state's length (what a run killed after appending writes), resumes to
+// the uninterrupted run's files; a log cut short is refused naming the file.
+TEST(RunFolderTest, FedMaddpgReplayLogIsCutBackOnResumeAndAShortOneIsRefused) {
+  const std::string dir = TempDir("replay_log");
+  const std::vector<std::string> args = {
+      "--method", "fed_maddpg", "--set", "maddpg.replay_capacity=30", "--set",
+      "chain.0.episodes=10", "--set", "chain.1.episodes=10", "--set", "chain.2.episodes=10"};
+  std::string out, err;
+  ASSERT_EQ(RunToEnd(ScflRun(dir + "/ref", args), dir, &out, &err), 0) << err;
+  ASSERT_EQ(ReplayLogs(dir + "/ref").size(), 1u);  // the older generations are removed
+  EXPECT_FALSE(fs::exists(dir + "/ref/replay.0.log"));
+  // The state holds the planner without its transitions (the networks: ~1.7 MB).
+  EXPECT_LT(fs::file_size(dir + "/ref/checkpoints/resume.state"),
+            fs::file_size(dir + "/ref/checkpoints/urban.ckpt"));
+  // Killed once it has written 12 rows (polled), or at its end if it is faster than the polling.
+  auto killed_run = [&](const std::string& run) {
+    Child c(ScflRun(run, args), dir + "/k.out", dir + "/k.err");
+    const Clock::time_point until = Clock::now() + std::chrono::seconds(60);
+    while (Clock::now() < until) {
+      const std::string rows = fs::exists(run + "/episodes.csv") ? ReadFile(run + "/episodes.csv") : "";
+      if (std::count(rows.begin(), rows.end(), '\n') >= 13) break;
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    const bool mid_run = kill(c.pid(), SIGKILL) == 0 && c.Wait(std::chrono::seconds(10)) == 128 + SIGKILL;
+    std::cout << run << (mid_run ? ": killed mid-run\n" : ": finished before the kill\n");
+    return mid_run;
+  };
+  const bool mid_run = killed_run(dir + "/run");
+  ASSERT_TRUE(fs::exists(dir + "/run/checkpoints/resume.state"));
+  for (const std::string& log : ReplayLogs(dir + "/run")) {
+    std::ofstream(log, std::ios::binary | std::ios::app) << std::string(5000, '\x7f');
+  }
+  if (mid_run) {
+    ASSERT_EQ(RunToEnd({Bin("scfl"), "run", "--resume", dir + "/run", "--no-progress"}, dir, &out, &err), 0)
+        << err;
+  }
+  for (const char* log : kLogs) {
+    EXPECT_EQ(ReadFile(dir + "/run/" + log), ReadFile(dir + "/ref/" + log)) << log;
+  }
+  for (const char* ckpt : {"urban", "suburban", "rural"}) {
+    EXPECT_EQ(ReadFile(dir + "/run/checkpoints/" + ckpt + ".ckpt"),
+              ReadFile(dir + "/ref/checkpoints/" + ckpt + ".ckpt"));
+  }
+  // The last state and its log (cut back, then continued) give the uninterrupted run's planner.
+  absl::StatusOr<experiment::ResumeState> ref_state = experiment::ParseResumeState(
+      ReadFile(dir + "/ref/" + experiment::kResumeStateFile), dir + "/ref");
+  absl::StatusOr<experiment::ResumeState> run_state = experiment::ParseResumeState(
+      ReadFile(dir + "/run/" + experiment::kResumeStateFile), dir + "/run");
+  ASSERT_TRUE(ref_state.ok()) << ref_state.status();
+  ASSERT_TRUE(run_state.ok()) << run_state.status();
+  EXPECT_TRUE(ref_state->replay_log.has_value());
+  EXPECT_TRUE(run_state->components == ref_state->components);
+  // A log cut short: refused, naming it, and the run folder's logs are left as they are.
+  if (killed_run(dir + "/short")) {
+    const std::string rows = ReadFile(dir + "/short/episodes.csv");
+    for (const std::string& log : ReplayLogs(dir + "/short")) fs::resize_file(log, 100);
+    EXPECT_EQ(RunToEnd({Bin("scfl"), "run", "--resume", dir + "/short", "--no-progress"}, dir, &out, &err),
+              2);
+    EXPECT_THAT(err, HasSubstr(dir + "/short/replay."));
+    EXPECT_THAT(err, HasSubstr("fewer than"));
+    EXPECT_EQ(ReadFile(dir + "/short/episodes.csv"), rows);
   }
 }
 
