@@ -3,7 +3,8 @@
 // state 88, 128-128 networks, B = 64, from a replay buffer holding R transitions: 20,000 is
 // paper.yaml's full buffer, whose sampled columns miss the caches); FedMaddpgActAll (the per-step
 // action of all N UAVs); FedMaddpgSave/R (FedMaddpg::Save with R stored transitions: the learner
-// part of the resume state written after every episode).
+// part of the resume state written after every episode until the replay log); FedMaddpgSaveForReplayLog/R
+// (what replaced it: SaveWithoutReplay and the episode's 200 transitions as replay-log records).
 #include <benchmark/benchmark.h>
 
 #include <algorithm>
@@ -88,6 +89,24 @@ void FedMaddpgSave(benchmark::State& state) {
   }
 }
 BENCHMARK(FedMaddpgSave)->Arg(20000)->Unit(benchmark::kMillisecond);
+
+// What an embedded run writes per episode instead (core/experiment/resume.h): the learner without
+// its buffer, and the episode's 200 transitions as replay-log records.
+void FedMaddpgSaveForReplayLog(benchmark::State& state) {
+  auto o = PaperSizes();
+  const int stored = static_cast<int>(state.range(0));
+  o.replay_capacity = stored;
+  Rng rng(5);
+  auto learner = scfl::baselines::FedMaddpg::Create(o, rng);
+  if (!learner.ok()) state.SkipWithError("create failed");
+  for (int k = 0; k < stored; ++k) (void)learner->Store(RandomTransition(o, rng));
+  for (auto _ : state) {
+    std::string bytes = learner->SaveWithoutReplay();
+    learner->replay().AppendRecords(learner->replay().added() - 200, &bytes);
+    benchmark::DoNotOptimize(bytes);
+  }
+}
+BENCHMARK(FedMaddpgSaveForReplayLog)->Arg(20000)->Unit(benchmark::kMillisecond);
 
 void FedMaddpgActAll(benchmark::State& state) {
   const auto o = PaperSizes();
