@@ -9,6 +9,7 @@
 
 #include "absl/status/status.h"
 #include "absl/status/statusor.h"
+#include "absl/strings/str_cat.h"
 #include "core/align/gdpo.h"
 #include "core/env/network.h"
 #include "core/experiment/gbs_server.h"
@@ -78,6 +79,21 @@ void ToProto(const experiment::LocalDiagnostics& d, ::scfl::v1::LocalDiagnostics
 // Checks finiteness and non-negative counts; the id must equal `uav_id`.
 absl::StatusOr<experiment::LocalDiagnostics> FromProto(const ::scfl::v1::LocalDiagnostics& d,
                                                        std::string_view field, int uav_id);
+
+// The env copies of an EnvService Reset or Step answer (training.rollout_envs; env.proto): the
+// message's own fields are copy 0's, other_copies holds copies 1 .. E - 1. CheckCopies: OK when
+// `m` holds `copies` of them, else InvalidArgument naming `rpc` and both counts (a reply that does
+// not fit the run); CopyOf: copy c, c in [0, copies).
+template <class M>
+absl::Status CheckCopies(const M& m, int copies, const char* rpc) {
+  if (m.other_copies_size() == copies - 1) return absl::OkStatus();
+  return absl::InvalidArgumentError(absl::StrCat(rpc, " answered ", m.other_copies_size() + 1,
+                                                 " env copies, expected ", copies));
+}
+template <class M>
+const M& CopyOf(const M& m, int c) {
+  return c == 0 ? m : m.other_copies(c - 1);
+}
 
 }  // namespace scfl::services
 

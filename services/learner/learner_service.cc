@@ -150,12 +150,11 @@ absl::Status LearnerService::RunSteps(const pb::RunStepsRequest& request,
       ua->set_copy(c);
     }
     if (absl::Status s = env_->Step(step, &result); !s.ok()) return Prefixed(s, "env: ");
-    if (result.other_copies_size() != copies - 1) {
-      return absl::InternalError(absl::StrCat("env: Step answered ", result.other_copies_size() + 1,
-                                              " env copies, expected ", copies));
+    if (absl::Status s = CheckCopies(result, copies, "Step"); !s.ok()) {
+      return absl::InternalError(absl::StrCat("env: ", s.message()));
     }
     for (int c = 0; c < copies; ++c) {
-      const pb::StepResponse& copy = c == 0 ? result : result.other_copies(c - 1);
+      const pb::StepResponse& copy = CopyOf(result, c);
       const pb::Matrix& r = copy.rewards();
       const pb::Matrix& o = copy.observations();
       if (r.rows() != k || r.cols() <= id || r.data_size() != r.rows() * r.cols() ||

@@ -49,13 +49,9 @@ class RemotePorts::Env final : public experiment::EnvPort {
     request.set_episode(episode);
     pb::ResetResponse r;
     if (absl::Status s = env_->Reset(request, &r); !s.ok()) return s;
-    if (r.other_copies_size() != copies() - 1) {
-      return BadReply("env", absl::InvalidArgumentError(absl::StrCat(
-                                 "Reset answered ", r.other_copies_size() + 1,
-                                 " env copies, expected ", copies())));
-    }
+    if (absl::Status s = CheckCopies(r, copies(), "Reset"); !s.ok()) return BadReply("env", s);
     for (int c = 0; c < copies(); ++c) {
-      const pb::ResetResponse& copy = c == 0 ? r : r.other_copies(c - 1);
+      const pb::ResetResponse& copy = CopyOf(r, c);
       experiment::EnvView& view = views_[c];
       view.last = env::StepResult{};
       if (absl::Status s =
@@ -125,13 +121,9 @@ class RemotePorts::Env final : public experiment::EnvPort {
 
   // One step's answer (every copy's) into the views.
   absl::Status Absorb(const pb::StepResponse& r) {
-    if (r.other_copies_size() != copies() - 1) {
-      return BadReply("env", absl::InvalidArgumentError(absl::StrCat(
-                                 "Step answered ", r.other_copies_size() + 1,
-                                 " env copies, expected ", copies())));
-    }
+    if (absl::Status s = CheckCopies(r, copies(), "Step"); !s.ok()) return BadReply("env", s);
     for (int c = 0; c < copies(); ++c) {
-      const pb::StepResponse& copy = c == 0 ? r : r.other_copies(c - 1);
+      const pb::StepResponse& copy = CopyOf(r, c);
       experiment::EnvView& view = views_[c];
       env::StepResult& last = view.last;
       if (absl::Status s =
